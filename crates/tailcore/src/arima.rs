@@ -1,0 +1,388 @@
+//! ARIMA(p, d, q) one-step prediction (variants V2, V3): conditional-sum-of-squares fit by
+//! Levenberg-Marquardt with the exact Jacobian of the residual recursion.
+//!
+//! Model on the d-times differenced series z:
+//! z_t = c + sum_i phi_i z_{t-i} + e_t + sum_j theta_j e_{t-j}, with e_t = 0 for t < p.
+//! Parameters are ordered [c, phi_1..phi_p, theta_1..theta_q].
+
+use crate::error::{check_finite, Error, Result};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ArimaOrder {
+    pub p: usize,
+    pub d: usize,
+    pub q: usize,
+}
+
+impl ArimaOrder {
+    pub fn n_params(&self) -> usize {
+        1 + self.p + self.q
+    }
+    /// Fewer points than this and the predictor holds the last value (DESIGN.md).
+    pub fn min_points(&self) -> usize {
+        self.p + self.d + self.q + 2
+    }
+}
+
+/// Levenberg-Marquardt settings; fixed so that the Rust core and the numpy reference take the
+/// same steps.
+pub const MAX_ITER: usize = 50;
+const MAX_TRIES: usize = 12;
+const REL_TOL: f64 = 1e-12;
+
+/// Reusable buffers, so the simulator's per-slot fits do not allocate.
+#[derive(Debug, Clone, Default)]
+pub struct ArimaWorkspace {
+    z: Vec<f64>,
+    e: Vec<f64>,
+    jac: Vec<f64>,
+    trial: Vec<f64>,
+    normal: Vec<f64>,
+    grad: Vec<f64>,
+    delta: Vec<f64>,
+}
+
+fn difference_into(y: &[f64], d: usize, out: &mut Vec<f64>) {
+    out.clear();
+    out.extend_from_slice(y);
+    for _ in 0..d {
+        for i in 0..out.len().saturating_sub(1) {
+            out[i] = out[i + 1] - out[i];
+        }
+        out.pop();
+    }
+}
+
+/// Residuals e (and, if `jac` is given, de/dparams, row-major len x n_params) of the CSS recursion.
+/// Returns the sum of squares over t >= p.
+fn residuals(
+    z: &[f64],
+    order: ArimaOrder,
+    params: &[f64],
+    e: &mut Vec<f64>,
+    mut jac: Option<&mut Vec<f64>>,
+) -> f64 {
+    let (p, q) = (order.p, order.q);
+    let np = order.n_params();
+    let n = z.len();
+    e.clear();
+    e.resize(n, 0.0);
+    if let Some(j) = jac.as_deref_mut() {
+        j.clear();
+        j.resize(n * np, 0.0);
+    }
+    let c = params[0];
+    let phi = &params[1..1 + p];
+    let theta = &params[1 + p..];
+    let mut sse = 0.0;
+    for t in p..n {
+        let mut et = z[t] - c;
+        for i in 0..p {
+            et -= phi[i] * z[t - 1 - i];
+        }
+        for j in 0..q {
+            if t >= p + 1 + j {
+                et -= theta[j] * e[t - 1 - j];
+            }
+        }
+        e[t] = et;
+        sse += et * et;
+        if let Some(jm) = jac.as_deref_mut() {
+            for k in 0..np {
+                let mut dk = if k == 0 {
+                    -1.0
+                } else if k <= p {
+                    -z[t - k]
+                } else {
+                    let j = k - 1 - p;
+                    if t >= p + 1 + j {
+                        -e[t - 1 - j]
+                    } else {
+                        0.0
+                    }
+                };
+                for j in 0..q {
+                    if t >= p + 1 + j {
+                        dk -= theta[j] * jm[(t - 1 - j) * np + k];
+                    }
+                }
+                jm[t * np + k] = dk;
+            }
+        }
+    }
+    sse
+}
+
+/// Solves the small SPD system a x = b (n x n, row-major) by Cholesky; `false` if not SPD.
+fn cholesky_solve(a: &mut [f64], b: &[f64], x: &mut [f64], n: usize) -> bool {
+    for j in 0..n {
+        let mut s = a[j * n + j];
+        for k in 0..j {
+            s -= a[j * n + k] * a[j * n + k];
+        }
+        if !(s > 0.0) || !s.is_finite() {
+            return false;
+        }
+        let ljj = s.sqrt();
+        a[j * n + j] = ljj;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / ljj;
+        }
+    }
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[i * n + k] * x[k];
+        }
+        x[i] = s / a[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = x[i];
+        for k in i + 1..n {
+            s -= a[k * n + i] * x[k];
+        }
+        x[i] = s / a[i * n + i];
+    }
+    true
+}
+
+fn validate(y: &[f64], order: ArimaOrder) -> Result<()> {
+    check_finite("y", y.iter())?;
+    if y.len() < order.min_points() {
+        return Err(Error::invalid(
+            "y",
+            format!(
+                "at least p+d+q+2 = {} points for order {:?}",
+                order.min_points(),
+                (order.p, order.d, order.q)
+            ),
+            format!("{} points", y.len()),
+        ));
+    }
+    Ok(())
+}
+
+/// CSS fit of ARIMA(p, d, q) to `y`, starting from `init` (warm start) or from
+/// c = mean(z), phi = theta = 0. Returns [c, phi.., theta..] and the residual variance.
+pub fn arima_fit_ws(
+    y: &[f64],
+    order: ArimaOrder,
+    init: Option<&[f64]>,
+    ws: &mut ArimaWorkspace,
+) -> (Vec<f64>, f64) {
+    let np = order.n_params();
+    difference_into(y, order.d, &mut ws.z);
+    let z = std::mem::take(&mut ws.z);
+    let mut params: Vec<f64> = match init {
+        Some(v) if v.len() == np && v.iter().all(|x| x.is_finite()) => v.to_vec(),
+        _ => {
+            let mut v = vec![0.0; np];
+            v[0] = z.iter().sum::<f64>() / z.len() as f64;
+            v
+        }
+    };
+    let mut sse = residuals(&z, order, &params, &mut ws.e, Some(&mut ws.jac));
+    let mut lambda = 1e-3;
+    ws.trial.resize(np, 0.0);
+    ws.normal.resize(np * np, 0.0);
+    ws.grad.resize(np, 0.0);
+    ws.delta.resize(np, 0.0);
+    let n = z.len();
+    for _ in 0..MAX_ITER {
+        if !sse.is_finite() {
+            break;
+        }
+        // Normal equations J^T J and J^T e.
+        let mut jtj = vec![0.0; np * np];
+        for k in 0..np {
+            let mut g = 0.0;
+            for t in order.p..n {
+                g += ws.jac[t * np + k] * ws.e[t];
+            }
+            ws.grad[k] = -g;
+            for l in 0..np {
+                let mut s = 0.0;
+                for t in order.p..n {
+                    s += ws.jac[t * np + k] * ws.jac[t * np + l];
+                }
+                jtj[k * np + l] = s;
+            }
+        }
+        let mut accepted = None;
+        for _ in 0..MAX_TRIES {
+            ws.normal.copy_from_slice(&jtj);
+            for k in 0..np {
+                ws.normal[k * np + k] += lambda * (jtj[k * np + k] + 1e-12);
+            }
+            let grad = ws.grad.clone();
+            if cholesky_solve(&mut ws.normal, &grad, &mut ws.delta, np) {
+                for k in 0..np {
+                    ws.trial[k] = params[k] + ws.delta[k];
+                }
+                let s_new = residuals(&z, order, &ws.trial, &mut ws.e, None);
+                if s_new.is_finite() && s_new < sse {
+                    accepted = Some(s_new);
+                    lambda = (lambda / 10.0).max(1e-12);
+                    break;
+                }
+            }
+            lambda *= 10.0;
+        }
+        let Some(s_new) = accepted else {
+            break;
+        };
+        params.copy_from_slice(&ws.trial);
+        let improvement = sse - s_new;
+        sse = residuals(&z, order, &params, &mut ws.e, Some(&mut ws.jac));
+        if improvement <= REL_TOL * sse.max(1e-300) {
+            break;
+        }
+    }
+    // Recompute e for the final parameters (the last trial may have overwritten it).
+    let sse = residuals(&z, order, &params, &mut ws.e, None);
+    let dof = (n - order.p).max(1) as f64;
+    ws.z = z;
+    (params, sse / dof)
+}
+
+/// One-step-ahead forecast of y from fitted parameters: the forecast of z is undifferenced with
+/// y_n = z_n - sum_{k=1..d} (-1)^k C(d, k) y_{n-k}.
+pub fn arima_forecast_ws(
+    y: &[f64],
+    order: ArimaOrder,
+    params: &[f64],
+    ws: &mut ArimaWorkspace,
+) -> f64 {
+    difference_into(y, order.d, &mut ws.z);
+    let z = std::mem::take(&mut ws.z);
+    residuals(&z, order, params, &mut ws.e, None);
+    let n = z.len();
+    let (p, q) = (order.p, order.q);
+    let mut zf = params[0];
+    for i in 0..p {
+        if n > i {
+            zf += params[1 + i] * z[n - 1 - i];
+        }
+    }
+    for j in 0..q {
+        if n > j && n - 1 - j >= p {
+            zf += params[1 + p + j] * ws.e[n - 1 - j];
+        }
+    }
+    ws.z = z;
+    let mut yf = zf;
+    let mut binom = 1.0;
+    for k in 1..=order.d {
+        binom = binom * (order.d + 1 - k) as f64 / k as f64;
+        let sign = if k % 2 == 1 { 1.0 } else { -1.0 };
+        yf += sign * binom * y[y.len() - k];
+    }
+    yf
+}
+
+/// `arima_fit` kernel: validated CSS fit returning the parameters [c, phi.., theta..].
+pub fn arima_fit(y: &[f64], order: ArimaOrder, init: Option<&[f64]>) -> Result<Vec<f64>> {
+    validate(y, order)?;
+    if let Some(v) = init {
+        if v.len() != order.n_params() {
+            return Err(Error::invalid(
+                "init",
+                format!("{} parameters", order.n_params()),
+                format!("{}", v.len()),
+            ));
+        }
+    }
+    Ok(arima_fit_ws(y, order, init, &mut ArimaWorkspace::default()).0)
+}
+
+/// `arima_forecast` kernel: one step ahead, fitting first when `params` is `None`.
+pub fn arima_forecast(y: &[f64], order: ArimaOrder, params: Option<&[f64]>) -> Result<f64> {
+    validate(y, order)?;
+    let mut ws = ArimaWorkspace::default();
+    let fitted;
+    let params = match params {
+        Some(p) => {
+            if p.len() != order.n_params() {
+                return Err(Error::invalid(
+                    "params",
+                    format!("{} parameters", order.n_params()),
+                    format!("{}", p.len()),
+                ));
+            }
+            check_finite("params", p.iter())?;
+            p
+        }
+        None => {
+            fitted = arima_fit_ws(y, order, None, &mut ws).0;
+            &fitted
+        }
+    };
+    Ok(arima_forecast_ws(y, order, params, &mut ws))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    fn simulate_arma(n: usize, c: f64, phi: f64, theta: f64) -> Vec<f64> {
+        let mut r = Rng::for_run(3, 0);
+        let mut y = vec![0.0; n];
+        let mut e_prev = 0.0;
+        let mut y_prev = c / (1.0 - phi);
+        for v in y.iter_mut() {
+            let e = 0.5 * r.normal();
+            *v = c + phi * y_prev + e + theta * e_prev;
+            y_prev = *v;
+            e_prev = e;
+        }
+        y
+    }
+
+    #[test]
+    fn recovers_arma11_parameters() {
+        let y = simulate_arma(4000, 0.2, 0.6, 0.3);
+        let p = arima_fit(&y, ArimaOrder { p: 1, d: 0, q: 1 }, None).unwrap();
+        assert!(
+            (p[1] - 0.6).abs() < 0.05 && (p[2] - 0.3).abs() < 0.07,
+            "{p:?}"
+        );
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let y = simulate_arma(60, 0.1, 0.5, -0.4);
+        let order = ArimaOrder { p: 2, d: 1, q: 2 };
+        let mut z = Vec::new();
+        difference_into(&y, order.d, &mut z);
+        let params = [0.05, 0.3, -0.1, 0.2, 0.1];
+        let (mut e, mut jac) = (Vec::new(), Vec::new());
+        residuals(&z, order, &params, &mut e, Some(&mut jac));
+        let np = order.n_params();
+        for k in 0..np {
+            let h = 1e-7;
+            let (mut pp, mut pm) = (params, params);
+            pp[k] += h;
+            pm[k] -= h;
+            let (mut ep, mut em) = (Vec::new(), Vec::new());
+            residuals(&z, order, &pp, &mut ep, None);
+            residuals(&z, order, &pm, &mut em, None);
+            for t in order.p..z.len() {
+                let fd = (ep[t] - em[t]) / (2.0 * h);
+                assert!((fd - jac[t * np + k]).abs() < 1e-6, "t={t} k={k}");
+            }
+        }
+    }
+
+    #[test]
+    fn differenced_forecast_of_a_line_is_exact() {
+        let y: Vec<f64> = (0..20).map(|i| 2.0 + 0.5 * i as f64).collect();
+        let f = arima_forecast(&y, ArimaOrder { p: 0, d: 1, q: 0 }, None).unwrap();
+        assert!((f - 12.0).abs() < 1e-9);
+        assert!(arima_fit(&y[..2], ArimaOrder { p: 1, d: 0, q: 1 }, None).is_err());
+    }
+}

@@ -1,0 +1,236 @@
+//! Wireless uplink: block-fading draw, SNR (eq. 3), power policies and the MMSE receiver (eq. 4-5).
+
+use crate::error::{check_finite, check_positive, Error, Result};
+use nalgebra::{allocator::Allocator, Cholesky, DefaultAllocator, Dim, OMatrix};
+
+/// dBm to mW: p_mW = 10^(dBm / 10).
+#[inline]
+pub fn dbm_to_mw(dbm: f64) -> f64 {
+    10f64.powf(dbm / 10.0)
+}
+
+/// mW to dBm.
+#[inline]
+pub fn mw_to_dbm(mw: f64) -> f64 {
+    10.0 * mw.log10()
+}
+
+/// dB to a linear ratio (gamma_0 = 20 dB is 100).
+#[inline]
+pub fn db_to_linear(db: f64) -> f64 {
+    10f64.powf(db / 10.0)
+}
+
+/// Fading model of the uplink channel H.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChannelKind {
+    /// i.i.d. CN(0, 1) entries (Rayleigh); the receiver sees the real composite F = [Re; Im](Omega H).
+    Complex,
+    /// i.i.d. N(0, 1) real entries; F = Omega H.
+    Real,
+}
+
+impl ChannelKind {
+    /// Standard normals one draw of H consumes.
+    pub fn normals_per_draw(self, d: usize) -> usize {
+        match self {
+            ChannelKind::Complex => 2 * d * d,
+            ChannelKind::Real => d * d,
+        }
+    }
+    /// Rows of the real-composite channel F.
+    pub fn rows(self, d: usize) -> usize {
+        match self {
+            ChannelKind::Complex => 2 * d,
+            ChannelKind::Real => d,
+        }
+    }
+    /// Receiver noise variance per real dimension: N0/2 for the complex channel, N0 for the real one.
+    pub fn noise_var(self, n0: f64) -> f64 {
+        match self {
+            ChannelKind::Complex => 0.5 * n0,
+            ChannelKind::Real => n0,
+        }
+    }
+}
+
+/// Builds F (row-major, rows x d) and returns ||H||_F^2 from standard normals `z`.
+///
+/// Complex: H = (Z_re + i Z_im)/sqrt(2) with Z_re = z[..d*d], Z_im = z[d*d..] (row-major),
+/// F = [Omega Re H; Omega Im H]. Real: H = Z, F = Omega H. `omega_obs` is Omega, row-major d x d.
+pub fn channel_from_normals(
+    kind: ChannelKind,
+    d: usize,
+    z: &[f64],
+    omega_obs: &[f64],
+    f_out: &mut [f64],
+) -> f64 {
+    let (parts, scale) = match kind {
+        ChannelKind::Complex => (2, std::f64::consts::FRAC_1_SQRT_2),
+        ChannelKind::Real => (1, 1.0),
+    };
+    let mut h2 = 0.0;
+    for part in 0..parts {
+        let h = &z[part * d * d..(part + 1) * d * d];
+        for i in 0..d {
+            for j in 0..d {
+                let mut acc = 0.0;
+                for l in 0..d {
+                    acc += omega_obs[i * d + l] * h[l * d + j];
+                }
+                f_out[(part * d + i) * d + j] = acc * scale;
+            }
+        }
+        h2 += h.iter().map(|v| v * v).sum::<f64>() * scale * scale;
+    }
+    h2
+}
+
+/// Uplink SNR, eq. (3): gamma = p ||H||_F^2 / (N0 omega).
+#[inline]
+pub fn snr(p_mw: f64, h_fro2: f64, n0: f64, bandwidth: f64) -> f64 {
+    p_mw * h_fro2 / (n0 * bandwidth)
+}
+
+/// Transmit power policy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PowerPolicy {
+    /// Always transmit at `p_mw`.
+    Fixed { p_mw: f64 },
+    /// Truncated channel inversion: the least power reaching gamma_0, if it is at most P_max.
+    Inversion,
+}
+
+/// The power a system would transmit with and whether it then reaches gamma_0.
+///
+/// Under truncated inversion a system whose required power exceeds P_max stays silent
+/// (power 0, not reachable).
+#[inline]
+pub fn transmit_power(
+    policy: PowerPolicy,
+    h_fro2: f64,
+    gamma0: f64,
+    n0: f64,
+    bandwidth: f64,
+    p_max_mw: f64,
+) -> (f64, bool) {
+    match policy {
+        PowerPolicy::Fixed { p_mw } => (p_mw, snr(p_mw, h_fro2, n0, bandwidth) >= gamma0),
+        PowerPolicy::Inversion => {
+            let p = gamma0 * n0 * bandwidth / h_fro2;
+            if p.is_finite() && p <= p_max_mw {
+                (p, true)
+            } else {
+                (0.0, false)
+            }
+        }
+    }
+}
+
+/// MMSE error covariance in information form: V = (S^-1 + (p / n0) F^T F)^-1.
+///
+/// Equal to eq. (5), V = S - G sqrt(p) F S, by the matrix inversion lemma, and costs one D x D
+/// inversion instead of an r x r one.
+pub fn mmse_cov_info<D: Dim>(
+    s_inv: &OMatrix<f64, D, D>,
+    ftf: &OMatrix<f64, D, D>,
+    p: f64,
+    n0: f64,
+) -> Result<OMatrix<f64, D, D>>
+where
+    DefaultAllocator: Allocator<D, D> + Allocator<D>,
+{
+    let info = s_inv + ftf * (p / n0);
+    Cholesky::new(info)
+        .map(|c| c.inverse())
+        .ok_or_else(|| Error::NotPositiveDefinite {
+            param: "S^-1 + (p/n0) F^T F".into(),
+        })
+}
+
+/// MMSE receiver, eq. (4)-(5): returns (G, V) with G = sqrt(p) S F^T (p F S F^T + n0 I)^-1 and
+/// V = S - G sqrt(p) F S, computed through the information form G = (sqrt(p)/n0) V F^T.
+pub fn mmse<R: Dim, D: Dim>(
+    f: &OMatrix<f64, R, D>,
+    s: &OMatrix<f64, D, D>,
+    p: f64,
+    n0: f64,
+) -> Result<(OMatrix<f64, D, R>, OMatrix<f64, D, D>)>
+where
+    DefaultAllocator: Allocator<R, D> + Allocator<D, R> + Allocator<D, D> + Allocator<D>,
+{
+    check_finite("F", f.iter())?;
+    check_finite("S", s.iter())?;
+    check_positive("p", p)?;
+    check_positive("n0", n0)?;
+    check_symmetric("S", s)?;
+    let s_inv = Cholesky::new(s.clone())
+        .ok_or_else(|| Error::NotPositiveDefinite { param: "S".into() })?
+        .inverse();
+    let ft = f.transpose();
+    let ftf = &ft * f;
+    let v = mmse_cov_info(&s_inv, &ftf, p, n0)?;
+    let g = (&v * ft) * (p.sqrt() / n0);
+    Ok((g, v))
+}
+
+/// Rejects a matrix that is not symmetric to a relative 1e-10.
+pub fn check_symmetric<D: Dim>(param: &str, m: &OMatrix<f64, D, D>) -> Result<()>
+where
+    DefaultAllocator: Allocator<D, D>,
+{
+    let scale = m.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+    let (r, c) = m.shape();
+    for i in 0..r {
+        for j in 0..c {
+            if (m[(i, j)] - m[(j, i)]).abs() > 1e-10 * scale {
+                return Err(Error::invalid(
+                    param,
+                    "a symmetric matrix",
+                    format!(
+                        "entry ({i},{j}) = {} but ({j},{i}) = {}",
+                        m[(i, j)],
+                        m[(j, i)]
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, Matrix2};
+
+    #[test]
+    fn dbm_roundtrip() {
+        assert!((dbm_to_mw(30.0) - 1000.0).abs() < 1e-9);
+        assert!((mw_to_dbm(dbm_to_mw(28.2)) - 28.2).abs() < 1e-12);
+        assert!((db_to_linear(20.0) - 100.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn info_form_matches_eq_4_5() {
+        let f = DMatrix::from_row_slice(4, 2, &[0.3, -1.2, 0.7, 0.1, -0.4, 0.9, 1.1, 0.2]);
+        let s = DMatrix::from_row_slice(2, 2, &[1.5, 0.3, 0.3, 0.8]);
+        let (p, n0) = (3.0, 0.5);
+        let (g, v) = mmse(&f, &s, p, n0).unwrap();
+        let inner = (&f * &s * f.transpose()) * p + DMatrix::identity(4, 4) * n0;
+        let g_ref = (&s * f.transpose()) * p.sqrt() * inner.try_inverse().unwrap();
+        let v_ref = &s - &g_ref * p.sqrt() * &f * &s;
+        assert!((g - g_ref).amax() < 1e-12);
+        assert!((v - v_ref).amax() < 1e-12);
+    }
+
+    #[test]
+    fn inversion_power_hits_gamma0_or_is_silent() {
+        let (p, ok) = transmit_power(PowerPolicy::Inversion, 0.5, 100.0, 1.0, 1.0, 1000.0);
+        assert!(ok && (snr(p, 0.5, 1.0, 1.0) - 100.0).abs() < 1e-9);
+        let (p, ok) = transmit_power(PowerPolicy::Inversion, 0.01, 100.0, 1.0, 1.0, 1000.0);
+        assert!(!ok && p == 0.0);
+        let m = Matrix2::new(1.0, 0.0, 0.0, 1.0);
+        assert!(check_symmetric("S", &m).is_ok());
+    }
+}

@@ -1,0 +1,75 @@
+//! Typed errors of the core. The bindings map each variant to its own Python exception class.
+
+use thiserror::Error;
+
+/// Every failure a kernel or the simulator can report. No code path of the core panics on user input.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum Error {
+    /// A parameter has the wrong shape, is non-finite, or is outside its domain.
+    #[error("invalid `{param}`: expected {expected}, got {got}")]
+    InvalidInput {
+        param: String,
+        expected: String,
+        got: String,
+    },
+    /// A matrix that must be symmetric positive definite is not (Cholesky failed).
+    #[error("`{param}` is not positive definite")]
+    NotPositiveDefinite { param: String },
+    /// A closed-loop matrix that must be Schur stable (spectral radius < 1) is not.
+    #[error("`{param}` is not Schur stable: spectral radius >= 1")]
+    NotSchurStable { param: String },
+    /// The DARE has no stabilizing solution for the given (A, B, Q, R).
+    #[error("the DARE has no stabilizing solution: {reason}")]
+    NoStabilizingSolution { reason: String },
+    /// A matrix that must be invertible is singular.
+    #[error("`{param}` is singular")]
+    Singular { param: String },
+}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+impl Error {
+    pub fn invalid(param: &str, expected: impl Into<String>, got: impl Into<String>) -> Self {
+        Error::InvalidInput {
+            param: param.to_string(),
+            expected: expected.into(),
+            got: got.into(),
+        }
+    }
+}
+
+/// Rejects NaN and infinities in `values`, naming `param`.
+pub fn check_finite<'a>(param: &str, values: impl IntoIterator<Item = &'a f64>) -> Result<()> {
+    for v in values {
+        if !v.is_finite() {
+            return Err(Error::invalid(param, "finite values", format!("{v}")));
+        }
+    }
+    Ok(())
+}
+
+/// Requires `value > 0` (and finite), naming `param`.
+pub fn check_positive(param: &str, value: f64) -> Result<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            param,
+            "a finite value > 0",
+            format!("{value}"),
+        ))
+    }
+}
+
+/// Requires `value >= 0` (and finite), naming `param`.
+pub fn check_nonnegative(param: &str, value: f64) -> Result<()> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            param,
+            "a finite value >= 0",
+            format!("{value}"),
+        ))
+    }
+}

@@ -1,0 +1,319 @@
+//! Gaussian-process prediction of missing states: periodic kernel (eq. 16), posterior mean and
+//! variance (eq. 17-18, 23-24) and the log marginal likelihood used to choose hyperparameters.
+
+use crate::error::{check_finite, check_nonnegative, check_positive, Error, Result};
+use nalgebra::{allocator::Allocator, Cholesky, DefaultAllocator, Dim, OMatrix, OVector};
+
+/// Hyperparameters (h, l, s) of the periodic kernel and the observation-noise variance sigma_kappa^2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GprHyper {
+    pub h: f64,
+    pub l: f64,
+    pub s: f64,
+    pub noise: f64,
+}
+
+impl GprHyper {
+    pub fn validate(&self) -> Result<()> {
+        check_positive("h", self.h)?;
+        check_positive("l", self.l)?;
+        check_positive("s", self.s)?;
+        check_nonnegative("noise", self.noise)
+    }
+}
+
+/// Periodic kernel, eq. (16): R(k, k') = h^2 exp(-2/l^2 sin^2(pi (k - k') / s)).
+#[inline]
+pub fn periodic_kernel(t1: f64, t2: f64, h: f64, l: f64, s: f64) -> f64 {
+    let u = std::f64::consts::PI * (t1 - t2) / s;
+    let sn = u.sin();
+    h * h * (-2.0 * sn * sn / (l * l)).exp()
+}
+
+/// A GP posterior over `n` observation times, factored once and shared by all D state dimensions
+/// (the kernel matrix depends on times only).
+///
+/// With a fixed-size `Nn` larger than `n` the matrix is padded with an identity block and zero
+/// targets, which leaves mean and variance unchanged and keeps the solve allocation-free.
+#[derive(Debug, Clone)]
+pub struct GprFactor<Nn: Dim, Dd: Dim>
+where
+    DefaultAllocator: Allocator<Nn, Nn> + Allocator<Nn, Dd> + Allocator<Nn>,
+{
+    chol: Cholesky<f64, Nn>,
+    alpha: OMatrix<f64, Nn, Dd>,
+    t: OVector<f64, Nn>,
+    n: usize,
+    hyper: GprHyper,
+}
+
+impl<Nn: Dim, Dd: Dim> GprFactor<Nn, Dd>
+where
+    DefaultAllocator: Allocator<Nn, Nn> + Allocator<Nn, Dd> + Allocator<Nn> + Allocator<Dd>,
+{
+    /// Factors K(t, t) + noise I. `y(i, d)` is observation i of dimension d; `nn` must hold at
+    /// least `t.len()` rows.
+    pub fn new(
+        nn: Nn,
+        dd: Dd,
+        t: &[f64],
+        y: impl Fn(usize, usize) -> f64,
+        hyper: GprHyper,
+    ) -> Result<Self> {
+        let n = t.len();
+        debug_assert!(nn.value() >= n);
+        let kmat = OMatrix::<f64, Nn, Nn>::from_fn_generic(nn, nn, |i, j| {
+            if i < n && j < n {
+                periodic_kernel(t[i], t[j], hyper.h, hyper.l, hyper.s)
+                    + if i == j { hyper.noise } else { 0.0 }
+            } else if i == j {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let chol = Cholesky::new(kmat).ok_or_else(|| Error::NotPositiveDefinite {
+            param: "K(t_obs, t_obs) + noise I".into(),
+        })?;
+        let ymat =
+            OMatrix::<f64, Nn, Dd>::from_fn_generic(
+                nn,
+                dd,
+                |i, d| if i < n { y(i, d) } else { 0.0 },
+            );
+        let alpha = chol.solve(&ymat);
+        let tv = OVector::<f64, Nn>::from_fn_generic(nn, nalgebra::Const::<1>, |i, _| {
+            if i < n {
+                t[i]
+            } else {
+                0.0
+            }
+        });
+        Ok(GprFactor {
+            chol,
+            alpha,
+            t: tv,
+            n,
+            hyper,
+        })
+    }
+
+    /// Posterior mean (one entry per dimension, written to `mean`) and the latent variance
+    /// R(k,k) - r^T K^-1 r at time `tq`, eq. (17)-(18).
+    pub fn predict_into(&self, tq: f64, mean: &mut [f64]) -> f64 {
+        let (nn, _) = self.chol.l_dirty().shape_generic();
+        let hp = &self.hyper;
+        let n = self.n;
+        let r = OVector::<f64, Nn>::from_fn_generic(nn, nalgebra::Const::<1>, |i, _| {
+            if i < n {
+                periodic_kernel(tq, self.t[i], hp.h, hp.l, hp.s)
+            } else {
+                0.0
+            }
+        });
+        for (d, m) in mean.iter_mut().enumerate() {
+            *m = r.dot(&self.alpha.column(d));
+        }
+        let mut v = r;
+        self.chol.l_dirty().solve_lower_triangular_mut(&mut v);
+        // Clamped at zero: round-off can make it slightly negative when tq is an observation time.
+        (hp.h * hp.h - v.norm_squared()).max(0.0)
+    }
+}
+
+fn check_observations(t_obs: &[f64], n_rows: usize) -> Result<()> {
+    if t_obs.is_empty() {
+        return Err(Error::invalid("t_obs", "at least one observation", "0"));
+    }
+    if n_rows != t_obs.len() {
+        return Err(Error::invalid(
+            "y_obs",
+            format!("{} rows, one per entry of t_obs", t_obs.len()),
+            format!("{n_rows} rows"),
+        ));
+    }
+    check_finite("t_obs", t_obs.iter())
+}
+
+/// Largest window served by the allocation-free fixed-size path.
+pub const FIXED_WINDOW: usize = 10;
+
+/// GP prediction at `t_query` from observations `y_obs` (row-major n x D) at times `t_obs`:
+/// returns (mean[D], var). Windows up to `FIXED_WINDOW` use a padded 10 x 10 factor.
+pub fn gpr_predict(
+    t_obs: &[f64],
+    y_obs: &[f64],
+    dims: usize,
+    t_query: f64,
+    hyper: GprHyper,
+) -> Result<(Vec<f64>, f64)> {
+    hyper.validate()?;
+    if dims == 0 || y_obs.len() % dims != 0 {
+        return Err(Error::invalid(
+            "y_obs",
+            "shape (n, D) with D >= 1",
+            format!("{} values", y_obs.len()),
+        ));
+    }
+    check_observations(t_obs, y_obs.len() / dims)?;
+    check_finite("y_obs", y_obs.iter())?;
+    check_finite("t_query", [t_query].iter())?;
+    let mut mean = vec![0.0; dims];
+    let y = |i: usize, d: usize| y_obs[i * dims + d];
+    let var = if t_obs.len() <= FIXED_WINDOW {
+        GprFactor::new(
+            nalgebra::Const::<FIXED_WINDOW>,
+            nalgebra::Dyn(dims),
+            t_obs,
+            y,
+            hyper,
+        )?
+        .predict_into(t_query, &mut mean)
+    } else {
+        GprFactor::new(
+            nalgebra::Dyn(t_obs.len()),
+            nalgebra::Dyn(dims),
+            t_obs,
+            y,
+            hyper,
+        )?
+        .predict_into(t_query, &mut mean)
+    };
+    Ok((mean, var))
+}
+
+/// Log marginal likelihood of one dimension's observations and its gradient with respect to
+/// (h, l, s, noise): log p(y) = -1/2 y^T K^-1 y - 1/2 log|K| - n/2 log(2 pi), with
+/// dlog p/dtheta = 1/2 tr((alpha alpha^T - K^-1) dK/dtheta). Dense and dynamic, so faer.
+pub fn gpr_log_marginal_likelihood_grad(
+    t_obs: &[f64],
+    y: &[f64],
+    hyper: GprHyper,
+) -> Result<(f64, [f64; 4])> {
+    use faer::linalg::solvers::{DenseSolveCore, Solve};
+    use faer::{Mat, Side};
+    hyper.validate()?;
+    check_observations(t_obs, y.len())?;
+    check_finite("y", y.iter())?;
+    let n = t_obs.len();
+    let GprHyper { h, l, s, noise } = hyper;
+    let kmat = Mat::<f64>::from_fn(n, n, |i, j| {
+        periodic_kernel(t_obs[i], t_obs[j], h, l, s) + if i == j { noise } else { 0.0 }
+    });
+    let llt = kmat
+        .llt(Side::Lower)
+        .map_err(|_| Error::NotPositiveDefinite {
+            param: "K(t_obs, t_obs) + noise I".into(),
+        })?;
+    let yv = Mat::<f64>::from_fn(n, 1, |i, _| y[i]);
+    let alpha = llt.solve(&yv);
+    let lfac = llt.L();
+    let mut logdet = 0.0;
+    for i in 0..n {
+        logdet += 2.0 * lfac[(i, i)].ln();
+    }
+    let mut quad = 0.0;
+    for i in 0..n {
+        quad += y[i] * alpha[(i, 0)];
+    }
+    let lml = -0.5 * quad - 0.5 * logdet - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+    let kinv = llt.inverse();
+    let mut grad = [0.0; 4];
+    for i in 0..n {
+        for j in 0..n {
+            let wij = alpha[(i, 0)] * alpha[(j, 0)] - kinv[(i, j)];
+            let tau = t_obs[i] - t_obs[j];
+            let u = std::f64::consts::PI * tau / s;
+            let kf = periodic_kernel(t_obs[i], t_obs[j], h, l, s);
+            let sn = u.sin();
+            grad[0] += wij * 2.0 * kf / h;
+            grad[1] += wij * kf * 4.0 * sn * sn / (l * l * l);
+            grad[2] +=
+                wij * kf * (2.0 / (l * l)) * (2.0 * u).sin() * std::f64::consts::PI * tau / (s * s);
+            if i == j {
+                grad[3] += wij;
+            }
+        }
+    }
+    for g in &mut grad {
+        *g *= 0.5;
+    }
+    Ok((lml, grad))
+}
+
+/// Log marginal likelihood only; see `gpr_log_marginal_likelihood_grad`.
+pub fn gpr_log_marginal_likelihood(t_obs: &[f64], y: &[f64], hyper: GprHyper) -> Result<f64> {
+    gpr_log_marginal_likelihood_grad(t_obs, y, hyper).map(|(v, _)| v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HP: GprHyper = GprHyper {
+        h: 1.3,
+        l: 0.8,
+        s: 17.0,
+        noise: 0.05,
+    };
+
+    #[test]
+    fn padded_and_dynamic_factors_agree() {
+        let t = [0.0, 3.0, 4.0, 9.0];
+        let y = [0.1, -0.2, 0.4, 0.3, -0.5, 0.9, 1.0, 0.0];
+        let yf = |i: usize, d: usize| y[i * 2 + d];
+        let fixed =
+            GprFactor::new(nalgebra::Const::<10>, nalgebra::Const::<2>, &t, yf, HP).unwrap();
+        let dynf = GprFactor::new(nalgebra::Dyn(4), nalgebra::Dyn(2), &t, yf, HP).unwrap();
+        let (mut m1, mut m2) = ([0.0; 2], [0.0; 2]);
+        let v1 = fixed.predict_into(11.0, &mut m1);
+        let v2 = dynf.predict_into(11.0, &mut m2);
+        assert!(
+            (v1 - v2).abs() < 1e-13
+                && (m1[0] - m2[0]).abs() < 1e-13
+                && (m1[1] - m2[1]).abs() < 1e-13
+        );
+    }
+
+    #[test]
+    fn lml_gradient_matches_finite_differences() {
+        let t: Vec<f64> = (0..15).map(|i| i as f64 * 1.7).collect();
+        let y: Vec<f64> = t
+            .iter()
+            .map(|&x| (0.3 * x).sin() + 0.1 * (x * 1.3).cos())
+            .collect();
+        let (_, g) = gpr_log_marginal_likelihood_grad(&t, &y, HP).unwrap();
+        let base = [HP.h, HP.l, HP.s, HP.noise];
+        for k in 0..4 {
+            let step = 1e-6 * base[k];
+            let mut p = base;
+            let mut m = base;
+            p[k] += step;
+            m[k] -= step;
+            let mk = |v: [f64; 4]| GprHyper {
+                h: v[0],
+                l: v[1],
+                s: v[2],
+                noise: v[3],
+            };
+            let fp = gpr_log_marginal_likelihood(&t, &y, mk(p)).unwrap();
+            let fm = gpr_log_marginal_likelihood(&t, &y, mk(m)).unwrap();
+            let fd = (fp - fm) / (2.0 * step);
+            assert!(
+                (fd - g[k]).abs() < 1e-5 * (1.0 + g[k].abs()),
+                "k={k}: fd {fd} vs {}",
+                g[k]
+            );
+        }
+    }
+
+    #[test]
+    fn rejects_bad_hyperparameters() {
+        let bad = GprHyper { h: -1.0, ..HP };
+        assert!(matches!(
+            gpr_predict(&[0.0], &[1.0], 1, 1.0, bad),
+            Err(Error::InvalidInput { .. })
+        ));
+        assert!(gpr_predict(&[], &[], 1, 1.0, HP).is_err());
+    }
+}

@@ -1,0 +1,17 @@
+//! tailcore: the pure-Rust core of tailwncs.
+//!
+//! Kernels for communication-and-control co-design of wireless networked control systems
+//! (MMSE reception, GPR prediction, ARIMA, DARE/LQR, discrete Lyapunov, the Upsilon/Gamma
+//! scheduling bound, drift-plus-penalty scheduling) and the whole-horizon simulator that runs
+//! them for many runs and systems in one call. No pyo3 here: the bindings live in `tailcore-py`.
+
+pub mod arima;
+pub mod channel;
+pub mod error;
+pub mod gpr;
+pub mod lyapunov;
+pub mod policy;
+pub mod rng;
+pub mod scheduler;
+
+pub use error::{Error, Result};

@@ -1,0 +1,231 @@
+//! Control policies evaluated natively: zero, linear u = -K x, and an MLP exported from
+//! stable-baselines3. Every action is clipped to U = [u_min, u_max].
+
+use crate::error::{check_finite, Error, Result};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    Tanh,
+    Relu,
+    Identity,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layer {
+    /// Row-major (out x in).
+    pub weight: Vec<f64>,
+    pub bias: Vec<f64>,
+    pub n_in: usize,
+    pub n_out: usize,
+}
+
+/// An MLP actor: hidden layers with `activation`, a linear output layer, then optionally
+/// tanh squashing and an affine map to the action box (SAC's convention), then the clip.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp {
+    pub layers: Vec<Layer>,
+    pub activation: Activation,
+    pub squash: bool,
+    pub out_scale: Vec<f64>,
+    pub out_offset: Vec<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Policy {
+    Zero,
+    /// u = -K x, K row-major (N x D).
+    Linear {
+        k: Vec<f64>,
+    },
+    Mlp(Mlp),
+}
+
+impl Mlp {
+    pub fn validate(&self, d: usize, n: usize) -> Result<()> {
+        if self.layers.is_empty() {
+            return Err(Error::invalid("mlp.layers", "at least one layer", "none"));
+        }
+        let mut width = d;
+        for (i, l) in self.layers.iter().enumerate() {
+            let name = format!("mlp.layers[{i}]");
+            if l.n_in != width || l.weight.len() != l.n_in * l.n_out || l.bias.len() != l.n_out {
+                return Err(Error::invalid(
+                    &name,
+                    format!("weight ({}, {width}) and bias ({})", l.n_out, l.n_out),
+                    format!(
+                        "weight of {} values for ({}, {}), bias of {}",
+                        l.weight.len(),
+                        l.n_out,
+                        l.n_in,
+                        l.bias.len()
+                    ),
+                ));
+            }
+            check_finite(&name, l.weight.iter().chain(&l.bias))?;
+            width = l.n_out;
+        }
+        if width != n || self.out_scale.len() != n || self.out_offset.len() != n {
+            return Err(Error::invalid(
+                "mlp",
+                format!("{n} outputs (the action dimension)"),
+                format!("{width}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Forward pass into `out` (length N), using `buf` as scratch.
+    pub fn forward(&self, x: &[f64], out: &mut [f64], buf: &mut (Vec<f64>, Vec<f64>)) {
+        let (a, b) = buf;
+        a.clear();
+        a.extend_from_slice(x);
+        let last = self.layers.len() - 1;
+        for (i, l) in self.layers.iter().enumerate() {
+            b.clear();
+            for o in 0..l.n_out {
+                let row = &l.weight[o * l.n_in..(o + 1) * l.n_in];
+                let mut s = l.bias[o];
+                for (w, v) in row.iter().zip(a.iter()) {
+                    s += w * v;
+                }
+                if i < last {
+                    s = match self.activation {
+                        Activation::Tanh => s.tanh(),
+                        Activation::Relu => s.max(0.0),
+                        Activation::Identity => s,
+                    };
+                }
+                b.push(s);
+            }
+            std::mem::swap(a, b);
+        }
+        for (j, o) in out.iter_mut().enumerate() {
+            let v = if self.squash { a[j].tanh() } else { a[j] };
+            *o = self.out_offset[j] + self.out_scale[j] * v;
+        }
+    }
+}
+
+impl Policy {
+    pub fn validate(&self, d: usize, n: usize) -> Result<()> {
+        match self {
+            Policy::Zero => Ok(()),
+            Policy::Linear { k } => {
+                if k.len() != n * d {
+                    return Err(Error::invalid(
+                        "K",
+                        format!("shape ({n}, {d})"),
+                        format!("{} values", k.len()),
+                    ));
+                }
+                check_finite("K", k.iter())
+            }
+            Policy::Mlp(m) => m.validate(d, n),
+        }
+    }
+
+    /// Unclipped policy output.
+    pub fn raw_action(&self, x: &[f64], out: &mut [f64], buf: &mut (Vec<f64>, Vec<f64>)) {
+        match self {
+            Policy::Zero => out.iter_mut().for_each(|o| *o = 0.0),
+            Policy::Linear { k } => {
+                let d = x.len();
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = -(0..d).map(|i| k[j * d + i] * x[i]).sum::<f64>();
+                }
+            }
+            Policy::Mlp(m) => m.forward(x, out, buf),
+        }
+    }
+
+    /// Policy output clipped to [u_min, u_max].
+    pub fn action(
+        &self,
+        x: &[f64],
+        u_min: f64,
+        u_max: f64,
+        out: &mut [f64],
+        buf: &mut (Vec<f64>, Vec<f64>),
+    ) {
+        self.raw_action(x, out, buf);
+        for o in out.iter_mut() {
+            *o = o.clamp(u_min, u_max);
+        }
+    }
+
+    /// The policy's offline linear fit Phi (N x D, row-major, u ~ -Phi x): exact for linear
+    /// policies, least squares over the grid {-3, -2.4, ..., 3}^D of clipped actions otherwise.
+    pub fn offline_gain(&self, d: usize, n: usize, u_min: f64, u_max: f64) -> Vec<f64> {
+        match self {
+            Policy::Zero => vec![0.0; n * d],
+            Policy::Linear { k } => k.clone(),
+            Policy::Mlp(_) => {
+                let pts = 11usize;
+                let total = pts.pow(d as u32);
+                let mut xtx = vec![0.0; d * d];
+                let mut xtu = vec![0.0; d * n];
+                let mut x = vec![0.0; d];
+                let mut u = vec![0.0; n];
+                let mut buf = (Vec::new(), Vec::new());
+                for idx in 0..total {
+                    let mut r = idx;
+                    for xi in x.iter_mut() {
+                        *xi = -3.0 + 0.6 * (r % pts) as f64;
+                        r /= pts;
+                    }
+                    self.action(&x, u_min, u_max, &mut u, &mut buf);
+                    for i in 0..d {
+                        for j in 0..d {
+                            xtx[i * d + j] += x[i] * x[j];
+                        }
+                        for j in 0..n {
+                            xtu[i * n + j] += x[i] * u[j];
+                        }
+                    }
+                }
+                let xtx = nalgebra::DMatrix::from_row_slice(d, d, &xtx);
+                let xtu = nalgebra::DMatrix::from_row_slice(d, n, &xtu);
+                match crate::lyapunov::fit_gain_normal(&xtx, &xtu) {
+                    Some(phi) => (0..n)
+                        .flat_map(|j| (0..d).map(move |i| (j, i)))
+                        .map(|(j, i)| phi[(j, i)])
+                        .collect(),
+                    None => vec![0.0; n * d],
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mlp_linear_layer_equals_linear_policy() {
+        let mlp = Mlp {
+            layers: vec![Layer {
+                weight: vec![-0.5, -1.5],
+                bias: vec![0.0],
+                n_in: 2,
+                n_out: 1,
+            }],
+            activation: Activation::Tanh,
+            squash: false,
+            out_scale: vec![1.0],
+            out_offset: vec![0.0],
+        };
+        let p = Policy::Mlp(mlp);
+        p.validate(2, 1).unwrap();
+        let lin = Policy::Linear { k: vec![0.5, 1.5] };
+        let mut buf = (Vec::new(), Vec::new());
+        let (mut a, mut b) = ([0.0], [0.0]);
+        p.action(&[0.3, -2.0], -10.0, 10.0, &mut a, &mut buf);
+        lin.action(&[0.3, -2.0], -10.0, 10.0, &mut b, &mut buf);
+        assert!((a[0] - b[0]).abs() < 1e-15);
+        let g = p.offline_gain(2, 1, -10.0, 10.0);
+        assert!((g[0] - 0.5).abs() < 1e-12 && (g[1] - 1.5).abs() < 1e-12);
+        lin.action(&[100.0, 0.0], -10.0, 10.0, &mut b, &mut buf);
+        assert_eq!(b[0], -10.0);
+    }
+}

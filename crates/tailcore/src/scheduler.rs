@@ -1,0 +1,147 @@
+//! Uplink schedulers: round robin and the control-aware drift-plus-penalty rule (eq. 22),
+//! plus the max-age and random baselines.
+
+/// Virtual queues of one system: Q_B (AoI), Q_P (power), Q_C (stability).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Queues {
+    pub qb: f64,
+    pub qp: f64,
+    pub qc: f64,
+}
+
+impl Queues {
+    /// Initial queues (B_max, 1, 1) with B_max = K (DESIGN.md).
+    pub fn initial(b_max: f64) -> Self {
+        Queues {
+            qb: b_max,
+            qp: 1.0,
+            qc: 1.0,
+        }
+    }
+}
+
+/// Lyapunov drift-plus-penalty parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CaParams {
+    pub v: f64,
+    pub psi_beta: f64,
+    pub psi_p: f64,
+    pub b_max: f64,
+}
+
+/// Round robin: system k mod M transmits in slot k.
+#[inline]
+pub fn round_robin(k: usize, m: usize) -> usize {
+    k % m
+}
+
+/// Per-system weight of eq. (22): w = Q_P p_hat - Q_C - Q_B beta(k-1).
+#[inline]
+pub fn ca_weight(q: &Queues, p_hat: f64, beta_prev: f64) -> f64 {
+    q.qp * p_hat - q.qc - q.qb * beta_prev
+}
+
+/// Index of the smallest weight among eligible systems, if that weight is negative
+/// (ties go to the lowest index).
+pub fn ca_choose(weights: &[f64], eligible: &[bool]) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for (m, (&w, &ok)) in weights.iter().zip(eligible).enumerate() {
+        if ok && best.is_none_or(|(_, bw)| w < bw) {
+            best = Some((m, w));
+        }
+    }
+    best.filter(|&(_, w)| w < 0.0).map(|(m, _)| m)
+}
+
+/// Largest AoI among eligible systems (ties to the lowest index).
+pub fn max_age_choose(beta_prev: &[f64], eligible: &[bool]) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for (m, (&b, &ok)) in beta_prev.iter().zip(eligible).enumerate() {
+        if ok && best.is_none_or(|(_, bb)| b > bb) {
+            best = Some((m, b));
+        }
+    }
+    best.map(|(m, _)| m)
+}
+
+/// Queue updates of one system after a slot, with auxiliary variables
+/// gamma_B = clip((V psi_beta - Q_B)/Q_B, 1, B_max), gamma_P = clip((V psi_p - Q_P)/Q_P, 0, 1):
+/// Q_B <- max(Q_B - gamma_B, 0) + beta(k), Q_P <- max(Q_P - gamma_P, 0) + a p_hat,
+/// Q_C <- max(Q_C - xi, 0) + G_l(c).
+pub fn ca_update(q: &mut Queues, prm: &CaParams, beta_now: f64, a_p_hat: f64, xi: f64, gl: f64) {
+    let gb = aux(prm.v * prm.psi_beta, q.qb, 1.0, prm.b_max);
+    let gp = aux(prm.v * prm.psi_p, q.qp, 0.0, 1.0);
+    q.qb = (q.qb - gb).max(0.0) + beta_now;
+    q.qp = (q.qp - gp).max(0.0) + a_p_hat;
+    q.qc = (q.qc - xi).max(0.0) + gl;
+}
+
+/// clip((target - queue)/queue, lo, hi); an empty queue takes the upper bound.
+#[inline]
+fn aux(target: f64, queue: f64, lo: f64, hi: f64) -> f64 {
+    if queue <= 0.0 {
+        hi
+    } else {
+        ((target - queue) / queue).clamp(lo, hi)
+    }
+}
+
+/// One slot of the control-aware scheduler over M systems: chooses a system, then updates every
+/// system's AoI and queues. A chosen system is eligible and therefore succeeds.
+/// Returns the chosen index.
+pub fn control_aware_step(
+    queues: &mut [Queues],
+    beta: &mut [f64],
+    p_hat: &[f64],
+    eligible: &[bool],
+    gl: &[f64],
+    weights: &mut [f64],
+    prm: &CaParams,
+) -> Option<usize> {
+    for m in 0..queues.len() {
+        weights[m] = ca_weight(&queues[m], p_hat[m], beta[m]);
+    }
+    let chosen = ca_choose(weights, eligible);
+    for m in 0..queues.len() {
+        let a = chosen == Some(m);
+        beta[m] = if a { 1.0 } else { beta[m] + 1.0 };
+        let ap = if a { p_hat[m] } else { 0.0 };
+        let xi = if a { 1.0 } else { 0.0 };
+        ca_update(&mut queues[m], prm, beta[m], ap, xi, gl[m]);
+    }
+    chosen
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn choose_only_negative_and_eligible() {
+        assert_eq!(ca_choose(&[-1.0, -3.0, 2.0], &[true, true, true]), Some(1));
+        assert_eq!(ca_choose(&[-1.0, -3.0, 2.0], &[true, false, true]), Some(0));
+        assert_eq!(ca_choose(&[1.0, 3.0], &[true, true]), None);
+        assert_eq!(ca_choose(&[-1.0, -1.0], &[true, true]), Some(0));
+        assert_eq!(
+            max_age_choose(&[3.0, 5.0, 5.0], &[true, true, true]),
+            Some(1)
+        );
+        assert_eq!(round_robin(7, 3), 1);
+    }
+
+    #[test]
+    fn queues_follow_eq_22() {
+        let prm = CaParams {
+            v: 1000.0,
+            psi_beta: 1.0,
+            psi_p: 1.0,
+            b_max: 100.0,
+        };
+        let mut q = Queues::initial(100.0);
+        ca_update(&mut q, &prm, 1.0, 0.66, 1.0, 0.3);
+        // gamma_B = clip((1000-100)/100, 1, 100) = 9; gamma_P = clip(999, 0, 1) = 1.
+        assert_eq!(q.qb, 100.0 - 9.0 + 1.0);
+        assert_eq!(q.qp, 0.0 + 0.66);
+        assert_eq!(q.qc, 0.0 + 0.3);
+    }
+}
