@@ -1,0 +1,54 @@
+"""The tailwncs exception hierarchy.
+
+Every error the package raises derives from :class:`TailwncsError`. Bad input is an
+:class:`InvalidInputError` (a ``ValueError``); numerical failure (a matrix that is not positive
+definite, a DARE without a stabilizing solution, a closed loop that is not Schur stable) has its
+own classes under :class:`NumericalError`, also ``ValueError`` subclasses since they are caused by
+the values passed in. The Rust core's error variants map one-to-one onto these classes.
+"""
+
+from __future__ import annotations
+
+
+class TailwncsError(Exception):
+    """Base class of every tailwncs error."""
+
+
+class InvalidInputError(TailwncsError, ValueError):
+    """A parameter has the wrong shape, type, is non-finite or outside its domain."""
+
+
+class NumericalError(TailwncsError, ValueError):
+    """A computation could not be carried out for the given (well-formed) values."""
+
+
+class NotPositiveDefiniteError(NumericalError):
+    """A matrix that must be symmetric positive definite is not."""
+
+
+class NotSchurStableError(NumericalError):
+    """A matrix that must be Schur stable (spectral radius < 1) is not."""
+
+
+class NoStabilizingSolutionError(NumericalError):
+    """The discrete algebraic Riccati equation has no stabilizing solution."""
+
+
+class SingularMatrixError(NumericalError):
+    """A matrix that must be invertible is singular."""
+
+
+class UnknownComponentError(InvalidInputError):
+    """An unknown method, scheduler, predictor, policy, plant, channel or power policy name."""
+
+
+__all__ = [
+    "InvalidInputError",
+    "NoStabilizingSolutionError",
+    "NotPositiveDefiniteError",
+    "NotSchurStableError",
+    "NumericalError",
+    "SingularMatrixError",
+    "TailwncsError",
+    "UnknownComponentError",
+]

@@ -1,0 +1,289 @@
+"""The Rust core's kernels, typed and documented (``tailwncs.reference`` has the same names in numpy).
+
+Every array argument accepts any float-convertible array-like, in any memory order. ``mmse``,
+``gpr_predict`` and ``upsilon_gamma`` also take a leading batch axis and run the whole batch in one
+call with the GIL released; unbatched matrix arguments are shared across the batch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _tailcore
+from ._convert import f64, scalar
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "arima_fit",
+    "arima_forecast",
+    "channel_from_normals",
+    "control_aware_step",
+    "dare",
+    "db_to_linear",
+    "dbm_to_mw",
+    "dlyap",
+    "fit_gain",
+    "g_l",
+    "gpr_log_marginal_likelihood",
+    "gpr_log_marginal_likelihood_grad",
+    "gpr_predict",
+    "lqr_gain",
+    "mmse",
+    "mw_to_dbm",
+    "periodic_kernel",
+    "round_robin",
+    "snr",
+    "transmit_power",
+    "upsilon_gamma",
+]
+
+
+def _batch(x: Array, ndim: int, size: int, name: str) -> Array:
+    """Broadcast a shared (unbatched) argument over the batch as a view, or check its batch size."""
+    if x.ndim == ndim:
+        return np.broadcast_to(x, (size, *x.shape))
+    if x.ndim == ndim + 1 and x.shape[0] == size:
+        return x
+    from .errors import InvalidInputError
+
+    raise InvalidInputError(
+        f"invalid `{name}`: expected {ndim} dimensions (shared) or {ndim + 1} with batch size {size}, "
+        f"got shape {x.shape}"
+    )
+
+
+def mmse(F: ArrayLike, S: ArrayLike, p: ArrayLike, n0: float) -> tuple[Array, Array]:
+    """Linear MMSE receiver, eq. (4)-(5): ``G = sqrt(p) S F^T (p F S F^T + n0 I)^-1`` and
+    ``V = S - G sqrt(p) F S``. ``F`` is (r, D) or batched (B, r, D); ``S`` (D, D) or (B, D, D);
+    ``p`` a scalar or (B,). Returns ``(G, V)`` of shapes (D, r), (D, D) (batched: leading B).
+    """
+    Fa = f64(F, "F")
+    if Fa.ndim == 2:
+        return _tailcore.mmse(Fa, f64(S, "S"), scalar(p, "p"), scalar(n0, "n0"))
+    if Fa.ndim != 3:
+        from .errors import InvalidInputError
+
+        raise InvalidInputError(f"invalid `F`: expected shape (r, D) or (B, r, D), got {Fa.shape}")
+    b = Fa.shape[0]
+    Sa = _batch(f64(S, "S"), 2, b, "S")
+    pa = np.broadcast_to(f64(p, "p"), (b,))
+    return _tailcore.mmse_batch(Fa, Sa, pa, scalar(n0, "n0"))
+
+
+def periodic_kernel(t1: ArrayLike, t2: ArrayLike, h: float, l: float, s: float) -> Array:  # noqa: E741
+    """Periodic kernel matrix, eq. (16): ``R[i, j] = h^2 exp(-2/l^2 sin^2(pi (t1_i - t2_j)/s))``."""
+    a = np.atleast_1d(f64(t1, "t1"))
+    b = np.atleast_1d(f64(t2, "t2"))
+    return _tailcore.periodic_kernel(a, b, scalar(h, "h"), scalar(l, "l"), scalar(s, "s"))
+
+
+def gpr_predict(
+    t_obs: ArrayLike,
+    y_obs: ArrayLike,
+    t_query: ArrayLike,
+    h: float,
+    l: float,  # noqa: E741
+    s: float,
+    noise: float,
+) -> tuple[Array, float | Array]:
+    """GP posterior at ``t_query``, eq. (17)-(18): ``(mean[D], var)`` with the latent variance
+    ``R(k,k) - r^T (R + noise I)^-1 r``. ``t_obs`` (n,), ``y_obs`` (n, D); batched: (B, n),
+    (B, n, D), ``t_query`` (B,) returning mean (B, D) and var (B,).
+    """
+    t = f64(t_obs, "t_obs")
+    y = f64(y_obs, "y_obs")
+    hyp = (scalar(h, "h"), scalar(l, "l"), scalar(s, "s"), scalar(noise, "noise"))
+    if t.ndim == 1:
+        if y.ndim == 1:
+            y = y[:, None]
+        mean, var = _tailcore.gpr_predict(t, y, scalar(t_query, "t_query"), *hyp)
+        return mean, float(var)
+    tq = np.broadcast_to(f64(t_query, "t_query"), (t.shape[0],))
+    return _tailcore.gpr_predict_batch(t, y, tq, *hyp)
+
+
+def gpr_log_marginal_likelihood(
+    t_obs: ArrayLike, y: ArrayLike, h: float, l: float, s: float, noise: float  # noqa: E741
+) -> float:
+    """Log marginal likelihood of one dimension's observations ``y`` (n,) under the periodic kernel."""
+    return gpr_log_marginal_likelihood_grad(t_obs, y, h, l, s, noise)[0]
+
+
+def gpr_log_marginal_likelihood_grad(
+    t_obs: ArrayLike, y: ArrayLike, h: float, l: float, s: float, noise: float  # noqa: E741
+) -> tuple[float, Array]:
+    """Log marginal likelihood and its gradient with respect to (h, l, s, noise)."""
+    return _tailcore.gpr_log_marginal_likelihood_grad(f64(t_obs, "t_obs"),
+        f64(y, "y"),
+        scalar(h, "h"),
+        scalar(l, "l"),
+        scalar(s, "s"),
+        scalar(noise, "noise"),
+    )
+
+
+def dare(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> Array:
+    """Stabilizing solution P of ``P = A^T P A - A^T P B (R + B^T P B)^-1 B^T P A + Q``."""
+    return _tailcore.dare(f64(A, "A"), f64(B, "B"), f64(Q, "Q"), _mat(R, "R"))
+
+
+def lqr_gain(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> Array:
+    """LQR gain ``K = (R + B^T P B)^-1 B^T P A`` (control ``u = -K x``), P from :func:`dare`."""
+    return _tailcore.lqr_gain(f64(A, "A"), f64(B, "B"), f64(Q, "Q"), _mat(R, "R"))
+
+
+def dlyap(Ac: ArrayLike, Qz: ArrayLike) -> Array:
+    """Z solving the discrete Lyapunov equation ``Ac^T Z Ac - Z + Qz = 0`` (Ac Schur stable)."""
+    return _tailcore.dlyap(f64(Ac, "Ac"), f64(Qz, "Qz"))
+
+
+def fit_gain(X: ArrayLike, U: ArrayLike) -> Array:
+    """Least-squares feedback gain, eq. (12): Phi (N, D) with ``U ~ -X Phi^T`` (X (n, D), U (n, N))."""
+    Ua = f64(U, "U")
+    if Ua.ndim == 1:
+        Ua = Ua[:, None]
+    return _tailcore.fit_gain(f64(X, "X"), Ua)
+
+
+def upsilon_gamma(
+    A: ArrayLike,
+    B: ArrayLike,
+    Phi: ArrayLike,
+    Z: ArrayLike,
+    x_hat: ArrayLike,
+    Psi: ArrayLike,
+    V: ArrayLike,
+    W: ArrayLike,
+    zeta: float,
+) -> tuple[float, float] | tuple[Array, Array]:
+    """Upsilon and Gamma of eq. (13) (``(B Phi)`` in Gamma's second trace, DESIGN.md).
+
+    Batched when ``x_hat`` is (batch, D): each matrix argument is then either shared (2-D) or
+    batched (3-D).
+    """
+    x = f64(x_hat, "x_hat")
+    mats = [("A", A), ("B", B), ("Phi", Phi), ("Z", Z), ("Psi", Psi), ("V", V), ("W", W)]
+    if x.ndim == 1:
+        args = [_mat(v, n) for n, v in mats]
+        ups, gam = _tailcore.upsilon_gamma(*args[:4], x, *args[4:], scalar(zeta, "zeta"))
+        return float(ups), float(gam)
+    b = x.shape[0]
+    args = [_batch(_mat(v, n), 2, b, n) for n, v in mats]
+    return _tailcore.upsilon_gamma_batch(*args[:4], x, *args[4:], scalar(zeta, "zeta"))
+
+
+def g_l(upsilon: float, gamma: float) -> float:
+    """Scheduling lower bound ``G_l(Gamma/Upsilon) = min(max(c, 0), 1)``; 1 if Upsilon <= 0 < Gamma."""
+    return float(_tailcore.g_l(scalar(upsilon, "upsilon"), scalar(gamma, "gamma")))
+
+
+def arima_fit(y: ArrayLike, order: Sequence[int] = (1, 0, 1), init: ArrayLike | None = None) -> Array:
+    """CSS fit of ARIMA(p, d, q) by Levenberg-Marquardt; returns ``[c, phi_1..p, theta_1..q]``."""
+    p, d, q = _order(order)
+    ini = None if init is None else f64(init, "init")
+    return _tailcore.arima_fit(f64(y, "y"), p, d, q, ini)
+
+
+def arima_forecast(y: ArrayLike, order: Sequence[int] = (1, 0, 1), params: ArrayLike | None = None) -> float:
+    """One-step-ahead ARIMA forecast of ``y``, fitting first when ``params`` is None."""
+    p, d, q = _order(order)
+    prm = None if params is None else f64(params, "params")
+    return float(_tailcore.arima_forecast(f64(y, "y"), p, d, q, prm))
+
+
+def dbm_to_mw(dbm: ArrayLike) -> float | Array:
+    """Power in dBm to mW: ``10^(dBm/10)``."""
+    return 10.0 ** (np.asarray(dbm, dtype=np.float64) / 10.0) if np.ndim(dbm) else _tailcore.dbm_to_mw(float(dbm))
+
+
+def mw_to_dbm(mw: ArrayLike) -> float | Array:
+    """Power in mW to dBm."""
+    return 10.0 * np.log10(np.asarray(mw, dtype=np.float64)) if np.ndim(mw) else _tailcore.mw_to_dbm(float(mw))
+
+
+def db_to_linear(db: float) -> float:
+    """A ratio in dB to linear (20 dB is 100)."""
+    return float(_tailcore.db_to_linear(float(db)))
+
+
+def channel_from_normals(kind: str, z: ArrayLike, omega: ArrayLike) -> tuple[Array, float]:
+    """Real-composite channel F and ``||H||_F^2`` from standard normals, eq. (2).
+
+    ``complex``: z has 2 D^2 entries, H = (Z_re + i Z_im)/sqrt(2), F = [Omega Re H; Omega Im H]
+    (2D x D). ``real``: z has D^2 entries, H = Z, F = Omega H (D x D). Matrices row-major.
+    """
+    return _tailcore.channel_from_normals(str(kind), f64(z, "z").ravel(), f64(omega, "omega"))
+
+
+def snr(p: float, h_fro2: float, n0: float = 1.0, bandwidth: float = 1.0) -> float:
+    """Uplink SNR, eq. (3): ``p ||H||_F^2 / (N0 omega)`` (p in mW)."""
+    return float(_tailcore.snr(float(p), float(h_fro2), float(n0), float(bandwidth)))
+
+
+def transmit_power(
+    policy: str,
+    h_fro2: float,
+    gamma0: float,
+    n0: float = 1.0,
+    bandwidth: float = 1.0,
+    p_max: float = 1000.0,
+    p_fixed: float = 660.693448,
+) -> tuple[float, bool]:
+    """Power (mW) a system transmits with under ``policy`` and whether it reaches ``gamma0``.
+
+    ``fixed``: ``p_fixed``. ``inversion``: ``gamma0 N0 omega / ||H||^2`` if at most ``p_max``,
+    else silent (0, False).
+    """
+    return _tailcore.transmit_power(str(policy), float(h_fro2), float(gamma0), float(n0), float(bandwidth),
+        float(p_max), float(p_fixed),
+    )
+
+
+def round_robin(k: int, num_systems: int) -> int:
+    """Round robin: system ``k mod M`` transmits in slot k."""
+    return int(_tailcore.round_robin(int(k), int(num_systems)))
+
+
+def control_aware_step(
+    queues: ArrayLike,
+    beta: ArrayLike,
+    p_hat: ArrayLike,
+    eligible: ArrayLike,
+    gl: ArrayLike,
+    v: float = 1000.0,
+    psi_beta: float = 1.0,
+    psi_p: float = 1.0,
+    b_max: float = 1000.0,
+) -> tuple[int, Array, Array]:
+    """One slot of the drift-plus-penalty scheduler, eq. (22), over M systems.
+
+    ``queues`` (M, 3) holds (Q_B, Q_P, Q_C); ``beta`` the AoI before the slot; ``p_hat`` the
+    normalized power each would use; ``eligible`` whether each can reach gamma_0; ``gl`` G_l(c_m).
+    Returns ``(chosen or -1, new queues, new AoI)``.
+    """
+    el = np.asarray(eligible, dtype=bool)
+    return _tailcore.control_aware_step(f64(queues, "queues"), f64(beta, "beta"), f64(p_hat, "p_hat"),
+        el, f64(gl, "gl"), scalar(v, "v"), scalar(psi_beta, "psi_beta"), scalar(psi_p, "psi_p"),
+        scalar(b_max, "b_max"),
+    )
+
+
+def _mat(x: ArrayLike, name: str) -> Array:
+    a = f64(x, name)
+    return a.reshape(1, 1) if a.ndim == 0 else a
+
+
+def _order(order: Sequence[int]) -> tuple[int, int, int]:
+    from .errors import InvalidInputError
+
+    try:
+        p, d, q = (int(v) for v in order)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"invalid `order`: expected (p, d, q) of non-negative ints, got {order!r}") from None
+    if min(p, d, q) < 0:
+        raise InvalidInputError(f"invalid `order`: expected non-negative (p, d, q), got {(p, d, q)}")
+    return p, d, q
