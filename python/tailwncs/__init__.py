@@ -6,6 +6,8 @@
 from __future__ import annotations
 
 from . import errors, kernels
+from .scenario import Scenario, SystemConfig
+from .sim import METHODS, Method, Result, simulate
 from ._tailcore import __version__
 from .errors import (
     InvalidInputError,
@@ -19,6 +21,12 @@ from .errors import (
 )
 
 __all__ = [
+    "METHODS",
+    "Method",
+    "Result",
+    "Scenario",
+    "SystemConfig",
+    "simulate",
     "InvalidInputError",
     "NoStabilizingSolutionError",
     "NotPositiveDefiniteError",

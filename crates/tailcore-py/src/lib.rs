@@ -106,6 +106,9 @@ fn square(name: &str, m: &DMatrix<f64>, n: usize) -> Result<(), Error> {
     Ok(())
 }
 
+type Pair2<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+type MeanVar<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
+
 #[pyfunction]
 fn mmse<'py>(
     py: Python<'py>,
@@ -113,7 +116,7 @@ fn mmse<'py>(
     s: PyReadonlyArrayDyn<'py, f64>,
     p: f64,
     n0: f64,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+) -> PyResult<Pair2<'py>> {
     let fm = dmat(&view_nd("F", &f, 2).py_err(py)?);
     let sm = dmat(&view_nd("S", &s, 2).py_err(py)?);
     square("S", &sm, fm.ncols()).py_err(py)?;
@@ -282,7 +285,7 @@ fn gpr_predict_batch<'py>(
     l: f64,
     s: f64,
     noise: f64,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+) -> PyResult<MeanVar<'py>> {
     let tv = view_nd("t_obs", &t_obs, 2).py_err(py)?;
     let yv = view_nd("y_obs", &y_obs, 3).py_err(py)?;
     let qv = view_nd("t_query", &t_query, 1).py_err(py)?;

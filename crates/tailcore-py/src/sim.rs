@@ -1,4 +1,353 @@
+//! Binding of the whole-horizon simulator: one call per simulation, arrays in and out.
+
+use crate::{to_pyerr, IntoPy};
+use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
-pub fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
-    Ok(())
+use pyo3::types::{PyDict, PyList};
+use tailcore::arima::ArimaOrder;
+use tailcore::gpr::GprHyper;
+use tailcore::policy::{Activation, Layer, Mlp, Policy};
+use tailcore::sim::{
+    self, Injected, PlantKind, PredictorKind, SchedulerKind, SimConfig, SystemSpec,
+};
+use tailcore::Error;
+
+fn item<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Bound<'py, PyAny>> {
+    d.get_item(key)?.ok_or_else(|| {
+        to_pyerr(
+            d.py(),
+            Error::invalid(key, "a value in the simulation config", "missing"),
+        )
+    })
+}
+
+fn get<'py, T: FromPyObjectOwned<'py>>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<T> {
+    item(d, key)?.extract::<T>().map_err(|e| {
+        let e: PyErr = e.into();
+        to_pyerr(
+            d.py(),
+            Error::invalid(key, "a value of the right type", e.to_string()),
+        )
+    })
+}
+
+/// A float64 array flattened in row-major order, with its shape.
+fn array(d: &Bound<'_, PyDict>, key: &str) -> PyResult<(Vec<f64>, Vec<usize>)> {
+    let a: PyReadonlyArrayDyn<'_, f64> = get(d, key)?;
+    let v = a.as_array();
+    Ok((v.iter().copied().collect(), v.shape().to_vec()))
+}
+
+fn per_system(d: &Bound<'_, PyDict>, key: &str, m: usize, per: usize) -> PyResult<Vec<Vec<f64>>> {
+    let (v, shape) = array(d, key)?;
+    if shape.first() != Some(&m) || v.len() != m * per {
+        return Err(to_pyerr(
+            d.py(),
+            Error::invalid(
+                key,
+                format!("{m} systems x {per} values"),
+                format!("shape {shape:?}"),
+            ),
+        ));
+    }
+    Ok(v.chunks(per).map(|c| c.to_vec()).collect())
+}
+
+fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
+    let kind: String = get(p, "kind")?;
+    match kind.as_str() {
+        "zero" => Ok(Policy::Zero),
+        "linear" => {
+            let (k, _) = array(p, "K")?;
+            Ok(Policy::Linear { k })
+        }
+        "mlp" => {
+            let layers_obj = item(p, "layers")?;
+            let layers_list = layers_obj.cast::<PyList>().map_err(PyErr::from)?;
+            let mut layers = Vec::new();
+            for l in layers_list.iter() {
+                let ld = l.cast::<PyDict>().map_err(PyErr::from)?;
+                let (w, ws) = array(ld, "weight")?;
+                let (b, _) = array(ld, "bias")?;
+                if ws.len() != 2 {
+                    return Err(to_pyerr(
+                        py,
+                        Error::invalid(
+                            "mlp.layers.weight",
+                            "a 2-D (out, in) array",
+                            format!("shape {ws:?}"),
+                        ),
+                    ));
+                }
+                layers.push(Layer {
+                    weight: w,
+                    bias: b,
+                    n_in: ws[1],
+                    n_out: ws[0],
+                });
+            }
+            let act: String = get(p, "activation")?;
+            let activation = match act.as_str() {
+                "tanh" => Activation::Tanh,
+                "relu" => Activation::Relu,
+                "identity" => Activation::Identity,
+                other => {
+                    return Err(to_pyerr(
+                        py,
+                        Error::invalid(
+                            "activation",
+                            "one of 'tanh', 'relu', 'identity'",
+                            format!("{other:?}"),
+                        ),
+                    ))
+                }
+            };
+            let (out_scale, _) = array(p, "out_scale")?;
+            let (out_offset, _) = array(p, "out_offset")?;
+            Ok(Policy::Mlp(Mlp {
+                layers,
+                activation,
+                squash: get(p, "squash")?,
+                out_scale,
+                out_offset,
+            }))
+        }
+        other => Err(to_pyerr(
+            py,
+            Error::invalid(
+                "policy.kind",
+                "one of 'zero', 'linear', 'mlp'",
+                format!("{other:?}"),
+            ),
+        )),
+    }
+}
+
+fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
+    let d: usize = get(c, "d")?;
+    let n: usize = get(c, "n")?;
+    let m = array(c, "A")?.1.first().copied().unwrap_or(0);
+    let a = per_system(c, "A", m, d * d)?;
+    let b = per_system(c, "B", m, d * n)?;
+    let w = per_system(c, "W", m, d * d)?;
+    let wf = per_system(c, "W_factor", m, d * d)?;
+    let q = per_system(c, "Q", m, d * d)?;
+    let y = per_system(c, "Y", m, n * n)?;
+    let eta = per_system(c, "eta", m, d)?;
+    let x0 = per_system(c, "x0", m, d)?;
+    let plant_kind: Vec<String> = get(c, "plant")?;
+    let alpha = per_system(c, "plant_alpha", m, 1)?;
+    let pb = per_system(c, "plant_b", m, 1)?;
+    let pidx: Vec<usize> = get(c, "policy_index")?;
+    if plant_kind.len() != m || pidx.len() != m {
+        return Err(to_pyerr(
+            py,
+            Error::invalid(
+                "plant/policy_index",
+                format!("{m} entries"),
+                format!("{} / {}", plant_kind.len(), pidx.len()),
+            ),
+        ));
+    }
+    let mut systems = Vec::with_capacity(m);
+    for i in 0..m {
+        let plant = match plant_kind[i].as_str() {
+            "linear" => PlantKind::Linear,
+            "mountain_car" => PlantKind::MountainCar {
+                alpha: alpha[i][0],
+                b: pb[i][0],
+            },
+            other => {
+                return Err(to_pyerr(
+                    py,
+                    Error::invalid(
+                        &format!("systems[{i}].plant"),
+                        "one of 'linear', 'mountain_car'",
+                        format!("{other:?}"),
+                    ),
+                ))
+            }
+        };
+        systems.push(SystemSpec {
+            plant,
+            a: a[i].clone(),
+            b: b[i].clone(),
+            w: w[i].clone(),
+            w_factor: wf[i].clone(),
+            q: q[i].clone(),
+            y: y[i].clone(),
+            eta: eta[i].clone(),
+            x0: x0[i].clone(),
+            policy: pidx[i],
+        });
+    }
+    let pol_obj = item(c, "policies")?;
+    let pol_list = pol_obj.cast::<PyList>().map_err(PyErr::from)?;
+    let mut policies = Vec::new();
+    for p in pol_list.iter() {
+        policies.push(policy(py, p.cast::<PyDict>().map_err(PyErr::from)?)?);
+    }
+    let channel = crate::channel_kind(&get::<String>(c, "channel")?).py_err(py)?;
+    let power = crate::power_policy(&get::<String>(c, "power")?, get(c, "p_mw")?).py_err(py)?;
+    let scheduler = match get::<String>(c, "scheduler")?.as_str() {
+        "round_robin" => SchedulerKind::RoundRobin,
+        "control_aware" => SchedulerKind::ControlAware,
+        "max_age" => SchedulerKind::MaxAge,
+        "random" => SchedulerKind::Random,
+        other => {
+            return Err(to_pyerr(
+                py,
+                Error::invalid(
+                    "scheduler",
+                    "one of 'round_robin', 'control_aware', 'max_age', 'random'",
+                    format!("{other:?}"),
+                ),
+            ))
+        }
+    };
+    let predictor = match get::<String>(c, "predictor")?.as_str() {
+        "none" => PredictorKind::None,
+        "arima" => PredictorKind::Arima,
+        "gpr" => PredictorKind::Gpr,
+        "kalman" => PredictorKind::Kalman,
+        other => {
+            return Err(to_pyerr(
+                py,
+                Error::invalid(
+                    "predictor",
+                    "one of 'none', 'arima', 'gpr', 'kalman'",
+                    format!("{other:?}"),
+                ),
+            ))
+        }
+    };
+    let order: (usize, usize, usize) = get(c, "arima_order")?;
+    let injected = match c.get_item("injected")? {
+        Some(obj) if !obj.is_none() => {
+            let inj = obj.cast::<PyDict>().map_err(PyErr::from)?;
+            Some(Injected {
+                plant: array(inj, "plant")?.0,
+                channel: array(inj, "channel")?.0,
+                receiver: array(inj, "receiver")?.0,
+                uniform: array(inj, "uniform")?.0,
+            })
+        }
+        _ => None,
+    };
+    Ok(SimConfig {
+        d,
+        n,
+        systems,
+        policies,
+        channel,
+        power,
+        p_max_mw: get(c, "p_max_mw")?,
+        n0: get(c, "n0")?,
+        bandwidth: get(c, "bandwidth")?,
+        gamma0: get(c, "gamma0")?,
+        omega_obs: array(c, "omega")?.0,
+        s_prior: array(c, "S")?.0,
+        scheduler,
+        predictor,
+        gpr: GprHyper {
+            h: get(c, "gpr_h")?,
+            l: get(c, "gpr_l")?,
+            s: get(c, "gpr_s")?,
+            noise: get(c, "gpr_noise")?,
+        },
+        gpr_window: get(c, "gpr_window")?,
+        arima_order: ArimaOrder {
+            p: order.0,
+            d: order.1,
+            q: order.2,
+        },
+        arima_window: get(c, "arima_window")?,
+        gain_window: get(c, "gain_window")?,
+        v: get(c, "v")?,
+        psi_beta: get(c, "psi_beta")?,
+        psi_p: get(c, "psi_p")?,
+        zeta: get(c, "zeta")?,
+        u_min: get(c, "u_min")?,
+        u_max: get(c, "u_max")?,
+        divergence_bound: get(c, "divergence_bound")?,
+        horizon: get(c, "horizon")?,
+        runs: get(c, "runs")?,
+        run_offset: get(c, "run_offset")?,
+        seed: get(c, "seed")?,
+        threads: get(c, "threads")?,
+        trajectory_runs: get(c, "trajectory_runs")?,
+        injected,
+    })
+}
+
+/// Runs a simulation described by `config` (see `tailwncs.sim` for the keys) with the GIL released.
+#[pyfunction]
+fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+    let cfg = build_config(py, config)?;
+    let outs = py.detach(|| sim::simulate(&cfg)).py_err(py)?;
+    let (r, m, d, n) = (outs.len(), cfg.systems.len(), cfg.d, cfg.n);
+    let res = PyDict::new(py);
+    let per = |f: &dyn Fn(&sim::RunOutput) -> &Vec<f64>| {
+        Array2::from_shape_fn((r, m), |(i, j)| f(&outs[i])[j])
+    };
+    res.set_item("stability_cost", per(&|o| &o.stability).into_pyarray(py))?;
+    res.set_item("control_cost", per(&|o| &o.control).into_pyarray(py))?;
+    res.set_item("aoi", per(&|o| &o.aoi).into_pyarray(py))?;
+    res.set_item("power", per(&|o| &o.power).into_pyarray(py))?;
+    res.set_item("comm_cost", per(&|o| &o.comm).into_pyarray(py))?;
+    let ints = |f: &dyn Fn(&sim::RunOutput) -> i64| Array1::from_iter(outs.iter().map(f));
+    res.set_item("diverged_slot", ints(&|o| o.diverged_slot).into_pyarray(py))?;
+    res.set_item(
+        "diverged_system",
+        ints(&|o| o.diverged_system).into_pyarray(py),
+    )?;
+    res.set_item(
+        "z_fallbacks",
+        ints(&|o| o.z_fallbacks as i64).into_pyarray(py),
+    )?;
+    res.set_item(
+        "gain_fallbacks",
+        ints(&|o| o.gain_fallbacks as i64).into_pyarray(py),
+    )?;
+    res.set_item(
+        "transmissions",
+        ints(&|o| o.transmissions as i64).into_pyarray(py),
+    )?;
+    res.set_item("successes", ints(&|o| o.successes as i64).into_pyarray(py))?;
+    let trajs = PyDict::new(py);
+    for (i, o) in outs.iter().enumerate() {
+        if let Some(t) = &o.trajectory {
+            // A diverged run stops early: its trajectory has the slots actually simulated.
+            let kk = t.scheduled.len();
+            let tr = PyDict::new(py);
+            let layout = |e: numpy::ndarray::ShapeError| {
+                to_pyerr(
+                    py,
+                    Error::invalid("trajectory", "whole slots", e.to_string()),
+                )
+            };
+            let a3 = |v: &Vec<f64>, w: usize| {
+                Array3::from_shape_vec((kk, m, w), v.clone()).map_err(layout)
+            };
+            let a2 = |v: &Vec<f64>| Array2::from_shape_vec((kk, m), v.clone()).map_err(layout);
+            tr.set_item("x", a3(&t.x, d)?.into_pyarray(py))?;
+            tr.set_item("u", a3(&t.u, n)?.into_pyarray(py))?;
+            tr.set_item("x_used", a3(&t.x_used, d)?.into_pyarray(py))?;
+            tr.set_item("aoi", a2(&t.aoi)?.into_pyarray(py))?;
+            tr.set_item("power", a2(&t.power)?.into_pyarray(py))?;
+            tr.set_item(
+                "scheduled",
+                Array1::from(t.scheduled.clone()).into_pyarray(py),
+            )?;
+            tr.set_item("success", Array1::from(t.success.clone()).into_pyarray(py))?;
+            trajs.set_item(cfg.run_offset + i as u64, tr)?;
+        }
+    }
+    res.set_item("trajectories", trajs)?;
+    Ok(res)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(simulate, m)?)
 }

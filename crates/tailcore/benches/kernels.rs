@@ -1,1 +1,401 @@
-fn main() {}
+//! Criterion benchmarks of the tailcore kernels on the paper's sizes: D = 2 state dimensions,
+//! N = 1 action, complex uplink channel F of 4 x 2, GPR window of 10 observations.
+//!
+//! Inputs are deterministic (drawn from `Rng::for_run(seed, 0)`). Timing settings (1 s of
+//! measurement, 0.3 s of warm-up, 30 samples) are set on the `Criterion` config so that
+//! command-line flags such as `--quick` or `--measurement-time` still override them.
+//!
+//! Run with `cargo bench -p tailcore --bench kernels` (add `-- gpr` to run one group).
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use nalgebra::{Const, DMatrix, Matrix1, Matrix2, Matrix2x1, SMatrix, Vector2};
+use std::hint::black_box;
+use std::time::Duration;
+use tailcore::arima::{self, ArimaOrder, ArimaWorkspace};
+use tailcore::channel::{self, ChannelKind};
+use tailcore::gpr::{self, GprFactor, GprHyper};
+use tailcore::lyapunov;
+use tailcore::policy::{Activation, Layer, Mlp, Policy};
+use tailcore::rng::Rng;
+use tailcore::scheduler::{self, CaParams, Queues};
+
+/// State dimension D of the paper's plants.
+const D: usize = 2;
+
+/// GP hyperparameters (h, l, s, noise) used throughout.
+const HP: GprHyper = GprHyper {
+    h: 1.3,
+    l: 0.8,
+    s: 17.0,
+    noise: 0.05,
+};
+
+/// Mountain-car plant of the paper: A = [[1 + alpha b, 1], [alpha b, 1]], B = [1, 1]^T with
+/// alpha b = 0.0075.
+fn mountain_car() -> (Matrix2<f64>, Matrix2x1<f64>) {
+    (
+        Matrix2::new(1.0075, 1.0, 0.0075, 1.0),
+        Matrix2x1::new(1.0, 1.0),
+    )
+}
+
+/// LQR gain of the mountain car with Q = I, R = 1.
+fn mountain_car_lqr() -> nalgebra::Matrix1x2<f64> {
+    let (a, b) = mountain_car();
+    lyapunov::lqr_gain(&a, &b, &Matrix2::identity(), &Matrix1::new(1.0)).expect("LQR gain")
+}
+
+/// A random 2 x 2 SPD matrix L L^T + eps I.
+fn spd2(rng: &mut Rng, eps: f64) -> Matrix2<f64> {
+    let l = Matrix2::new(rng.normal(), 0.0, rng.normal(), rng.normal());
+    let m = l * l.transpose() + Matrix2::identity() * eps;
+    (m + m.transpose()) * 0.5
+}
+
+/// One complex block-fading draw: F = [Re; Im](Omega H) with Omega = I, row-major 4 x 2.
+fn complex_channel(rng: &mut Rng) -> [f64; 8] {
+    let kind = ChannelKind::Complex;
+    let mut z = [0.0; 8];
+    rng.fill_normal(&mut z[..kind.normals_per_draw(D)]);
+    let omega = [1.0, 0.0, 0.0, 1.0];
+    let mut f = [0.0; 8];
+    channel::channel_from_normals(kind, D, &z, &omega, &mut f);
+    f
+}
+
+fn config() -> Criterion {
+    Criterion::default()
+        .sample_size(30)
+        .measurement_time(Duration::from_secs(1))
+        .warm_up_time(Duration::from_millis(300))
+}
+
+fn bench_channel(c: &mut Criterion) {
+    let mut rng = Rng::for_run(11, 0);
+    let f_rows = complex_channel(&mut rng);
+    let s = spd2(&mut rng, 0.1);
+    let (p, n0) = (
+        channel::dbm_to_mw(20.0),
+        ChannelKind::Complex.noise_var(1.0),
+    );
+
+    let f_fix = SMatrix::<f64, 4, 2>::from_row_slice(&f_rows);
+    let f_dyn = DMatrix::from_row_slice(4, 2, &f_rows);
+    let s_dyn = DMatrix::from_row_slice(2, 2, s.as_slice());
+    let s_inv = s.try_inverse().expect("S invertible");
+    let ftf = f_fix.transpose() * f_fix;
+
+    let mut g = c.benchmark_group("channel");
+    g.bench_function("mmse_fixed_4x2", |b| {
+        b.iter(|| channel::mmse(black_box(&f_fix), black_box(&s), black_box(p), n0).unwrap())
+    });
+    g.bench_function("mmse_dyn_4x2", |b| {
+        b.iter(|| channel::mmse(black_box(&f_dyn), black_box(&s_dyn), black_box(p), n0).unwrap())
+    });
+    g.bench_function("mmse_cov_info_fixed_2x2", |b| {
+        b.iter(|| {
+            channel::mmse_cov_info(black_box(&s_inv), black_box(&ftf), black_box(p), n0).unwrap()
+        })
+    });
+    g.finish();
+}
+
+/// `n` observation times 0, 1, ..., n-1 (time slots) and a row-major n x D target matrix.
+fn gpr_window(rng: &mut Rng, n: usize) -> (Vec<f64>, Vec<f64>) {
+    let t: Vec<f64> = (0..n).map(|i| i as f64).collect();
+    let y: Vec<f64> = (0..n * D).map(|_| rng.normal()).collect();
+    (t, y)
+}
+
+fn bench_gpr(c: &mut Criterion) {
+    let mut rng = Rng::for_run(12, 0);
+    let (t10, y10) = gpr_window(&mut rng, 10);
+    let (t6, y6) = gpr_window(&mut rng, 6);
+    let (t200, y200) = gpr_window(&mut rng, 200);
+    let y200_d0: Vec<f64> = y200.iter().step_by(D).copied().collect();
+    let y10_d0: Vec<f64> = y10.iter().step_by(D).copied().collect();
+
+    let mut g = c.benchmark_group("gpr");
+    g.bench_function("factor_new_const10_n10", |b| {
+        b.iter(|| {
+            let y = |i: usize, d: usize| y10[i * D + d];
+            GprFactor::new(Const::<10>, Const::<2>, black_box(&t10), y, black_box(HP)).unwrap()
+        })
+    });
+    g.bench_function("factor_new_const10_n6", |b| {
+        b.iter(|| {
+            let y = |i: usize, d: usize| y6[i * D + d];
+            GprFactor::new(Const::<10>, Const::<2>, black_box(&t6), y, black_box(HP)).unwrap()
+        })
+    });
+    let factor = GprFactor::new(Const::<10>, Const::<2>, &t10, |i, d| y10[i * D + d], HP).unwrap();
+    g.bench_function("predict_into_const10_n10", |b| {
+        let mut mean = [0.0; D];
+        b.iter(|| {
+            let var = factor.predict_into(black_box(10.0), &mut mean);
+            black_box((var, mean))
+        })
+    });
+    g.bench_function("gpr_predict_n10", |b| {
+        b.iter(|| {
+            gpr::gpr_predict(
+                black_box(&t10),
+                black_box(&y10),
+                D,
+                black_box(10.0),
+                black_box(HP),
+            )
+            .unwrap()
+        })
+    });
+    g.bench_function("lml_grad_n10", |b| {
+        b.iter(|| {
+            gpr::gpr_log_marginal_likelihood_grad(black_box(&t10), black_box(&y10_d0), HP).unwrap()
+        })
+    });
+    g.bench_function("lml_grad_n200", |b| {
+        b.iter(|| {
+            gpr::gpr_log_marginal_likelihood_grad(black_box(&t200), black_box(&y200_d0), HP)
+                .unwrap()
+        })
+    });
+    g.finish();
+}
+
+/// 50 points of an ARMA(1,1) series y_t = c + phi y_{t-1} + e_t + theta e_{t-1}.
+fn arma11(rng: &mut Rng, n: usize) -> Vec<f64> {
+    let (c, phi, theta) = (0.2, 0.6, 0.3);
+    let mut y = Vec::with_capacity(n);
+    let (mut y_prev, mut e_prev) = (c / (1.0 - phi), 0.0);
+    for _ in 0..n {
+        let e = 0.5 * rng.normal();
+        let v = c + phi * y_prev + e + theta * e_prev;
+        y.push(v);
+        y_prev = v;
+        e_prev = e;
+    }
+    y
+}
+
+fn bench_arima(c: &mut Criterion) {
+    let mut rng = Rng::for_run(13, 0);
+    let order = ArimaOrder { p: 1, d: 0, q: 1 };
+    let series = arma11(&mut rng, 51);
+    // The window of this slot and the fit of the previous slot's window (the warm start).
+    let y = &series[1..];
+    let init = arima::arima_fit(&series[..50], order, None).unwrap();
+    let params = arima::arima_fit(y, order, None).unwrap();
+
+    let mut g = c.benchmark_group("arima");
+    g.bench_function("arima_fit_101_n50_cold", |b| {
+        b.iter(|| arima::arima_fit(black_box(y), order, None).unwrap())
+    });
+    g.bench_function("arima_fit_ws_101_n50_cold", |b| {
+        let mut ws = ArimaWorkspace::default();
+        b.iter(|| arima::arima_fit_ws(black_box(y), order, None, &mut ws))
+    });
+    g.bench_function("arima_fit_ws_101_n50_warm", |b| {
+        let mut ws = ArimaWorkspace::default();
+        b.iter(|| arima::arima_fit_ws(black_box(y), order, Some(black_box(&init)), &mut ws))
+    });
+    g.bench_function("arima_forecast_ws_101_n50", |b| {
+        let mut ws = ArimaWorkspace::default();
+        b.iter(|| arima::arima_forecast_ws(black_box(y), order, black_box(&params), &mut ws))
+    });
+    g.finish();
+}
+
+fn bench_lyapunov(c: &mut Criterion) {
+    let mut rng = Rng::for_run(14, 0);
+    let (a, bm) = mountain_car();
+    let q = Matrix2::identity();
+    let r = Matrix1::new(1.0);
+    let k = mountain_car_lqr();
+    let ac = a - bm * k;
+    assert!(lyapunov::is_schur_stable(&ac));
+    let z = lyapunov::dlyap(&ac, &q).unwrap();
+
+    // 20 x 2 states and the actions of a noisy linear policy u = -K x + 0.01 n.
+    let x = DMatrix::from_fn(20, D, |_, _| rng.normal());
+    let u = DMatrix::from_fn(20, 1, |i, _| {
+        -(k[(0, 0)] * x[(i, 0)] + k[(0, 1)] * x[(i, 1)]) + 0.01 * rng.normal()
+    });
+
+    let x_hat = Vector2::new(rng.normal(), rng.normal());
+    let psi = spd2(&mut rng, 0.05);
+    let v = spd2(&mut rng, 0.01) * 0.1;
+    let w = Matrix2::identity() * 0.02;
+    let zeta = 0.1;
+
+    let mut g = c.benchmark_group("lyapunov");
+    g.bench_function("dare_2x2", |b| {
+        b.iter(|| lyapunov::dare(black_box(&a), black_box(&bm), &q, &r).unwrap())
+    });
+    g.bench_function("lqr_gain_2x2", |b| {
+        b.iter(|| lyapunov::lqr_gain(black_box(&a), black_box(&bm), &q, &r).unwrap())
+    });
+    g.bench_function("dlyap_2x2", |b| {
+        b.iter(|| lyapunov::dlyap(black_box(&ac), black_box(&q)).unwrap())
+    });
+    g.bench_function("fit_gain_dyn_20x2", |b| {
+        b.iter(|| lyapunov::fit_gain(black_box(&x), black_box(&u)).unwrap())
+    });
+    g.bench_function("upsilon_gamma_2x2", |b| {
+        b.iter(|| {
+            lyapunov::upsilon_gamma(
+                black_box(&a),
+                black_box(&bm),
+                black_box(&k),
+                black_box(&z),
+                black_box(&x_hat),
+                black_box(&psi),
+                black_box(&v),
+                black_box(&w),
+                black_box(zeta),
+            )
+        })
+    });
+    let (ups, gam) = lyapunov::upsilon_gamma(&a, &bm, &k, &z, &x_hat, &psi, &v, &w, zeta);
+    g.bench_function("g_l", |b| {
+        b.iter(|| lyapunov::g_l(black_box(ups), black_box(gam)))
+    });
+    g.finish();
+}
+
+/// Per-system inputs of one scheduling slot over `m` systems.
+struct SchedState {
+    queues: Vec<Queues>,
+    beta: Vec<f64>,
+    p_hat: Vec<f64>,
+    eligible: Vec<bool>,
+    gl: Vec<f64>,
+    weights: Vec<f64>,
+}
+
+fn sched_state(rng: &mut Rng, m: usize, b_max: f64) -> SchedState {
+    SchedState {
+        queues: (0..m)
+            .map(|_| Queues {
+                qb: b_max * rng.uniform(),
+                qp: 2.0 * rng.uniform(),
+                qc: 2.0 * rng.uniform(),
+            })
+            .collect(),
+        beta: (0..m)
+            .map(|_| 1.0 + (10.0 * rng.uniform()).floor())
+            .collect(),
+        p_hat: (0..m).map(|_| rng.uniform()).collect(),
+        eligible: (0..m).map(|_| rng.uniform() < 0.8).collect(),
+        gl: (0..m).map(|_| rng.uniform()).collect(),
+        weights: vec![0.0; m],
+    }
+}
+
+fn bench_scheduler(c: &mut Criterion) {
+    let mut rng = Rng::for_run(15, 0);
+    let prm = CaParams {
+        v: 1000.0,
+        psi_beta: 1.0,
+        psi_p: 1.0,
+        b_max: 100.0,
+    };
+    let mut g = c.benchmark_group("scheduler");
+    for m in [6usize, 1000] {
+        let init = sched_state(&mut rng, m, prm.b_max);
+        g.bench_function(format!("control_aware_step_m{m}"), |b| {
+            // Each step starts from the same state; cloning it is not timed.
+            b.iter_batched_ref(
+                || SchedState {
+                    queues: init.queues.clone(),
+                    beta: init.beta.clone(),
+                    p_hat: init.p_hat.clone(),
+                    eligible: init.eligible.clone(),
+                    gl: init.gl.clone(),
+                    weights: init.weights.clone(),
+                },
+                |st| {
+                    scheduler::control_aware_step(
+                        &mut st.queues,
+                        &mut st.beta,
+                        &st.p_hat,
+                        &st.eligible,
+                        &st.gl,
+                        &mut st.weights,
+                        black_box(&prm),
+                    )
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    g.finish();
+}
+
+/// A 2-64-64-1 tanh MLP actor with SAC's tanh squashing, weights ~ N(0, 1/n_in).
+fn mlp_2_64_64_1(rng: &mut Rng) -> Mlp {
+    let sizes = [D, 64, 64, 1];
+    let layers = sizes
+        .windows(2)
+        .map(|w| {
+            let (n_in, n_out) = (w[0], w[1]);
+            let scale = 1.0 / (n_in as f64).sqrt();
+            Layer {
+                weight: (0..n_in * n_out).map(|_| scale * rng.normal()).collect(),
+                bias: (0..n_out).map(|_| 0.1 * rng.normal()).collect(),
+                n_in,
+                n_out,
+            }
+        })
+        .collect();
+    Mlp {
+        layers,
+        activation: Activation::Tanh,
+        squash: true,
+        out_scale: vec![1.0],
+        out_offset: vec![0.0],
+    }
+}
+
+fn bench_policy(c: &mut Criterion) {
+    let mut rng = Rng::for_run(16, 0);
+    let k = mountain_car_lqr();
+    let linear = Policy::Linear {
+        k: vec![k[(0, 0)], k[(0, 1)]],
+    };
+    let mlp = Policy::Mlp(mlp_2_64_64_1(&mut rng));
+    linear.validate(D, 1).unwrap();
+    mlp.validate(D, 1).unwrap();
+    let x = [rng.normal(), rng.normal()];
+    let (u_min, u_max) = (-1.0, 1.0);
+
+    let mut g = c.benchmark_group("policy");
+    for (name, pol) in [("action_linear", &linear), ("action_mlp_2_64_64_1", &mlp)] {
+        g.bench_function(name, |b| {
+            let mut out = [0.0; 1];
+            let mut buf = (Vec::with_capacity(64), Vec::with_capacity(64));
+            b.iter(|| {
+                pol.action(black_box(&x), u_min, u_max, &mut out, &mut buf);
+                black_box(out[0])
+            })
+        });
+    }
+    g.finish();
+}
+
+fn bench_rng(c: &mut Criterion) {
+    let mut g = c.benchmark_group("rng");
+    g.bench_function("normal", |b| {
+        let mut rng = Rng::for_run(17, 0);
+        // Box-Muller: one call in two draws a fresh pair, the other returns the spare.
+        b.iter(|| black_box(rng.normal()))
+    });
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = bench_channel, bench_gpr, bench_arima, bench_lyapunov, bench_scheduler,
+        bench_policy, bench_rng
+}
+criterion_main!(benches);

@@ -120,7 +120,7 @@ fn cholesky_solve(a: &mut [f64], b: &[f64], x: &mut [f64], n: usize) -> bool {
         for k in 0..j {
             s -= a[j * n + k] * a[j * n + k];
         }
-        if !(s > 0.0) || !s.is_finite() {
+        if s.is_nan() || s <= 0.0 || !s.is_finite() {
             return false;
         }
         let ljj = s.sqrt();
@@ -220,8 +220,8 @@ pub fn arima_fit_ws(
             }
             let grad = ws.grad.clone();
             if cholesky_solve(&mut ws.normal, &grad, &mut ws.delta, np) {
-                for k in 0..np {
-                    ws.trial[k] = params[k] + ws.delta[k];
+                for ((t, p), d) in ws.trial.iter_mut().zip(&params).zip(&ws.delta) {
+                    *t = p + d;
                 }
                 let s_new = residuals(&z, order, &ws.trial, &mut ws.e, None);
                 if s_new.is_finite() && s_new < sse {

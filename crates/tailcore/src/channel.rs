@@ -148,6 +148,9 @@ where
         })
 }
 
+/// (G, V) of the MMSE receiver.
+pub type MmseOut<R, D> = (OMatrix<f64, D, R>, OMatrix<f64, D, D>);
+
 /// MMSE receiver, eq. (4)-(5): returns (G, V) with G = sqrt(p) S F^T (p F S F^T + n0 I)^-1 and
 /// V = S - G sqrt(p) F S, computed through the information form G = (sqrt(p)/n0) V F^T.
 pub fn mmse<R: Dim, D: Dim>(
@@ -155,7 +158,7 @@ pub fn mmse<R: Dim, D: Dim>(
     s: &OMatrix<f64, D, D>,
     p: f64,
     n0: f64,
-) -> Result<(OMatrix<f64, D, R>, OMatrix<f64, D, D>)>
+) -> Result<MmseOut<R, D>>
 where
     DefaultAllocator: Allocator<R, D> + Allocator<D, R> + Allocator<D, D> + Allocator<D>,
 {

@@ -13,5 +13,6 @@ pub mod lyapunov;
 pub mod policy;
 pub mod rng;
 pub mod scheduler;
+pub mod sim;
 
 pub use error::{Error, Result};

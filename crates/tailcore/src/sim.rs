@@ -1,0 +1,936 @@
+//! The whole-horizon WNCS simulator (Sections II-IV, Algorithm 1 step 2): runs x systems x K
+//! slots in one call, runs in parallel with rayon, each run's randomness derived from
+//! (seed, run index) only.
+//!
+//! Per slot k: every controller predicts its state (x_hat, Psi); channels are drawn; the
+//! scheduler picks at most one sensor; the scheduled sensor transmits and is decoded by the MMSE
+//! receiver (success iff gamma >= gamma_0); AoI, virtual queues and predictors are updated; each
+//! controller applies its policy to the state it has; costs accumulate; the plants step.
+
+use crate::arima::{arima_fit_ws, arima_forecast_ws, ArimaOrder, ArimaWorkspace};
+use crate::channel::{
+    channel_from_normals, mmse_cov_info, transmit_power, ChannelKind, PowerPolicy,
+};
+use crate::error::{check_finite, check_positive, Error, Result};
+use crate::gpr::{GprFactor, GprHyper, FIXED_WINDOW};
+use crate::lyapunov::{dlyap_unchecked, fit_gain_normal, g_l, upsilon_gamma};
+use crate::policy::Policy;
+use crate::rng::Rng;
+use crate::scheduler::{
+    ca_choose, ca_update, ca_weight, max_age_choose, round_robin, CaParams, Queues,
+};
+use nalgebra::{Cholesky, Const, Dyn, SMatrix, SVector};
+use rayon::prelude::*;
+use std::collections::VecDeque;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlantKind {
+    /// x' = A x + B u + w (eq. 1).
+    Linear,
+    /// Mountain car in deviation coordinates x = [delta, v] (DESIGN.md):
+    /// v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1.
+    MountainCar { alpha: f64, b: f64 },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SchedulerKind {
+    RoundRobin,
+    ControlAware,
+    MaxAge,
+    Random,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PredictorKind {
+    None,
+    Arima,
+    Gpr,
+    Kalman,
+}
+
+/// One control system of the fleet. Matrices are row-major.
+#[derive(Debug, Clone)]
+pub struct SystemSpec {
+    pub plant: PlantKind,
+    /// D x D; for the mountain car its Jacobian at the equilibrium (used by predictors and bounds).
+    pub a: Vec<f64>,
+    /// D x N.
+    pub b: Vec<f64>,
+    /// Plant-noise covariance W, D x D.
+    pub w: Vec<f64>,
+    /// A factor L with L L^T = W (D x D), so that w = L z for standard normal z.
+    pub w_factor: Vec<f64>,
+    pub q: Vec<f64>,
+    /// Control weight Y, N x N.
+    pub y: Vec<f64>,
+    /// Tail thresholds eta (D); all zeros gives the classic LQR cost.
+    pub eta: Vec<f64>,
+    pub x0: Vec<f64>,
+    /// Index into `SimConfig::policies`.
+    pub policy: usize,
+}
+
+/// Pre-drawn standard normals and uniforms, for testing against the reference simulator.
+/// Layouts (row-major): plant (R, K, M, D), channel (R, K, M, normals per H), receiver (R, K, M,
+/// rows of F), uniform (R, K). Runs are indexed from 0 within the call.
+#[derive(Debug, Clone)]
+pub struct Injected {
+    pub plant: Vec<f64>,
+    pub channel: Vec<f64>,
+    pub receiver: Vec<f64>,
+    pub uniform: Vec<f64>,
+}
+
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    pub d: usize,
+    pub n: usize,
+    pub systems: Vec<SystemSpec>,
+    pub policies: Vec<Policy>,
+    pub channel: ChannelKind,
+    pub power: PowerPolicy,
+    pub p_max_mw: f64,
+    pub n0: f64,
+    pub bandwidth: f64,
+    /// Linear SNR threshold gamma_0.
+    pub gamma0: f64,
+    /// Observation matrix Omega, D x D.
+    pub omega_obs: Vec<f64>,
+    /// Prior covariance S of the MMSE receiver, D x D.
+    pub s_prior: Vec<f64>,
+    pub scheduler: SchedulerKind,
+    pub predictor: PredictorKind,
+    pub gpr: GprHyper,
+    pub gpr_window: usize,
+    pub arima_order: ArimaOrder,
+    pub arima_window: usize,
+    pub gain_window: usize,
+    pub v: f64,
+    pub psi_beta: f64,
+    pub psi_p: f64,
+    pub zeta: f64,
+    pub u_min: f64,
+    pub u_max: f64,
+    pub divergence_bound: f64,
+    pub horizon: usize,
+    pub runs: usize,
+    /// Global index of the first run of this call (a chunked call gives the same results).
+    pub run_offset: u64,
+    pub seed: u64,
+    /// Worker threads (0: rayon's default). Results do not depend on it.
+    pub threads: usize,
+    /// Global run indices whose trajectories are recorded.
+    pub trajectory_runs: Vec<u64>,
+    pub injected: Option<Injected>,
+}
+
+/// Per-slot trajectories of one run, row-major over (K, M, .).
+#[derive(Debug, Clone, Default)]
+pub struct Trajectory {
+    pub x: Vec<f64>,
+    pub u: Vec<f64>,
+    pub x_used: Vec<f64>,
+    pub aoi: Vec<f64>,
+    pub power: Vec<f64>,
+    pub scheduled: Vec<i64>,
+    pub success: Vec<bool>,
+}
+
+/// Time-averaged outcome of one run, per system (NaN when the run diverged).
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    pub stability: Vec<f64>,
+    pub control: Vec<f64>,
+    pub aoi: Vec<f64>,
+    pub power: Vec<f64>,
+    pub comm: Vec<f64>,
+    /// Slot and system at which the run was stopped, or -1.
+    pub diverged_slot: i64,
+    pub diverged_system: i64,
+    /// Slots where A - B Phi was not Schur stable and Z = I was used (summed over systems).
+    pub z_fallbacks: u64,
+    /// Slots where the online gain fit was singular and the offline fit was used.
+    pub gain_fallbacks: u64,
+    pub transmissions: u64,
+    pub successes: u64,
+    pub trajectory: Option<Trajectory>,
+}
+
+fn invalid(param: &str, expected: impl Into<String>, got: impl Into<String>) -> Error {
+    Error::invalid(param, expected, got)
+}
+
+impl SimConfig {
+    /// Checks every shape and domain; the simulation itself then cannot fail.
+    pub fn validate(&self) -> Result<()> {
+        let (d, n) = (self.d, self.n);
+        if !(1..=4).contains(&d) || !(1..=2).contains(&n) {
+            return Err(invalid(
+                "state/action dimension",
+                "1 <= D <= 4 and 1 <= N <= 2",
+                format!("D = {d}, N = {n}"),
+            ));
+        }
+        if self.systems.is_empty() {
+            return Err(invalid("num_systems", "M >= 1", "0"));
+        }
+        if self.horizon == 0 {
+            return Err(invalid("horizon", "K >= 1", "0"));
+        }
+        if self.policies.is_empty() {
+            return Err(invalid("policies", "at least one policy", "none"));
+        }
+        for (i, p) in self.policies.iter().enumerate() {
+            p.validate(d, n)
+                .map_err(|e| prefix(&format!("policies[{i}]."), e))?;
+        }
+        for (m, s) in self.systems.iter().enumerate() {
+            let sz = |name: &str, v: &[f64], want: usize| -> Result<()> {
+                let p = format!("systems[{m}].{name}");
+                if v.len() != want {
+                    return Err(invalid(
+                        &p,
+                        format!("{want} values"),
+                        format!("{}", v.len()),
+                    ));
+                }
+                check_finite(&p, v.iter())
+            };
+            sz("A", &s.a, d * d)?;
+            sz("B", &s.b, d * n)?;
+            sz("W", &s.w, d * d)?;
+            sz("W_factor", &s.w_factor, d * d)?;
+            sz("Q", &s.q, d * d)?;
+            sz("Y", &s.y, n * n)?;
+            sz("eta", &s.eta, d)?;
+            sz("x0", &s.x0, d)?;
+            if s.policy >= self.policies.len() {
+                return Err(invalid(
+                    &format!("systems[{m}].policy"),
+                    format!("an index < {}", self.policies.len()),
+                    format!("{}", s.policy),
+                ));
+            }
+            if let PlantKind::MountainCar { alpha, b } = s.plant {
+                if d != 2 || n != 1 {
+                    return Err(invalid(
+                        &format!("systems[{m}].plant"),
+                        "D = 2, N = 1 for the mountain car",
+                        format!("D = {d}, N = {n}"),
+                    ));
+                }
+                check_finite(&format!("systems[{m}].alpha"), [alpha, b].iter())?;
+            }
+        }
+        for (name, v) in [
+            ("p_max", self.p_max_mw),
+            ("n0", self.n0),
+            ("bandwidth", self.bandwidth),
+            ("gamma0", self.gamma0),
+            ("v", self.v),
+        ] {
+            check_positive(name, v)?;
+        }
+        if let PowerPolicy::Fixed { p_mw } = self.power {
+            if !(p_mw > 0.0 && p_mw <= self.p_max_mw) {
+                return Err(invalid(
+                    "p",
+                    format!("0 < p <= P_max = {} mW", self.p_max_mw),
+                    format!("{p_mw} mW"),
+                ));
+            }
+        }
+        if !(self.zeta > 0.0 && self.zeta <= 1.0) {
+            return Err(invalid("zeta", "0 < zeta <= 1", format!("{}", self.zeta)));
+        }
+        for (name, v) in [("psi_beta", self.psi_beta), ("psi_p", self.psi_p)] {
+            crate::error::check_nonnegative(name, v)?;
+        }
+        if self.u_min.is_nan() || self.u_max.is_nan() || self.u_min > self.u_max {
+            return Err(invalid(
+                "u_max",
+                format!("u_max >= u_min = {}", self.u_min),
+                format!("{}", self.u_max),
+            ));
+        }
+        check_positive("divergence_bound", self.divergence_bound)?;
+        for (name, w) in [
+            ("gpr_window", self.gpr_window),
+            ("arima_window", self.arima_window),
+            ("gain_window", self.gain_window),
+        ] {
+            if w == 0 {
+                return Err(invalid(name, "a window size >= 1", "0"));
+            }
+        }
+        if self.arima_window < self.arima_order.min_points()
+            && self.predictor == PredictorKind::Arima
+        {
+            return Err(invalid(
+                "arima_window",
+                format!(
+                    ">= p+d+q+2 = {} for the ARIMA order",
+                    self.arima_order.min_points()
+                ),
+                format!("{}", self.arima_window),
+            ));
+        }
+        self.gpr.validate()?;
+        if self.omega_obs.len() != d * d {
+            return Err(invalid(
+                "omega",
+                format!("{d} x {d} values"),
+                format!("{}", self.omega_obs.len()),
+            ));
+        }
+        check_finite("omega", self.omega_obs.iter())?;
+        if self.s_prior.len() != d * d {
+            return Err(invalid(
+                "S",
+                format!("{d} x {d} values"),
+                format!("{}", self.s_prior.len()),
+            ));
+        }
+        if let Some(inj) = &self.injected {
+            let (r, k, m) = (self.runs, self.horizon, self.systems.len());
+            let want = [
+                ("injected.plant", inj.plant.len(), r * k * m * d),
+                (
+                    "injected.channel",
+                    inj.channel.len(),
+                    r * k * m * self.channel.normals_per_draw(d),
+                ),
+                (
+                    "injected.receiver",
+                    inj.receiver.len(),
+                    r * k * m * self.channel.rows(d),
+                ),
+                ("injected.uniform", inj.uniform.len(), r * k),
+            ];
+            for (name, got, w) in want {
+                if got != w {
+                    return Err(invalid(
+                        name,
+                        format!("{w} values (runs x horizon x systems x draws)"),
+                        format!("{got}"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn prefix(p: &str, e: Error) -> Error {
+    match e {
+        Error::InvalidInput {
+            param,
+            expected,
+            got,
+        } => Error::InvalidInput {
+            param: format!("{p}{param}"),
+            expected,
+            got,
+        },
+        other => other,
+    }
+}
+
+/// Runs the simulation: one `RunOutput` per run, in run order.
+pub fn simulate(cfg: &SimConfig) -> Result<Vec<RunOutput>> {
+    cfg.validate()?;
+    macro_rules! dispatch {
+        ($(($d:literal, $n:literal)),*) => {
+            match (cfg.d, cfg.n) {
+                $(($d, $n) => run_all::<$d, $n>(cfg),)*
+                _ => unreachable!("validated dimensions"),
+            }
+        };
+    }
+    dispatch!(
+        (1, 1),
+        (1, 2),
+        (2, 1),
+        (2, 2),
+        (3, 1),
+        (3, 2),
+        (4, 1),
+        (4, 2)
+    )
+}
+
+struct Prepared<const D: usize, const N: usize> {
+    a: Vec<SMatrix<f64, D, D>>,
+    b: Vec<SMatrix<f64, D, N>>,
+    w: Vec<SMatrix<f64, D, D>>,
+    wl: Vec<SMatrix<f64, D, D>>,
+    q: Vec<SMatrix<f64, D, D>>,
+    y: Vec<SMatrix<f64, N, N>>,
+    offline_gain: Vec<SMatrix<f64, N, D>>,
+    s_inv: SMatrix<f64, D, D>,
+    s_prior: SMatrix<f64, D, D>,
+}
+
+fn mat<const R: usize, const C: usize>(v: &[f64]) -> SMatrix<f64, R, C> {
+    SMatrix::<f64, R, C>::from_row_slice(v)
+}
+
+fn run_all<const D: usize, const N: usize>(cfg: &SimConfig) -> Result<Vec<RunOutput>> {
+    let s_prior = mat::<D, D>(&cfg.s_prior);
+    crate::channel::check_symmetric("S", &s_prior)?;
+    let s_inv = Cholesky::new(s_prior)
+        .ok_or_else(|| Error::NotPositiveDefinite { param: "S".into() })?
+        .inverse();
+    let gains: Vec<SMatrix<f64, N, D>> = cfg
+        .policies
+        .iter()
+        .map(|p| mat::<N, D>(&p.offline_gain(D, N, cfg.u_min, cfg.u_max)))
+        .collect();
+    let prep = Prepared::<D, N> {
+        a: cfg.systems.iter().map(|s| mat(&s.a)).collect(),
+        b: cfg.systems.iter().map(|s| mat(&s.b)).collect(),
+        w: cfg.systems.iter().map(|s| mat(&s.w)).collect(),
+        wl: cfg.systems.iter().map(|s| mat(&s.w_factor)).collect(),
+        q: cfg.systems.iter().map(|s| mat(&s.q)).collect(),
+        y: cfg.systems.iter().map(|s| mat(&s.y)).collect(),
+        offline_gain: cfg.systems.iter().map(|s| gains[s.policy]).collect(),
+        s_inv,
+        s_prior,
+    };
+    let work = || -> Vec<RunOutput> {
+        (0..cfg.runs)
+            .into_par_iter()
+            .map(|r| run_one::<D, N>(cfg, &prep, r))
+            .collect()
+    };
+    if cfg.threads == 0 {
+        Ok(work())
+    } else {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(cfg.threads)
+            .build()
+            .map_err(|e| invalid("threads", "a thread count the OS can start", e.to_string()))?;
+        Ok(pool.install(work))
+    }
+}
+
+/// The fixed-size factor for windows up to `FIXED_WINDOW`, a dynamic one beyond.
+enum GprState<const D: usize> {
+    Empty,
+    Fixed(Box<GprFactor<Const<FIXED_WINDOW>, Const<D>>>),
+    Dynamic(Box<GprFactor<Dyn, Const<D>>>),
+}
+
+struct SysState<const D: usize, const N: usize> {
+    x: SVector<f64, D>,
+    last_rx: SVector<f64, D>,
+    beta: f64,
+    queues: Queues,
+    obs_t: VecDeque<f64>,
+    obs_x: VecDeque<SVector<f64, D>>,
+    gp: GprState<D>,
+    series: Vec<VecDeque<f64>>,
+    arima_params: Vec<Option<Vec<f64>>>,
+    arima_sigma2: SVector<f64, D>,
+    kx: SVector<f64, D>,
+    kp: SMatrix<f64, D, D>,
+    gains: VecDeque<(SVector<f64, D>, SVector<f64, N>)>,
+    stab: f64,
+    ctrl: f64,
+    aoi: f64,
+    pow: f64,
+}
+
+/// Source of a run's random draws: the run's own stream, or injected arrays.
+struct Draws<'a> {
+    rng: Rng,
+    inj: Option<(&'a Injected, usize)>,
+}
+
+impl Draws<'_> {
+    fn channel(&mut self, k: usize, m: usize, per: usize, mm: usize, kk: usize, out: &mut [f64]) {
+        match self.inj {
+            Some((inj, r)) => {
+                let off = ((r * kk + k) * mm + m) * per;
+                out.copy_from_slice(&inj.channel[off..off + per]);
+            }
+            None => self.rng.fill_normal(out),
+        }
+    }
+    fn receiver(&mut self, k: usize, m: usize, per: usize, mm: usize, kk: usize, out: &mut [f64]) {
+        match self.inj {
+            Some((inj, r)) => {
+                let off = ((r * kk + k) * mm + m) * per;
+                out.copy_from_slice(&inj.receiver[off..off + per]);
+            }
+            None => self.rng.fill_normal(out),
+        }
+    }
+    fn plant(&mut self, k: usize, m: usize, per: usize, mm: usize, kk: usize, out: &mut [f64]) {
+        match self.inj {
+            Some((inj, r)) => {
+                let off = ((r * kk + k) * mm + m) * per;
+                out.copy_from_slice(&inj.plant[off..off + per]);
+            }
+            None => self.rng.fill_normal(out),
+        }
+    }
+    fn uniform(&mut self, k: usize, kk: usize) -> f64 {
+        match self.inj {
+            Some((inj, r)) => inj.uniform[r * kk + k],
+            None => self.rng.uniform(),
+        }
+    }
+}
+
+fn run_one<const D: usize, const N: usize>(
+    cfg: &SimConfig,
+    prep: &Prepared<D, N>,
+    r: usize,
+) -> RunOutput {
+    let mm = cfg.systems.len();
+    let kk = cfg.horizon;
+    let run_index = cfg.run_offset + r as u64;
+    let mut draws = Draws {
+        rng: Rng::for_run(cfg.seed, run_index),
+        inj: cfg.injected.as_ref().map(|i| (i, r)),
+    };
+    let record = cfg.trajectory_runs.contains(&run_index);
+    let mut traj = record.then(|| Trajectory {
+        x: Vec::with_capacity(kk * mm * D),
+        u: Vec::with_capacity(kk * mm * N),
+        x_used: Vec::with_capacity(kk * mm * D),
+        aoi: Vec::with_capacity(kk * mm),
+        power: Vec::with_capacity(kk * mm),
+        scheduled: Vec::with_capacity(kk),
+        success: Vec::with_capacity(kk),
+    });
+    let b_max = kk as f64;
+    let ca = CaParams {
+        v: cfg.v,
+        psi_beta: cfg.psi_beta,
+        psi_p: cfg.psi_p,
+        b_max,
+    };
+    let mut st: Vec<SysState<D, N>> = cfg
+        .systems
+        .iter()
+        .map(|s| {
+            let x0 = SVector::<f64, D>::from_column_slice(&s.x0);
+            SysState {
+                x: x0,
+                last_rx: x0,
+                beta: 1.0,
+                queues: Queues::initial(b_max),
+                obs_t: VecDeque::new(),
+                obs_x: VecDeque::new(),
+                gp: GprState::Empty,
+                series: vec![VecDeque::new(); D],
+                arima_params: vec![None; D],
+                arima_sigma2: SVector::zeros(),
+                kx: x0,
+                kp: SMatrix::zeros(),
+                gains: VecDeque::new(),
+                stab: 0.0,
+                ctrl: 0.0,
+                aoi: 0.0,
+                pow: 0.0,
+            }
+        })
+        .collect();
+    let omega = &cfg.omega_obs;
+    let rows = cfg.channel.rows(D);
+    let nh = cfg.channel.normals_per_draw(D);
+    let nv = cfg.channel.noise_var(cfg.n0);
+    let mut zbuf = vec![0.0; nh];
+    let mut fs = vec![0.0; mm * rows * D];
+    let mut ftf = vec![SMatrix::<f64, D, D>::zeros(); mm];
+    let mut p_tx = vec![0.0; mm];
+    let mut p_hat = vec![0.0; mm];
+    let mut elig = vec![false; mm];
+    let mut x_hat = vec![SVector::<f64, D>::zeros(); mm];
+    let mut psi = vec![SMatrix::<f64, D, D>::zeros(); mm];
+    let mut gl = vec![0.0; mm];
+    let mut weights = vec![0.0; mm];
+    let mut betas = vec![0.0; mm];
+    let mut rxbuf = vec![0.0; rows];
+    let mut wz = [0.0; D];
+    let mut ubuf = [0.0; N];
+    let mut mlp_buf = (Vec::new(), Vec::new());
+    let mut aws = ArimaWorkspace::default();
+    let mut series_buf: Vec<f64> = Vec::new();
+    let (mut z_fallbacks, mut gain_fallbacks, mut transmissions, mut successes) =
+        (0u64, 0u64, 0u64, 0u64);
+    let mut diverged: Option<(usize, usize)> = None;
+
+    'slots: for k in 0..kk {
+        // 1. Predictions for every controller (what it knows before this slot's reception).
+        for m in 0..mm {
+            let (xh, ps) = predict(cfg, prep, &mut st[m], m, k, &mut aws, &mut series_buf);
+            x_hat[m] = xh;
+            psi[m] = ps;
+        }
+        // 2. Channels, powers and eligibility.
+        for m in 0..mm {
+            draws.channel(k, m, nh, mm, kk, &mut zbuf);
+            let f = &mut fs[m * rows * D..(m + 1) * rows * D];
+            let h2 = channel_from_normals(cfg.channel, D, &zbuf, omega, f);
+            let mut g = SMatrix::<f64, D, D>::zeros();
+            for row in 0..rows {
+                for i in 0..D {
+                    for j in 0..D {
+                        g[(i, j)] += f[row * D + i] * f[row * D + j];
+                    }
+                }
+            }
+            ftf[m] = g;
+            let (p, ok) = transmit_power(
+                cfg.power,
+                h2,
+                cfg.gamma0,
+                cfg.n0,
+                cfg.bandwidth,
+                cfg.p_max_mw,
+            );
+            p_tx[m] = p;
+            elig[m] = ok;
+            p_hat[m] = p / cfg.p_max_mw;
+        }
+        // 3. Scheduling.
+        let chosen = match cfg.scheduler {
+            SchedulerKind::RoundRobin => Some(round_robin(k, mm)),
+            SchedulerKind::Random => {
+                Some(((draws.uniform(k, kk) * mm as f64) as usize).min(mm - 1))
+            }
+            SchedulerKind::MaxAge => {
+                for m in 0..mm {
+                    betas[m] = st[m].beta;
+                }
+                max_age_choose(&betas, &elig)
+            }
+            SchedulerKind::ControlAware => {
+                for m in 0..mm {
+                    let s = &st[m];
+                    let phi = current_gain(prep, s, m, cfg.gain_window, &mut gain_fallbacks);
+                    let bphi = prep.b[m] * phi;
+                    let ac = prep.a[m] - bphi;
+                    let z = match dlyap_unchecked(&ac, &SMatrix::<f64, D, D>::identity()) {
+                        Some(z) => z,
+                        None => {
+                            z_fallbacks += 1;
+                            SMatrix::identity()
+                        }
+                    };
+                    let v =
+                        mmse_cov_info(&prep.s_inv, &ftf[m], p_tx[m], nv).unwrap_or(prep.s_prior);
+                    let (ups, gam) = upsilon_gamma(
+                        &prep.a[m], &prep.b[m], &phi, &z, &x_hat[m], &psi[m], &v, &prep.w[m],
+                        cfg.zeta,
+                    );
+                    gl[m] = g_l(ups, gam);
+                    weights[m] = ca_weight(&s.queues, p_hat[m], s.beta);
+                }
+                ca_choose(&weights, &elig)
+            }
+        };
+        // 4. Transmission and MMSE decoding.
+        let mut rx: Option<(usize, SVector<f64, D>, SMatrix<f64, D, D>)> = None;
+        if let Some(c) = chosen {
+            transmissions += 1;
+            if elig[c] {
+                successes += 1;
+                let p = p_tx[c];
+                let v = mmse_cov_info(&prep.s_inv, &ftf[c], p, nv).unwrap_or(prep.s_prior);
+                draws.receiver(k, c, rows, mm, kk, &mut rxbuf);
+                let f = &fs[c * rows * D..(c + 1) * rows * D];
+                let x = st[c].x;
+                // F^T y with y = sqrt(p) F x + n.
+                let mut fty = SVector::<f64, D>::zeros();
+                for row in 0..rows {
+                    let mut yr = rxbuf[row] * nv.sqrt();
+                    for j in 0..D {
+                        yr += p.sqrt() * f[row * D + j] * x[j];
+                    }
+                    for i in 0..D {
+                        fty[i] += f[row * D + i] * yr;
+                    }
+                }
+                let x_tilde = v * fty * (p.sqrt() / nv);
+                rx = Some((c, x_tilde, v));
+            }
+        }
+        // 5. AoI and virtual queues.
+        for m in 0..mm {
+            let a = chosen == Some(m);
+            let ok = rx.as_ref().is_some_and(|(c, _, _)| *c == m);
+            st[m].beta = if ok { 1.0 } else { st[m].beta + 1.0 };
+            if cfg.scheduler == SchedulerKind::ControlAware {
+                let ap = if a { p_hat[m] } else { 0.0 };
+                let xi = if ok { 1.0 } else { 0.0 };
+                let beta_now = st[m].beta;
+                ca_update(&mut st[m].queues, &ca, beta_now, ap, xi, gl[m]);
+            }
+        }
+        if let Some(t) = traj.as_mut() {
+            t.scheduled.push(chosen.map_or(-1, |c| c as i64));
+            t.success.push(rx.is_some());
+        }
+        // 6. Control, costs, predictor updates, plant step.
+        for m in 0..mm {
+            let spec = &cfg.systems[m];
+            let fresh = rx
+                .as_ref()
+                .filter(|(c, _, _)| *c == m)
+                .map(|(_, xt, v)| (*xt, *v));
+            let policy = &cfg.policies[spec.policy];
+            let (used, applied) = match (&fresh, cfg.predictor) {
+                (Some((xt, _)), _) => (*xt, true),
+                (None, PredictorKind::None) => (st[m].last_rx, false),
+                (None, _) => (x_hat[m], true),
+            };
+            let mut u = SVector::<f64, N>::zeros();
+            if applied {
+                policy.action(
+                    used.as_slice(),
+                    cfg.u_min,
+                    cfg.u_max,
+                    &mut ubuf,
+                    &mut mlp_buf,
+                );
+                u = SVector::<f64, N>::from_column_slice(&ubuf);
+            }
+            let s = &mut st[m];
+            let x = s.x;
+            let tail = x.iter().zip(&spec.eta).any(|(xi, e)| xi.abs() > *e);
+            if tail {
+                s.stab += (x.transpose() * prep.q[m] * x)[(0, 0)];
+            }
+            s.ctrl += (u.transpose() * prep.y[m] * u)[(0, 0)];
+            s.aoi += s.beta;
+            let a = chosen == Some(m);
+            if a {
+                s.pow += p_hat[m];
+            }
+            if let Some(t) = traj.as_mut() {
+                t.x.extend_from_slice(x.as_slice());
+                t.u.extend_from_slice(u.as_slice());
+                t.x_used.extend_from_slice(used.as_slice());
+                t.aoi.push(s.beta);
+                t.power.push(if a { p_hat[m] } else { 0.0 });
+            }
+            if applied {
+                if s.gains.len() == cfg.gain_window {
+                    s.gains.pop_front();
+                }
+                s.gains.push_back((used, u));
+            }
+            update_predictor(cfg, prep, s, m, k, fresh, used, &u, &psi[m]);
+            // Plant step.
+            for zi in wz.iter_mut() {
+                *zi = 0.0;
+            }
+            draws.plant(k, m, D, mm, kk, &mut wz);
+            let w = prep.wl[m] * SVector::<f64, D>::from_column_slice(&wz);
+            s.x = match spec.plant {
+                PlantKind::Linear => prep.a[m] * x + prep.b[m] * u + w,
+                PlantKind::MountainCar { alpha, b } => {
+                    // x = [delta, v]; D = 2, N = 1 (validated).
+                    let v_next = x[1] + u[0] + alpha * (b * x[0]).sin() + w[1];
+                    let d_next = x[0] + v_next + w[0];
+                    let mut xn = SVector::<f64, D>::zeros();
+                    xn[0] = d_next;
+                    xn[1] = v_next;
+                    xn
+                }
+            };
+            if s.x
+                .iter()
+                .any(|v| !v.is_finite() || v.abs() > cfg.divergence_bound)
+            {
+                diverged = Some((k, m));
+                break 'slots;
+            }
+        }
+    }
+
+    if let (Some((kd, _)), Some(t)) = (diverged, traj.as_mut()) {
+        // Keep whole slots only: the diverged slot was recorded for some systems.
+        t.x.truncate(kd * mm * D);
+        t.u.truncate(kd * mm * N);
+        t.x_used.truncate(kd * mm * D);
+        t.aoi.truncate(kd * mm);
+        t.power.truncate(kd * mm);
+        t.scheduled.truncate(kd);
+        t.success.truncate(kd);
+    }
+    let nan = || vec![f64::NAN; mm];
+    let mut out = RunOutput {
+        stability: nan(),
+        control: nan(),
+        aoi: nan(),
+        power: nan(),
+        comm: nan(),
+        diverged_slot: diverged.map_or(-1, |(k, _)| k as i64),
+        diverged_system: diverged.map_or(-1, |(_, m)| m as i64),
+        z_fallbacks,
+        gain_fallbacks,
+        transmissions,
+        successes,
+        trajectory: traj,
+    };
+    if diverged.is_none() {
+        let kf = kk as f64;
+        for (m, s) in st.iter().enumerate() {
+            out.stability[m] = s.stab / kf;
+            out.control[m] = s.ctrl / kf;
+            out.aoi[m] = s.aoi / kf;
+            out.power[m] = s.pow / kf;
+            out.comm[m] =
+                cfg.psi_beta * (1.0 + out.aoi[m]).ln() + cfg.psi_p * (1.0 + out.power[m]).ln();
+        }
+    }
+    out
+}
+
+/// Phi of eq. (12) from the last `window` (used state, action) pairs, or the policy's offline fit.
+fn current_gain<const D: usize, const N: usize>(
+    prep: &Prepared<D, N>,
+    s: &SysState<D, N>,
+    m: usize,
+    window: usize,
+    fallbacks: &mut u64,
+) -> SMatrix<f64, N, D> {
+    if s.gains.len() < window {
+        return prep.offline_gain[m];
+    }
+    let mut xtx = SMatrix::<f64, D, D>::zeros();
+    let mut xtu = SMatrix::<f64, D, N>::zeros();
+    for (x, u) in &s.gains {
+        xtx += x * x.transpose();
+        xtu += x * u.transpose();
+    }
+    match fit_gain_normal(&xtx, &xtu) {
+        Some(phi) => phi,
+        None => {
+            *fallbacks += 1;
+            prep.offline_gain[m]
+        }
+    }
+}
+
+/// The controller's prediction (x_hat, Psi) for slot k, before this slot's reception.
+fn predict<const D: usize, const N: usize>(
+    cfg: &SimConfig,
+    prep: &Prepared<D, N>,
+    s: &mut SysState<D, N>,
+    m: usize,
+    k: usize,
+    aws: &mut ArimaWorkspace,
+    series_buf: &mut Vec<f64>,
+) -> (SVector<f64, D>, SMatrix<f64, D, D>) {
+    match cfg.predictor {
+        PredictorKind::None => (s.last_rx, prep.w[m]),
+        PredictorKind::Kalman => (s.kx, s.kp),
+        PredictorKind::Gpr => {
+            let mut mean = [0.0; D];
+            let var = match &s.gp {
+                GprState::Empty => return (s.last_rx, prep.w[m]),
+                GprState::Fixed(f) => f.predict_into(k as f64, &mut mean),
+                GprState::Dynamic(f) => f.predict_into(k as f64, &mut mean),
+            };
+            (
+                SVector::<f64, D>::from_column_slice(&mean),
+                SMatrix::<f64, D, D>::identity() * var,
+            )
+        }
+        PredictorKind::Arima => {
+            let order = cfg.arima_order;
+            let mut xh = s.last_rx;
+            let mut ps = prep.w[m];
+            if s.series[0].len() >= order.min_points() {
+                for d in 0..D {
+                    series_buf.clear();
+                    series_buf.extend(s.series[d].iter().copied());
+                    let (params, sigma2) =
+                        arima_fit_ws(series_buf, order, s.arima_params[d].as_deref(), aws);
+                    let f = arima_forecast_ws(series_buf, order, &params, aws);
+                    if f.is_finite() && sigma2.is_finite() {
+                        xh[d] = f;
+                        s.arima_sigma2[d] = sigma2;
+                        s.arima_params[d] = Some(params);
+                    } else {
+                        xh[d] = *s.series[d].back().expect("non-empty series");
+                        s.arima_sigma2[d] = prep.w[m][(d, d)];
+                        s.arima_params[d] = None;
+                    }
+                }
+                ps = SMatrix::<f64, D, D>::from_diagonal(&s.arima_sigma2);
+            } else if let Some(last) = s.series[0].back() {
+                xh[0] = *last;
+                for d in 1..D {
+                    xh[d] = *s.series[d].back().expect("series grow together");
+                }
+            }
+            (xh, ps)
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn update_predictor<const D: usize, const N: usize>(
+    cfg: &SimConfig,
+    prep: &Prepared<D, N>,
+    s: &mut SysState<D, N>,
+    m: usize,
+    k: usize,
+    fresh: Option<(SVector<f64, D>, SMatrix<f64, D, D>)>,
+    used: SVector<f64, D>,
+    u: &SVector<f64, N>,
+    psi: &SMatrix<f64, D, D>,
+) {
+    if let Some((xt, _)) = fresh {
+        s.last_rx = xt;
+    }
+    match cfg.predictor {
+        PredictorKind::None => {}
+        PredictorKind::Gpr => {
+            if let Some((xt, _)) = fresh {
+                if s.obs_t.len() == cfg.gpr_window {
+                    s.obs_t.pop_front();
+                    s.obs_x.pop_front();
+                }
+                s.obs_t.push_back(k as f64);
+                s.obs_x.push_back(xt);
+                let t: Vec<f64> = s.obs_t.iter().copied().collect();
+                let obs = &s.obs_x;
+                let y = |i: usize, d: usize| obs[i][d];
+                // The kernel matrix only changes at a reception: factor it once here.
+                s.gp = if cfg.gpr_window <= FIXED_WINDOW {
+                    GprFactor::new(Const::<FIXED_WINDOW>, Const::<D>, &t, y, cfg.gpr)
+                        .map(|f| GprState::Fixed(Box::new(f)))
+                        .unwrap_or(GprState::Empty)
+                } else {
+                    GprFactor::new(Dyn(t.len()), Const::<D>, &t, y, cfg.gpr)
+                        .map(|f| GprState::Dynamic(Box::new(f)))
+                        .unwrap_or(GprState::Empty)
+                };
+            }
+        }
+        PredictorKind::Arima => {
+            for d in 0..D {
+                if s.series[d].len() == cfg.arima_window {
+                    s.series[d].pop_front();
+                }
+                s.series[d].push_back(used[d]);
+            }
+        }
+        PredictorKind::Kalman => {
+            let (base, p) = match fresh {
+                Some((xt, v)) => (xt, v),
+                None => (s.kx, *psi),
+            };
+            s.kx = prep.a[m] * base + prep.b[m] * u;
+            s.kp = prep.a[m] * p * prep.a[m].transpose() + prep.w[m];
+        }
+    }
+}

@@ -1,0 +1,116 @@
+"""Control policies as plain data the Rust core evaluates: zero, linear (u = -K x) and MLP.
+
+``tail`` and ``classic`` are the RL policies shipped in ``tailwncs/data/policies`` as JSON weights
+(trained with stable-baselines3 by ``tailwncs train``; no torch needed to load them). ``lqr`` is
+the DARE gain of each system's (A, B, Q, Y).
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import kernels
+from .errors import InvalidInputError, UnknownComponentError
+
+PolicySpec = dict[str, Any]
+NAMED_POLICIES = ("tail", "classic", "lqr", "zero")
+
+
+def zero_policy() -> PolicySpec:
+    return {"kind": "zero"}
+
+
+def linear_policy(K: Any) -> PolicySpec:
+    """u = -K x with K of shape (N, D)."""
+    k = np.atleast_2d(np.asarray(K, dtype=np.float64))
+    if not np.all(np.isfinite(k)):
+        raise InvalidInputError("invalid `K`: expected finite values")
+    return {"kind": "linear", "K": k}
+
+
+def lqr_policy(A: Any, B: Any, Q: Any, Y: Any) -> PolicySpec:
+    """The classic LQR law u = -K x, K from the DARE with (Q, Y)."""
+    return linear_policy(kernels.lqr_gain(A, B, Q, Y))
+
+
+def mlp_policy(
+    layers: list[tuple[Any, Any]],
+    activation: str = "tanh",
+    squash: bool = False,
+    out_scale: Any = None,
+    out_offset: Any = None,
+) -> PolicySpec:
+    """An MLP actor: hidden layers with ``activation``, a linear output, optional tanh squash,
+    then ``out_offset + out_scale * y`` (SB3 SAC maps tanh outputs to the action box this way)."""
+    if activation not in ("tanh", "relu", "identity"):
+        raise UnknownComponentError(f"invalid `activation`: expected one of 'tanh', 'relu', 'identity', got {activation!r}")
+    ls = [{"weight": np.atleast_2d(np.asarray(w, dtype=np.float64)), "bias": np.atleast_1d(np.asarray(b, dtype=np.float64))} for w, b in layers]
+    n = ls[-1]["weight"].shape[0]
+    return {
+        "kind": "mlp",
+        "layers": ls,
+        "activation": activation,
+        "squash": bool(squash),
+        "out_scale": np.ones(n) if out_scale is None else np.atleast_1d(np.asarray(out_scale, dtype=np.float64)),
+        "out_offset": np.zeros(n) if out_offset is None else np.atleast_1d(np.asarray(out_offset, dtype=np.float64)),
+    }
+
+
+def to_json(spec: PolicySpec, meta: dict[str, Any] | None = None) -> str:
+    """Plain-weights JSON of a policy (what ``tailwncs train`` ships)."""
+
+    def conv(v: Any) -> Any:
+        if isinstance(v, np.ndarray):
+            return v.tolist()
+        if isinstance(v, list):
+            return [conv(x) for x in v]
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        return v
+
+    out = conv(spec)
+    if meta:
+        out["meta"] = meta
+    return json.dumps(out, indent=1)
+
+
+def from_json(text: str) -> PolicySpec:
+    """Inverse of :func:`to_json` (``meta`` is kept under ``spec['meta']``)."""
+    data = json.loads(text)
+    kind = data.get("kind")
+    if kind == "zero":
+        spec = zero_policy()
+    elif kind == "linear":
+        spec = linear_policy(data["K"])
+    elif kind == "mlp":
+        spec = mlp_policy(
+            [(layer["weight"], layer["bias"]) for layer in data["layers"]],
+            data.get("activation", "tanh"),
+            data.get("squash", False),
+            data.get("out_scale"),
+            data.get("out_offset"),
+        )
+    else:
+        raise InvalidInputError(f"invalid policy file: expected kind 'zero', 'linear' or 'mlp', got {kind!r}")
+    if "meta" in data:
+        spec["meta"] = data["meta"]
+    return spec
+
+
+def shipped_policy_path(name: str) -> Path:
+    return Path(str(resources.files("tailwncs") / "data" / "policies" / f"{name}.json"))
+
+
+def load_policy(name_or_path: str | Path) -> PolicySpec:
+    """A shipped policy by name (``tail``, ``classic``) or a policy JSON file by path."""
+    p = Path(name_or_path)
+    if not p.suffix:
+        p = shipped_policy_path(str(name_or_path))
+    if not p.exists():
+        raise InvalidInputError(f"invalid `policy`: no policy file at {p} (train one with `tailwncs train`)")
+    return from_json(p.read_text())

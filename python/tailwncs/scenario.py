@@ -1,0 +1,253 @@
+"""Scenario: every parameter of a WNCS simulation, validated, with the paper's defaults.
+
+``Scenario.paper(num_systems=M, **overrides)`` gives the setting of Section V: M linearized
+mountain cars (eq. 31) sharing one Rayleigh-fading uplink. Each system may have its own plant
+(heterogeneous fleets). Scenarios load from and save to TOML.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .errors import InvalidInputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+Matrix = list[list[float]]
+Vector = list[float]
+
+# GPR hyperparameters chosen by maximizing the log marginal likelihood on pilot trajectories:
+# see python/tailwncs/data/gpr_defaults.toml for the values' provenance.
+GPR_DEFAULTS = {"h": 1.0, "l": 1.0, "s": 50.0, "noise": 0.01}
+
+
+def mountain_car_linearization(alpha: float = 0.0025, b: float = 3.0) -> tuple[Matrix, Matrix]:
+    """A, B of eq. (31): the mountain car linearized at [pi/(2b), 0]."""
+    return [[1.0 + alpha * b, 1.0], [alpha * b, 1.0]], [[1.0], [1.0]]
+
+
+def _finite(name: str, a: np.ndarray) -> None:
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"`{name}` must be finite")
+
+
+def _psd(name: str, a: np.ndarray) -> None:
+    if not np.allclose(a, a.T, rtol=1e-10, atol=1e-12):
+        raise ValueError(f"`{name}` must be symmetric")
+    lam = np.linalg.eigvalsh(a)
+    if lam.min() < -1e-12 * max(1.0, float(np.abs(lam).max())):
+        raise ValueError(f"`{name}` must be positive semidefinite (smallest eigenvalue {lam.min():.3g})")
+
+
+class SystemConfig(BaseModel):
+    """One plant of the fleet with its cost weights. ``A``, ``B`` are the model the controller and
+    scheduler use; for ``mountain_car`` they must be its linearization (the default)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    plant: Literal["linear", "mountain_car"] = "linear"
+    alpha: float = 0.0025
+    b: float = 3.0
+    A: Matrix | None = None
+    B: Matrix | None = None
+    W: Matrix | None = None
+    noise_var: Annotated[float, Field(ge=0)] = 0.02
+    Q: Matrix | None = None
+    Y: Matrix | None = None
+    eta: Vector | None = None
+    x0: Vector | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> SystemConfig:
+        A, B = self.matrices()[:2]
+        d, n = B.shape
+        if A.shape != (d, d):
+            raise ValueError(f"`A` must be square with as many rows as `B`: got A {A.shape}, B {B.shape}")
+        if self.plant == "mountain_car" and (d, n) != (2, 1):
+            raise ValueError(f"the mountain car has D = 2, N = 1: got A {A.shape}, B {B.shape}")
+        _, _, W, Q, Y, eta, x0 = self.matrices()
+        for name, m, shape in (("W", W, (d, d)), ("Q", Q, (d, d)), ("Y", Y, (n, n))):
+            if m.shape != shape:
+                raise ValueError(f"`{name}` must have shape {shape}, got {m.shape}")
+            _finite(name, m)
+            _psd(name, m)
+        if np.linalg.eigvalsh(Y).min() <= 0:
+            raise ValueError("`Y` must be positive definite (Y > 0)")
+        for name, v in (("eta", eta), ("x0", x0)):
+            if v.shape != (d,):
+                raise ValueError(f"`{name}` must have {d} entries, got {v.shape}")
+            _finite(name, v)
+        if np.any(eta < 0):
+            raise ValueError("`eta` must be >= 0")
+        _finite("A", A)
+        _finite("B", B)
+        return self
+
+    def matrices(self) -> tuple[np.ndarray, ...]:
+        """(A, B, W, Q, Y, eta, x0) as arrays, defaults filled in."""
+        if self.A is None and self.B is None:
+            a0, b0 = mountain_car_linearization(self.alpha, self.b)
+        else:
+            if self.A is None or self.B is None:
+                raise ValueError("give both `A` and `B`, or neither (mountain-car linearization)")
+            a0, b0 = self.A, self.B
+        A = np.asarray(a0, dtype=float)
+        B = np.asarray(b0, dtype=float)
+        if A.ndim != 2 or B.ndim != 2:
+            raise ValueError(f"`A` and `B` must be matrices, got shapes {A.shape}, {B.shape}")
+        d, n = B.shape
+        W = np.asarray(self.W, dtype=float) if self.W is not None else self.noise_var * np.eye(d)
+        Q = np.asarray(self.Q, dtype=float) if self.Q is not None else np.eye(d)
+        Y = np.asarray(self.Y, dtype=float) if self.Y is not None else np.eye(n)
+        eta = np.asarray(self.eta, dtype=float) if self.eta is not None else np.full(d, 0.1)
+        x0 = np.asarray(self.x0, dtype=float) if self.x0 is not None else np.array([-1.5] + [0.0] * (d - 1))
+        return A, B, W, Q, Y, eta, x0
+
+
+class Scenario(BaseModel):
+    """Every parameter of a simulation. Powers in dBm, gamma_0 in dB (converted once, in the core's
+    units, by :func:`tailwncs.simulate`)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    systems: list[SystemConfig] = Field(min_length=1)
+    channel: Literal["complex", "real"] = "complex"
+    power: Literal["fixed", "inversion"] = "fixed"
+    p_dbm: float = 28.2
+    p_max_dbm: float = 30.0
+    n0: Annotated[float, Field(gt=0)] = 1.0
+    bandwidth: Annotated[float, Field(gt=0)] = 1.0
+    gamma0_db: float = 20.0
+    omega: Matrix | None = None
+    S: Matrix | None = None
+    v: Annotated[float, Field(gt=0)] = 1000.0
+    zeta: Annotated[float, Field(gt=0, le=1)] = 0.1
+    psi_beta: Annotated[float, Field(ge=0)] = 1.0
+    psi_p: Annotated[float, Field(ge=0)] = 1.0
+    gpr_h: Annotated[float, Field(gt=0)] = GPR_DEFAULTS["h"]
+    gpr_l: Annotated[float, Field(gt=0)] = GPR_DEFAULTS["l"]
+    gpr_s: Annotated[float, Field(gt=0)] = GPR_DEFAULTS["s"]
+    gpr_noise: Annotated[float, Field(ge=0)] = GPR_DEFAULTS["noise"]
+    gpr_window: Annotated[int, Field(ge=1)] = 10
+    arima_order: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] = (1, 0, 1)
+    arima_window: Annotated[int, Field(ge=1)] = 50
+    gain_window: Annotated[int, Field(ge=1)] = 20
+    u_min: float = -10.0
+    u_max: float = 10.0
+    divergence_bound: Annotated[float, Field(gt=0)] = 1e6
+
+    @field_validator("p_dbm", "p_max_dbm", "gamma0_db")
+    @classmethod
+    def _finite_db(cls, v: float) -> float:
+        if not math.isfinite(v):
+            raise ValueError("must be finite")
+        return v
+
+    @model_validator(mode="after")
+    def _check(self) -> Scenario:
+        dims = {s.matrices()[1].shape for s in self.systems}
+        if len(dims) != 1:
+            raise ValueError(f"all systems must share the state and action dimensions, got (D, N) in {sorted(dims)}")
+        if self.power == "fixed" and self.p_dbm > self.p_max_dbm:
+            raise ValueError(f"`p_dbm` must satisfy 0 < p <= P_max = {self.p_max_dbm} dBm, got {self.p_dbm}")
+        if self.u_min > self.u_max:
+            raise ValueError(f"`u_min` must be <= `u_max`, got {self.u_min} > {self.u_max}")
+        d = self.state_dim
+        for name, m in (("omega", self.omega), ("S", self.S)):
+            if m is not None:
+                a = np.asarray(m, dtype=float)
+                if a.shape != (d, d):
+                    raise ValueError(f"`{name}` must have shape ({d}, {d}), got {a.shape}")
+                _finite(name, a)
+        if self.S is not None:
+            _psd("S", np.asarray(self.S, dtype=float))
+            if np.linalg.eigvalsh(np.asarray(self.S, dtype=float)).min() <= 0:
+                raise ValueError("`S` must be positive definite")
+        return self
+
+    @property
+    def num_systems(self) -> int:
+        return len(self.systems)
+
+    @property
+    def state_dim(self) -> int:
+        return self.systems[0].matrices()[1].shape[0]
+
+    @property
+    def action_dim(self) -> int:
+        return self.systems[0].matrices()[1].shape[1]
+
+    @classmethod
+    def paper(cls, num_systems: int = 6, **overrides: Any) -> Scenario:
+        """The paper's Section V setting with M = ``num_systems`` identical linearized mountain cars.
+
+        ``overrides`` replace any field; ``system`` (a dict or SystemConfig) replaces the per-system
+        defaults of every system, ``systems`` gives the whole (possibly heterogeneous) fleet.
+        """
+        if not isinstance(num_systems, int) or isinstance(num_systems, bool) or num_systems < 1:
+            raise InvalidInputError(f"invalid `num_systems`: expected an integer M >= 1, got {num_systems!r}")
+        system = overrides.pop("system", None)
+        if "systems" not in overrides:
+            sys_cfg = system if isinstance(system, SystemConfig) else SystemConfig(**(system or {}))
+            overrides["systems"] = [sys_cfg] * num_systems
+        return cls.build(**overrides)
+
+    @classmethod
+    def build(cls, **fields: Any) -> Scenario:
+        """Validated construction raising :class:`InvalidInputError` naming the bad parameter."""
+        try:
+            return cls(**fields)
+        except ValidationError as exc:
+            raise InvalidInputError(_describe(exc)) from None
+
+    def replace(self, **fields: Any) -> Scenario:
+        """A copy with ``fields`` replaced, validated."""
+        data = self.model_dump()
+        data.update(fields)
+        return Scenario.build(**data)
+
+    def to_toml(self, path: str | Path | None = None) -> str:
+        """TOML text of the scenario (written to ``path`` if given)."""
+        data = self.model_dump(exclude_none=True)
+        data["arima_order"] = list(self.arima_order)
+        text = tomli_w.dumps(data)
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+    @classmethod
+    def from_toml(cls, source: str | Path) -> Scenario:
+        """Load a scenario from a TOML file path or TOML text. A file may give ``num_systems`` and
+        a ``[system]`` table instead of the full ``[[systems]]`` list."""
+        p = Path(source) if not str(source).lstrip().startswith(("[", "#")) and "=" not in str(source) else None
+        try:
+            text = p.read_text() if p is not None else str(source)
+            data = tomllib.loads(text)
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise InvalidInputError(f"invalid `config`: cannot read TOML scenario ({exc})") from None
+        if "systems" not in data:
+            m = data.pop("num_systems", 6)
+            return cls.paper(num_systems=m, **data)
+        data.pop("num_systems", None)
+        return cls.build(**data)
+
+
+def _describe(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(x) for x in err["loc"]) or "scenario"
+        msg = err["msg"].removeprefix("Value error, ")
+        got = err.get("input")
+        got_s = "" if isinstance(got, dict) else f", got {got!r}"
+        parts.append(f"invalid `{loc}`: {msg}{got_s}")
+    return "; ".join(parts)

@@ -1,0 +1,343 @@
+"""``tailwncs.simulate``: the whole WNCS loop in the Rust core, one call per simulation.
+
+The Python side only assembles the scenario into arrays (once), and summarizes the results.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import _tailcore
+from .errors import InvalidInputError, UnknownComponentError
+from .policy import NAMED_POLICIES, PolicySpec, load_policy, lqr_policy, zero_policy
+from .scenario import Scenario
+
+SCHEDULERS = ("round_robin", "control_aware", "max_age", "random")
+PREDICTORS = ("none", "arima", "gpr", "kalman")
+METRICS = ("total_cost", "comm_cost", "stability_cost", "control_cost", "aoi", "power")
+
+
+@dataclass(frozen=True)
+class Method:
+    """A combination of scheduler, predictor and policy (a Table I variant or any other)."""
+
+    scheduler: str
+    predictor: str
+    policy: str | PolicySpec
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if self.scheduler not in SCHEDULERS:
+            raise UnknownComponentError(f"invalid `scheduler`: expected one of {', '.join(SCHEDULERS)}, got {self.scheduler!r}")
+        if self.predictor not in PREDICTORS:
+            raise UnknownComponentError(f"invalid `predictor`: expected one of {', '.join(PREDICTORS)}, got {self.predictor!r}")
+        if isinstance(self.policy, str) and self.policy not in NAMED_POLICIES and not self.policy.endswith(".json"):
+            raise UnknownComponentError(
+                f"invalid `policy`: expected one of {', '.join(NAMED_POLICIES)} or a policy .json path, got {self.policy!r}"
+            )
+
+    @property
+    def label(self) -> str:
+        if self.name:
+            return self.name
+        pol = self.policy if isinstance(self.policy, str) else self.policy.get("kind", "custom")
+        return f"{self.scheduler}+{self.predictor}+{pol}"
+
+
+# Table I of the paper.
+METHODS: dict[str, Method] = {
+    "V1": Method("round_robin", "none", "tail", "V1"),
+    "V2": Method("round_robin", "arima", "tail", "V2"),
+    "V3": Method("round_robin", "arima", "classic", "V3"),
+    "V4": Method("control_aware", "gpr", "classic", "V4"),
+    "Full": Method("control_aware", "gpr", "tail", "Full"),
+}
+
+
+def resolve_method(method: str | Method | dict[str, Any]) -> Method:
+    """A preset name (V1..V4, Full), a :class:`Method`, or a dict of its fields."""
+    if isinstance(method, Method):
+        return method
+    if isinstance(method, dict):
+        return Method(**method)
+    if isinstance(method, str) and method in METHODS:
+        return METHODS[method]
+    raise UnknownComponentError(f"invalid `method`: expected one of {', '.join(METHODS)} or a Method, got {method!r}")
+
+
+def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[PolicySpec], list[int]]:
+    """Policy specs and each system's index into them."""
+    m = scenario.num_systems
+    if isinstance(policy, dict):
+        return [policy], [0] * m
+    if policy == "zero":
+        return [zero_policy()], [0] * m
+    if policy == "lqr":
+        specs: list[PolicySpec] = []
+        index: list[int] = []
+        cache: dict[int, int] = {}
+        for s in scenario.systems:
+            key = id(s)
+            if key not in cache:
+                A, B, _, Q, Y, _, _ = s.matrices()
+                cache[key] = len(specs)
+                specs.append(lqr_policy(A, B, Q, Y))
+            index.append(cache[key])
+        return specs, index
+    return [load_policy(policy)], [0] * m
+
+
+def _psd_factor(W: np.ndarray) -> np.ndarray:
+    """L with L L^T = W for a positive semidefinite W (Cholesky, else the symmetric square root)."""
+    try:
+        return np.linalg.cholesky(W)
+    except np.linalg.LinAlgError:
+        lam, vec = np.linalg.eigh(W)
+        return vec @ np.diag(np.sqrt(np.clip(lam, 0.0, None)))
+
+
+def build_config(
+    scenario: Scenario,
+    method: str | Method | dict[str, Any],
+    runs: int,
+    horizon: int,
+    seed: int,
+    trajectories: bool | Sequence[int] = False,
+    threads: int = 0,
+    injected: dict[str, np.ndarray] | None = None,
+    run_offset: int = 0,
+) -> dict[str, Any]:
+    """The flat dict of arrays and scalars the core's ``simulate`` takes (also the input of the
+    numpy reference simulator)."""
+    if not isinstance(scenario, Scenario):
+        raise InvalidInputError(f"invalid `scenario`: expected a tailwncs.Scenario, got {type(scenario).__name__}")
+    meth = resolve_method(method)
+    for name, v, lo in (("runs", runs, 1), ("horizon", horizon, 1), ("seed", seed, 0), ("threads", threads, 0)):
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < lo:
+            raise InvalidInputError(f"invalid `{name}`: expected an integer >= {lo}, got {v!r}")
+    if trajectories is True:
+        traj = list(range(run_offset, run_offset + runs))
+    elif trajectories is False or trajectories is None:
+        traj = []
+    else:
+        traj = [int(i) for i in trajectories]
+    mats = [s.matrices() for s in scenario.systems]
+    d, n = mats[0][1].shape
+    specs, index = _policies(scenario, meth.policy)
+    p_max = 10 ** (scenario.p_max_dbm / 10)
+    cfg: dict[str, Any] = {
+        "d": d,
+        "n": n,
+        "A": np.stack([m[0] for m in mats]),
+        "B": np.stack([m[1] for m in mats]),
+        "W": np.stack([m[2] for m in mats]),
+        "W_factor": np.stack([_psd_factor(m[2]) for m in mats]),
+        "Q": np.stack([m[3] for m in mats]),
+        "Y": np.stack([m[4] for m in mats]),
+        "eta": np.stack([m[5] for m in mats]),
+        "x0": np.stack([m[6] for m in mats]),
+        "plant": [s.plant for s in scenario.systems],
+        "plant_alpha": np.array([[s.alpha] for s in scenario.systems]),
+        "plant_b": np.array([[s.b] for s in scenario.systems]),
+        "policy_index": index,
+        "policies": specs,
+        "channel": scenario.channel,
+        "power": scenario.power,
+        "p_mw": 10 ** (scenario.p_dbm / 10),
+        "p_max_mw": p_max,
+        "n0": scenario.n0,
+        "bandwidth": scenario.bandwidth,
+        "gamma0": 10 ** (scenario.gamma0_db / 10),
+        "omega": np.asarray(scenario.omega, dtype=float) if scenario.omega is not None else np.eye(d),
+        "S": np.asarray(scenario.S, dtype=float) if scenario.S is not None else np.eye(d),
+        "scheduler": meth.scheduler,
+        "predictor": meth.predictor,
+        "gpr_h": scenario.gpr_h,
+        "gpr_l": scenario.gpr_l,
+        "gpr_s": scenario.gpr_s,
+        "gpr_noise": scenario.gpr_noise,
+        "gpr_window": scenario.gpr_window,
+        "arima_order": tuple(scenario.arima_order),
+        "arima_window": scenario.arima_window,
+        "gain_window": scenario.gain_window,
+        "v": scenario.v,
+        "psi_beta": scenario.psi_beta,
+        "psi_p": scenario.psi_p,
+        "zeta": scenario.zeta,
+        "u_min": scenario.u_min,
+        "u_max": scenario.u_max,
+        "divergence_bound": scenario.divergence_bound,
+        "horizon": int(horizon),
+        "runs": int(runs),
+        "run_offset": int(run_offset),
+        "seed": int(seed),
+        "threads": int(threads),
+        "trajectory_runs": traj,
+        "injected": injected,
+        "method_label": meth.label,
+    }
+    return cfg
+
+
+@dataclass
+class Result:
+    """Per-run, per-system outcomes of a simulation (arrays of shape (runs, M); NaN for a run
+    that diverged), with the runs' divergence reports and any recorded trajectories."""
+
+    method: str
+    num_systems: int
+    horizon: int
+    seed: int
+    stability_cost: np.ndarray
+    control_cost: np.ndarray
+    comm_cost: np.ndarray
+    aoi: np.ndarray
+    power: np.ndarray
+    diverged_slot: np.ndarray
+    diverged_system: np.ndarray
+    z_fallbacks: np.ndarray
+    gain_fallbacks: np.ndarray
+    transmissions: np.ndarray
+    successes: np.ndarray
+    trajectories: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
+
+    @property
+    def runs(self) -> int:
+        return int(self.stability_cost.shape[0])
+
+    @property
+    def total_cost(self) -> np.ndarray:
+        """Per-run objective (11a): system average of communication + stability + control cost."""
+        return (self.comm_cost + self.stability_cost + self.control_cost).mean(axis=1)
+
+    @property
+    def diverged(self) -> np.ndarray:
+        return self.diverged_slot >= 0
+
+    def per_run(self, metric: str) -> np.ndarray:
+        """Per-run value of a metric, averaged over the M systems."""
+        if metric == "total_cost":
+            return self.total_cost
+        if metric not in METRICS:
+            raise InvalidInputError(f"invalid `metric`: expected one of {', '.join(METRICS)}, got {metric!r}")
+        return getattr(self, metric).mean(axis=1)
+
+    def summary(self) -> dict[str, Any]:
+        """Mean and 95% confidence interval (normal approximation, 1.96 s / sqrt(n)) over the runs
+        that did not diverge, of DESIGN.md's metrics; diverged runs are counted, not averaged."""
+        ok = ~self.diverged
+        n_ok = int(ok.sum())
+        out: dict[str, Any] = {"method": self.method, "num_systems": self.num_systems, "runs": self.runs}
+        out["diverged_runs"] = int(self.runs - n_ok)
+        for m in METRICS:
+            v = self.per_run(m)[ok]
+            mean = float(v.mean()) if n_ok else math.nan
+            ci = float(1.96 * v.std(ddof=1) / math.sqrt(n_ok)) if n_ok > 1 else math.nan
+            out[m] = mean
+            out[f"{m}_ci95"] = ci
+        return out
+
+    def to_table(self) -> dict[str, np.ndarray]:
+        """Long table, one row per (run, system), for Parquet."""
+        r, m = self.stability_cost.shape
+        runs = np.repeat(np.arange(r), m)
+        return {
+            "method": np.array([self.method] * (r * m)),
+            "run": runs,
+            "system": np.tile(np.arange(m), r),
+            "stability_cost": self.stability_cost.ravel(),
+            "control_cost": self.control_cost.ravel(),
+            "comm_cost": self.comm_cost.ravel(),
+            "aoi": self.aoi.ravel(),
+            "power": self.power.ravel(),
+            "diverged_slot": np.repeat(self.diverged_slot, m),
+        }
+
+    def to_parquet(self, path: str) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.table(self.to_table())
+        table = table.replace_schema_metadata({"horizon": str(self.horizon), "seed": str(self.seed)})
+        pq.write_table(table, path)
+
+    @staticmethod
+    def concat(parts: list[Result]) -> Result:
+        """Joins the results of consecutive run chunks of one simulation."""
+        first = parts[0]
+        cat = {
+            k: np.concatenate([getattr(p, k) for p in parts])
+            for k in (
+                "stability_cost", "control_cost", "comm_cost", "aoi", "power", "diverged_slot",
+                "diverged_system", "z_fallbacks", "gain_fallbacks", "transmissions", "successes",
+            )
+        }
+        traj: dict[int, dict[str, np.ndarray]] = {}
+        for p in parts:
+            traj.update(p.trajectories)
+        return Result(first.method, first.num_systems, first.horizon, first.seed, **cat, trajectories=traj)
+
+
+def result_from_raw(raw: dict[str, Any], cfg: dict[str, Any]) -> Result:
+    return Result(
+        method=cfg["method_label"],
+        num_systems=int(cfg["A"].shape[0]),
+        horizon=int(cfg["horizon"]),
+        seed=int(cfg["seed"]),
+        stability_cost=raw["stability_cost"],
+        control_cost=raw["control_cost"],
+        comm_cost=raw["comm_cost"],
+        aoi=raw["aoi"],
+        power=raw["power"],
+        diverged_slot=raw["diverged_slot"],
+        diverged_system=raw["diverged_system"],
+        z_fallbacks=raw["z_fallbacks"],
+        gain_fallbacks=raw["gain_fallbacks"],
+        transmissions=raw["transmissions"],
+        successes=raw["successes"],
+        trajectories={int(k): dict(v) for k, v in raw["trajectories"].items()},
+    )
+
+
+def simulate(
+    scenario: Scenario,
+    method: str | Method | dict[str, Any] = "Full",
+    runs: int = 100,
+    horizon: int = 1000,
+    seed: int = 0,
+    trajectories: bool | Sequence[int] = False,
+    *,
+    threads: int = 0,
+    injected: dict[str, np.ndarray] | None = None,
+    progress: bool = False,
+) -> Result:
+    """Simulate ``runs`` independent runs of ``horizon`` slots of the scenario under ``method``.
+
+    A run's result depends on (seed, run index) only. ``trajectories``: True for every run, or
+    the run indices to record. ``injected``: pre-drawn standard normals / uniforms (see
+    ``tailwncs.reference.simulate``). ``progress``: show a progress bar (runs are then simulated
+    in chunks, with identical results).
+    """
+    cfg = build_config(scenario, method, runs, horizon, seed, trajectories, threads, injected)
+    if not progress or injected is not None or runs < 4:
+        return result_from_raw(_call(cfg), cfg)
+    from .progress import progress_bar
+
+    chunk = max(1, runs // 20)
+    parts = []
+    with progress_bar(f"simulate {cfg['method_label']} M={scenario.num_systems}", total=runs) as bar:
+        for start in range(0, runs, chunk):
+            c = dict(cfg, runs=min(chunk, runs - start), run_offset=start)
+            parts.append(result_from_raw(_call(c), c))
+            bar(c["runs"])
+    return Result.concat(parts)
+
+
+def _call(cfg: dict[str, Any]) -> dict[str, Any]:
+    core_cfg = {k: v for k, v in cfg.items() if k != "method_label"}
+    return _tailcore.simulate(core_cfg)
