@@ -348,6 +348,96 @@ fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound
     Ok(res)
 }
 
+type EnvOut<'py> = (
+    Bound<'py, numpy::PyArray2<f64>>,
+    Bound<'py, numpy::PyArray1<f64>>,
+    Bound<'py, numpy::PyArray1<f64>>,
+);
+
+/// Steps E environments of one plant at once (the RL vector env), GIL released.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn env_step<'py>(
+    py: Python<'py>,
+    plant: &str,
+    alpha: f64,
+    b_freq: f64,
+    a: PyReadonlyArrayDyn<'py, f64>,
+    b: PyReadonlyArrayDyn<'py, f64>,
+    w_factor: PyReadonlyArrayDyn<'py, f64>,
+    q: PyReadonlyArrayDyn<'py, f64>,
+    y: PyReadonlyArrayDyn<'py, f64>,
+    eta: PyReadonlyArrayDyn<'py, f64>,
+    x: PyReadonlyArrayDyn<'py, f64>,
+    u: PyReadonlyArrayDyn<'py, f64>,
+    z: PyReadonlyArrayDyn<'py, f64>,
+    u_min: f64,
+    u_max: f64,
+) -> PyResult<EnvOut<'py>> {
+    let kind = match plant {
+        "linear" => PlantKind::Linear,
+        "mountain_car" => PlantKind::MountainCar { alpha, b: b_freq },
+        other => {
+            return Err(to_pyerr(
+                py,
+                Error::invalid(
+                    "plant",
+                    "one of 'linear', 'mountain_car'",
+                    format!("{other:?}"),
+                ),
+            ))
+        }
+    };
+    let xv = crate::view_nd("x", &x, 2).py_err(py)?;
+    let (e, d) = (xv.shape()[0], xv.shape()[1]);
+    let uv = crate::view_nd("u", &u, 2).py_err(py)?;
+    let n = uv.shape()[1];
+    let flat =
+        |v: &PyReadonlyArrayDyn<'py, f64>| -> Vec<f64> { v.as_array().iter().copied().collect() };
+    let (av, bv, lv, qv, yv, ev) = (
+        flat(&a),
+        flat(&b),
+        flat(&w_factor),
+        flat(&q),
+        flat(&y),
+        flat(&eta),
+    );
+    let (xf, uf, zf): (Vec<f64>, Vec<f64>, Vec<f64>) = (
+        xv.iter().copied().collect(),
+        uv.iter().copied().collect(),
+        flat(&z),
+    );
+    let (xn, costs) = py
+        .detach(|| -> Result<(Vec<f64>, Vec<f64>), Error> {
+            let env = sim::EnvBatch {
+                plant: kind,
+                a: &av,
+                b: &bv,
+                w_factor: &lv,
+                q: &qv,
+                y: &yv,
+                eta: &ev,
+                u_min,
+                u_max,
+            };
+            let mut xn = vec![0.0; e * d];
+            let mut costs = vec![0.0; 2 * e];
+            sim::env_step(&env, d, n, &xf, &uf, &zf, &mut xn, &mut costs)?;
+            Ok((xn, costs))
+        })
+        .py_err(py)?;
+    let xa = Array2::from_shape_vec((e, d), xn)
+        .map_err(|er| to_pyerr(py, Error::invalid("x", "(E, D)", er.to_string())))?;
+    let stab = Array1::from_iter((0..e).map(|i| costs[2 * i]));
+    let ctrl = Array1::from_iter((0..e).map(|i| costs[2 * i + 1]));
+    Ok((
+        xa.into_pyarray(py),
+        stab.into_pyarray(py),
+        ctrl.into_pyarray(py),
+    ))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(simulate, m)?)
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(env_step, m)?)
 }

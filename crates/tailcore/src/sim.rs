@@ -701,11 +701,9 @@ fn run_one<const D: usize, const N: usize>(
             }
             let s = &mut st[m];
             let x = s.x;
-            let tail = x.iter().zip(&spec.eta).any(|(xi, e)| xi.abs() > *e);
-            if tail {
-                s.stab += (x.transpose() * prep.q[m] * x)[(0, 0)];
-            }
-            s.ctrl += (u.transpose() * prep.y[m] * u)[(0, 0)];
+            let (stab, ctrl) = stage_cost(&x, &u, &prep.q[m], &prep.y[m], &spec.eta);
+            s.stab += stab;
+            s.ctrl += ctrl;
             s.aoi += s.beta;
             let a = chosen == Some(m);
             if a {
@@ -731,18 +729,7 @@ fn run_one<const D: usize, const N: usize>(
             }
             draws.plant(k, m, D, mm, kk, &mut wz);
             let w = prep.wl[m] * SVector::<f64, D>::from_column_slice(&wz);
-            s.x = match spec.plant {
-                PlantKind::Linear => prep.a[m] * x + prep.b[m] * u + w,
-                PlantKind::MountainCar { alpha, b } => {
-                    // x = [delta, v]; D = 2, N = 1 (validated).
-                    let v_next = x[1] + u[0] + alpha * (b * x[0]).sin() + w[1];
-                    let d_next = x[0] + v_next + w[0];
-                    let mut xn = SVector::<f64, D>::zeros();
-                    xn[0] = d_next;
-                    xn[1] = v_next;
-                    xn
-                }
-            };
+            s.x = step_plant(spec.plant, &prep.a[m], &prep.b[m], &x, &u, &w);
             if s.x
                 .iter()
                 .any(|v| !v.is_finite() || v.abs() > cfg.divergence_bound)
@@ -790,6 +777,146 @@ fn run_one<const D: usize, const N: usize>(
         }
     }
     out
+}
+
+/// One plant transition, eq. (1) for `Linear`; the mountain car of DESIGN.md otherwise
+/// (x = [delta, v], D = 2, N = 1): v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1.
+#[inline]
+pub fn step_plant<const D: usize, const N: usize>(
+    plant: PlantKind,
+    a: &SMatrix<f64, D, D>,
+    b: &SMatrix<f64, D, N>,
+    x: &SVector<f64, D>,
+    u: &SVector<f64, N>,
+    w: &SVector<f64, D>,
+) -> SVector<f64, D> {
+    match plant {
+        PlantKind::Linear => a * x + b * u + w,
+        PlantKind::MountainCar { alpha, b: freq } => {
+            let mut xn = *x;
+            if D == 2 {
+                let v_next = x[1] + u[0] + alpha * (freq * x[0]).sin() + w[1];
+                xn[0] = x[0] + v_next + w[0];
+                xn[1] = v_next;
+            }
+            xn
+        }
+    }
+}
+
+/// Stage cost of eq. (7): (x^T Q x f, u^T Y u) with the tail indicator f = 1{any |x_d| > eta_d}
+/// (eta = 0 gives the classic LQR cost).
+#[inline]
+pub fn stage_cost<const D: usize, const N: usize>(
+    x: &SVector<f64, D>,
+    u: &SVector<f64, N>,
+    q: &SMatrix<f64, D, D>,
+    y: &SMatrix<f64, N, N>,
+    eta: &[f64],
+) -> (f64, f64) {
+    let tail = x.iter().zip(eta).any(|(xi, e)| xi.abs() > *e);
+    let stab = if tail { x.dot(&(q * x)) } else { 0.0 };
+    (stab, u.dot(&(y * u)))
+}
+
+/// A batch of independent environments stepped at once (the RL vector env): clips each action to
+/// [u_min, u_max], returns the stage costs at (x, u) and writes the next states.
+pub struct EnvBatch<'a> {
+    pub plant: PlantKind,
+    pub a: &'a [f64],
+    pub b: &'a [f64],
+    pub w_factor: &'a [f64],
+    pub q: &'a [f64],
+    pub y: &'a [f64],
+    pub eta: &'a [f64],
+    pub u_min: f64,
+    pub u_max: f64,
+}
+
+/// Steps every environment of `x` (E x D, row-major) with actions `u` (E x N) and standard normal
+/// draws `z` (E x D); writes `x_next` and the stage costs (stability, control) per environment.
+#[allow(clippy::too_many_arguments)]
+pub fn env_step(
+    env: &EnvBatch<'_>,
+    d: usize,
+    n: usize,
+    x: &[f64],
+    u: &[f64],
+    z: &[f64],
+    x_next: &mut [f64],
+    costs: &mut [f64],
+) -> Result<()> {
+    macro_rules! dispatch {
+        ($(($dd:literal, $nn:literal)),*) => {
+            match (d, n) {
+                $(($dd, $nn) => env_step_fixed::<$dd, $nn>(env, x, u, z, x_next, costs),)*
+                _ => Err(invalid("state/action dimension", "1 <= D <= 4 and 1 <= N <= 2", format!("D = {d}, N = {n}"))),
+            }
+        };
+    }
+    let e = x.len() / d.max(1);
+    for (name, got, want) in [
+        ("x", x.len(), e * d),
+        ("u", u.len(), e * n),
+        ("z", z.len(), e * d),
+        ("A", env.a.len(), d * d),
+        ("B", env.b.len(), d * n),
+        ("W_factor", env.w_factor.len(), d * d),
+        ("Q", env.q.len(), d * d),
+        ("Y", env.y.len(), n * n),
+        ("eta", env.eta.len(), d),
+        ("x_next", x_next.len(), e * d),
+        ("costs", costs.len(), 2 * e),
+    ] {
+        if got != want {
+            return Err(invalid(name, format!("{want} values"), format!("{got}")));
+        }
+    }
+    if matches!(env.plant, PlantKind::MountainCar { .. }) && (d, n) != (2, 1) {
+        return Err(invalid(
+            "plant",
+            "D = 2, N = 1 for the mountain car",
+            format!("D = {d}, N = {n}"),
+        ));
+    }
+    check_finite("u", u.iter())?;
+    dispatch!(
+        (1, 1),
+        (1, 2),
+        (2, 1),
+        (2, 2),
+        (3, 1),
+        (3, 2),
+        (4, 1),
+        (4, 2)
+    )
+}
+
+fn env_step_fixed<const D: usize, const N: usize>(
+    env: &EnvBatch<'_>,
+    x: &[f64],
+    u: &[f64],
+    z: &[f64],
+    x_next: &mut [f64],
+    costs: &mut [f64],
+) -> Result<()> {
+    let a = mat::<D, D>(env.a);
+    let b = mat::<D, N>(env.b);
+    let l = mat::<D, D>(env.w_factor);
+    let q = mat::<D, D>(env.q);
+    let y = mat::<N, N>(env.y);
+    for i in 0..x.len() / D {
+        let xi = SVector::<f64, D>::from_column_slice(&x[i * D..(i + 1) * D]);
+        let ui = SVector::<f64, N>::from_column_slice(&u[i * N..(i + 1) * N])
+            .map(|v| v.clamp(env.u_min, env.u_max));
+        let w = l * SVector::<f64, D>::from_column_slice(&z[i * D..(i + 1) * D]);
+        let (stab, ctrl) = stage_cost(&xi, &ui, &q, &y, env.eta);
+        costs[2 * i] = stab;
+        costs[2 * i + 1] = ctrl;
+        x_next[i * D..(i + 1) * D]
+            .copy_from_slice(step_plant(env.plant, &a, &b, &xi, &ui, &w).as_slice());
+    }
+    Ok(())
 }
 
 /// Phi of eq. (12) from the last `window` (used state, action) pairs, or the policy's offline fit.

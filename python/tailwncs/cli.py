@@ -1,0 +1,143 @@
+"""The ``tailwncs`` command: simulate, train, reproduce, fit-gpr."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from .errors import TailwncsError
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from .scenario import Scenario
+    from .sim import METRICS, simulate
+
+    scenario = Scenario.from_toml(args.config) if args.config else Scenario.paper(num_systems=args.systems)
+    if args.config and args.systems_given:
+        scenario = Scenario.paper(num_systems=args.systems, system=scenario.systems[0]).replace(
+            **{k: v for k, v in scenario.model_dump().items() if k != "systems"}
+        )
+    method = args.method
+    if args.scheduler or args.predictor or args.policy:
+        from .sim import METHODS
+
+        base = METHODS.get(method, METHODS["Full"])
+        method = {
+            "scheduler": args.scheduler or base.scheduler,
+            "predictor": args.predictor or base.predictor,
+            "policy": args.policy or base.policy,
+        }
+    res = simulate(
+        scenario, method, runs=args.runs, horizon=args.horizon, seed=args.seed, threads=args.threads,
+        progress=not args.no_progress,
+    )
+    s = res.summary()
+    table = Table(title=f"{s['method']}  M={s['num_systems']}  runs={s['runs']}  K={args.horizon}")
+    table.add_column("metric")
+    table.add_column("mean", justify="right")
+    table.add_column("95% CI", justify="right")
+    for m in METRICS:
+        table.add_row(m, f"{s[m]:.6g}", f"± {s[m + '_ci95']:.3g}")
+    Console().print(table)
+    if s["diverged_runs"]:
+        slots = res.diverged_slot[res.diverged]
+        Console().print(f"[yellow]{s['diverged_runs']} run(s) diverged (first at slot {int(slots.min())}); excluded.")
+    if args.out:
+        res.to_parquet(args.out)
+        Console().print(f"wrote {args.out}")
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from .rl.train import train
+
+    cmd = "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    r = train(
+        objective=args.objective, algo=args.algo, policy=args.policy, epochs=args.epochs,
+        episodes_per_epoch=args.episodes_per_epoch, seed=args.seed, out=args.out, n_envs=args.n_envs, command=cmd,
+    )
+    print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from .experiments.reproduce import reproduce
+
+    reproduce(out=Path(args.out), quick=args.quick, retrain=args.retrain, seed=args.seed, runs=args.runs)
+    return 0
+
+
+def _fit_gpr(args: argparse.Namespace) -> int:
+    from .experiments.gpr_fit import fit_gpr_defaults
+
+    fit_gpr_defaults(out=args.out, seed=args.seed)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tailwncs", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="simulate a method on a scenario and print the summary")
+    s.add_argument("--method", default="Full", help="V1, V2, V3, V4 or Full (default Full)")
+    s.add_argument("--scheduler", choices=["round_robin", "control_aware", "max_age", "random"])
+    s.add_argument("--predictor", choices=["none", "arima", "gpr", "kalman"])
+    s.add_argument("--policy", help="tail, classic, lqr, zero or a policy .json file")
+    s.add_argument("--systems", type=int, default=6)
+    s.add_argument("--runs", type=int, default=100)
+    s.add_argument("--horizon", type=int, default=1000)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--threads", type=int, default=0)
+    s.add_argument("--config", help="scenario TOML file")
+    s.add_argument("--out", help="write per-run, per-system results to this Parquet file")
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(func=_simulate)
+
+    t = sub.add_parser("train", help="train a tail or classic policy with stable-baselines3 (needs tailwncs[rl])")
+    t.add_argument("--objective", choices=["tail", "classic"], default="tail")
+    t.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
+    t.add_argument("--policy", choices=["linear", "mlp"], default="mlp")
+    t.add_argument("--epochs", type=int, default=100)
+    t.add_argument("--episodes-per-epoch", type=int, default=200)
+    t.add_argument("--n-envs", type=int, default=8)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default="policies")
+    t.set_defaults(func=_train)
+
+    r = sub.add_parser("reproduce", help="the paper's experiments: figures, summary.csv, report.md")
+    r.add_argument("--quick", action="store_true", help="fewer runs, about a minute")
+    r.add_argument("--out", default="reproduce-out")
+    r.add_argument("--retrain", action="store_true", help="retrain the RL policies (needs tailwncs[rl])")
+    r.add_argument("--runs", type=int, default=None, help="override the number of runs")
+    r.add_argument("--seed", type=int, default=0)
+    r.set_defaults(func=_reproduce)
+
+    g = sub.add_parser("fit-gpr", help="choose GPR hyperparameters by maximizing the LML on pilot trajectories")
+    g.add_argument("--out", default=None, help="write the TOML record here")
+    g.add_argument("--seed", type=int, default=0)
+    g.set_defaults(func=_fit_gpr)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    args = parser.parse_args(argv)
+    args.systems_given = "--systems" in argv
+    try:
+        return int(args.func(args))
+    except TailwncsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""Gymnasium environments of Algorithm 1, step 1: one plant, reward -J (eq. 7, 27).
+
+``TailControlEnv`` is a single plant (any linear or mountain-car system of the simulator);
+``TailControlVecEnv`` steps N plants in one call into the Rust core and implements
+stable-baselines3's ``VecEnv`` contract. Both draw the same random numbers in the same order from
+per-environment generators, so N single envs seeded alike reproduce the vector env exactly.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .. import _tailcore
+from ..errors import InvalidInputError
+from ..scenario import SystemConfig
+
+OBJECTIVES = ("tail", "classic")
+
+
+class _Plant:
+    """The arrays of one system and the objective's tail thresholds."""
+
+    def __init__(self, system: SystemConfig | None, objective: str, u_min: float, u_max: float) -> None:
+        if objective not in OBJECTIVES:
+            raise InvalidInputError(f"invalid `objective`: expected one of {', '.join(OBJECTIVES)}, got {objective!r}")
+        self.system = system or SystemConfig()
+        A, B, W, Q, Y, eta, _ = self.system.matrices()
+        self.A, self.B, self.Q, self.Y = A, B, Q, Y
+        self.eta = eta if objective == "tail" else np.zeros_like(eta)
+        try:
+            self.L = np.linalg.cholesky(W)
+        except np.linalg.LinAlgError:
+            lam, vec = np.linalg.eigh(W)
+            self.L = vec @ np.diag(np.sqrt(np.clip(lam, 0.0, None)))
+        self.d, self.n = B.shape
+        self.u_min, self.u_max = float(u_min), float(u_max)
+
+    def step(self, x: np.ndarray, u: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = self.system
+        return _tailcore.env_step(
+            s.plant, s.alpha, s.b, self.A, self.B, self.L, self.Q, self.Y, self.eta,
+            np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(u, dtype=np.float64),
+            np.ascontiguousarray(z, dtype=np.float64), self.u_min, self.u_max,
+        )
+
+
+class TailControlEnv(gym.Env):
+    """One plant; observation x, action u in [-10, 10]^N, reward -(x^T Q x f + u^T Y u) with the
+    tail indicator f (``objective="tail"``) or f = 1 (``"classic"``, eta = 0); 50-step episodes
+    from x_0 uniform in [-init_range, init_range]^D. ``discount`` is reported in ``info`` for
+    the discounted return (the learner uses its own gamma)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        system: SystemConfig | None = None,
+        objective: str = "tail",
+        horizon: int = 50,
+        discount: float = 0.9,
+        init_range: float = 3.0,
+        u_min: float = -10.0,
+        u_max: float = 10.0,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__()
+        if horizon < 1:
+            raise InvalidInputError(f"invalid `horizon`: expected >= 1, got {horizon}")
+        self.plant = _Plant(system, objective, u_min, u_max)
+        self.horizon, self.discount, self.init_range = int(horizon), float(discount), float(init_range)
+        d, n = self.plant.d, self.plant.n
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(d,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(np.float32(u_min), np.float32(u_max), shape=(n,), dtype=np.float32)
+        self.render_mode = render_mode
+        self._x = np.zeros(d)
+        self._t = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self._x = self.np_random.uniform(-self.init_range, self.init_range, size=self.plant.d)
+        self._t = 0
+        return self._x.astype(np.float32), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        u = np.asarray(action, dtype=np.float64).reshape(1, self.plant.n)
+        z = self.np_random.standard_normal(self.plant.d)
+        xn, stab, ctrl = self.plant.step(self._x[None, :], u, z[None, :])
+        self._x = xn[0]
+        self._t += 1
+        reward = -float(stab[0] + ctrl[0])
+        truncated = self._t >= self.horizon
+        info = {"stability_cost": float(stab[0]), "control_cost": float(ctrl[0])}
+        return self._x.astype(np.float32), reward, False, truncated, info
+
+
+def make_vec_env(n_envs: int = 8, seed: int = 0, **kwargs: Any) -> TailControlVecEnv:
+    return TailControlVecEnv(n_envs=n_envs, seed=seed, **kwargs)
+
+
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv as _VecEnvBase
+except ImportError:  # the rl extra is not installed: the vector env needs SB3's base class
+    _VecEnvBase = None
+
+
+if _VecEnvBase is not None:
+
+    class TailControlVecEnv(_VecEnvBase):  # type: ignore[misc, valid-type]
+        """N plants stepped in one call into the Rust core (SB3 ``VecEnv``). Environment i draws
+        from ``np.random.default_rng([seed, i])`` exactly what a ``TailControlEnv`` reset with
+        that generator draws, so both give the same trajectories. Keeps the raw discounted
+        return of each finished episode in ``episode_returns`` (for the convergence log)."""
+
+        def __init__(
+            self,
+            n_envs: int = 8,
+            seed: int = 0,
+            system: SystemConfig | None = None,
+            objective: str = "tail",
+            horizon: int = 50,
+            discount: float = 0.9,
+            init_range: float = 3.0,
+            u_min: float = -10.0,
+            u_max: float = 10.0,
+        ) -> None:
+            if n_envs < 1:
+                raise InvalidInputError(f"invalid `n_envs`: expected >= 1, got {n_envs}")
+            self.plant = _Plant(system, objective, u_min, u_max)
+            d, n = self.plant.d, self.plant.n
+            obs_space = gym.spaces.Box(-np.inf, np.inf, shape=(d,), dtype=np.float32)
+            act_space = gym.spaces.Box(np.float32(u_min), np.float32(u_max), shape=(n,), dtype=np.float32)
+            super().__init__(n_envs, obs_space, act_space)
+            self.horizon, self.discount, self.init_range = int(horizon), float(discount), float(init_range)
+            self._seed = int(seed)
+            self.rngs = [np.random.default_rng([self._seed, i]) for i in range(n_envs)]
+            self._x = np.zeros((n_envs, d))
+            self._t = np.zeros(n_envs, dtype=int)
+            self._ret = np.zeros(n_envs)
+            self._disc_ret = np.zeros(n_envs)
+            self._actions = np.zeros((n_envs, n))
+            self.episode_returns: list[float] = []
+            self.episode_discounted_returns: list[float] = []
+
+        def _reset_one(self, i: int) -> None:
+            self._x[i] = self.rngs[i].uniform(-self.init_range, self.init_range, size=self.plant.d)
+            self._t[i] = 0
+            self._ret[i] = 0.0
+            self._disc_ret[i] = 0.0
+
+        def reset(self) -> np.ndarray:
+            for i in range(self.num_envs):
+                self._reset_one(i)
+            return self._x.astype(np.float32)
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.plant.n)
+
+        def step_wait(self):  # noqa: ANN201 - SB3's VecEnvStepReturn
+            z = np.stack([r.standard_normal(self.plant.d) for r in self.rngs])
+            xn, stab, ctrl = self.plant.step(self._x, self._actions, z)
+            rewards = -(stab + ctrl)
+            self._disc_ret += self.discount ** self._t * rewards
+            self._ret += rewards
+            self._t += 1
+            self._x = xn
+            dones = self._t >= self.horizon
+            obs = self._x.astype(np.float32)
+            infos: list[dict[str, Any]] = [
+                {"stability_cost": float(stab[i]), "control_cost": float(ctrl[i])} for i in range(self.num_envs)
+            ]
+            for i in np.flatnonzero(dones):
+                infos[i]["terminal_observation"] = obs[i].copy()
+                infos[i]["TimeLimit.truncated"] = True
+                infos[i]["episode"] = {"r": float(self._ret[i]), "l": int(self._t[i])}
+                self.episode_returns.append(float(self._ret[i]))
+                self.episode_discounted_returns.append(float(self._disc_ret[i]))
+                self._reset_one(i)
+                obs[i] = self._x[i].astype(np.float32)
+            return obs, rewards.astype(np.float32), dones, infos
+
+        def close(self) -> None:
+            pass
+
+        def seed(self, seed: int | None = None) -> list[int | None]:
+            self._seed = 0 if seed is None else int(seed)
+            self.rngs = [np.random.default_rng([self._seed, i]) for i in range(self.num_envs)]
+            return [seed] * self.num_envs
+
+        def _indices(self, indices: Any) -> list[int]:
+            if indices is None:
+                return list(range(self.num_envs))
+            if isinstance(indices, int):
+                return [indices]
+            return list(indices)
+
+        def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+            return [getattr(self, attr_name) for _ in self._indices(indices)]
+
+        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+            setattr(self, attr_name, value)
+
+        def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
+            return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
+
+        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+            return [False for _ in self._indices(indices)]
+
+else:  # pragma: no cover
+
+    class TailControlVecEnv:  # type: ignore[no-redef]
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            raise ImportError("TailControlVecEnv needs stable-baselines3: pip install 'tailwncs[rl]'")
