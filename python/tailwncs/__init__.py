@@ -6,8 +6,6 @@
 from __future__ import annotations
 
 from . import errors, kernels
-from .scenario import Scenario, SystemConfig
-from .sim import METHODS, Method, Result, simulate
 from ._tailcore import __version__
 from .errors import (
     InvalidInputError,
@@ -19,6 +17,8 @@ from .errors import (
     TailwncsError,
     UnknownComponentError,
 )
+from .scenario import Scenario, SystemConfig
+from .sim import METHODS, Method, Result, simulate
 
 __all__ = [
     "METHODS",

@@ -7,6 +7,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import errors
 
+
 def f64(x: ArrayLike, name: str) -> NDArray[np.float64]:
     """A float64 array view of ``x`` (no copy when it already is one, whatever its strides)."""
     try:

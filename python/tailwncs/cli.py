@@ -33,7 +33,12 @@ def _simulate(args: argparse.Namespace) -> int:
             "policy": args.policy or base.policy,
         }
     res = simulate(
-        scenario, method, runs=args.runs, horizon=args.horizon, seed=args.seed, threads=args.threads,
+        scenario,
+        method,
+        runs=args.runs,
+        horizon=args.horizon,
+        seed=args.seed,
+        threads=args.threads,
         progress=not args.no_progress,
     )
     s = res.summary()
@@ -58,8 +63,16 @@ def _train(args: argparse.Namespace) -> int:
 
     cmd = "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     r = train(
-        objective=args.objective, algo=args.algo, policy=args.policy, epochs=args.epochs,
-        episodes_per_epoch=args.episodes_per_epoch, seed=args.seed, out=args.out, n_envs=args.n_envs, command=cmd,
+        objective=args.objective,
+        algo=args.algo,
+        policy=args.policy,
+        epochs=args.epochs,
+        episodes_per_epoch=args.episodes_per_epoch,
+        seed=args.seed,
+        out=args.out,
+        n_envs=args.n_envs,
+        hidden=tuple(int(h) for h in args.hidden.split(",") if h),
+        command=cmd,
     )
     print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
     return 0
@@ -105,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=int, default=100)
     t.add_argument("--episodes-per-epoch", type=int, default=200)
     t.add_argument("--n-envs", type=int, default=8)
+    t.add_argument("--hidden", default="16,16", help="hidden layer widths of an MLP actor (default 16,16)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="policies")
     t.set_defaults(func=_train)

@@ -70,7 +70,7 @@ def mmse(F: ArrayLike, S: ArrayLike, p: ArrayLike, n0: float) -> tuple[Array, Ar
         raise InvalidInputError(f"invalid `F`: expected shape (r, D) or (B, r, D), got {Fa.shape}")
     b = Fa.shape[0]
     Sa = _batch(f64(S, "S"), 2, b, "S")
-    pa = np.broadcast_to(f64(p, "p"), (b,))
+    pa = _batch(f64(p, "p"), 0, b, "p")
     return _tailcore.mmse_batch(Fa, Sa, pa, scalar(n0, "n0"))
 
 
@@ -96,28 +96,43 @@ def gpr_predict(
     """
     t = f64(t_obs, "t_obs")
     y = f64(y_obs, "y_obs")
+    if t.ndim not in (1, 2):
+        from .errors import InvalidInputError
+
+        raise InvalidInputError(f"invalid `t_obs`: expected shape (n,) or (B, n), got {t.shape}")
     hyp = (scalar(h, "h"), scalar(l, "l"), scalar(s, "s"), scalar(noise, "noise"))
     if t.ndim == 1:
         if y.ndim == 1:
             y = y[:, None]
         mean, var = _tailcore.gpr_predict(t, y, scalar(t_query, "t_query"), *hyp)
         return mean, float(var)
-    tq = np.broadcast_to(f64(t_query, "t_query"), (t.shape[0],))
+    tq = _batch(f64(t_query, "t_query"), 0, t.shape[0], "t_query")
     return _tailcore.gpr_predict_batch(t, y, tq, *hyp)
 
 
 def gpr_log_marginal_likelihood(
-    t_obs: ArrayLike, y: ArrayLike, h: float, l: float, s: float, noise: float  # noqa: E741
+    t_obs: ArrayLike,
+    y: ArrayLike,
+    h: float,
+    l: float,
+    s: float,
+    noise: float,  # noqa: E741
 ) -> float:
     """Log marginal likelihood of one dimension's observations ``y`` (n,) under the periodic kernel."""
     return gpr_log_marginal_likelihood_grad(t_obs, y, h, l, s, noise)[0]
 
 
 def gpr_log_marginal_likelihood_grad(
-    t_obs: ArrayLike, y: ArrayLike, h: float, l: float, s: float, noise: float  # noqa: E741
+    t_obs: ArrayLike,
+    y: ArrayLike,
+    h: float,
+    l: float,
+    s: float,
+    noise: float,  # noqa: E741
 ) -> tuple[float, Array]:
     """Log marginal likelihood and its gradient with respect to (h, l, s, noise)."""
-    return _tailcore.gpr_log_marginal_likelihood_grad(f64(t_obs, "t_obs"),
+    return _tailcore.gpr_log_marginal_likelihood_grad(
+        f64(t_obs, "t_obs"),
         f64(y, "y"),
         scalar(h, "h"),
         scalar(l, "l"),
@@ -166,6 +181,10 @@ def upsilon_gamma(
     batched (3-D).
     """
     x = f64(x_hat, "x_hat")
+    if x.ndim not in (1, 2):
+        from .errors import InvalidInputError
+
+        raise InvalidInputError(f"invalid `x_hat`: expected shape (D,) or (B, D), got {x.shape}")
     mats = [("A", A), ("B", B), ("Phi", Phi), ("Z", Z), ("Psi", Psi), ("V", V), ("W", W)]
     if x.ndim == 1:
         args = [_mat(v, n) for n, v in mats]
@@ -238,8 +257,14 @@ def transmit_power(
     ``fixed``: ``p_fixed``. ``inversion``: ``gamma0 N0 omega / ||H||^2`` if at most ``p_max``,
     else silent (0, False).
     """
-    return _tailcore.transmit_power(str(policy), float(h_fro2), float(gamma0), float(n0), float(bandwidth),
-        float(p_max), float(p_fixed),
+    return _tailcore.transmit_power(
+        str(policy),
+        float(h_fro2),
+        float(gamma0),
+        float(n0),
+        float(bandwidth),
+        float(p_max),
+        float(p_fixed),
     )
 
 
@@ -266,8 +291,15 @@ def control_aware_step(
     Returns ``(chosen or -1, new queues, new AoI)``.
     """
     el = np.asarray(eligible, dtype=bool)
-    return _tailcore.control_aware_step(f64(queues, "queues"), f64(beta, "beta"), f64(p_hat, "p_hat"),
-        el, f64(gl, "gl"), scalar(v, "v"), scalar(psi_beta, "psi_beta"), scalar(psi_p, "psi_p"),
+    return _tailcore.control_aware_step(
+        f64(queues, "queues"),
+        f64(beta, "beta"),
+        f64(p_hat, "p_hat"),
+        el,
+        f64(gl, "gl"),
+        scalar(v, "v"),
+        scalar(psi_beta, "psi_beta"),
+        scalar(psi_p, "psi_p"),
         scalar(b_max, "b_max"),
     )
 

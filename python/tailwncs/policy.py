@@ -48,8 +48,16 @@ def mlp_policy(
     """An MLP actor: hidden layers with ``activation``, a linear output, optional tanh squash,
     then ``out_offset + out_scale * y`` (SB3 SAC maps tanh outputs to the action box this way)."""
     if activation not in ("tanh", "relu", "identity"):
-        raise UnknownComponentError(f"invalid `activation`: expected one of 'tanh', 'relu', 'identity', got {activation!r}")
-    ls = [{"weight": np.atleast_2d(np.asarray(w, dtype=np.float64)), "bias": np.atleast_1d(np.asarray(b, dtype=np.float64))} for w, b in layers]
+        raise UnknownComponentError(
+            f"invalid `activation`: expected one of 'tanh', 'relu', 'identity', got {activation!r}"
+        )
+    ls = [
+        {
+            "weight": np.atleast_2d(np.asarray(w, dtype=np.float64)),
+            "bias": np.atleast_1d(np.asarray(b, dtype=np.float64)),
+        }
+        for w, b in layers
+    ]
     n = ls[-1]["weight"].shape[0]
     return {
         "kind": "mlp",
@@ -114,3 +122,34 @@ def load_policy(name_or_path: str | Path) -> PolicySpec:
     if not p.exists():
         raise InvalidInputError(f"invalid `policy`: no policy file at {p} (train one with `tailwncs train`)")
     return from_json(p.read_text())
+
+
+def actions(spec: PolicySpec, x: Any, u_min: float = -10.0, u_max: float = 10.0) -> np.ndarray:
+    """The Rust core's actions of ``spec`` at states ``x`` (B, D) or (D,), clipped to [u_min, u_max]."""
+    from . import _tailcore
+
+    xa = np.asarray(x, dtype=np.float64)
+    single = xa.ndim == 1
+    xa = np.atleast_2d(xa)
+    n = _action_dim(spec)
+    out = _tailcore.policy_actions(_core_spec(spec), xa, n, float(u_min), float(u_max))
+    return out[0] if single else out
+
+
+def offline_gain(spec: PolicySpec, d: int, u_min: float = -10.0, u_max: float = 10.0) -> np.ndarray:
+    """The policy's offline linear fit Phi (N, D), u ~ -Phi x, as the simulator uses it."""
+    from . import _tailcore
+
+    return _tailcore.policy_offline_gain(_core_spec(spec), int(d), _action_dim(spec), float(u_min), float(u_max))
+
+
+def _action_dim(spec: PolicySpec) -> int:
+    if spec["kind"] == "linear":
+        return int(np.atleast_2d(spec["K"]).shape[0])
+    if spec["kind"] == "mlp":
+        return int(np.atleast_2d(spec["layers"][-1]["weight"]).shape[0])
+    return 1
+
+
+def _core_spec(spec: PolicySpec) -> PolicySpec:
+    return {k: v for k, v in spec.items() if k != "meta"}

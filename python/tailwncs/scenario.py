@@ -139,7 +139,11 @@ class Scenario(BaseModel):
     gpr_s: Annotated[float, Field(gt=0)] = GPR_DEFAULTS["s"]
     gpr_noise: Annotated[float, Field(ge=0)] = GPR_DEFAULTS["noise"]
     gpr_window: Annotated[int, Field(ge=1)] = 10
-    arima_order: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] = (1, 0, 1)
+    arima_order: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] = (
+        1,
+        0,
+        1,
+    )
     arima_window: Annotated[int, Field(ge=1)] = 50
     gain_window: Annotated[int, Field(ge=1)] = 20
     u_min: float = -10.0

@@ -33,12 +33,17 @@ class Method:
 
     def __post_init__(self) -> None:
         if self.scheduler not in SCHEDULERS:
-            raise UnknownComponentError(f"invalid `scheduler`: expected one of {', '.join(SCHEDULERS)}, got {self.scheduler!r}")
+            raise UnknownComponentError(
+                f"invalid `scheduler`: expected one of {', '.join(SCHEDULERS)}, got {self.scheduler!r}"
+            )
         if self.predictor not in PREDICTORS:
-            raise UnknownComponentError(f"invalid `predictor`: expected one of {', '.join(PREDICTORS)}, got {self.predictor!r}")
+            raise UnknownComponentError(
+                f"invalid `predictor`: expected one of {', '.join(PREDICTORS)}, got {self.predictor!r}"
+            )
         if isinstance(self.policy, str) and self.policy not in NAMED_POLICIES and not self.policy.endswith(".json"):
             raise UnknownComponentError(
-                f"invalid `policy`: expected one of {', '.join(NAMED_POLICIES)} or a policy .json path, got {self.policy!r}"
+                f"invalid `policy`: expected one of {', '.join(NAMED_POLICIES)} or a policy .json path, "
+                f"got {self.policy!r}"
             )
 
     @property
@@ -273,8 +278,17 @@ class Result:
         cat = {
             k: np.concatenate([getattr(p, k) for p in parts])
             for k in (
-                "stability_cost", "control_cost", "comm_cost", "aoi", "power", "diverged_slot",
-                "diverged_system", "z_fallbacks", "gain_fallbacks", "transmissions", "successes",
+                "stability_cost",
+                "control_cost",
+                "comm_cost",
+                "aoi",
+                "power",
+                "diverged_slot",
+                "diverged_system",
+                "z_fallbacks",
+                "gain_fallbacks",
+                "transmissions",
+                "successes",
             )
         }
         traj: dict[int, dict[str, np.ndarray]] = {}

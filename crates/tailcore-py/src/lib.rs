@@ -14,6 +14,7 @@ mod sim;
 pub(crate) fn to_pyerr(py: Python<'_>, e: Error) -> PyErr {
     let name = match &e {
         Error::InvalidInput { .. } => "InvalidInputError",
+        Error::UnknownComponent { .. } => "UnknownComponentError",
         Error::NotPositiveDefinite { .. } => "NotPositiveDefiniteError",
         Error::NotSchurStable { .. } => "NotSchurStableError",
         Error::NoStabilizingSolution { .. } => "NoStabilizingSolutionError",
@@ -51,6 +52,7 @@ fn at(i: usize, e: Error) -> Error {
             expected,
             got,
         },
+        e @ Error::UnknownComponent { .. } => e,
         Error::NotPositiveDefinite { param } => Error::NotPositiveDefinite {
             param: format!("{param}[{i}]"),
         },
@@ -676,7 +678,7 @@ pub(crate) fn channel_kind(name: &str) -> Result<channel::ChannelKind, Error> {
     match name {
         "complex" => Ok(channel::ChannelKind::Complex),
         "real" => Ok(channel::ChannelKind::Real),
-        other => Err(Error::invalid(
+        other => Err(Error::unknown(
             "channel",
             "one of 'complex', 'real'",
             format!("{other:?}"),
@@ -728,7 +730,7 @@ pub(crate) fn power_policy(name: &str, p_fixed: f64) -> Result<channel::PowerPol
     match name {
         "fixed" => Ok(channel::PowerPolicy::Fixed { p_mw: p_fixed }),
         "inversion" => Ok(channel::PowerPolicy::Inversion),
-        other => Err(Error::invalid(
+        other => Err(Error::unknown(
             "power",
             "one of 'fixed', 'inversion'",
             format!("{other:?}"),
@@ -755,11 +757,20 @@ fn transmit_power(
 }
 
 #[pyfunction]
-fn round_robin(py: Python<'_>, k: usize, num_systems: usize) -> PyResult<usize> {
-    if num_systems == 0 {
-        return Err(to_pyerr(py, Error::invalid("num_systems", "M >= 1", "0")));
+fn round_robin(py: Python<'_>, k: i64, num_systems: i64) -> PyResult<usize> {
+    if num_systems < 1 {
+        return Err(to_pyerr(
+            py,
+            Error::invalid("num_systems", "M >= 1", format!("{num_systems}")),
+        ));
     }
-    Ok(scheduler::round_robin(k, num_systems))
+    if k < 0 {
+        return Err(to_pyerr(
+            py,
+            Error::invalid("k", "a slot index >= 0", format!("{k}")),
+        ));
+    }
+    Ok(scheduler::round_robin(k as usize, num_systems as usize))
 }
 
 type CaOut<'py> = (i64, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
@@ -804,8 +815,23 @@ fn control_aware_step<'py>(
             Error::invalid("eligible", format!("{m} entries"), format!("{}", el.len())),
         ));
     }
-    for (nm, val) in [("v", v), ("b_max", b_max)] {
-        tailcore::error::check_positive(nm, val).py_err(py)?;
+    tailcore::error::check_finite("queues", qv.iter()).py_err(py)?;
+    if qv.iter().any(|&x| x < 0.0) {
+        return Err(to_pyerr(
+            py,
+            Error::invalid("queues", "non-negative virtual queues", "a negative entry"),
+        ));
+    }
+    tailcore::error::check_positive("v", v).py_err(py)?;
+    if !(b_max.is_finite() && b_max >= 1.0) {
+        return Err(to_pyerr(
+            py,
+            Error::invalid(
+                "b_max",
+                "B_max >= 1 (the AoI auxiliary variable lies in [1, B_max])",
+                format!("{b_max}"),
+            ),
+        ));
     }
     for (nm, val) in [("psi_beta", psi_beta), ("psi_p", psi_p)] {
         tailcore::error::check_nonnegative(nm, val).py_err(py)?;

@@ -95,7 +95,7 @@ fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
                 other => {
                     return Err(to_pyerr(
                         py,
-                        Error::invalid(
+                        Error::unknown(
                             "activation",
                             "one of 'tanh', 'relu', 'identity'",
                             format!("{other:?}"),
@@ -115,7 +115,7 @@ fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
         }
         other => Err(to_pyerr(
             py,
-            Error::invalid(
+            Error::unknown(
                 "policy.kind",
                 "one of 'zero', 'linear', 'mlp'",
                 format!("{other:?}"),
@@ -161,7 +161,7 @@ fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
             other => {
                 return Err(to_pyerr(
                     py,
-                    Error::invalid(
+                    Error::unknown(
                         &format!("systems[{i}].plant"),
                         "one of 'linear', 'mountain_car'",
                         format!("{other:?}"),
@@ -198,7 +198,7 @@ fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
         other => {
             return Err(to_pyerr(
                 py,
-                Error::invalid(
+                Error::unknown(
                     "scheduler",
                     "one of 'round_robin', 'control_aware', 'max_age', 'random'",
                     format!("{other:?}"),
@@ -214,7 +214,7 @@ fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
         other => {
             return Err(to_pyerr(
                 py,
-                Error::invalid(
+                Error::unknown(
                     "predictor",
                     "one of 'none', 'arima', 'gpr', 'kalman'",
                     format!("{other:?}"),
@@ -380,7 +380,7 @@ fn env_step<'py>(
         other => {
             return Err(to_pyerr(
                 py,
-                Error::invalid(
+                Error::unknown(
                     "plant",
                     "one of 'linear', 'mountain_car'",
                     format!("{other:?}"),
@@ -437,7 +437,62 @@ fn env_step<'py>(
     ))
 }
 
+/// Evaluates a policy spec natively on states `x` (B, D): the actions (B, N), clipped to [u_min, u_max].
+#[pyfunction]
+fn policy_actions<'py>(
+    py: Python<'py>,
+    spec: &Bound<'py, PyDict>,
+    x: PyReadonlyArrayDyn<'py, f64>,
+    n: usize,
+    u_min: f64,
+    u_max: f64,
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    let pol = policy(py, spec)?;
+    let xv = crate::view_nd("x", &x, 2).py_err(py)?;
+    let (b, d) = (xv.shape()[0], xv.shape()[1]);
+    pol.validate(d, n).py_err(py)?;
+    tailcore::error::check_finite("x", xv.iter()).py_err(py)?;
+    let xf: Vec<f64> = xv.iter().copied().collect();
+    let out = py.detach(|| {
+        let mut out = vec![0.0; b * n];
+        let mut buf = (Vec::new(), Vec::new());
+        for i in 0..b {
+            pol.action(
+                &xf[i * d..(i + 1) * d],
+                u_min,
+                u_max,
+                &mut out[i * n..(i + 1) * n],
+                &mut buf,
+            );
+        }
+        out
+    });
+    let arr = Array2::from_shape_vec((b, n), out)
+        .map_err(|e| to_pyerr(py, Error::invalid("x", "(B, D)", e.to_string())))?;
+    Ok(arr.into_pyarray(py))
+}
+
+/// The policy's offline linear fit Phi (N, D) used before 20 (state, action) pairs exist.
+#[pyfunction]
+fn policy_offline_gain<'py>(
+    py: Python<'py>,
+    spec: &Bound<'py, PyDict>,
+    d: usize,
+    n: usize,
+    u_min: f64,
+    u_max: f64,
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    let pol = policy(py, spec)?;
+    pol.validate(d, n).py_err(py)?;
+    let g = pol.offline_gain(d, n, u_min, u_max);
+    let arr = Array2::from_shape_vec((n, d), g)
+        .map_err(|e| to_pyerr(py, Error::invalid("policy", "(N, D) gain", e.to_string())))?;
+    Ok(arr.into_pyarray(py))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(policy_actions, m)?)?;
+    m.add_function(wrap_pyfunction!(policy_offline_gain, m)?)?;
     m.add_function(wrap_pyfunction!(env_step, m)?)
 }

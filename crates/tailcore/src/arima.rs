@@ -3,7 +3,8 @@
 //!
 //! Model on the d-times differenced series z:
 //! z_t = c + sum_i phi_i z_{t-i} + e_t + sum_j theta_j e_{t-j}, with e_t = 0 for t < p.
-//! Parameters are ordered [c, phi_1..phi_p, theta_1..theta_q].
+//! Parameters are ordered [c, phi_1..phi_p, theta_1..theta_q]; the fit stays in the stationary and
+//! invertible region (`admissible`), starting from c = mean(z), phi = theta = 0 or a warm start.
 
 use crate::error::{check_finite, Error, Result};
 
@@ -38,6 +39,7 @@ pub struct ArimaWorkspace {
     jac: Vec<f64>,
     trial: Vec<f64>,
     normal: Vec<f64>,
+    jtj: Vec<f64>,
     grad: Vec<f64>,
     delta: Vec<f64>,
 }
@@ -113,6 +115,35 @@ fn residuals(
     sse
 }
 
+/// Stationary AR part and invertible MA part: the companion matrices of phi and of -theta are
+/// Schur stable. The fit only accepts steps inside this region (as statsmodels' ARIMA enforces by
+/// default), so the one-step forecasts fed back into the series cannot explode.
+pub fn admissible(params: &[f64], order: ArimaOrder) -> bool {
+    let (p, q) = (order.p, order.q);
+    let stable = |coef: &[f64], sign: f64| -> bool {
+        let n = coef.len();
+        match n {
+            0 => true,
+            1 => coef[0].abs() < 1.0,
+            _ => {
+                let c = nalgebra::DMatrix::from_fn(n, n, |i, j| {
+                    if i == 0 {
+                        sign * coef[j]
+                    } else if i == j + 1 {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                });
+                crate::lyapunov::is_schur_stable(&c)
+            }
+        }
+    };
+    params.iter().all(|v| v.is_finite())
+        && stable(&params[1..1 + p], 1.0)
+        && stable(&params[1 + p..1 + p + q], -1.0)
+}
+
 /// Solves the small SPD system a x = b (n x n, row-major) by Cholesky; `false` if not SPD.
 fn cholesky_solve(a: &mut [f64], b: &[f64], x: &mut [f64], n: usize) -> bool {
     for j in 0..n {
@@ -178,7 +209,7 @@ pub fn arima_fit_ws(
     difference_into(y, order.d, &mut ws.z);
     let z = std::mem::take(&mut ws.z);
     let mut params: Vec<f64> = match init {
-        Some(v) if v.len() == np && v.iter().all(|x| x.is_finite()) => v.to_vec(),
+        Some(v) if v.len() == np && admissible(v, order) => v.to_vec(),
         _ => {
             let mut v = vec![0.0; np];
             v[0] = z.iter().sum::<f64>() / z.len() as f64;
@@ -197,7 +228,8 @@ pub fn arima_fit_ws(
             break;
         }
         // Normal equations J^T J and J^T e.
-        let mut jtj = vec![0.0; np * np];
+        let jtj = &mut ws.jtj;
+        jtj.resize(np * np, 0.0);
         for k in 0..np {
             let mut g = 0.0;
             for t in order.p..n {
@@ -214,16 +246,19 @@ pub fn arima_fit_ws(
         }
         let mut accepted = None;
         for _ in 0..MAX_TRIES {
-            ws.normal.copy_from_slice(&jtj);
+            ws.normal.copy_from_slice(&ws.jtj);
             for k in 0..np {
-                ws.normal[k * np + k] += lambda * (jtj[k * np + k] + 1e-12);
+                ws.normal[k * np + k] += lambda * (ws.jtj[k * np + k] + 1e-12);
             }
-            let grad = ws.grad.clone();
-            if cholesky_solve(&mut ws.normal, &grad, &mut ws.delta, np) {
+            if cholesky_solve(&mut ws.normal, &ws.grad, &mut ws.delta, np) {
                 for ((t, p), d) in ws.trial.iter_mut().zip(&params).zip(&ws.delta) {
                     *t = p + d;
                 }
-                let s_new = residuals(&z, order, &ws.trial, &mut ws.e, None);
+                let s_new = if admissible(&ws.trial, order) {
+                    residuals(&z, order, &ws.trial, &mut ws.e, None)
+                } else {
+                    f64::INFINITY
+                };
                 if s_new.is_finite() && s_new < sse {
                     accepted = Some(s_new);
                     lambda = (lambda / 10.0).max(1e-12);
@@ -376,6 +411,18 @@ mod tests {
                 assert!((fd - jac[t * np + k]).abs() < 1e-6, "t={t} k={k}");
             }
         }
+    }
+
+    #[test]
+    fn fit_stays_stationary_and_invertible_on_explosive_data() {
+        let y: Vec<f64> = (0..50).map(|i| 1.1f64.powi(i)).collect();
+        let order = ArimaOrder { p: 1, d: 0, q: 1 };
+        let p = arima_fit(&y, order, None).unwrap();
+        assert!(admissible(&p, order), "{p:?}");
+        assert!(!admissible(&[0.0, 1.2, 0.0], order) && !admissible(&[0.0, 0.5, -1.5], order));
+        let o2 = ArimaOrder { p: 2, d: 0, q: 0 };
+        // 1 - 1.5 z + 0.56 z^2 has roots 1/0.7 and 1/0.8: stationary; 1.2 z makes it explosive.
+        assert!(admissible(&[0.0, 1.5, -0.56], o2) && !admissible(&[0.0, 1.5, -0.4], o2));
     }
 
     #[test]

@@ -12,6 +12,13 @@ pub enum Error {
         expected: String,
         got: String,
     },
+    /// An unknown component name (channel, power policy, scheduler, predictor, plant, policy kind).
+    #[error("invalid `{param}`: expected {expected}, got {got}")]
+    UnknownComponent {
+        param: String,
+        expected: String,
+        got: String,
+    },
     /// A matrix that must be symmetric positive definite is not (Cholesky failed).
     #[error("`{param}` is not positive definite")]
     NotPositiveDefinite { param: String },
@@ -31,6 +38,16 @@ pub type Result<T> = std::result::Result<T, Error>;
 impl Error {
     pub fn invalid(param: &str, expected: impl Into<String>, got: impl Into<String>) -> Self {
         Error::InvalidInput {
+            param: param.to_string(),
+            expected: expected.into(),
+            got: got.into(),
+        }
+    }
+}
+
+impl Error {
+    pub fn unknown(param: &str, expected: impl Into<String>, got: impl Into<String>) -> Self {
+        Error::UnknownComponent {
             param: param.to_string(),
             expected: expected.into(),
             got: got.into(),

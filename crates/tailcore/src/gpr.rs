@@ -121,13 +121,13 @@ where
     }
 }
 
-fn check_observations(t_obs: &[f64], n_rows: usize) -> Result<()> {
+fn check_observations(t_obs: &[f64], n_rows: usize, y_name: &str) -> Result<()> {
     if t_obs.is_empty() {
         return Err(Error::invalid("t_obs", "at least one observation", "0"));
     }
     if n_rows != t_obs.len() {
         return Err(Error::invalid(
-            "y_obs",
+            y_name,
             format!("{} rows, one per entry of t_obs", t_obs.len()),
             format!("{n_rows} rows"),
         ));
@@ -155,7 +155,7 @@ pub fn gpr_predict(
             format!("{} values", y_obs.len()),
         ));
     }
-    check_observations(t_obs, y_obs.len() / dims)?;
+    check_observations(t_obs, y_obs.len() / dims, "y_obs")?;
     check_finite("y_obs", y_obs.iter())?;
     check_finite("t_query", [t_query].iter())?;
     let mut mean = vec![0.0; dims];
@@ -193,7 +193,7 @@ pub fn gpr_log_marginal_likelihood_grad(
     use faer::linalg::solvers::{DenseSolveCore, Solve};
     use faer::{Mat, Side};
     hyper.validate()?;
-    check_observations(t_obs, y.len())?;
+    check_observations(t_obs, y.len(), "y")?;
     check_finite("y", y.iter())?;
     let n = t_obs.len();
     let GprHyper { h, l, s, noise } = hyper;

@@ -143,8 +143,9 @@ where
     }
     crate::channel::check_symmetric("Q", q)?;
     crate::channel::check_symmetric("R", r)?;
-    let r_chol =
-        Cholesky::new(r.clone()).ok_or_else(|| Error::NotPositiveDefinite { param: "R".into() })?;
+    if Cholesky::new(r.clone()).is_none() {
+        return Err(Error::NotPositiveDefinite { param: "R".into() });
+    }
     let (d_dim, _) = a.shape_generic();
     let eye = OMatrix::<f64, D, D>::identity_generic(d_dim, d_dim);
     if !is_psd(q) {
@@ -154,44 +155,103 @@ where
             "a matrix with a negative eigenvalue",
         ));
     }
+    if let Some(p) = sda(a, b, q, r) {
+        if let Some(k) = lqr_gain_from_p(a, b, &p, r) {
+            if is_schur_stable(&(a - b * &k)) {
+                return Ok(p);
+            }
+        }
+    }
+    // Doubling from H_0 = Q reaches the stabilizing solution when (A, Q) is detectable; otherwise
+    // refine by Newton (Hewer) from the stabilizing gain of the detectable problem (A, B, Q + I, R).
+    hewer(a, b, q, r, &eye)
+}
+
+/// Structure-preserving doubling: H_k -> P with A_0 = A, G_0 = B R^-1 B^T, H_0 = Q;
+/// `None` if it breaks down or does not converge.
+fn sda<D: DimMin<D, Output = D>, N: DimMin<N, Output = N>>(
+    a: &OMatrix<f64, D, D>,
+    b: &OMatrix<f64, D, N>,
+    q: &OMatrix<f64, D, D>,
+    r: &OMatrix<f64, N, N>,
+) -> Option<OMatrix<f64, D, D>>
+where
+    DefaultAllocator: Allocator<D, D>
+        + Allocator<D, N>
+        + Allocator<N, D>
+        + Allocator<N, N>
+        + Allocator<D>
+        + Allocator<N>,
+{
+    let (d_dim, _) = a.shape_generic();
+    let eye = OMatrix::<f64, D, D>::identity_generic(d_dim, d_dim);
     let mut ak = a.clone();
-    let mut gk = b * r_chol.solve(&b.transpose());
+    let mut gk = b * Cholesky::new(r.clone())?.solve(&b.transpose());
     let mut hk = q.clone();
-    let fail = |reason: &str| Error::NoStabilizingSolution {
-        reason: reason.into(),
-    };
     for _ in 0..100 {
-        let w = &eye + &gk * &hk;
-        let lu = LU::new(w);
-        let wa = lu
-            .solve(&ak)
-            .ok_or_else(|| fail("I + G_k H_k became singular"))?;
-        let wg = lu
-            .solve(&gk)
-            .ok_or_else(|| fail("I + G_k H_k became singular"))?;
+        let lu = LU::new(&eye + &gk * &hk);
+        let wa = lu.solve(&ak)?;
+        let wg = lu.solve(&gk)?;
         let a_next = &ak * &wa;
         let g_next = &gk + &ak * wg * ak.transpose();
         let h_next = &hk + ak.transpose() * &hk * &wa;
         if !h_next.iter().all(|v| v.is_finite()) {
-            return Err(fail("the doubling iteration diverged"));
+            return None;
         }
         let delta = (&h_next - &hk).norm();
-        let scale = h_next.norm().max(1e-300);
+        let converged = delta <= 1e-13 * h_next.norm().max(1e-300);
         ak = a_next;
         gk = g_next;
         hk = h_next;
-        if delta <= 1e-13 * scale {
-            let p = (&hk + hk.transpose()) * 0.5;
-            let k = lqr_gain_from_p(a, b, &p, r).ok_or_else(|| fail("R + B^T P B is singular"))?;
-            if !is_schur_stable(&(a - b * k)) {
-                return Err(fail(
-                    "the closed loop A - B K is not Schur stable ((A, B) not stabilizable?)",
-                ));
-            }
-            return Ok(p);
+        if converged {
+            return Some((&hk + hk.transpose()) * 0.5);
         }
     }
-    Err(fail("the doubling iteration did not converge ((A, B) not stabilizable or (A, Q) not detectable?)"))
+    None
+}
+
+/// Newton-Kleinman (Hewer) iteration for the DARE from a stabilizing gain K_0:
+/// P_j solves (A - B K_j)^T P (A - B K_j) - P + Q + K_j^T R K_j = 0, K_{j+1} = (R + B^T P B)^-1 B^T P A.
+fn hewer<D: DimMin<D, Output = D>, N: DimMin<N, Output = N>>(
+    a: &OMatrix<f64, D, D>,
+    b: &OMatrix<f64, D, N>,
+    q: &OMatrix<f64, D, D>,
+    r: &OMatrix<f64, N, N>,
+    eye: &OMatrix<f64, D, D>,
+) -> Result<OMatrix<f64, D, D>>
+where
+    DefaultAllocator: Allocator<D, D>
+        + Allocator<D, N>
+        + Allocator<N, D>
+        + Allocator<N, N>
+        + Allocator<D>
+        + Allocator<N>,
+{
+    let fail = |reason: &str| Error::NoStabilizingSolution {
+        reason: reason.into(),
+    };
+    let q_reg = q + eye;
+    let p0 = sda(a, b, &q_reg, r).ok_or_else(|| fail("(A, B) is not stabilizable"))?;
+    let mut k = lqr_gain_from_p(a, b, &p0, r).ok_or_else(|| fail("R + B^T P B is singular"))?;
+    let mut p_prev: Option<OMatrix<f64, D, D>> = None;
+    for _ in 0..100 {
+        let ac = a - b * &k;
+        let qk = q + k.transpose() * r * &k;
+        let p = dlyap_unchecked(&ac, &qk).ok_or_else(|| fail("(A, B) is not stabilizable"))?;
+        let p = (&p + p.transpose()) * 0.5;
+        k = lqr_gain_from_p(a, b, &p, r).ok_or_else(|| fail("R + B^T P B is singular"))?;
+        if let Some(pp) = &p_prev {
+            if (&p - pp).norm() <= 1e-13 * p.norm().max(1e-300) {
+                return if is_schur_stable(&(a - b * &k)) {
+                    Ok(p)
+                } else {
+                    Err(fail("the Newton iteration lost stability"))
+                };
+            }
+        }
+        p_prev = Some(p);
+    }
+    Err(fail("the Newton iteration did not converge"))
 }
 
 fn lqr_gain_from_p<D: DimMin<D, Output = D>, N: DimMin<N, Output = N>>(
@@ -230,8 +290,14 @@ where
     })
 }
 
+/// Smallest accepted Cholesky pivot (squared) of the column-equilibrated X^T X: below it the
+/// window's states are collinear to round-off and Phi is not determined.
+pub const GAIN_PIVOT_TOL: f64 = 1e-10;
+
 /// Least-squares feedback gain, eq. (12): Phi minimizing sum_k ||u_k + Phi x_k||^2 from the
-/// normal equations (X^T X) Phi^T = -X^T U. `None` if X^T X is singular.
+/// normal equations (X^T X) Phi^T = -X^T U, solved on the column-equilibrated matrix
+/// C = S X^T X S (S = diag(1/sqrt(diag X^T X))) so that the singularity test does not depend on
+/// the units of the state. `None` if a pivot of C's Cholesky factor is below `GAIN_PIVOT_TOL`.
 pub fn fit_gain_normal<D: Dim, N: Dim>(
     xtx: &OMatrix<f64, D, D>,
     xtu: &OMatrix<f64, D, N>,
@@ -239,10 +305,39 @@ pub fn fit_gain_normal<D: Dim, N: Dim>(
 where
     DefaultAllocator: Allocator<D, D> + Allocator<D, N> + Allocator<N, D> + Allocator<D>,
 {
-    let chol = Cholesky::new(xtx.clone())?;
-    let sol = chol.solve(xtu);
-    if sol.iter().all(|v| v.is_finite()) {
-        Some(-sol.transpose())
+    let (d_dim, _) = xtx.shape_generic();
+    let scale = OVector::<f64, D>::from_fn_generic(d_dim, nalgebra::Const::<1>, |i, _| {
+        let v = xtx[(i, i)];
+        if v > 0.0 && v.is_finite() {
+            1.0 / v.sqrt()
+        } else {
+            0.0
+        }
+    });
+    if scale.iter().any(|&v| v == 0.0) {
+        return None;
+    }
+    let c = OMatrix::<f64, D, D>::from_fn_generic(d_dim, d_dim, |i, j| {
+        xtx[(i, j)] * scale[i] * scale[j]
+    });
+    let chol = Cholesky::new(c)?;
+    if chol
+        .l_dirty()
+        .diagonal()
+        .iter()
+        .any(|&l| l * l < GAIN_PIVOT_TOL)
+    {
+        return None;
+    }
+    let rhs = OMatrix::<f64, D, N>::from_fn_generic(d_dim, xtu.shape_generic().1, |i, j| {
+        xtu[(i, j)] * scale[i]
+    });
+    let sol = chol.solve(&rhs);
+    let phi_t = OMatrix::<f64, D, N>::from_fn_generic(d_dim, xtu.shape_generic().1, |i, j| {
+        sol[(i, j)] * scale[i]
+    });
+    if phi_t.iter().all(|v| v.is_finite()) {
+        Some(-phi_t.transpose())
     } else {
         None
     }
@@ -358,6 +453,38 @@ mod tests {
         assert!(res.amax() < 1e-9 * p.amax());
         let k = lqr_gain(&a, &b, &q, &r).unwrap();
         assert!(is_schur_stable(&(a - b * k)));
+    }
+
+    #[test]
+    fn dare_without_detectable_q_finds_the_stabilizing_solution() {
+        // Q = 0 does not see the unstable mode: doubling from H_0 = Q stays at the (non-stabilizing)
+        // solution 0; the stabilizing one is P = 3 (P = 4P - 4P^2/(1+P)).
+        let p = dare(
+            &Matrix1::new(2.0),
+            &Matrix1::new(1.0),
+            &Matrix1::new(0.0),
+            &Matrix1::new(1.0),
+        )
+        .unwrap();
+        assert!((p[(0, 0)] - 3.0).abs() < 1e-9, "{p}");
+    }
+
+    #[test]
+    fn fit_gain_rejects_collinear_states_at_any_scale() {
+        let t = DMatrix::from_row_slice(3, 1, &[1.0, 0.7, 0.3]);
+        for c in [0.1, 1.0 / 3.0, 1e6] {
+            let x = DMatrix::from_fn(3, 2, |i, j| t[(i, 0)] * if j == 0 { 1.0 } else { c });
+            let u = DMatrix::from_fn(3, 1, |i, _| -t[(i, 0)]);
+            assert!(
+                matches!(fit_gain(&x, &u), Err(Error::Singular { .. })),
+                "c = {c}"
+            );
+        }
+        // Badly scaled but independent columns are fine.
+        let x = DMatrix::from_row_slice(3, 2, &[1e-3, 1e9, 2e-3, -1e9, 0.5e-3, 3e9]);
+        let k = DMatrix::from_row_slice(1, 2, &[400.0, 2e-9]);
+        let u = -(&x * k.transpose());
+        assert!((fit_gain(&x, &u).unwrap() - k).amax() < 1e-6);
     }
 
     #[test]

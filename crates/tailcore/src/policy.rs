@@ -149,7 +149,7 @@ impl Policy {
     ) {
         self.raw_action(x, out, buf);
         for o in out.iter_mut() {
-            *o = o.clamp(u_min, u_max);
+            *o = o.max(u_min).min(u_max);
         }
     }
 

@@ -76,13 +76,14 @@ pub fn ca_update(q: &mut Queues, prm: &CaParams, beta_now: f64, a_p_hat: f64, xi
     q.qc = (q.qc - xi).max(0.0) + gl;
 }
 
-/// clip((target - queue)/queue, lo, hi); an empty queue takes the upper bound.
+/// clip((target - queue)/queue, lo, hi); an empty queue takes the upper bound. Written with
+/// max/min rather than `clamp` so that hi < lo (or a NaN) cannot panic.
 #[inline]
 fn aux(target: f64, queue: f64, lo: f64, hi: f64) -> f64 {
     if queue <= 0.0 {
         hi
     } else {
-        ((target - queue) / queue).clamp(lo, hi)
+        ((target - queue) / queue).max(lo).min(hi)
     }
 }
 

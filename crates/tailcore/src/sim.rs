@@ -908,7 +908,7 @@ fn env_step_fixed<const D: usize, const N: usize>(
     for i in 0..x.len() / D {
         let xi = SVector::<f64, D>::from_column_slice(&x[i * D..(i + 1) * D]);
         let ui = SVector::<f64, N>::from_column_slice(&u[i * N..(i + 1) * N])
-            .map(|v| v.clamp(env.u_min, env.u_max));
+            .map(|v| v.max(env.u_min).min(env.u_max));
         let w = l * SVector::<f64, D>::from_column_slice(&z[i * D..(i + 1) * D]);
         let (stab, ctrl) = stage_cost(&xi, &ui, &q, &y, env.eta);
         costs[2 * i] = stab;

@@ -1,8 +1,8 @@
 """ARIMA(p, d, q) one-step prediction, numpy reference of ``crates/tailcore/src/arima.rs`` (DESIGN.md "ARIMA").
 
 Unlike the other reference modules this one follows the Rust algorithm step by step, down to the
-order of the sums, because an iterative fit is only reproducible if every step is the same: conditional sum of squares (CSS) on
-the d-times differenced series z,
+order of the sums, because an iterative fit is only reproducible if every step is the same:
+conditional sum of squares (CSS) on the d-times differenced series z,
 
     z_t = c + sum_i phi_i z_{t-i} + e_t + sum_j theta_j e_{t-j},   e_t = 0 for t < p,
 
@@ -139,10 +139,30 @@ def _cholesky_solve(a: Array, b: Array) -> Array | None:
     return x
 
 
+def admissible(params: Array, p: int, q: int) -> bool:
+    """Stationary AR part and invertible MA part: all roots of the companion matrices of phi and
+    of -theta inside the unit circle (the region the fit is kept in, as in arima.rs)."""
+    params = np.asarray(params, dtype=np.float64)
+    if not np.all(np.isfinite(params)):
+        return False
+
+    def stable(coef: Array, sign: float) -> bool:
+        if coef.size == 0:
+            return True
+        if coef.size == 1:
+            return bool(abs(coef[0]) < 1.0)
+        comp = np.zeros((coef.size, coef.size))
+        comp[0] = sign * coef
+        comp[1:, :-1] = np.eye(coef.size - 1)
+        return bool(np.max(np.abs(np.linalg.eigvals(comp))) < 1.0)
+
+    return stable(params[1 : 1 + p], 1.0) and stable(params[1 + p : 1 + p + q], -1.0)
+
+
 def _fit(z: Array, p: int, q: int, init: Array | None) -> Array:
     """Levenberg-Marquardt on the CSS objective, as ``arima_fit_ws`` in arima.rs."""
     n_params = 1 + p + q
-    if init is not None and init.size == n_params and np.all(np.isfinite(init)):
+    if init is not None and init.size == n_params and admissible(init, p, q):
         params = np.array(init, dtype=np.float64)
     else:
         # c = mean(z) (summed left to right, as in Rust), phi = theta = 0.
@@ -167,7 +187,7 @@ def _fit(z: Array, p: int, q: int, init: Array | None) -> Array:
             delta = _cholesky_solve(normal, grad)
             if delta is not None:
                 trial = params + delta
-                s_new = _residuals(z, p, q, trial, jacobian=False)[0]
+                s_new = _residuals(z, p, q, trial, jacobian=False)[0] if admissible(trial, p, q) else np.inf
                 if np.isfinite(s_new) and s_new < sse:
                     accepted = (trial, s_new)
                     lam = max(lam / 10.0, LAMBDA_MIN)

@@ -15,7 +15,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._convert import f64, scalar
+from .._convert import f64 as _f64
+from .._convert import scalar
 from ..errors import InvalidInputError, NotPositiveDefiniteError, UnknownComponentError
 
 Array = NDArray[np.float64]
@@ -39,6 +40,13 @@ __all__ = [
 def invalid(param: str, expected: str, got: object) -> InvalidInputError:
     """The :class:`InvalidInputError` the Rust core raises for a bad ``param``."""
     return InvalidInputError(f"invalid `{param}`: expected {expected}, got {got}")
+
+
+def f64(x: ArrayLike, name: str) -> Array:
+    """``x`` as a C-ordered float64 array (so that numpy's BLAS, whose rounding depends on the memory
+    layout, gives the same bits for Fortran-ordered and strided inputs)."""
+    a = _f64(x, name)
+    return a if a.flags.c_contiguous else np.array(a, order="C")
 
 
 def array_nd(x: ArrayLike, name: str, ndim: int) -> Array:
@@ -145,7 +153,7 @@ def channel_from_normals(kind: str, z: ArrayLike, omega: ArrayLike) -> tuple[Arr
 
 def snr(p: float, h_fro2: float, n0: float = 1.0, bandwidth: float = 1.0) -> float:
     """Uplink SNR, eq. (3): ``gamma = p ||H||_F^2 / (N0 omega)`` (p in mW; IEEE semantics for 0/0)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return float(np.float64(p) * np.float64(h_fro2) / (np.float64(n0) * np.float64(bandwidth)))
 
 
@@ -169,7 +177,7 @@ def transmit_power(
         p = float(p_fixed)
         return p, snr(p, h_fro2, n0, bandwidth) >= float(gamma0)
     if policy == "inversion":
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             p = float(np.float64(gamma0) * np.float64(n0) * np.float64(bandwidth) / np.float64(h_fro2))
         if math.isfinite(p) and p <= float(p_max):
             return p, True

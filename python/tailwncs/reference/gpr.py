@@ -11,9 +11,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._convert import f64, scalar
+from .._convert import scalar
 from ..errors import NotPositiveDefiniteError
-from .channel import array_nd, check_finite, check_nonnegative, check_positive, invalid, is_positive_definite
+from .channel import array_nd, check_finite, check_nonnegative, check_positive, f64, invalid, is_positive_definite
 
 Array = NDArray[np.float64]
 

@@ -15,14 +15,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._convert import f64, scalar
+from .._convert import scalar
 from ..errors import (
     NoStabilizingSolutionError,
     NotPositiveDefiniteError,
     NotSchurStableError,
     SingularMatrixError,
 )
-from .channel import array_nd, check_finite, check_symmetric, invalid, is_positive_definite
+from .channel import array_nd, check_finite, check_symmetric, f64, invalid, is_positive_definite
 
 Array = NDArray[np.float64]
 
@@ -127,21 +127,25 @@ def dare(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> Array:
         raise invalid("R", "a 2-dimensional array", f"shape {Ra.shape}")
     _check_abqr(Aa, Ba, Qa, Ra)
 
+    def fail(reason: str) -> NoStabilizingSolutionError:
+        return NoStabilizingSolutionError(f"the DARE has no stabilizing solution: {reason}")
+
     P = np.eye(Aa.shape[0])
     for _ in range(MAX_VALUE_ITER):
         K = _riccati_gain(Aa, Ba, P, Ra)
         if spectral_radius(Aa - Ba @ K) < 1.0:
             break
-        P = _riccati_step(Aa, Ba, Qa, Ra, P)
+        with np.errstate(over="ignore", invalid="ignore"):
+            P = _riccati_step(Aa, Ba, Qa, Ra, P)
         if not np.all(np.isfinite(P)):
-            raise NoStabilizingSolutionError(
-                "the DARE has no stabilizing solution: the Riccati iteration diverged ((A, B) not stabilizable?)"
-            )
+            raise fail("the Riccati iteration diverged ((A, B) not stabilizable?)")
     else:
-        raise NoStabilizingSolutionError("the DARE has no stabilizing solution: no stabilizing gain was found")
+        raise fail("no stabilizing gain was found")
 
     for _ in range(MAX_NEWTON):
         Ac = Aa - Ba @ K
+        if not spectral_radius(Ac) < 1.0:  # Hewer's iterates stay stabilizing unless none exists
+            raise fail("the Newton iterate lost stability")
         P_next = _lyapunov_kron(Ac, Qa + K.T @ Ra @ K)
         P_next = 0.5 * (P_next + P_next.T)
         K = _riccati_gain(Aa, Ba, P_next, Ra)
@@ -155,9 +159,9 @@ def dare(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> Array:
         # Round-off can keep the last steps above 1e-13 for an ill-conditioned DARE; a Newton
         # iteration that has not reached sqrt(eps) after MAX_NEWTON steps has not converged.
         if not delta <= 1.5e-8 * np.linalg.norm(P):
-            raise NoStabilizingSolutionError("the DARE has no stabilizing solution: Newton did not converge")
+            raise fail("the Newton iteration did not converge")
     if not (np.all(np.isfinite(P)) and spectral_radius(Aa - Ba @ K) < 1.0):
-        raise NoStabilizingSolutionError("the DARE has no stabilizing solution: A - B K is not Schur stable")
+        raise fail("the closed loop A - B K is not Schur stable")
     return P
 
 
@@ -172,7 +176,10 @@ def fit_gain(X: ArrayLike, U: ArrayLike) -> Array:
     """Least-squares feedback gain, eq. (12): Phi (N, D) minimizing ``sum_k ||u_k + Phi x_k||^2``,
     i.e. ``U ~ -X Phi^T`` for rows x_k of X (n, D) and u_k of U (n, N) or (n,).
 
-    Raises :class:`SingularMatrixError` when X has rank below D (Phi is then not unique).
+    Solved from the normal equations on the column-equilibrated ``C = S X^T X S`` with
+    ``S = diag(1/||x_col||)``, so the singularity test does not depend on the units of the state
+    dimensions. Raises :class:`SingularMatrixError` when a squared pivot of C's Cholesky factor is
+    below ``GAIN_PIVOT_TOL`` (the states are collinear to round-off), as lyapunov.rs does.
     """
     Xa = array_nd(X, "X", 2)
     Ua = f64(U, "U")
@@ -187,10 +194,33 @@ def fit_gain(X: ArrayLike, U: ArrayLike) -> Array:
         raise invalid("U", f"{n} rows like X", f"{Ua.shape[0]} rows")
     if n < d:
         raise invalid("X", f"at least {d} rows (one per state dimension)", f"{n} rows")
-    if np.linalg.matrix_rank(Xa) < d:
+    phi = fit_gain_normal(Xa.T @ Xa, Xa.T @ Ua)
+    if phi is None:
         raise SingularMatrixError("`X^T X` is singular")
-    phi_t, *_ = np.linalg.lstsq(Xa, -Ua, rcond=None)
-    return phi_t.T
+    return phi
+
+
+#: Smallest accepted squared Cholesky pivot of the equilibrated X^T X (lyapunov.rs GAIN_PIVOT_TOL).
+GAIN_PIVOT_TOL = 1e-10
+
+
+def fit_gain_normal(xtx: Array, xtu: Array) -> Array | None:
+    """Phi from the normal equations ``(X^T X) Phi^T = -X^T U`` (None when singular), the form the
+    simulator uses on its window sums."""
+    diag = np.diag(xtx)
+    if np.any(~np.isfinite(diag)) or np.any(diag <= 0.0):
+        return None
+    scale = 1.0 / np.sqrt(diag)
+    c = xtx * np.outer(scale, scale)
+    try:
+        L = np.linalg.cholesky(c)
+    except np.linalg.LinAlgError:
+        return None
+    if np.any(np.diag(L) ** 2 < GAIN_PIVOT_TOL):
+        return None
+    sol = np.linalg.solve(L.T, np.linalg.solve(L, xtu * scale[:, None]))
+    phi_t = sol * scale[:, None]
+    return -phi_t.T if np.all(np.isfinite(phi_t)) else None
 
 
 def _upsilon_gamma_one(

@@ -57,7 +57,9 @@ def _zero_dim(spec: Mapping[str, Any]) -> int:
 def _layers(spec: Mapping[str, Any]) -> list[tuple[Array, Array]]:
     layers = spec.get("layers") or []
     out = []
-    for i, (w, b) in enumerate(layers):
+    for i, layer in enumerate(layers):
+        # A layer is a (W, b) pair or, as tailwncs.policy.mlp_policy builds it, {"weight", "bias"}.
+        w, b = (layer["weight"], layer["bias"]) if isinstance(layer, Mapping) else layer
         name = f"mlp.layers[{i}]"
         W = np.asarray(w, dtype=np.float64)
         bias = np.asarray(b, dtype=np.float64).ravel()

@@ -41,9 +41,20 @@ class _Plant:
     def step(self, x: np.ndarray, u: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = self.system
         return _tailcore.env_step(
-            s.plant, s.alpha, s.b, self.A, self.B, self.L, self.Q, self.Y, self.eta,
-            np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(u, dtype=np.float64),
-            np.ascontiguousarray(z, dtype=np.float64), self.u_min, self.u_max,
+            s.plant,
+            s.alpha,
+            s.b,
+            self.A,
+            self.B,
+            self.L,
+            self.Q,
+            self.Y,
+            self.eta,
+            np.ascontiguousarray(x, dtype=np.float64),
+            np.ascontiguousarray(u, dtype=np.float64),
+            np.ascontiguousarray(z, dtype=np.float64),
+            self.u_min,
+            self.u_max,
         )
 
 
@@ -162,7 +173,7 @@ if _VecEnvBase is not None:
             z = np.stack([r.standard_normal(self.plant.d) for r in self.rngs])
             xn, stab, ctrl = self.plant.step(self._x, self._actions, z)
             rewards = -(stab + ctrl)
-            self._disc_ret += self.discount ** self._t * rewards
+            self._disc_ret += self.discount**self._t * rewards
             self._ret += rewards
             self._t += 1
             self._x = xn

@@ -43,11 +43,13 @@ def train(
     seed: int = 0,
     out: str | Path = "policies",
     n_envs: int = 8,
+    hidden: tuple[int, ...] = (16, 16),
     system: SystemConfig | None = None,
     progress: bool = True,
     command: str | None = None,
 ) -> TrainResult:
-    """Train a policy on the ``objective`` cost and write ``{objective}.json`` (plain weights),
+    """Train a policy on the ``objective`` cost (an MLP actor has ``hidden`` tanh layers: small, since
+    the simulator evaluates it for every system every slot) and write ``{objective}.json`` (plain weights),
     ``{objective}_returns.csv``, the SB3 model zip and the command that produced them to ``out``."""
     import torch
     from stable_baselines3 import PPO, SAC
@@ -74,17 +76,32 @@ def train(
     env = VecNormalize(base, norm_obs=False, norm_reward=True, gamma=0.9)
     steps_per_epoch = episodes_per_epoch * horizon
     if algo == "ppo":
-        pi = [] if policy == "linear" else [64, 64]
+        pi = [] if policy == "linear" else list(hidden)
         model = PPO(
-            "MlpPolicy", env, n_steps=steps_per_epoch // n_envs, batch_size=500, n_epochs=5, gamma=0.9,
-            gae_lambda=0.95, learning_rate=1e-3 if policy == "linear" else 3e-4, seed=seed, verbose=0,
+            "MlpPolicy",
+            env,
+            n_steps=steps_per_epoch // n_envs,
+            batch_size=500,
+            n_epochs=5,
+            gamma=0.9,
+            gae_lambda=0.95,
+            learning_rate=1e-3 if policy == "linear" else 3e-4,
+            seed=seed,
+            verbose=0,
             policy_kwargs={"net_arch": {"pi": pi, "vf": [64, 64]}},
         )
     else:
-        pi = [] if policy == "linear" else [64, 64]
+        pi = [] if policy == "linear" else list(hidden)
         model = SAC(
-            "MlpPolicy", env, gamma=0.9, seed=seed, verbose=0, learning_starts=1000, train_freq=50,
-            gradient_steps=50, policy_kwargs={"net_arch": {"pi": pi, "qf": [64, 64]}},
+            "MlpPolicy",
+            env,
+            gamma=0.9,
+            seed=seed,
+            verbose=0,
+            learning_starts=1000,
+            train_freq=50,
+            gradient_steps=50,
+            policy_kwargs={"net_arch": {"pi": pi, "qf": [64, 64]}},
         )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -97,7 +114,9 @@ def train(
             self.bar = bar
             self.fh = log_path.open("w", newline="")
             self.writer = csv.writer(self.fh)
-            self.writer.writerow(["epoch", "mean_discounted_return", "std_discounted_return", "mean_return", "episodes"])
+            self.writer.writerow(
+                ["epoch", "mean_discounted_return", "std_discounted_return", "mean_return", "episodes"]
+            )
 
         def _log_epoch(self) -> None:
             disc, raw = base.episode_discounted_returns, base.episode_returns
@@ -133,6 +152,7 @@ def train(
         "epochs": epochs,
         "episodes_per_epoch": episodes_per_epoch,
         "seed": seed,
+        "hidden": list(hidden) if policy == "mlp" else [],
         "final_mean_discounted_return": returns[-1] if returns else None,
         "command": command or "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
     }

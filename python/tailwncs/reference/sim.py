@@ -1,0 +1,565 @@
+"""Whole-horizon WNCS simulator, numpy reference of ``crates/tailcore/src/sim.rs`` (DESIGN.md, Algorithm 1 step 2).
+
+A plain loop, one run, one slot and one plant at a time, built from the reference kernels. Per slot k:
+
+1. every controller predicts its state (x_hat, Psi) from what it knows before this slot's reception;
+2. every system draws its channel F, its transmit power p and whether it can reach gamma_0;
+3. the scheduler picks at most one sensor;
+4. the scheduled sensor transmits; if it is eligible the MMSE receiver decodes x_tilde = G y;
+5. AoI and (for the control-aware scheduler) the virtual queues are updated;
+6. each controller applies its policy to the state it has, costs accumulate, the predictors are
+   updated and the plants step; a state that is non-finite or beyond ``divergence_bound`` stops the run.
+
+It takes the flat config dict of :func:`tailwncs.sim.build_config` and returns the same
+:class:`tailwncs.sim.Result` as :func:`tailwncs.simulate`. Given the same ``injected`` draws the two
+agree to round-off; without them the reference draws its own normals and uniforms from
+``np.random.default_rng([seed, run_index])`` (a different stream from the Rust core's, in the same layout).
+
+Round-off differences between the two cores stay at round-off in a well-controlled closed loop, but
+not everywhere: an unstable or chaotic closed loop amplifies them, and the ARIMA fit (whose
+Levenberg-Marquardt steps are accepted on a strict decrease of the sum of squares) resolves its
+parameters only to about sqrt(eps) and is chaotic in its input on short windows. For those cases
+:func:`simulate_config` can *follow* another simulation's trajectory, so that every slot starts
+from the same state and the two cores can still be compared slot by slot.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InvalidInputError, NotPositiveDefiniteError, NotSchurStableError, SingularMatrixError
+from ..scenario import Scenario
+from ..sim import Method, Result, build_config, result_from_raw
+from .arima import arima_fit, arima_forecast
+from .channel import channel_from_normals, check_symmetric, is_positive_definite, mmse, transmit_power
+from .gpr import gpr_predict
+from .lyapunov import dlyap, fit_gain, g_l, upsilon_gamma
+from .policy import offline_gain, policy_action
+from .scheduler import control_aware_step, round_robin
+
+Array = NDArray[np.float64]
+
+__all__ = ["draw_counts", "make_injected", "simulate", "simulate_config"]
+
+
+# ----------------------------------------------------------------------------------------------
+# Random draws.
+# ----------------------------------------------------------------------------------------------
+
+
+def draw_counts(channel: str, d: int) -> tuple[int, int]:
+    """(normals per channel draw, rows of F): (2 D^2, 2D) for the complex channel, (D^2, D) for the real one."""
+    if channel == "complex":
+        return 2 * d * d, 2 * d
+    return d * d, d
+
+
+def _draw_run(rng: np.random.Generator, horizon: int, m: int, d: int, nh: int, rows: int) -> dict[str, Array]:
+    """One run's standard normals and uniforms, in the layout of sim.rs ``Injected`` without the run axis."""
+    return {
+        "plant": rng.standard_normal((horizon, m, d)),
+        "channel": rng.standard_normal((horizon, m, nh)),
+        "receiver": rng.standard_normal((horizon, m, rows)),
+        "uniform": rng.random(horizon),
+    }
+
+
+def make_injected(scenario: Scenario, runs: int, horizon: int, seed: int) -> dict[str, Array]:
+    """Pre-drawn standard normals and uniforms for ``simulate(..., injected=...)``, both cores.
+
+    Keys and shapes (sim.rs ``Injected``): ``plant`` (R, K, M, D), ``channel`` (R, K, M, nh) with
+    nh = 2 D^2 for the complex channel and D^2 for the real one, ``receiver`` (R, K, M, rows) with
+    rows = 2D (complex) or D (real), ``uniform`` (R, K). Run r is drawn from
+    ``np.random.default_rng([seed, r])``, the stream the reference simulator uses for run r without
+    injected draws.
+    """
+    m, d = scenario.num_systems, scenario.state_dim
+    nh, rows = draw_counts(scenario.channel, d)
+    parts = [_draw_run(np.random.default_rng([seed, r]), horizon, m, d, nh, rows) for r in range(runs)]
+    return {key: np.stack([p[key] for p in parts]) for key in ("plant", "channel", "receiver", "uniform")}
+
+
+def _injected_run(cfg: Mapping[str, Any], r: int, nh: int, rows: int) -> dict[str, Array]:
+    """Run r (indexed from 0 within the call) of the injected draws, checked against sim.rs's sizes."""
+    inj = cfg["injected"]
+    runs, horizon, m, d = cfg["runs"], cfg["horizon"], cfg["A"].shape[0], cfg["d"]
+    per = {"plant": d, "channel": nh, "receiver": rows}
+    out: dict[str, Array] = {}
+    for key, w in per.items():
+        a = np.asarray(inj[key], dtype=np.float64).ravel()
+        if a.size != runs * horizon * m * w:
+            raise InvalidInputError(
+                f"invalid `injected.{key}`: expected {runs * horizon * m * w} values "
+                f"(runs x horizon x systems x draws), got {a.size}"
+            )
+        out[key] = a.reshape(runs, horizon, m, w)[r]
+    u = np.asarray(inj["uniform"], dtype=np.float64).ravel()
+    if u.size != runs * horizon:
+        raise InvalidInputError(
+            f"invalid `injected.uniform`: expected {runs * horizon} values (runs x horizon x systems x draws), "
+            f"got {u.size}"
+        )
+    out["uniform"] = u.reshape(runs, horizon)[r]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Policies: the config's specs in the form tailwncs.reference.policy takes.
+# ----------------------------------------------------------------------------------------------
+
+
+def _reference_policy(spec: Mapping[str, Any], d: int, n: int) -> dict[str, Any]:
+    """The policy spec of ``build_config`` (MLP layers as ``{"weight", "bias"}`` dicts) as a spec of
+    :mod:`tailwncs.reference.policy` (layers as ``(W, b)`` pairs, the zero policy's N explicit)."""
+    kind = spec["kind"]
+    if kind == "zero":
+        return {"kind": "zero", "n": n}
+    if kind == "linear":
+        return {"kind": "linear", "K": np.asarray(spec["K"], dtype=np.float64).reshape(n, d)}
+    layers = []
+    for layer in spec["layers"]:
+        if isinstance(layer, Mapping):
+            layers.append((np.asarray(layer["weight"], dtype=np.float64), np.asarray(layer["bias"], dtype=np.float64)))
+        else:
+            w, b = layer
+            layers.append((np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64)))
+    out: dict[str, Any] = {"kind": "mlp", "layers": layers}
+    for key in ("activation", "squash", "out_scale", "out_offset"):
+        if key in spec:
+            out[key] = spec[key]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Per-system state.
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _System:
+    """What one plant and its controller hold during a run (``SysState`` in sim.rs)."""
+
+    x: Array  # true plant state
+    last_rx: Array  # last received estimate (x0 before the first reception)
+    beta: float = 1.0  # AoI
+    queues: Array = field(default_factory=lambda: np.zeros(3))  # (Q_B, Q_P, Q_C)
+    # GPR: times and estimates of the last gpr_window receptions.
+    obs_t: deque[float] = field(default_factory=deque)
+    obs_x: deque[Array] = field(default_factory=deque)
+    # ARIMA: per-dimension series of the states the controller used, warm starts and residual variances.
+    series: list[deque[float]] = field(default_factory=list)
+    arima_params: list[Array | None] = field(default_factory=list)
+    arima_sigma2: Array = field(default_factory=lambda: np.zeros(0))
+    # Kalman predictor.
+    kx: Array = field(default_factory=lambda: np.zeros(0))
+    kp: Array = field(default_factory=lambda: np.zeros((0, 0)))
+    # (used state, action) pairs of the online gain fit, eq. (12).
+    gains: deque[tuple[Array, Array]] = field(default_factory=deque)
+    # Accumulated costs.
+    stab: float = 0.0
+    ctrl: float = 0.0
+    aoi: float = 0.0
+    pow: float = 0.0
+
+
+def _css_residual_variance(y: Array, order: tuple[int, int, int], params: Array) -> float:
+    """Residual variance of a CSS fit: ``sum_{t >= p} e_t^2 / max(n - p, 1)`` on the d-times
+    differenced series (``arima_fit_ws`` in arima.rs), with
+    ``e_t = z_t - c - sum_i phi_i z_{t-1-i} - sum_j theta_j e_{t-1-j}`` and e_t = 0 for t < p."""
+    p, d, q = order
+    z = np.array(y, dtype=np.float64)
+    for _ in range(d):
+        z = z[1:] - z[:-1]
+    n = z.size
+    c, phi, theta = params[0], params[1 : 1 + p], params[1 + p :]
+    e = np.zeros(n)
+    sse = 0.0
+    for t in range(p, n):
+        et = z[t] - c
+        for i in range(p):
+            et -= phi[i] * z[t - 1 - i]
+        for j in range(q):
+            if t >= p + 1 + j:
+                et -= theta[j] * e[t - 1 - j]
+        e[t] = et
+        sse += et * et
+    return sse / max(n - p, 1)
+
+
+# ----------------------------------------------------------------------------------------------
+# The simulation.
+# ----------------------------------------------------------------------------------------------
+
+
+class _Sim:
+    """The config unpacked once (``Prepared`` in sim.rs), and ``run_one``."""
+
+    def __init__(self, cfg: Mapping[str, Any]) -> None:
+        self.cfg = cfg
+        self.d, self.n = int(cfg["d"]), int(cfg["n"])
+        self.m = int(cfg["A"].shape[0])
+        self.horizon = int(cfg["horizon"])
+        self.A, self.B, self.W = cfg["A"], cfg["B"], cfg["W"]
+        self.L, self.Q, self.Y = cfg["W_factor"], cfg["Q"], cfg["Y"]
+        self.eta, self.x0 = cfg["eta"], cfg["x0"]
+        self.plant = list(cfg["plant"])
+        self.alpha = np.asarray(cfg["plant_alpha"], dtype=np.float64).ravel()
+        self.plant_b = np.asarray(cfg["plant_b"], dtype=np.float64).ravel()
+        self.u_min, self.u_max = float(cfg["u_min"]), float(cfg["u_max"])
+        specs = [_reference_policy(p, self.d, self.n) for p in cfg["policies"]]
+        self.policy = [specs[i] for i in cfg["policy_index"]]
+        gains = [offline_gain(s, self.d, self.n, self.u_min, self.u_max) for s in specs]
+        self.offline_gain = [gains[i] for i in cfg["policy_index"]]
+        self.S = np.asarray(cfg["S"], dtype=np.float64)
+        check_symmetric("S", self.S)
+        if not is_positive_definite(self.S):
+            raise NotPositiveDefiniteError("`S` is not positive definite")
+        self.omega = np.asarray(cfg["omega"], dtype=np.float64)
+        self.channel, self.power = cfg["channel"], cfg["power"]
+        self.nh, self.rows = draw_counts(self.channel, self.d)
+        # Receiver noise variance per real dimension: N0/2 for the complex channel, N0 for the real one.
+        self.nv = 0.5 * cfg["n0"] if self.channel == "complex" else float(cfg["n0"])
+        self.p_max = float(cfg["p_max_mw"])
+        self.scheduler, self.predictor = cfg["scheduler"], cfg["predictor"]
+        self.order = tuple(int(v) for v in cfg["arima_order"])
+        self.gpr = (cfg["gpr_h"], cfg["gpr_l"], cfg["gpr_s"], cfg["gpr_noise"])
+        self.bound = float(cfg["divergence_bound"])
+
+    # -- step 1: prediction ------------------------------------------------------------------
+
+    def predict(self, s: _System, m: int, k: int) -> tuple[Array, Array]:
+        """The controller's (x_hat, Psi) for slot k, before this slot's reception (``predict`` in sim.rs)."""
+        W = self.W[m]
+        if self.predictor == "none":
+            return s.last_rx.copy(), W.copy()
+        if self.predictor == "kalman":
+            return s.kx.copy(), s.kp.copy()
+        if self.predictor == "gpr":
+            if not s.obs_t:
+                return s.last_rx.copy(), W.copy()
+            try:
+                mean, var = gpr_predict(np.array(s.obs_t), np.array(s.obs_x), float(k), *self.gpr)
+            except NotPositiveDefiniteError:  # the kernel matrix could not be factored
+                return s.last_rx.copy(), W.copy()
+            return np.asarray(mean, dtype=np.float64), float(var) * np.eye(self.d)
+        # ARIMA, per dimension, on the series of used states.
+        p, dd, q = self.order
+        x_hat = s.last_rx.copy()
+        if len(s.series[0]) >= p + dd + q + 2:
+            for i in range(self.d):
+                y = np.array(s.series[i])
+                try:
+                    params = arima_fit(y, self.order, s.arima_params[i])
+                    sigma2 = _css_residual_variance(y, self.order, params)
+                    f = arima_forecast(y, self.order, params)
+                except InvalidInputError:  # non-finite data or parameters: the fit failed
+                    params, sigma2, f = None, math.nan, math.nan
+                if math.isfinite(f) and math.isfinite(sigma2):
+                    x_hat[i] = f
+                    s.arima_sigma2[i] = sigma2
+                    s.arima_params[i] = params
+                else:  # hold the last value, start the next fit afresh
+                    x_hat[i] = s.series[i][-1]
+                    s.arima_sigma2[i] = W[i, i]
+                    s.arima_params[i] = None
+            return x_hat, np.diag(s.arima_sigma2)
+        if s.series[0]:
+            x_hat = np.array([s.series[i][-1] for i in range(self.d)])
+        return x_hat, W.copy()
+
+    # -- step 3: the control-aware scheduler's inputs ----------------------------------------
+
+    def current_gain(self, s: _System, m: int) -> tuple[Array, bool]:
+        """Phi of eq. (12), ``u ~ -Phi x``, fitted by least squares to the last gain_window (used, u)
+        pairs, or the policy's offline fit while fewer exist; also whether the fit was singular
+        (X of rank below D, or not finite: then the offline fit is used too).
+
+        Both cores solve the column-equilibrated normal equations (``fit_gain_normal``)."""
+        if len(s.gains) < self.cfg["gain_window"]:
+            return self.offline_gain[m], False
+        X = np.array([x for x, _ in s.gains])
+        U = np.array([u for _, u in s.gains])
+        try:
+            return fit_gain(X, U), False
+        except (SingularMatrixError, InvalidInputError):
+            return self.offline_gain[m], True
+
+    def mmse_cov(self, F: Array, p: float) -> Array:
+        """V of eq. (5) with noise variance nv; with p = 0 (a silent system) nothing is learnt: V = S."""
+        if p <= 0.0:
+            return self.S.copy()
+        return mmse(F, self.S, p, self.nv)[1]
+
+    # -- the run -----------------------------------------------------------------------------
+
+    def initial_state(self, m: int) -> _System:
+        """System m at the start of a run: x = x0, AoI 1, queues (B_max = K, 1, 1), empty windows."""
+        cfg, D = self.cfg, self.d
+        x0 = np.array(self.x0[m], dtype=np.float64)
+        return _System(
+            x=x0.copy(),
+            last_rx=x0.copy(),
+            queues=np.array([float(self.horizon), 1.0, 1.0]),
+            obs_t=deque(maxlen=cfg["gpr_window"]),
+            obs_x=deque(maxlen=cfg["gpr_window"]),
+            series=[deque(maxlen=cfg["arima_window"]) for _ in range(D)],
+            arima_params=[None] * D,
+            arima_sigma2=np.zeros(D),
+            kx=x0.copy(),
+            kp=np.zeros((D, D)),
+            gains=deque(maxlen=cfg["gain_window"]),
+        )
+
+    def run_one(
+        self, r: int, draws: Mapping[str, Array], record: bool, follow: Mapping[str, Array] | None = None
+    ) -> dict[str, Any]:
+        """One run. ``follow``: a trajectory (of another simulation of the same config and draws)
+        whose plant states and used states replace the run's own at every slot, after the run's own
+        used state was recorded; see :func:`simulate_config`."""
+        cfg = self.cfg
+        M, D, N, K = self.m, self.d, self.n, self.horizon
+        b_max = float(K)
+        st = [self.initial_state(m) for m in range(M)]
+        traj = None
+        if record:
+            traj = {
+                "x": np.full((K, M, D), np.nan),
+                "u": np.full((K, M, N), np.nan),
+                "x_used": np.full((K, M, D), np.nan),
+                "aoi": np.full((K, M), np.nan),
+                "power": np.full((K, M), np.nan),
+                "scheduled": np.full(K, -1, dtype=np.int64),
+                "success": np.zeros(K, dtype=bool),
+            }
+        z_fallbacks = gain_fallbacks = transmissions = successes = 0
+        diverged: tuple[int, int] | None = None
+
+        for k in range(K):
+            forced = follow is not None and k < follow["x"].shape[0]
+            if forced:
+                for m in range(M):
+                    st[m].x = np.array(follow["x"][k, m], dtype=np.float64)
+            # 1. Predictions for every controller.
+            pred = [self.predict(st[m], m, k) for m in range(M)]
+            # 2. Channels, powers and eligibility.
+            F, p_tx, elig = [], np.zeros(M), np.zeros(M, dtype=bool)
+            for m in range(M):
+                f, h2 = channel_from_normals(self.channel, draws["channel"][k, m], self.omega)
+                F.append(f)
+                p_tx[m], elig[m] = transmit_power(
+                    self.power, h2, cfg["gamma0"], cfg["n0"], cfg["bandwidth"], self.p_max, cfg["p_mw"]
+                )
+            p_hat = p_tx / self.p_max
+            # 3. Scheduling.
+            chosen: int | None
+            new_queues = None
+            if self.scheduler == "round_robin":
+                chosen = round_robin(k, M)
+            elif self.scheduler == "random":
+                chosen = min(int(math.floor(draws["uniform"][k] * M)), M - 1)
+            elif self.scheduler == "max_age":
+                chosen = None
+                for m in range(M):  # largest AoI among the eligible, ties to the lowest index
+                    if elig[m] and (chosen is None or st[m].beta > st[chosen].beta):
+                        chosen = m
+            else:  # control_aware, eq. (22)
+                gl = np.zeros(M)
+                for m in range(M):
+                    s, (x_hat, psi) = st[m], pred[m]
+                    phi, singular = self.current_gain(s, m)
+                    gain_fallbacks += int(singular)
+                    try:
+                        Z = dlyap(self.A[m] - self.B[m] @ phi, np.eye(D))
+                    except NotSchurStableError:
+                        Z = np.eye(D)
+                        z_fallbacks += 1
+                    V = self.mmse_cov(F[m], p_tx[m])
+                    ups, gam = upsilon_gamma(self.A[m], self.B[m], phi, Z, x_hat, psi, V, self.W[m], cfg["zeta"])
+                    gl[m] = g_l(ups, gam)
+                queues = np.array([s.queues for s in st])
+                betas = np.array([s.beta for s in st])
+                c, new_queues, _ = control_aware_step(
+                    queues, betas, p_hat, elig, gl, cfg["v"], cfg["psi_beta"], cfg["psi_p"], b_max
+                )
+                chosen = None if c < 0 else int(c)
+            # 4. Transmission and MMSE decoding: success iff the scheduled system is eligible.
+            rx: tuple[int, Array, Array] | None = None
+            if chosen is not None:
+                transmissions += 1
+                if elig[chosen]:
+                    successes += 1
+                    p = p_tx[chosen]
+                    G, V = mmse(F[chosen], self.S, p, self.nv)
+                    y = math.sqrt(p) * F[chosen] @ st[chosen].x + math.sqrt(self.nv) * draws["receiver"][k, chosen]
+                    rx = (chosen, G @ y, V)
+            # 5. AoI and virtual queues (the control-aware step above already applied eq. 22 with
+            # xi = a: a chosen system is eligible, so it succeeded).
+            for m in range(M):
+                st[m].beta = 1.0 if rx is not None and rx[0] == m else st[m].beta + 1.0
+                if new_queues is not None:
+                    st[m].queues = new_queues[m]
+            if traj is not None:
+                traj["scheduled"][k] = -1 if chosen is None else chosen
+                traj["success"][k] = rx is not None
+            # 6. Control, costs, predictor updates, plant step.
+            for m in range(M):
+                s = st[m]
+                x_hat, psi = pred[m]
+                fresh = (rx[1], rx[2]) if rx is not None and rx[0] == m else None
+                if fresh is not None:
+                    used, applied = fresh[0], True
+                elif self.predictor == "none":  # no fresh state and no predictor: u = 0
+                    used, applied = s.last_rx.copy(), False
+                else:
+                    used, applied = x_hat, True
+                own_used = used
+                if forced:
+                    used = np.array(follow["x_used"][k, m], dtype=np.float64)
+                    if fresh is not None:
+                        fresh = (used, fresh[1])
+                u = policy_action(self.policy[m], used, self.u_min, self.u_max) if applied else np.zeros(N)
+                x = s.x
+                if np.any(np.abs(x) > self.eta[m]):
+                    s.stab += float(x @ self.Q[m] @ x)
+                s.ctrl += float(u @ self.Y[m] @ u)
+                s.aoi += s.beta
+                scheduled = chosen == m
+                if scheduled:
+                    s.pow += p_hat[m]
+                if traj is not None:
+                    traj["x"][k, m] = x
+                    traj["u"][k, m] = u
+                    traj["x_used"][k, m] = own_used
+                    traj["aoi"][k, m] = s.beta
+                    traj["power"][k, m] = p_hat[m] if scheduled else 0.0
+                if applied:
+                    s.gains.append((used.copy(), u.copy()))
+                self.update_predictor(s, m, k, fresh, used, u, psi)
+                # Plant step.
+                w = self.L[m] @ draws["plant"][k, m]
+                if self.plant[m] == "mountain_car":
+                    v_next = x[1] + u[0] + self.alpha[m] * math.sin(self.plant_b[m] * x[0]) + w[1]
+                    d_next = x[0] + v_next + w[0]
+                    s.x = np.array([d_next, v_next])
+                else:
+                    s.x = self.A[m] @ x + self.B[m] @ u + w
+                if not np.all(np.isfinite(s.x)) or np.any(np.abs(s.x) > self.bound):
+                    diverged = (k, m)
+                    break
+            if diverged is not None:
+                break
+
+        out: dict[str, Any] = {
+            "stability": np.full(M, np.nan),
+            "control": np.full(M, np.nan),
+            "aoi": np.full(M, np.nan),
+            "power": np.full(M, np.nan),
+            "comm": np.full(M, np.nan),
+            "diverged_slot": -1 if diverged is None else diverged[0],
+            "diverged_system": -1 if diverged is None else diverged[1],
+            "z_fallbacks": z_fallbacks,
+            "gain_fallbacks": gain_fallbacks,
+            "transmissions": transmissions,
+            "successes": successes,
+            "trajectory": None,
+        }
+        if traj is not None:
+            kept = K if diverged is None else diverged[0]  # whole slots only
+            out["trajectory"] = {key: v[:kept].copy() for key, v in traj.items()}
+        if diverged is None:
+            for m, s in enumerate(st):
+                out["stability"][m] = s.stab / K
+                out["control"][m] = s.ctrl / K
+                out["aoi"][m] = s.aoi / K
+                out["power"][m] = s.pow / K
+                out["comm"][m] = cfg["psi_beta"] * math.log(1.0 + out["aoi"][m]) + cfg["psi_p"] * math.log(
+                    1.0 + out["power"][m]
+                )
+        return out
+
+    def update_predictor(
+        self, s: _System, m: int, k: int, fresh: tuple[Array, Array] | None, used: Array, u: Array, psi: Array
+    ) -> None:
+        """``update_predictor`` in sim.rs."""
+        if fresh is not None:
+            s.last_rx = fresh[0].copy()
+        if self.predictor == "gpr":
+            if fresh is not None:  # the deques drop the oldest reception beyond gpr_window
+                s.obs_t.append(float(k))
+                s.obs_x.append(fresh[0].copy())
+        elif self.predictor == "arima":
+            for i in range(self.d):
+                s.series[i].append(float(used[i]))
+        elif self.predictor == "kalman":
+            base, P = fresh if fresh is not None else (s.kx, psi)
+            s.kx = self.A[m] @ base + self.B[m] @ u
+            s.kp = self.A[m] @ P @ self.A[m].T + self.W[m]
+
+
+def simulate_config(cfg: Mapping[str, Any], follow: Mapping[int, Mapping[str, Array]] | None = None) -> dict[str, Any]:
+    """Runs the config dict of :func:`tailwncs.sim.build_config`; returns the raw dict the Rust
+    core's ``simulate`` returns (per-run arrays and the recorded trajectories by global run index).
+
+    ``follow`` (for testing), trajectories by global run index: in those runs, at every slot the
+    plant states are set to the followed ``x`` and, once each controller has computed the state
+    it would use (that is what is recorded as ``x_used``), it is replaced by the followed
+    ``x_used`` before the policy, the costs and the predictor updates use it. Every slot then
+    starts from the followed simulation's state, so two cores can be compared slot by slot even
+    where round-off differences would grow chaotically (the ARIMA fit, an unstable closed loop).
+    """
+    sim = _Sim(cfg)
+    runs, offset = int(cfg["runs"]), int(cfg["run_offset"])
+    record = {int(i) for i in cfg["trajectory_runs"]}
+    outs = []
+    for r in range(runs):
+        run_index = offset + r
+        if cfg.get("injected") is not None:
+            draws = _injected_run(cfg, r, sim.nh, sim.rows)
+        else:
+            rng = np.random.default_rng([int(cfg["seed"]), run_index])
+            draws = _draw_run(rng, sim.horizon, sim.m, sim.d, sim.nh, sim.rows)
+        followed = None if follow is None else follow.get(run_index)
+        outs.append(sim.run_one(r, draws, run_index in record, followed))
+    raw: dict[str, Any] = {
+        "stability_cost": np.array([o["stability"] for o in outs]).reshape(runs, sim.m),
+        "control_cost": np.array([o["control"] for o in outs]).reshape(runs, sim.m),
+        "aoi": np.array([o["aoi"] for o in outs]).reshape(runs, sim.m),
+        "power": np.array([o["power"] for o in outs]).reshape(runs, sim.m),
+        "comm_cost": np.array([o["comm"] for o in outs]).reshape(runs, sim.m),
+    }
+    for key in ("diverged_slot", "diverged_system", "z_fallbacks", "gain_fallbacks", "transmissions", "successes"):
+        raw[key] = np.array([o[key] for o in outs], dtype=np.int64)
+    raw["trajectories"] = {offset + r: o["trajectory"] for r, o in enumerate(outs) if o["trajectory"] is not None}
+    return raw
+
+
+def simulate(
+    scenario: Scenario,
+    method: str | Method | dict[str, Any] = "Full",
+    runs: int = 100,
+    horizon: int = 1000,
+    seed: int = 0,
+    trajectories: bool | Sequence[int] = False,
+    *,
+    threads: int = 0,
+    injected: dict[str, np.ndarray] | None = None,
+    progress: bool = False,
+) -> Result:
+    """Reference of :func:`tailwncs.simulate`, same signature and result.
+
+    ``injected``: pre-drawn standard normals / uniforms with the keys and shapes of
+    :func:`make_injected` (``plant`` (R, K, M, D), ``channel`` (R, K, M, nh), ``receiver``
+    (R, K, M, rows), ``uniform`` (R, K)); fed the same arrays, this and the Rust core agree to
+    round-off. Without them run r draws from ``np.random.default_rng([seed, r])``. ``threads`` and
+    ``progress`` are accepted for compatibility and change nothing: the loop is serial.
+    """
+    del progress  # the reference is serial; results never depend on chunking
+    cfg = build_config(scenario, method, runs, horizon, seed, trajectories, threads, injected)
+    return result_from_raw(simulate_config(cfg), cfg)
