@@ -261,7 +261,8 @@ def _report(
     lines += [
         f"- Divergence. On the linearized plant {diverged.get('linear', 0)} of {total.get('linear', 0)} runs diverged "
         f"(a state beyond the divergence bound, 1e6); on the nonlinear mountain car "
-        f"{diverged.get('mountain_car', 0)} of {total.get('mountain_car', 0)}. The linear plant's unstable mode (eigenvalue 1 + sqrt(alpha b) = 1.087) "
+        f"{diverged.get('mountain_car', 0)} of {total.get('mountain_car', 0)}. "
+        "The linear plant's unstable mode (eigenvalue 1 + sqrt(alpha b) = 1.087) "
         "grows without bound once the bounded action |u| <= 10 can no longer catch up, which happens whenever the "
         "controller acts on stale or badly predicted states for a few slots; the nonlinear plant's destabilizing "
         "force alpha sin(b delta) is bounded, so its states wander far (stability costs of 1e5-1e9) but stay "
