@@ -27,9 +27,11 @@ impl ArimaOrder {
 
 /// Levenberg-Marquardt settings; fixed so that the Rust core and the numpy reference take the
 /// same steps.
-pub const MAX_ITER: usize = 50;
-const MAX_TRIES: usize = 12;
-const REL_TOL: f64 = 1e-12;
+pub const MAX_ITER: usize = 20;
+/// Iteration cap of a warm-started fit.
+pub const MAX_ITER_WARM: usize = 4;
+const MAX_TRIES: usize = 8;
+const REL_TOL: f64 = 1e-8;
 
 /// Reusable buffers, so the simulator's per-slot fits do not allocate.
 #[derive(Debug, Clone, Default)]
@@ -38,6 +40,7 @@ pub struct ArimaWorkspace {
     e: Vec<f64>,
     jac: Vec<f64>,
     trial: Vec<f64>,
+    e_trial: Vec<f64>,
     normal: Vec<f64>,
     jtj: Vec<f64>,
     grad: Vec<f64>,
@@ -56,60 +59,109 @@ fn difference_into(y: &[f64], d: usize, out: &mut Vec<f64>) {
 }
 
 /// Residuals e (and, if `jac` is given, de/dparams, row-major len x n_params) of the CSS recursion.
-/// Returns the sum of squares over t >= p.
+/// Returns the sum of squares over t >= p. e_{t-1-j} enters only for t - 1 - j >= p (j < t - p).
 fn residuals(
     z: &[f64],
     order: ArimaOrder,
     params: &[f64],
     e: &mut Vec<f64>,
-    mut jac: Option<&mut Vec<f64>>,
+    jac: Option<&mut Vec<f64>>,
 ) -> f64 {
     let (p, q) = (order.p, order.q);
     let np = order.n_params();
     let n = z.len();
     e.clear();
     e.resize(n, 0.0);
-    if let Some(j) = jac.as_deref_mut() {
-        j.clear();
-        j.resize(n * np, 0.0);
-    }
     let c = params[0];
     let phi = &params[1..1 + p];
-    let theta = &params[1 + p..];
+    let theta = &params[1 + p..1 + p + q];
     let mut sse = 0.0;
-    for t in p..n {
-        let mut et = z[t] - c;
-        for i in 0..p {
-            et -= phi[i] * z[t - 1 - i];
-        }
-        for j in 0..q {
-            if t >= p + 1 + j {
-                et -= theta[j] * e[t - 1 - j];
-            }
-        }
-        e[t] = et;
-        sse += et * et;
-        if let Some(jm) = jac.as_deref_mut() {
-            for k in 0..np {
-                let mut dk = if k == 0 {
-                    -1.0
-                } else if k <= p {
-                    -z[t - k]
-                } else {
-                    let j = k - 1 - p;
-                    if t >= p + 1 + j {
-                        -e[t - 1 - j]
-                    } else {
-                        0.0
-                    }
-                };
-                for j in 0..q {
-                    if t >= p + 1 + j {
-                        dk -= theta[j] * jm[(t - 1 - j) * np + k];
-                    }
+    match jac {
+        None => {
+            for t in p..n {
+                let mut et = z[t] - c;
+                for (ph, zv) in phi.iter().zip(z[t - p..t].iter().rev()) {
+                    et -= ph * zv;
                 }
-                jm[t * np + k] = dk;
+                let jmax = q.min(t - p);
+                for (th, ev) in theta[..jmax].iter().zip(e[t - jmax..t].iter().rev()) {
+                    et -= th * ev;
+                }
+                e[t] = et;
+                sse += et * et;
             }
+        }
+        Some(jm) => {
+            jm.clear();
+            jm.resize(n * np, 0.0);
+            for t in p..n {
+                let mut et = z[t] - c;
+                for (ph, zv) in phi.iter().zip(z[t - p..t].iter().rev()) {
+                    et -= ph * zv;
+                }
+                let jmax = q.min(t - p);
+                for (th, ev) in theta[..jmax].iter().zip(e[t - jmax..t].iter().rev()) {
+                    et -= th * ev;
+                }
+                e[t] = et;
+                sse += et * et;
+                let (past, cur) = jm.split_at_mut(t * np);
+                let row = &mut cur[..np];
+                for (k, rk) in row.iter_mut().enumerate() {
+                    let mut dk = if k == 0 {
+                        -1.0
+                    } else if k <= p {
+                        -z[t - k]
+                    } else {
+                        let j = k - 1 - p;
+                        if j < t - p {
+                            -e[t - 1 - j]
+                        } else {
+                            0.0
+                        }
+                    };
+                    for (jj, th) in theta[..jmax].iter().enumerate() {
+                        dk -= th * past[(t - 1 - jj) * np + k];
+                    }
+                    *rk = dk;
+                }
+            }
+        }
+    }
+    sse
+}
+
+/// `residuals` with the Jacobian, also accumulating the Gauss-Newton normal equations J^T J and
+/// -J^T e over t >= p in one pass (each entry summed in increasing t, like the reference).
+fn residuals_normal(
+    z: &[f64],
+    order: ArimaOrder,
+    params: &[f64],
+    e: &mut Vec<f64>,
+    jac: &mut Vec<f64>,
+    jtj: &mut Vec<f64>,
+    grad: &mut Vec<f64>,
+) -> f64 {
+    let np = order.n_params();
+    let sse = residuals(z, order, params, e, Some(jac));
+    jtj.clear();
+    jtj.resize(np * np, 0.0);
+    grad.clear();
+    grad.resize(np, 0.0);
+    for t in order.p..z.len() {
+        let row = &jac[t * np..(t + 1) * np];
+        let et = e[t];
+        for k in 0..np {
+            grad[k] += row[k] * et;
+            for l in k..np {
+                jtj[k * np + l] += row[k] * row[l];
+            }
+        }
+    }
+    for k in 0..np {
+        grad[k] = -grad[k];
+        for l in 0..k {
+            jtj[k * np + l] = jtj[l * np + k];
         }
     }
     sse
@@ -208,41 +260,33 @@ pub fn arima_fit_ws(
     let np = order.n_params();
     difference_into(y, order.d, &mut ws.z);
     let z = std::mem::take(&mut ws.z);
+    let warm = matches!(init, Some(v) if v.len() == np && admissible(v, order));
     let mut params: Vec<f64> = match init {
-        Some(v) if v.len() == np && admissible(v, order) => v.to_vec(),
+        Some(v) if warm => v.to_vec(),
         _ => {
             let mut v = vec![0.0; np];
             v[0] = z.iter().sum::<f64>() / z.len() as f64;
             v
         }
     };
-    let mut sse = residuals(&z, order, &params, &mut ws.e, Some(&mut ws.jac));
+    let mut sse = residuals_normal(
+        &z,
+        order,
+        &params,
+        &mut ws.e,
+        &mut ws.jac,
+        &mut ws.jtj,
+        &mut ws.grad,
+    );
     let mut lambda = 1e-3;
     ws.trial.resize(np, 0.0);
     ws.normal.resize(np * np, 0.0);
-    ws.grad.resize(np, 0.0);
     ws.delta.resize(np, 0.0);
-    let n = z.len();
-    for _ in 0..MAX_ITER {
+    // A warm start is already near the optimum of the shifted window: a few steps track it.
+    let max_iter = if warm { MAX_ITER_WARM } else { MAX_ITER };
+    for _ in 0..max_iter {
         if !sse.is_finite() {
             break;
-        }
-        // Normal equations J^T J and J^T e.
-        let jtj = &mut ws.jtj;
-        jtj.resize(np * np, 0.0);
-        for k in 0..np {
-            let mut g = 0.0;
-            for t in order.p..n {
-                g += ws.jac[t * np + k] * ws.e[t];
-            }
-            ws.grad[k] = -g;
-            for l in 0..np {
-                let mut s = 0.0;
-                for t in order.p..n {
-                    s += ws.jac[t * np + k] * ws.jac[t * np + l];
-                }
-                jtj[k * np + l] = s;
-            }
         }
         let mut accepted = None;
         for _ in 0..MAX_TRIES {
@@ -255,7 +299,7 @@ pub fn arima_fit_ws(
                     *t = p + d;
                 }
                 let s_new = if admissible(&ws.trial, order) {
-                    residuals(&z, order, &ws.trial, &mut ws.e, None)
+                    residuals(&z, order, &ws.trial, &mut ws.e_trial, None)
                 } else {
                     f64::INFINITY
                 };
@@ -271,15 +315,24 @@ pub fn arima_fit_ws(
             break;
         };
         params.copy_from_slice(&ws.trial);
+        std::mem::swap(&mut ws.e, &mut ws.e_trial);
         let improvement = sse - s_new;
-        sse = residuals(&z, order, &params, &mut ws.e, Some(&mut ws.jac));
+        sse = s_new;
         if improvement <= REL_TOL * sse.max(1e-300) {
             break;
         }
+        residuals_normal(
+            &z,
+            order,
+            &params,
+            &mut ws.e,
+            &mut ws.jac,
+            &mut ws.jtj,
+            &mut ws.grad,
+        );
     }
-    // Recompute e for the final parameters (the last trial may have overwritten it).
-    let sse = residuals(&z, order, &params, &mut ws.e, None);
-    let dof = (n - order.p).max(1) as f64;
+    // ws.e now holds the residuals of the returned parameters (trials write to e_trial).
+    let dof = (z.len() - order.p).max(1) as f64;
     ws.z = z;
     (params, sse / dof)
 }
@@ -295,6 +348,33 @@ pub fn arima_forecast_ws(
     difference_into(y, order.d, &mut ws.z);
     let z = std::mem::take(&mut ws.z);
     residuals(&z, order, params, &mut ws.e, None);
+    ws.z = z;
+    forecast_from_residuals(y, order, params, ws)
+}
+
+/// Fit (warm-started from `init`) and forecast one step in one go, reusing the fit's residuals:
+/// returns (params, residual variance, forecast); the same numbers as `arima_fit_ws` followed by
+/// `arima_forecast_ws`.
+pub fn arima_fit_forecast_ws(
+    y: &[f64],
+    order: ArimaOrder,
+    init: Option<&[f64]>,
+    ws: &mut ArimaWorkspace,
+) -> (Vec<f64>, f64, f64) {
+    let (params, sigma2) = arima_fit_ws(y, order, init, ws);
+    difference_into(y, order.d, &mut ws.z);
+    let f = forecast_from_residuals(y, order, &params, ws);
+    (params, sigma2, f)
+}
+
+/// The forecast from the differenced series in `ws.z` and the residuals in `ws.e`.
+fn forecast_from_residuals(
+    y: &[f64],
+    order: ArimaOrder,
+    params: &[f64],
+    ws: &mut ArimaWorkspace,
+) -> f64 {
+    let z = std::mem::take(&mut ws.z);
     let n = z.len();
     let (p, q) = (order.p, order.q);
     let mut zf = params[0];

@@ -7,7 +7,7 @@
 //! receiver (success iff gamma >= gamma_0); AoI, virtual queues and predictors are updated; each
 //! controller applies its policy to the state it has; costs accumulate; the plants step.
 
-use crate::arima::{arima_fit_ws, arima_forecast_ws, ArimaOrder, ArimaWorkspace};
+use crate::arima::{arima_fit_forecast_ws, ArimaOrder, ArimaWorkspace};
 use crate::channel::{
     channel_from_normals, mmse_cov_info, transmit_power, ChannelKind, PowerPolicy,
 };
@@ -978,9 +978,8 @@ fn predict<const D: usize, const N: usize>(
                 for d in 0..D {
                     series_buf.clear();
                     series_buf.extend(s.series[d].iter().copied());
-                    let (params, sigma2) =
-                        arima_fit_ws(series_buf, order, s.arima_params[d].as_deref(), aws);
-                    let f = arima_forecast_ws(series_buf, order, &params, aws);
+                    let (params, sigma2, f) =
+                        arima_fit_forecast_ws(series_buf, order, s.arima_params[d].as_deref(), aws);
                     if f.is_finite() && sigma2.is_finite() {
                         xh[d] = f;
                         s.arima_sigma2[d] = sigma2;

@@ -25,11 +25,13 @@ Array = NDArray[np.float64]
 __all__ = ["arima_fit", "arima_forecast"]
 
 #: Levenberg-Marquardt iterations (outer loop).
-MAX_ITER = 50
+MAX_ITER = 20
+#: Iteration cap of a warm-started fit (it only has to track the optimum of the shifted window).
+MAX_ITER_WARM = 4
 #: Damping increases (x10) tried per iteration before giving up.
-MAX_TRIES = 12
+MAX_TRIES = 8
 #: Stop when an accepted step improves the sum of squares by at most REL_TOL * sse.
-REL_TOL = 1e-12
+REL_TOL = 1e-8
 #: Initial damping; divided by 10 (floor LAMBDA_MIN) on an accepted step, multiplied by 10 on a rejected one.
 LAMBDA_START = 1e-3
 LAMBDA_MIN = 1e-12
@@ -162,7 +164,8 @@ def admissible(params: Array, p: int, q: int) -> bool:
 def _fit(z: Array, p: int, q: int, init: Array | None) -> Array:
     """Levenberg-Marquardt on the CSS objective, as ``arima_fit_ws`` in arima.rs."""
     n_params = 1 + p + q
-    if init is not None and init.size == n_params and admissible(init, p, q):
+    warm = init is not None and init.size == n_params and admissible(init, p, q)
+    if warm:
         params = np.array(init, dtype=np.float64)
     else:
         # c = mean(z) (summed left to right, as in Rust), phi = theta = 0.
@@ -173,7 +176,7 @@ def _fit(z: Array, p: int, q: int, init: Array | None) -> Array:
         params[0] = total / z.size
     sse, e, jac = _residuals(z, p, q, params)
     lam = LAMBDA_START
-    for _ in range(MAX_ITER):
+    for _ in range(MAX_ITER_WARM if warm else MAX_ITER):
         if not np.isfinite(sse):
             break
         # Normal equations of the Gauss-Newton step: J^T J delta = -J^T e (rows t >= p).
