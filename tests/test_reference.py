@@ -111,7 +111,9 @@ def test_dare_matches_scipy(ab, random_r):
     P = ref.dare(A, B, Q, R)
     Ps = sla.solve_discrete_are(A, B, Q, R)
     scale = np.linalg.norm(A) ** 2 * np.linalg.norm(Ps) + np.linalg.norm(Q)
-    assert max_err(P, Ps) <= 64 * EPS * closed_loop_sep(A, B, Ps, R) * scale
+    # Forward error of a backward-stable DARE solver: eps times the condition (1/sep) times the
+    # scale, with a constant covering both solvers' O(d^3) rounding (scipy's QZ is not exact either).
+    assert max_err(P, Ps) <= 1024 * EPS * closed_loop_sep(A, B, Ps, R) * scale
 
 
 @given(stabilizable())

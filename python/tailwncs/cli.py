@@ -24,9 +24,9 @@ def _simulate(args: argparse.Namespace) -> int:
         )
     method = args.method
     if args.scheduler or args.predictor or args.policy:
-        from .sim import METHODS
+        from .sim import resolve_method
 
-        base = METHODS.get(method, METHODS["Full"])
+        base = resolve_method(method)  # an unknown --method is an error, not silently Full
         method = {
             "scheduler": args.scheduler or base.scheduler,
             "predictor": args.predictor or base.predictor,

@@ -41,6 +41,13 @@ def _finite(name: str, a: np.ndarray) -> None:
         raise ValueError(f"`{name}` must be finite")
 
 
+def _array(name: str, v: Any) -> np.ndarray:
+    try:
+        return np.asarray(v, dtype=float)
+    except ValueError:
+        raise ValueError(f"`{name}` must be a rectangular matrix/vector of numbers") from None
+
+
 def _psd(name: str, a: np.ndarray) -> None:
     if not np.allclose(a, a.T, rtol=1e-10, atol=1e-12):
         raise ValueError(f"`{name}` must be symmetric")
@@ -61,11 +68,17 @@ class SystemConfig(BaseModel):
     A: Matrix | None = None
     B: Matrix | None = None
     W: Matrix | None = None
-    noise_var: Annotated[float, Field(ge=0)] = 0.02
+    noise_var: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.02
     Q: Matrix | None = None
     Y: Matrix | None = None
     eta: Vector | None = None
     x0: Vector | None = None
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise InvalidInputError(_describe(exc, "system")) from None
 
     @model_validator(mode="after")
     def _check(self) -> SystemConfig:
@@ -101,16 +114,16 @@ class SystemConfig(BaseModel):
             if self.A is None or self.B is None:
                 raise ValueError("give both `A` and `B`, or neither (mountain-car linearization)")
             a0, b0 = self.A, self.B
-        A = np.asarray(a0, dtype=float)
-        B = np.asarray(b0, dtype=float)
+        A = _array("A", a0)
+        B = _array("B", b0)
         if A.ndim != 2 or B.ndim != 2:
             raise ValueError(f"`A` and `B` must be matrices, got shapes {A.shape}, {B.shape}")
         d, n = B.shape
-        W = np.asarray(self.W, dtype=float) if self.W is not None else self.noise_var * np.eye(d)
-        Q = np.asarray(self.Q, dtype=float) if self.Q is not None else np.eye(d)
-        Y = np.asarray(self.Y, dtype=float) if self.Y is not None else np.eye(n)
-        eta = np.asarray(self.eta, dtype=float) if self.eta is not None else np.full(d, 0.1)
-        x0 = np.asarray(self.x0, dtype=float) if self.x0 is not None else np.array([-1.5] + [0.0] * (d - 1))
+        W = _array("W", self.W) if self.W is not None else self.noise_var * np.eye(d)
+        Q = _array("Q", self.Q) if self.Q is not None else np.eye(d)
+        Y = _array("Y", self.Y) if self.Y is not None else np.eye(n)
+        eta = _array("eta", self.eta) if self.eta is not None else np.full(d, 0.1)
+        x0 = _array("x0", self.x0) if self.x0 is not None else np.array([-1.5] + [0.0] * (d - 1))
         return A, B, W, Q, Y, eta, x0
 
 
@@ -125,19 +138,19 @@ class Scenario(BaseModel):
     power: Literal["fixed", "inversion"] = "fixed"
     p_dbm: float = 28.2
     p_max_dbm: float = 30.0
-    n0: Annotated[float, Field(gt=0)] = 1.0
-    bandwidth: Annotated[float, Field(gt=0)] = 1.0
+    n0: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1.0
+    bandwidth: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1.0
     gamma0_db: float = 20.0
     omega: Matrix | None = None
     S: Matrix | None = None
-    v: Annotated[float, Field(gt=0)] = 1000.0
+    v: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1000.0
     zeta: Annotated[float, Field(gt=0, le=1)] = 0.1
-    psi_beta: Annotated[float, Field(ge=0)] = 1.0
-    psi_p: Annotated[float, Field(ge=0)] = 1.0
-    gpr_h: Annotated[float, Field(gt=0)] = GPR_DEFAULTS["h"]
-    gpr_l: Annotated[float, Field(gt=0)] = GPR_DEFAULTS["l"]
-    gpr_s: Annotated[float, Field(gt=0)] = GPR_DEFAULTS["s"]
-    gpr_noise: Annotated[float, Field(ge=0)] = GPR_DEFAULTS["noise"]
+    psi_beta: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    psi_p: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    gpr_h: Annotated[float, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["h"]
+    gpr_l: Annotated[float, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["l"]
+    gpr_s: Annotated[float, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["s"]
+    gpr_noise: Annotated[float, Field(ge=0, allow_inf_nan=False)] = GPR_DEFAULTS["noise"]
     gpr_window: Annotated[int, Field(ge=1)] = 10
     arima_order: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] = (
         1,
@@ -149,6 +162,12 @@ class Scenario(BaseModel):
     u_min: float = -10.0
     u_max: float = 10.0
     divergence_bound: Annotated[float, Field(gt=0)] = 1e6
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise InvalidInputError(_describe(exc)) from None
 
     @field_validator("p_dbm", "p_max_dbm", "gamma0_db")
     @classmethod
@@ -164,7 +183,7 @@ class Scenario(BaseModel):
             raise ValueError(f"all systems must share the state and action dimensions, got (D, N) in {sorted(dims)}")
         if self.power == "fixed" and self.p_dbm > self.p_max_dbm:
             raise ValueError(f"`p_dbm` must satisfy 0 < p <= P_max = {self.p_max_dbm} dBm, got {self.p_dbm}")
-        if self.u_min > self.u_max:
+        if not self.u_min <= self.u_max:  # also rejects NaN
             raise ValueError(f"`u_min` must be <= `u_max`, got {self.u_min} > {self.u_max}")
         d = self.state_dim
         for name, m in (("omega", self.omega), ("S", self.S)):
@@ -198,12 +217,12 @@ class Scenario(BaseModel):
         ``overrides`` replace any field; ``system`` (a dict or SystemConfig) replaces the per-system
         defaults of every system, ``systems`` gives the whole (possibly heterogeneous) fleet.
         """
-        if not isinstance(num_systems, int) or isinstance(num_systems, bool) or num_systems < 1:
+        if not isinstance(num_systems, (int, np.integer)) or isinstance(num_systems, bool) or num_systems < 1:
             raise InvalidInputError(f"invalid `num_systems`: expected an integer M >= 1, got {num_systems!r}")
         system = overrides.pop("system", None)
         if "systems" not in overrides:
             sys_cfg = system if isinstance(system, SystemConfig) else SystemConfig(**(system or {}))
-            overrides["systems"] = [sys_cfg] * num_systems
+            overrides["systems"] = [sys_cfg] * int(num_systems)
         return cls.build(**overrides)
 
     @classmethod
@@ -246,10 +265,10 @@ class Scenario(BaseModel):
         return cls.build(**data)
 
 
-def _describe(exc: ValidationError) -> str:
+def _describe(exc: ValidationError, root: str = "scenario") -> str:
     parts = []
     for err in exc.errors():
-        loc = ".".join(str(x) for x in err["loc"]) or "scenario"
+        loc = ".".join(str(x) for x in err["loc"]) or root
         msg = err["msg"].removeprefix("Value error, ")
         got = err.get("input")
         got_s = "" if isinstance(got, dict) else f", got {got!r}"

@@ -2,7 +2,9 @@
 //! convert results, and raise each `tailcore::Error` variant as its `tailwncs.errors` class.
 
 use nalgebra::{Const, DMatrix, DVector, Dim, OMatrix, SMatrix, SVector};
-use numpy::ndarray::{Array1, Array2, Array3, ArrayViewD};
+use numpy::ndarray::{
+    Array1, Array2, Array3, ArrayView, ArrayView2, ArrayView3, ArrayViewD, Dimension, Ix1, Ix2, Ix3,
+};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyType;
@@ -88,6 +90,17 @@ pub(crate) fn view_nd<'a>(
     Ok(v)
 }
 
+/// A view with a static number of dimensions (fast indexing in the batch loops).
+pub(crate) fn view_ix<'a, Dm: Dimension>(
+    name: &str,
+    a: &'a PyReadonlyArrayDyn<'_, f64>,
+    ndim: usize,
+) -> Result<ArrayView<'a, f64, Dm>, Error> {
+    view_nd(name, a, ndim)?
+        .into_dimensionality::<Dm>()
+        .map_err(|e| Error::invalid(name, format!("a {ndim}-dimensional array"), e.to_string()))
+}
+
 fn dmat(v: &ArrayViewD<'_, f64>) -> DMatrix<f64> {
     let s = v.shape();
     DMatrix::from_fn(s[0], s[1], |i, j| v[[i, j]])
@@ -127,8 +140,8 @@ fn mmse<'py>(
 }
 
 fn mmse_fixed<const R: usize, const D: usize>(
-    f: &ArrayViewD<'_, f64>,
-    s: &ArrayViewD<'_, f64>,
+    f: &ArrayView3<'_, f64>,
+    s: &ArrayView3<'_, f64>,
     p: &[f64],
     n0: f64,
     g_out: &mut Array3<f64>,
@@ -166,9 +179,9 @@ fn mmse_batch<'py>(
     p: PyReadonlyArrayDyn<'py, f64>,
     n0: f64,
 ) -> PyResult<Pair3<'py>> {
-    let fv = view_nd("F", &f, 3).py_err(py)?;
-    let sv = view_nd("S", &s, 3).py_err(py)?;
-    let pv = view_nd("p", &p, 1).py_err(py)?;
+    let fv = view_ix::<Ix3>("F", &f, 3).py_err(py)?;
+    let sv = view_ix::<Ix3>("S", &s, 3).py_err(py)?;
+    let pv = view_ix::<Ix1>("p", &p, 1).py_err(py)?;
     let (nb, r, d) = (fv.shape()[0], fv.shape()[1], fv.shape()[2]);
     if sv.shape() != [nb, d, d] {
         return Err(to_pyerr(
@@ -288,9 +301,9 @@ fn gpr_predict_batch<'py>(
     s: f64,
     noise: f64,
 ) -> PyResult<MeanVar<'py>> {
-    let tv = view_nd("t_obs", &t_obs, 2).py_err(py)?;
-    let yv = view_nd("y_obs", &y_obs, 3).py_err(py)?;
-    let qv = view_nd("t_query", &t_query, 1).py_err(py)?;
+    let tv = view_ix::<Ix2>("t_obs", &t_obs, 2).py_err(py)?;
+    let yv = view_ix::<Ix3>("y_obs", &y_obs, 3).py_err(py)?;
+    let qv = view_ix::<Ix1>("t_query", &t_query, 1).py_err(py)?;
     let (nb, n) = (tv.shape()[0], tv.shape()[1]);
     let d = yv.shape()[2];
     if yv.shape()[..2] != [nb, n] {
@@ -445,20 +458,16 @@ struct UgShapes {
     n: usize,
 }
 
-fn ug_shapes(mats: &[&ArrayViewD<'_, f64>; 7], batched: bool) -> Result<UgShapes, Error> {
+fn ug_shapes(mats: &[&[usize]; 7], batched: bool) -> Result<UgShapes, Error> {
     let names = ["A", "B", "Phi", "Z", "Psi", "V", "W"];
     let off = usize::from(batched);
-    let sh = |k: usize| &mats[k].shape()[off..];
+    let sh = |k: usize| &mats[k][off..];
     let d = sh(0)[0];
     let n = sh(1)[1];
     let want = [(d, d), (d, n), (n, d), (d, d), (d, d), (d, d), (d, d)];
     for (k, (r, c)) in want.iter().enumerate() {
         if sh(k) != [*r, *c] {
-            return Err(shape_err(
-                names[k],
-                &format!("shape ({r}, {c})"),
-                mats[k].shape(),
-            ));
+            return Err(shape_err(names[k], &format!("shape ({r}, {c})"), mats[k]));
         }
     }
     Ok(UgShapes { d, n })
@@ -486,8 +495,8 @@ fn upsilon_gamma<'py>(
         .map(|(x, nm)| view_nd(nm, x, 2))
         .collect::<Result<_, _>>()
         .py_err(py)?;
-    let refs: [&ArrayViewD<'_, f64>; 7] = std::array::from_fn(|k| &views[k]);
-    let UgShapes { d, .. } = ug_shapes(&refs, false).py_err(py)?;
+    let shapes: [&[usize]; 7] = std::array::from_fn(|k| views[k].shape());
+    let UgShapes { d, .. } = ug_shapes(&shapes, false).py_err(py)?;
     let xv = view_nd("x_hat", &x_hat, 1).py_err(py)?;
     if xv.len() != d {
         return Err(to_pyerr(
@@ -507,8 +516,8 @@ fn upsilon_gamma<'py>(
 }
 
 fn ug_fixed<const D: usize, const N: usize>(
-    views: &[ArrayViewD<'_, f64>],
-    x: &ArrayViewD<'_, f64>,
+    views: &[ArrayView3<'_, f64>],
+    x: &ArrayView2<'_, f64>,
     zeta: f64,
     ups: &mut [f64],
     gam: &mut [f64],
@@ -543,15 +552,15 @@ fn upsilon_gamma_batch<'py>(
 ) -> PyResult<Pair1<'py>> {
     let names = ["A", "B", "Phi", "Z", "Psi", "V", "W"];
     let arrs = [&a, &b, &phi, &z, &psi, &v, &w];
-    let views: Vec<ArrayViewD<'_, f64>> = arrs
+    let views: Vec<ArrayView3<'_, f64>> = arrs
         .iter()
         .zip(names)
-        .map(|(x, nm)| view_nd(nm, x, 3))
+        .map(|(x, nm)| view_ix::<Ix3>(nm, x, 3))
         .collect::<Result<_, _>>()
         .py_err(py)?;
-    let refs: [&ArrayViewD<'_, f64>; 7] = std::array::from_fn(|k| &views[k]);
-    let UgShapes { d, n } = ug_shapes(&refs, true).py_err(py)?;
-    let xv = view_nd("x_hat", &x_hat, 2).py_err(py)?;
+    let shapes: [&[usize]; 7] = std::array::from_fn(|k| views[k].shape());
+    let UgShapes { d, n } = ug_shapes(&shapes, true).py_err(py)?;
+    let xv = view_ix::<Ix2>("x_hat", &x_hat, 2).py_err(py)?;
     let nb = xv.shape()[0];
     if xv.shape()[1] != d || views.iter().any(|vw| vw.shape()[0] != nb) {
         return Err(to_pyerr(

@@ -2,7 +2,7 @@
 //! variance (eq. 17-18, 23-24) and the log marginal likelihood used to choose hyperparameters.
 
 use crate::error::{check_finite, check_nonnegative, check_positive, Error, Result};
-use nalgebra::{allocator::Allocator, Cholesky, DefaultAllocator, Dim, OMatrix, OVector};
+use nalgebra::{allocator::Allocator, DefaultAllocator, Dim, OMatrix, OVector};
 
 /// Hyperparameters (h, l, s) of the periodic kernel and the observation-noise variance sigma_kappa^2.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,9 +40,12 @@ pub struct GprFactor<Nn: Dim, Dd: Dim>
 where
     DefaultAllocator: Allocator<Nn, Nn> + Allocator<Nn, Dd> + Allocator<Nn>,
 {
-    chol: Cholesky<f64, Nn>,
+    /// Lower Cholesky factor of K + noise I on the first n rows/columns (identity beyond).
+    chol: OMatrix<f64, Nn, Nn>,
     alpha: OMatrix<f64, Nn, Dd>,
     t: OVector<f64, Nn>,
+    /// (sin, cos) of pi t_i / s for each observation time.
+    sc: Vec<(f64, f64)>,
     n: usize,
     hyper: GprHyper,
 }
@@ -62,37 +65,53 @@ where
     ) -> Result<Self> {
         let n = t.len();
         debug_assert!(nn.value() >= n);
-        let kmat = OMatrix::<f64, Nn, Nn>::from_fn_generic(nn, nn, |i, j| {
-            if i < n && j < n {
-                periodic_kernel(t[i], t[j], hyper.h, hyper.l, hyper.s)
-                    + if i == j { hyper.noise } else { 0.0 }
-            } else if i == j {
-                1.0
-            } else {
-                0.0
-            }
-        });
-        let chol = Cholesky::new(kmat).ok_or_else(|| Error::NotPositiveDefinite {
-            param: "K(t_obs, t_obs) + noise I".into(),
-        })?;
-        let ymat =
-            OMatrix::<f64, Nn, Dd>::from_fn_generic(
-                nn,
-                dd,
-                |i, d| if i < n { y(i, d) } else { 0.0 },
-            );
-        let alpha = chol.solve(&ymat);
-        let tv = OVector::<f64, Nn>::from_fn_generic(nn, nalgebra::Const::<1>, |i, _| {
+        // sin(pi (t_i - t_j)/s) = sin_i cos_j - cos_i sin_j: n sin_cos calls instead of n^2 sin calls,
+        // and the symmetric matrix needs only its lower triangle.
+        let phase = OVector::<f64, Nn>::from_fn_generic(nn, nalgebra::Const::<1>, |i, _| {
             if i < n {
                 t[i]
             } else {
                 0.0
             }
         });
+        let sc: Vec<(f64, f64)> = t
+            .iter()
+            .map(|&ti| (std::f64::consts::PI * ti / hyper.s).sin_cos())
+            .collect();
+        let h2 = hyper.h * hyper.h;
+        let inv_l2 = 2.0 / (hyper.l * hyper.l);
+        let mut kmat = OMatrix::<f64, Nn, Nn>::identity_generic(nn, nn);
+        for i in 0..n {
+            for j in 0..=i {
+                let sn = sc[i].0 * sc[j].1 - sc[i].1 * sc[j].0;
+                let v = h2 * (-inv_l2 * sn * sn).exp() + if i == j { hyper.noise } else { 0.0 };
+                kmat[(i, j)] = v;
+                kmat[(j, i)] = v;
+            }
+        }
+        if !cholesky_lower(&mut kmat, n) {
+            return Err(Error::NotPositiveDefinite {
+                param: "K(t_obs, t_obs) + noise I".into(),
+            });
+        }
+        let mut alpha = OMatrix::<f64, Nn, Dd>::zeros_generic(nn, dd);
+        let mut col = vec![0.0; n];
+        for d in 0..alpha.ncols() {
+            for (i, c) in col.iter_mut().enumerate() {
+                *c = y(i, d);
+            }
+            forward_sub(&kmat, &mut col);
+            backward_sub(&kmat, &mut col);
+            for (i, c) in col.iter().enumerate() {
+                alpha[(i, d)] = *c;
+            }
+        }
+        let chol = kmat;
         Ok(GprFactor {
             chol,
             alpha,
-            t: tv,
+            t: phase,
+            sc,
             n,
             hyper,
         })
@@ -101,12 +120,16 @@ where
     /// Posterior mean (one entry per dimension, written to `mean`) and the latent variance
     /// R(k,k) - r^T K^-1 r at time `tq`, eq. (17)-(18).
     pub fn predict_into(&self, tq: f64, mean: &mut [f64]) -> f64 {
-        let (nn, _) = self.chol.l_dirty().shape_generic();
+        let (nn, _) = self.chol.shape_generic();
         let hp = &self.hyper;
         let n = self.n;
+        let (sq, cq) = (std::f64::consts::PI * tq / hp.s).sin_cos();
+        let h2 = hp.h * hp.h;
+        let inv_l2 = 2.0 / (hp.l * hp.l);
         let r = OVector::<f64, Nn>::from_fn_generic(nn, nalgebra::Const::<1>, |i, _| {
             if i < n {
-                periodic_kernel(tq, self.t[i], hp.h, hp.l, hp.s)
+                let sn = sq * self.sc[i].1 - cq * self.sc[i].0;
+                h2 * (-inv_l2 * sn * sn).exp()
             } else {
                 0.0
             }
@@ -115,9 +138,74 @@ where
             *m = r.dot(&self.alpha.column(d));
         }
         let mut v = r;
-        self.chol.l_dirty().solve_lower_triangular_mut(&mut v);
+        let v = &mut v.as_mut_slice()[..n];
+        forward_sub(&self.chol, v);
         // Clamped at zero: round-off can make it slightly negative when tq is an observation time.
-        (hp.h * hp.h - v.norm_squared()).max(0.0)
+        (h2 - v.iter().map(|x| x * x).sum::<f64>()).max(0.0)
+    }
+
+    /// Observation times of the factor.
+    pub fn times(&self) -> &[f64] {
+        &self.t.as_slice()[..self.n]
+    }
+}
+
+/// In-place lower Cholesky factorization of the leading n x n block (the padded rest is the
+/// identity and stays so). A plain loop: for the 10 x 10 window it is several times faster than a
+/// generic decomposition. `false` if the block is not positive definite.
+fn cholesky_lower<Nn: Dim>(m: &mut OMatrix<f64, Nn, Nn>, n: usize) -> bool
+where
+    DefaultAllocator: Allocator<Nn, Nn>,
+{
+    for j in 0..n {
+        let mut d = m[(j, j)];
+        for k in 0..j {
+            d -= m[(j, k)] * m[(j, k)];
+        }
+        if d.is_nan() || d <= 0.0 {
+            return false;
+        }
+        let ljj = d.sqrt();
+        m[(j, j)] = ljj;
+        for i in j + 1..n {
+            let mut s = m[(i, j)];
+            for k in 0..j {
+                s -= m[(i, k)] * m[(j, k)];
+            }
+            m[(i, j)] = s / ljj;
+        }
+        for i in 0..j {
+            m[(i, j)] = 0.0;
+        }
+    }
+    true
+}
+
+/// Solves L x = b in place over the first b.len() rows.
+fn forward_sub<Nn: Dim>(l: &OMatrix<f64, Nn, Nn>, b: &mut [f64])
+where
+    DefaultAllocator: Allocator<Nn, Nn>,
+{
+    for i in 0..b.len() {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[(i, k)] * b[k];
+        }
+        b[i] = s / l[(i, i)];
+    }
+}
+
+/// Solves L^T x = b in place over the first b.len() rows.
+fn backward_sub<Nn: Dim>(l: &OMatrix<f64, Nn, Nn>, b: &mut [f64])
+where
+    DefaultAllocator: Allocator<Nn, Nn>,
+{
+    for i in (0..b.len()).rev() {
+        let mut s = b[i];
+        for k in i + 1..b.len() {
+            s -= l[(k, i)] * b[k];
+        }
+        b[i] = s / l[(i, i)];
     }
 }
 

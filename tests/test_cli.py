@@ -1,0 +1,255 @@
+"""The ``tailwncs`` command: simulate, reproduce (with resume), fit-gpr, error reporting, the entry
+point, and that neither simulating nor reproducing imports torch."""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+import tailwncs
+from tailwncs import Method, Scenario
+from tailwncs.cli import main
+from tailwncs.sim import METRICS
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+SIM = ["simulate", "--no-progress"]
+
+
+def _entry_point() -> list[str]:
+    exe = Path(sys.executable).with_name("tailwncs")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "tailwncs.cli"]
+
+
+# --- simulate --------------------------------------------------------------------------------------
+
+
+def test_simulate_prints_every_metric(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main([*SIM, "--method", "Full", "--systems", "3", "--runs", "4", "--horizon", "50"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "Full" in out and "M=3" in out and "runs=4" in out and "K=50" in out
+    s = tailwncs.simulate(Scenario.paper(3), "Full", runs=4, horizon=50, seed=0).summary()
+    for m in METRICS:
+        assert m in out
+        assert f"{s[m]:.6g}" in out, m  # the table shows the API's summary
+
+
+def test_simulate_progress_bar_gives_the_same_result(capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["simulate", "--method", "V2", "--systems", "2", "--runs", "8", "--horizon", "30"]
+    assert main(args) == 0
+    with_bar = capsys.readouterr().out
+    assert main([*args, "--no-progress"]) == 0
+    without = capsys.readouterr().out
+    s = tailwncs.simulate(Scenario.paper(2), "V2", runs=8, horizon=30).summary()
+    assert f"{s['total_cost']:.6g}" in with_bar and f"{s['total_cost']:.6g}" in without
+
+
+def test_simulate_out_parquet(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "x.parquet"
+    assert main([*SIM, "--method", "V1", "--systems", "3", "--runs", "4", "--horizon", "50", "--out", str(out)]) == 0
+    assert str(out) in capsys.readouterr().out
+    table = pq.read_table(out)
+    assert table.num_rows == 4 * 3
+    assert {"run", "system", "stability_cost", "control_cost", "comm_cost", "aoi", "power"} <= set(table.column_names)
+    assert set(table.column("method").to_pylist()) == {"V1"}
+
+
+def test_simulate_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "scenario.toml"
+    cfg.write_text("num_systems = 2\nv = 50.0\ngamma0_db = 15.0\n\n[system]\nnoise_var = 0.05\n")
+    scenario = Scenario.from_toml(cfg)
+    assert main([*SIM, "--config", str(cfg), "--runs", "3", "--horizon", "40", "--method", "V4"]) == 0
+    out = capsys.readouterr().out
+    assert "M=2" in out
+    s = tailwncs.simulate(scenario, "V4", runs=3, horizon=40).summary()
+    assert all(f"{s[m]:.6g}" in out for m in METRICS)
+    paper = tailwncs.simulate(Scenario.paper(2), "V4", runs=3, horizon=40).summary()
+    assert f"{paper['total_cost']:.6g}" not in out  # the file's scenario, not the paper's
+
+    # --systems resizes the file's fleet, keeping its other settings
+    assert main([*SIM, "--config", str(cfg), "--systems", "4", "--runs", "3", "--horizon", "40"]) == 0
+    out = capsys.readouterr().out
+    assert "M=4" in out
+    s = tailwncs.simulate(Scenario.paper(4, v=50.0, gamma0_db=15.0, system={"noise_var": 0.05}), "Full", 3, 40)
+    assert f"{s.summary()['total_cost']:.6g}" in out
+
+    # a full [[systems]] file written by Scenario.to_toml
+    full = tmp_path / "full.toml"
+    Scenario.paper(3, zeta=0.2).to_toml(full)
+    assert main([*SIM, "--config", str(full), "--runs", "2", "--horizon", "20"]) == 0
+    assert "M=3" in capsys.readouterr().out
+
+
+def test_simulate_components(capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["--scheduler", "max_age", "--predictor", "kalman", "--policy", "lqr"]
+    assert main([*SIM, *args, "--systems", "3", "--runs", "3", "--horizon", "40"]) == 0
+    out = capsys.readouterr().out
+    assert "max_age+kalman+lqr" in out
+    s = tailwncs.simulate(Scenario.paper(3), Method("max_age", "kalman", "lqr"), runs=3, horizon=40).summary()
+    assert all(f"{s[m]:.6g}" in out for m in METRICS)
+    # a partial override keeps the rest of --method
+    assert (
+        main([*SIM, "--method", "V2", "--predictor", "kalman", "--systems", "2", "--runs", "2", "--horizon", "20"]) == 0
+    )
+    assert "round_robin+kalman+tail" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [
+        (["--systems", "0"], "num_systems"),
+        (["--systems", "-2"], "num_systems"),
+        (["--method", "V9"], "method"),
+        (["--method", "V9", "--scheduler", "max_age"], "method"),
+        (["--horizon", "0"], "horizon"),
+        (["--runs", "0"], "runs"),
+        (["--seed", "-1"], "seed"),
+        (["--policy", "ddpg"], "policy"),
+        (["--policy", "missing/policy.json"], "policy"),
+        (["--config", "does/not/exist.toml"], "config"),
+    ],
+    ids=lambda v: " ".join(v) if isinstance(v, list) else v,
+)
+def test_simulate_bad_input(args: list[str], name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main([*SIM, "--runs", "2", "--horizon", "10", *args])
+    cap = capsys.readouterr()
+    assert rc == 2
+    assert cap.out == ""
+    lines = cap.err.strip().splitlines()
+    assert len(lines) == 1, cap.err
+    assert lines[0].startswith(f"error: invalid `{name}"), cap.err
+    assert "Traceback" not in cap.err
+
+
+def test_simulate_bad_config_value(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("num_systems = 2\n[system]\nQ = [[1.0, 0.0], [0.0, -1.0]]\n")
+    assert main([*SIM, "--config", str(cfg), "--runs", "2", "--horizon", "10"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: invalid") and "`Q`" in err and len(err.strip().splitlines()) == 1
+
+
+def test_argparse_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    for args in (["simulate", "--scheduler", "fifo"], ["simulate", "--systems", "three"], ["bogus"], []):
+        with pytest.raises(SystemExit) as info:
+            main(args)
+        assert info.value.code == 2
+        assert "Traceback" not in capsys.readouterr().err
+
+
+def test_entry_point() -> None:
+    cmd = _entry_point()
+    ok = subprocess.run(
+        [*cmd, *SIM, "--method", "V1", "--systems", "2", "--runs", "2", "--horizon", "20"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert ok.returncode == 0, ok.stderr
+    assert all(m in ok.stdout for m in METRICS)
+    bad = subprocess.run([*cmd, *SIM, "--horizon", "0"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().startswith("error: invalid `horizon`") and "Traceback" not in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_no_torch_import() -> None:
+    code = (
+        "import sys, tailwncs; from tailwncs.experiments import reproduce; import tailwncs.cli; "
+        "tailwncs.simulate(tailwncs.Scenario.paper(3), 'Full', runs=1, horizon=20); "
+        "assert 'torch' not in sys.modules, 'torch imported'; "
+        "assert 'stable_baselines3' not in sys.modules, 'stable_baselines3 imported'"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+# --- reproduce -------------------------------------------------------------------------------------
+
+FIGURES = ["fig1_rl_convergence.png"] + [
+    f"{name}{suffix}.png"
+    for name in ("fig2a_total_cost", "fig2b_control_cost", "fig2c_stability_cost")
+    for suffix in ("", "_mountain_car")
+]
+SUMMARY_COLUMNS = ["method", "num_systems", "runs", *METRICS, *(f"{m}_ci95" for m in METRICS)]
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float]:
+    out = tmp_path_factory.mktemp("reproduce")
+    t0 = time.perf_counter()
+    assert main(["reproduce", "--quick", "--runs", "2", "--out", str(out)]) == 0
+    return out, time.perf_counter() - t0
+
+
+def _read_summary(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_reproduce_outputs(reproduced: tuple[Path, float]) -> None:
+    out, secs = reproduced
+    assert secs < 60
+    for sub in (out, out / "mountain_car"):
+        rows = _read_summary(sub / "summary.csv")
+        assert set(SUMMARY_COLUMNS) <= set(rows[0])
+        assert len(rows) == 5 * 7  # V1..V4, Full x M in 3..21
+        assert {r["method"] for r in rows} == {"V1", "V2", "V3", "V4", "Full"}
+        assert {int(r["num_systems"]) for r in rows} == {3, 6, 9, 12, 15, 18, 21}
+        assert all(int(r["runs"]) == 2 for r in rows)
+        for r in rows:
+            for m in METRICS:
+                float(r[m]), float(r[f"{m}_ci95"])  # numbers (possibly nan for a cell whose runs all diverged)
+        assert len(list((sub / "results").glob("*.parquet"))) == 35
+        assert pq.read_table(sub / "results" / "Full_M6.parquet").num_rows == 2 * 6
+    assert any(math.isfinite(float(r["total_cost"])) for r in _read_summary(out / "summary.csv"))
+    for name in FIGURES:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n", name
+    report = (out / "report.md").read_text()
+    assert "15%" in report and "22%" in report
+    for name in FIGURES:
+        assert name in report
+
+
+def test_reproduce_resumes(reproduced: tuple[Path, float]) -> None:
+    out, first = reproduced
+    cells = sorted(out.glob("results/*.parquet")) + sorted(out.glob("mountain_car/results/*.parquet"))
+    mtimes = {p: p.stat().st_mtime_ns for p in cells}
+    t0 = time.perf_counter()
+    assert main(["reproduce", "--quick", "--runs", "2", "--out", str(out)]) == 0
+    second = time.perf_counter() - t0
+    assert {p: p.stat().st_mtime_ns for p in cells} == mtimes  # no finished cell is simulated again
+    assert second < first
+
+    # an interrupted sweep: a missing cell is simulated, the others are kept
+    lost = out / "results" / "V1_M3.parquet"
+    lost.unlink()
+    assert main(["reproduce", "--quick", "--runs", "2", "--out", str(out)]) == 0
+    assert lost.exists()
+    assert {p: p.stat().st_mtime_ns for p in cells if p != lost} == {p: t for p, t in mtimes.items() if p != lost}
+    assert len(_read_summary(out / "summary.csv")) == 35
+
+
+# --- fit-gpr ---------------------------------------------------------------------------------------
+
+
+def test_fit_gpr(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "gpr.toml"
+    assert main(["fit-gpr", "--out", str(out)]) == 0
+    rec = tomllib.loads(out.read_text())
+    for key in ("h", "l", "s", "noise"):
+        assert isinstance(rec[key], float) and math.isfinite(rec[key]) and rec[key] > 0, key
+    assert "h =" in capsys.readouterr().out
+    Scenario.paper(2, gpr_h=rec["h"], gpr_l=rec["l"], gpr_s=rec["s"], gpr_noise=rec["noise"])  # usable as-is

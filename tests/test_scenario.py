@@ -1,0 +1,424 @@
+"""Scenario: the paper's defaults, overrides, heterogeneous fleets, TOML round trips, input validation
+(every bad parameter is an InvalidInputError naming it), divergence reporting and Parquet output."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+import tailwncs
+from tailwncs import InvalidInputError, Method, Scenario, SystemConfig, UnknownComponentError
+from tailwncs.sim import METRICS, PREDICTORS, SCHEDULERS, build_config
+
+I2 = np.eye(2).tolist()
+I3 = np.eye(3).tolist()
+NAN = float("nan")
+INF = float("inf")
+
+
+# --- the paper's setting ----------------------------------------------------------------------
+
+
+def test_paper_defaults() -> None:
+    sc = Scenario.paper()
+    assert sc.num_systems == 6 and sc.state_dim == 2 and sc.action_dim == 1
+    assert sc.p_max_dbm == 30.0 and sc.p_dbm == 28.2
+    assert sc.n0 == 1.0 and sc.bandwidth == 1.0
+    assert sc.v == 1000.0 and sc.zeta == 0.1
+    assert sc.psi_beta == 1.0 and sc.psi_p == 1.0
+    assert sc.gamma0_db == 20.0
+    assert sc.gpr_window == 10
+    assert sc.channel == "complex" and sc.power == "fixed"
+    alpha, b = 0.0025, 3.0
+    for s in sc.systems:
+        assert s.plant == "linear" and s.alpha == alpha and s.b == b
+        A, B, W, Q, Y, eta, x0 = s.matrices()
+        np.testing.assert_allclose(A, [[1 + alpha * b, 1.0], [alpha * b, 1.0]])  # eq. (31)
+        np.testing.assert_allclose(B, [[1.0], [1.0]])
+        np.testing.assert_allclose(W, 0.02 * np.eye(2))
+        np.testing.assert_array_equal(Q, np.eye(2))
+        np.testing.assert_array_equal(Y, [[1.0]])
+        np.testing.assert_array_equal(eta, [0.1, 0.1])
+        np.testing.assert_array_equal(x0, [-1.5, 0.0])
+
+
+def test_paper_defaults_in_core_units() -> None:
+    cfg = build_config(Scenario.paper(3), "Full", runs=1, horizon=10, seed=0)
+    assert cfg["p_mw"] == pytest.approx(10**2.82)
+    assert cfg["p_max_mw"] == pytest.approx(1000.0)
+    assert cfg["gamma0"] == pytest.approx(100.0)
+    assert cfg["A"].shape == (3, 2, 2) and cfg["B"].shape == (3, 2, 1)
+    np.testing.assert_array_equal(cfg["omega"], np.eye(2))
+    assert (cfg["scheduler"], cfg["predictor"]) == ("control_aware", "gpr")
+
+
+def test_numpy_integer_num_systems() -> None:
+    assert Scenario.paper(np.int64(4)).num_systems == 4
+
+
+# --- overrides and heterogeneous fleets ------------------------------------------------------------
+
+
+def test_overrides() -> None:
+    sc = Scenario.paper(4, v=500.0, zeta=0.5, p_dbm=25.0, gamma0_db=10.0, channel="real", gpr_window=5)
+    assert (sc.num_systems, sc.v, sc.zeta, sc.p_dbm, sc.gamma0_db, sc.channel, sc.gpr_window) == (
+        4,
+        500.0,
+        0.5,
+        25.0,
+        10.0,
+        "real",
+        5,
+    )
+    sc = Scenario.paper(2, system={"noise_var": 0.05, "x0": [1.0, -1.0], "eta": [0.0, 0.2]})
+    _, _, W, _, _, eta, x0 = sc.systems[1].matrices()
+    np.testing.assert_allclose(W, 0.05 * np.eye(2))
+    np.testing.assert_array_equal(x0, [1.0, -1.0])
+    np.testing.assert_array_equal(eta, [0.0, 0.2])
+    sc = Scenario.paper(2, system=SystemConfig(alpha=0.004))
+    assert all(s.alpha == 0.004 for s in sc.systems)
+    np.testing.assert_allclose(sc.systems[0].matrices()[0], [[1.012, 1.0], [0.012, 1.0]])
+
+
+def test_replace_validates() -> None:
+    sc = Scenario.paper(3)
+    sc2 = sc.replace(v=10.0)
+    assert sc2.v == 10.0 and sc.v == 1000.0 and sc2.systems == sc.systems
+    with pytest.raises(InvalidInputError, match="`v`"):
+        sc.replace(v=-1.0)
+    with pytest.raises(InvalidInputError, match="`zeta`"):
+        sc.replace(zeta=2.0)
+
+
+def test_scenario_is_frozen() -> None:
+    sc = Scenario.paper(2)
+    with pytest.raises(Exception):  # noqa: B017 - pydantic's frozen-instance error
+        sc.v = 3.0  # type: ignore[misc]
+
+
+def _fleet() -> list[SystemConfig]:
+    return [
+        SystemConfig(),
+        SystemConfig(alpha=0.004, Q=[[2.0, 0.0], [0.0, 1.0]], Y=[[0.5]]),
+        SystemConfig(A=[[1.02, 0.1], [0.0, 0.95]], B=[[0.0], [0.5]], W=[[0.01, 0.0], [0.0, 0.03]], x0=[1.0, 0.5]),
+        SystemConfig(plant="mountain_car"),
+    ]
+
+
+def test_heterogeneous_fleet() -> None:
+    sc = Scenario.paper(systems=_fleet())
+    assert sc.num_systems == 4
+    assert [s.plant for s in sc.systems] == ["linear", "linear", "linear", "mountain_car"]
+    cfg = build_config(sc, Method("round_robin", "kalman", "lqr"), runs=1, horizon=10, seed=0)
+    np.testing.assert_allclose(cfg["A"][2], [[1.02, 0.1], [0.0, 0.95]])
+    np.testing.assert_allclose(cfg["A"][1], [[1.012, 1.0], [0.012, 1.0]])
+    np.testing.assert_allclose(cfg["Y"][:, 0, 0], [1.0, 0.5, 1.0, 1.0])
+    np.testing.assert_allclose(cfg["x0"][2], [1.0, 0.5])
+    assert cfg["plant"] == ["linear", "linear", "linear", "mountain_car"]
+    assert len(set(cfg["policy_index"][:3])) == 3  # an LQR gain per distinct plant
+    res = tailwncs.simulate(sc, Method("round_robin", "kalman", "lqr"), runs=2, horizon=30)
+    assert res.stability_cost.shape == (2, 4) and res.num_systems == 4
+
+
+def test_fleet_from_dicts() -> None:
+    sc = Scenario.paper(systems=[{}, {"alpha": 0.004}])
+    assert sc.num_systems == 2 and isinstance(sc.systems[1], SystemConfig) and sc.systems[1].alpha == 0.004
+
+
+# --- TOML ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "scenario",
+    [
+        Scenario.paper(),
+        Scenario.paper(3, v=200.0, omega=[[1.0, 0.2], [0.2, 1.0]], S=[[2.0, 0.0], [0.0, 1.0]], arima_order=(2, 1, 1)),
+        Scenario.paper(systems=_fleet(), power="inversion", channel="real"),
+    ],
+    ids=["paper", "overrides", "fleet"],
+)
+def test_toml_round_trip(scenario: Scenario, tmp_path: Path) -> None:
+    text = scenario.to_toml()
+    assert Scenario.from_toml(text) == scenario
+    path = tmp_path / "scenario.toml"
+    assert scenario.to_toml(path) == text
+    assert path.read_text() == text
+    assert Scenario.from_toml(path) == scenario
+    assert Scenario.from_toml(str(path)) == scenario
+
+
+def test_toml_num_systems_and_system_table(tmp_path: Path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text(
+        "# four cars, a noisier plant\n"
+        "num_systems = 4\n"
+        "v = 500.0\n"
+        "gamma0_db = 15.0\n"
+        "\n"
+        "[system]\n"
+        "noise_var = 0.05\n"
+        "Q = [[2.0, 0.0], [0.0, 1.0]]\n"
+    )
+    sc = Scenario.from_toml(path)
+    expected = Scenario.paper(4, v=500.0, gamma0_db=15.0, system={"noise_var": 0.05, "Q": [[2.0, 0.0], [0.0, 1.0]]})
+    assert sc == expected
+    assert sc.num_systems == 4 and sc.v == 500.0
+    np.testing.assert_allclose(sc.systems[3].matrices()[2], 0.05 * np.eye(2))
+    assert Scenario.from_toml(path.read_text()) == expected
+    assert Scenario.from_toml("v = 20.0\n") == Scenario.paper(6, v=20.0)  # num_systems defaults to 6
+
+
+def test_toml_errors(tmp_path: Path) -> None:
+    with pytest.raises(InvalidInputError, match="`config`"):
+        Scenario.from_toml(tmp_path / "missing.toml")
+    with pytest.raises(InvalidInputError, match="`config`"):
+        Scenario.from_toml("v = = 3\n")
+    with pytest.raises(InvalidInputError, match="`num_systems`"):
+        Scenario.from_toml("num_systems = 0\n")
+    with pytest.raises(InvalidInputError, match="`zeta`"):
+        Scenario.from_toml("num_systems = 2\nzeta = 3.0\n")
+    with pytest.raises(InvalidInputError, match="`Q`"):
+        Scenario.from_toml("num_systems = 2\n[system]\nQ = [[1.0, 0.0], [0.0, -1.0]]\n")
+    with pytest.raises(InvalidInputError, match="`bogus`"):
+        Scenario.from_toml("bogus = 1\n")
+
+
+# --- validation ------------------------------------------------------------------------------------
+
+
+def _paper(**kw: Any) -> Callable[[], object]:
+    return lambda: Scenario.paper(2, **kw)
+
+
+def _system(**kw: Any) -> Callable[[], object]:
+    return lambda: Scenario.paper(2, system=kw)
+
+
+def _sim(scenario: Scenario | None = None, method: Any = "Full", **kw: Any) -> Callable[[], object]:
+    args = {"runs": 1, "horizon": 5} | kw
+    return lambda: tailwncs.simulate(scenario or Scenario.paper(2), method, **args)
+
+
+# (case id, callable, the parameter name the message must contain)
+INVALID: list[tuple[str, Callable[[], object], str]] = [
+    # shapes, per system
+    ("A3x3_B2x1", _system(A=I3, B=[[1.0], [1.0]]), "`A`"),
+    ("A2x2_B3x1", _system(A=I2, B=[[1.0], [1.0], [1.0]]), "`A`"),
+    ("A_not_square", _system(A=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], B=[[1.0], [1.0]]), "`A`"),
+    ("A_ragged", _system(A=[[1.0, 0.0], [1.0]], B=[[1.0], [1.0]]), "`A`"),
+    ("A_without_B", _system(A=I2), "`B`"),
+    ("Q3x3", _system(Q=I3), "`Q`"),
+    ("W3x3", _system(W=I3), "`W`"),
+    ("Y2x2", _system(Y=I2), "`Y`"),
+    ("x0_length", _system(x0=[0.0, 0.0, 0.0]), "`x0`"),
+    ("eta_length", _system(eta=[0.1]), "`eta`"),
+    # W, Q positive semidefinite and symmetric; Y > 0
+    ("W_not_psd", _system(W=[[1.0, 0.0], [0.0, -0.1]]), "`W`"),
+    ("Q_not_psd", _system(Q=[[1.0, 2.0], [2.0, 1.0]]), "`Q`"),
+    ("W_not_symmetric", _system(W=[[1.0, 0.5], [0.0, 1.0]]), "`W`"),
+    ("Q_not_symmetric", _system(Q=[[1.0, 0.0], [0.3, 1.0]]), "`Q`"),
+    ("Y_zero", _system(Y=[[0.0]]), "`Y`"),
+    ("Y_negative", _system(Y=[[-1.0]]), "`Y`"),
+    ("W_inf", _system(W=[[INF, 0.0], [0.0, 1.0]]), "`W`"),
+    ("noise_var_negative", _system(noise_var=-0.01), "`noise_var`"),
+    ("noise_var_nan", _system(noise_var=NAN), "`noise_var`"),
+    # non-finite values
+    ("x0_nan", _system(x0=[NAN, 0.0]), "`x0`"),
+    ("A_nan", _system(A=[[NAN, 1.0], [0.0, 1.0]], B=[[1.0], [1.0]]), "`A`"),
+    ("B_inf", _system(A=I2, B=[[INF], [1.0]]), "`B`"),
+    ("eta_negative", _system(eta=[-0.1, 0.1]), "`eta`"),
+    # the mountain car is 2x1
+    ("mountain_car_B2x2", _system(plant="mountain_car", A=I2, B=I2), "mountain car"),
+    ("mountain_car_3d", _system(plant="mountain_car", A=I3, B=[[1.0], [0.0], [0.0]]), "mountain car"),
+    ("unknown_plant", _system(plant="pendulum"), "`plant`"),
+    ("unknown_system_field", _system(mass=1.0), "`mass`"),
+    # radio
+    ("p_above_p_max", _paper(p_dbm=30.5), "`p_dbm`"),
+    ("p_max_below_p", _paper(p_max_dbm=20.0), "`p_dbm`"),
+    ("p_nan", _paper(p_dbm=NAN), "`p_dbm`"),
+    ("p_max_inf", _paper(p_max_dbm=INF), "`p_max_dbm`"),
+    ("gamma0_nan", _paper(gamma0_db=NAN), "`gamma0_db`"),
+    ("gamma0_inf", _paper(gamma0_db=INF), "`gamma0_db`"),
+    ("n0_zero", _paper(n0=0.0), "`n0`"),
+    ("n0_negative", _paper(n0=-1.0), "`n0`"),
+    ("n0_nan", _paper(n0=NAN), "`n0`"),
+    ("n0_inf", _paper(n0=INF), "`n0`"),
+    ("bandwidth_zero", _paper(bandwidth=0.0), "`bandwidth`"),
+    ("bandwidth_inf", _paper(bandwidth=INF), "`bandwidth`"),
+    ("unknown_channel", _paper(channel="rician"), "`channel`"),
+    ("unknown_power", _paper(power="water_filling"), "`power`"),
+    ("omega_shape", _paper(omega=I3), "`omega`"),
+    ("S_not_pd", _paper(S=[[1.0, 0.0], [0.0, 0.0]]), "`S`"),
+    # Lyapunov / tail
+    ("zeta_zero", _paper(zeta=0.0), "`zeta`"),
+    ("zeta_above_one", _paper(zeta=1.01), "`zeta`"),
+    ("zeta_nan", _paper(zeta=NAN), "`zeta`"),
+    ("V_zero", _paper(v=0.0), "`v`"),
+    ("V_negative", _paper(v=-5.0), "`v`"),
+    ("V_inf", _paper(v=INF), "`v`"),
+    ("psi_negative", _paper(psi_beta=-1.0), "`psi_beta`"),
+    # number of systems, horizon, runs
+    ("M0", lambda: Scenario.paper(0), "`num_systems`"),
+    ("M-1", lambda: Scenario.paper(-1), "`num_systems`"),
+    ("M1.5", lambda: Scenario.paper(1.5), "`num_systems`"),  # type: ignore[arg-type]
+    ("M_bool", lambda: Scenario.paper(True), "`num_systems`"),
+    ("empty_fleet", lambda: Scenario.paper(systems=[]), "`systems`"),
+    ("K0", _sim(horizon=0), "`horizon`"),
+    ("K-3", _sim(horizon=-3), "`horizon`"),
+    ("runs0", _sim(runs=0), "`runs`"),
+    ("runs_float", _sim(runs=2.0), "`runs`"),
+    ("seed_negative", _sim(seed=-1), "`seed`"),
+    ("scenario_not_a_scenario", lambda: tailwncs.simulate({"v": 1.0}, "Full", runs=1, horizon=5), "`scenario`"),
+    # windows
+    ("gpr_window0", _paper(gpr_window=0), "`gpr_window`"),
+    ("arima_window0", _paper(arima_window=0), "`arima_window`"),
+    ("gain_window0", _paper(gain_window=0), "`gain_window`"),
+    ("gpr_h_zero", _paper(gpr_h=0.0), "`gpr_h`"),
+    ("arima_order_negative", _paper(arima_order=(1, -1, 1)), "`arima_order"),
+    # fleet: one state/action dimension
+    (
+        "mixed_state_dims",
+        lambda: Scenario.paper(systems=[SystemConfig(), SystemConfig(A=I3, B=[[1.0], [0.0], [0.0]])]),
+        "dimension",
+    ),
+    ("mixed_action_dims", lambda: Scenario.paper(systems=[SystemConfig(), SystemConfig(A=I2, B=I2)]), "dimension"),
+    # actions and divergence
+    ("u_min_above_u_max", _paper(u_min=2.0, u_max=1.0), "`u_min`"),
+    ("u_min_nan", _paper(u_min=NAN), "`u_min`"),
+    ("divergence_bound_zero", _paper(divergence_bound=0.0), "`divergence_bound`"),
+    ("divergence_bound_negative", _paper(divergence_bound=-1.0), "`divergence_bound`"),
+    ("divergence_bound_nan", _paper(divergence_bound=NAN), "`divergence_bound`"),
+    # anything else
+    ("unknown_field", _paper(velocity=1.0), "`velocity`"),
+    ("missing_policy_file", _sim(method=Method("round_robin", "none", "nowhere/p.json")), "`policy`"),
+]
+
+
+@pytest.mark.parametrize(("make", "name"), [c[1:] for c in INVALID], ids=[c[0] for c in INVALID])
+def test_invalid_input(make: Callable[[], object], name: str) -> None:
+    with pytest.raises(InvalidInputError) as info:
+        make()
+    assert isinstance(info.value, ValueError) and isinstance(info.value, tailwncs.TailwncsError)
+    msg = str(info.value)
+    assert msg.startswith("invalid `"), msg
+    assert name in msg, msg
+    assert "\n" not in msg, msg
+
+
+def test_direct_construction_raises_invalid_input() -> None:
+    with pytest.raises(InvalidInputError, match="`Q`"):
+        SystemConfig(Q=I3)
+    with pytest.raises(InvalidInputError, match="`noise_var`"):
+        SystemConfig(noise_var=-1.0)
+    with pytest.raises(InvalidInputError, match="`zeta`"):
+        Scenario(systems=[SystemConfig()], zeta=0.0)
+    with pytest.raises(InvalidInputError, match=r"`systems\.1"):
+        Scenario.paper(systems=[{}, {"Q": I3}])
+
+
+def test_unknown_method() -> None:
+    with pytest.raises(UnknownComponentError) as info:
+        tailwncs.simulate(Scenario.paper(2), "V9", runs=1, horizon=5)
+    msg = str(info.value)
+    assert "`method`" in msg and "V9" in msg
+    for name in tailwncs.METHODS:
+        assert name in msg
+    with pytest.raises(UnknownComponentError, match="`method`"):
+        tailwncs.simulate(Scenario.paper(2), 3, runs=1, horizon=5)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name", "valid"),
+    [
+        ({"scheduler": "fifo"}, "`scheduler`", SCHEDULERS),
+        ({"predictor": "lstm"}, "`predictor`", PREDICTORS),
+        ({"policy": "ddpg"}, "`policy`", ("tail", "classic", "lqr", "zero")),
+    ],
+    ids=["scheduler", "predictor", "policy"],
+)
+def test_unknown_component(kwargs: dict[str, str], name: str, valid: tuple[str, ...]) -> None:
+    fields = {"scheduler": "round_robin", "predictor": "none", "policy": "lqr"} | kwargs
+    for make in (lambda: Method(**fields), lambda: tailwncs.simulate(Scenario.paper(2), fields, runs=1, horizon=5)):
+        with pytest.raises(UnknownComponentError) as info:
+            make()
+        msg = str(info.value)
+        assert isinstance(info.value, InvalidInputError) and name in msg and next(iter(kwargs.values())) in msg
+        for v in valid:
+            assert v in msg, msg
+
+
+def test_every_valid_component_is_accepted() -> None:
+    for s in SCHEDULERS:
+        for p in PREDICTORS:
+            for pol in ("tail", "classic", "lqr", "zero"):
+                assert Method(s, p, pol).label == f"{s}+{p}+{pol}"
+
+
+# --- divergence and output -------------------------------------------------------------------------
+
+
+def _mixed_divergence() -> tailwncs.Result:
+    """A simulation in which some runs, not all, leave the divergence bound."""
+    for bound in (10.0, 20.0, 5.0, 50.0):
+        for seed in range(3):
+            sc = Scenario.paper(3, divergence_bound=bound, system={"noise_var": 0.2})
+            res = tailwncs.simulate(sc, "Full", runs=8, horizon=200, seed=seed)
+            if 0 < res.diverged.sum() < res.runs:
+                return res
+    pytest.fail("no setting with some, but not all, runs diverging")
+
+
+def test_divergence_is_reported() -> None:
+    res = _mixed_divergence()
+    bad = res.diverged
+    assert np.all(res.diverged_slot[bad] >= 0) and np.all(res.diverged_slot[bad] < res.horizon)
+    assert np.all(res.diverged_slot[~bad] == -1)
+    assert np.all((res.diverged_system[bad] >= 0) & (res.diverged_system[bad] < res.num_systems))
+    for key in ("stability_cost", "control_cost", "comm_cost", "aoi", "power"):
+        v = getattr(res, key)
+        assert np.all(np.isnan(v[bad])), key
+        assert np.all(np.isfinite(v[~bad])), key
+    assert np.all(np.isnan(res.total_cost[bad]))
+    s = res.summary()
+    assert s["runs"] == res.runs and s["diverged_runs"] == int(bad.sum())
+    for m in METRICS:
+        ok = res.per_run(m)[~bad]
+        assert s[m] == pytest.approx(ok.mean(), rel=1e-12), m
+        if ok.size > 1:
+            assert s[f"{m}_ci95"] == pytest.approx(1.96 * ok.std(ddof=1) / math.sqrt(ok.size), rel=1e-12), m
+        assert math.isfinite(s[m])
+
+
+def test_all_runs_diverge_at_slot_zero() -> None:
+    res = tailwncs.simulate(Scenario.paper(3, divergence_bound=1.0), "V1", runs=3, horizon=50)  # |x0| = 1.5 > 1
+    np.testing.assert_array_equal(res.diverged_slot, [0, 0, 0])
+    s = res.summary()
+    assert s["diverged_runs"] == 3
+    assert all(math.isnan(s[m]) for m in METRICS)
+
+
+def test_to_parquet(tmp_path: Path) -> None:
+    runs, m, horizon = 5, 3, 40
+    res = tailwncs.simulate(Scenario.paper(m), "V2", runs=runs, horizon=horizon, seed=7)
+    path = tmp_path / "r.parquet"
+    res.to_parquet(str(path))
+    table = pq.read_table(path)
+    assert table.num_rows == runs * m
+    cols = {"method", "run", "system", "stability_cost", "control_cost", "comm_cost", "aoi", "power", "diverged_slot"}
+    assert cols <= set(table.column_names)
+    meta = table.schema.metadata
+    assert meta[b"horizon"] == str(horizon).encode() and meta[b"seed"] == b"7"
+    d = table.to_pydict()
+    assert set(d["method"]) == {"V2"}
+    assert sorted(zip(d["run"], d["system"], strict=True)) == [(r, s) for r in range(runs) for s in range(m)]
+    for row in range(table.num_rows):
+        r, s = d["run"][row], d["system"][row]
+        for key in ("stability_cost", "control_cost", "comm_cost", "aoi", "power"):
+            assert d[key][row] == getattr(res, key)[r, s]
+        assert d["diverged_slot"][row] == res.diverged_slot[r]
