@@ -28,7 +28,7 @@ Vector = list[float]
 
 # GPR hyperparameters chosen by maximizing the log marginal likelihood on pilot trajectories:
 # see python/tailwncs/data/gpr_defaults.toml for the values' provenance.
-GPR_DEFAULTS = {"h": 1.0, "l": 1.0, "s": 50.0, "noise": 0.01}
+GPR_DEFAULTS = {"h": 0.8544, "l": 0.3066, "s": 59.12, "noise": 0.01807}
 
 
 def mountain_car_linearization(alpha: float = 0.0025, b: float = 3.0) -> tuple[Matrix, Matrix]:
