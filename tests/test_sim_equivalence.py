@@ -41,7 +41,12 @@ TRAJ_EXACT = ("scheduled", "success")
 #: A mildly unstable, controllable plant (eigenvalues 1.02 and 0.95).
 TAME = {"A": [[1.02, 0.1], [0.0, 0.95]], "B": [[0.0], [0.5]], "x0": [-1.5, 0.5]}
 #: Truncated channel inversion with gamma_0 = 33 dB: a system is ineligible when ||H||^2 < 2 (about 14% of slots).
-BASE = Scenario.paper(3, system=TAME, power="inversion", gamma0_db=33.0)
+#: GPR hyperparameters with a smooth kernel (l = 1): with the sharper maximum-likelihood defaults
+#: (l = 0.31) the MLP + GPR closed loop of this plant amplifies round-off by about 1e4 per 30 slots,
+#: so whole runs stop being comparable at 1e-9 after ~40 slots; `test_default_gpr_slot_by_slot`
+#: covers the defaults slot by slot instead.
+SMOOTH_GPR = {"gpr_h": 1.0, "gpr_l": 1.0, "gpr_s": 50.0, "gpr_noise": 0.01}
+BASE = Scenario.paper(3, system=TAME, power="inversion", gamma0_db=33.0, **SMOOTH_GPR)
 #: A stable plant with little noise, and zeta = 0.9: the scheduling bound G_l then matters.
 STABLE = {"A": [[0.9, 0.1], [0.0, 0.8]], "B": [[0.0], [1.0]], "x0": [-0.5, 0.5], "noise_var": 0.001}
 G_L = BASE.replace(systems=[STABLE] * 3, zeta=0.9)
@@ -228,6 +233,12 @@ def test_gain_fit_on_collinear_states_falls_back() -> None:
     # Between a system's first and second reception the GPR means are multiples of its one
     # observation, so a 3-slot gain window holds collinear states (X of rank 1).
     check(BASE.replace(gain_window=3), Method("control_aware", "gpr", POLICIES["mlp"]))
+
+
+@pytest.mark.parametrize("policy", ["lqr", "mlp_squash"])
+def test_default_gpr_slot_by_slot(policy: str) -> None:
+    scenario = Scenario.paper(3, system=TAME, power="inversion", gamma0_db=33.0)
+    check_followed(scenario, Method("control_aware", "gpr", POLICIES.get(policy, policy)))
 
 
 @pytest.mark.parametrize("name", ["V1", "V4", "Full"])

@@ -33,9 +33,16 @@ def _check_hyper(h: float, l: float, s: float, noise: float) -> None:  # noqa: E
 
 
 def _kernel(t1: Array, t2: Array, h: float, l: float, s: float) -> Array:  # noqa: E741
-    """``R[i, j] = h^2 exp(-2/l^2 sin^2(pi (t1_i - t2_j) / s))``, eq. (16)."""
-    u = math.pi * (t1[:, None] - t2[None, :]) / s
-    return h * h * np.exp(-2.0 * np.sin(u) ** 2 / (l * l))
+    """``R[i, j] = h^2 exp(-2/l^2 sin^2(pi (t1_i - t2_j) / s))``, eq. (16).
+
+    The sine of the difference is expanded as ``sin a cos b - cos a sin b`` (a = pi t1_i / s,
+    b = pi t2_j / s), the form gpr.rs evaluates, so both sides round alike.
+    """
+    a = math.pi * t1 / s
+    b = math.pi * t2 / s
+    sn = np.sin(a)[:, None] * np.cos(b)[None, :] - np.cos(a)[:, None] * np.sin(b)[None, :]
+    inv_l2 = 2.0 / (l * l)
+    return h * h * np.exp(-inv_l2 * sn * sn)
 
 
 def _noisy_kernel_matrix(t: Array, h: float, l: float, s: float, noise: float, at: str = "") -> Array:  # noqa: E741
