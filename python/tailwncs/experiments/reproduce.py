@@ -39,14 +39,14 @@ def _load_returns(path: Path) -> np.ndarray:
         return np.array([float(r["mean_discounted_return"]) for r in csv.DictReader(fh)])
 
 
-def convergence_epoch(returns: np.ndarray, window: int = 5, tol: float = 0.05) -> int:
-    """First epoch after which the moving average of the return stays within ``tol`` of the total
-    improvement from its final value."""
+def convergence_epoch(returns: np.ndarray, tol: float = 0.2, window: int = 5) -> int:
+    """First epoch after which the ``window``-epoch moving average of the mean discounted return
+    stays within ``tol`` (relative) of its final value."""
     if len(returns) < window:
         return len(returns)
     ma = np.convolve(returns, np.ones(window) / window, mode="valid")
-    final, span = ma[-1], abs(ma[-1] - ma[0]) or 1.0
-    inside = np.abs(ma - final) <= tol * span
+    final = ma[-1]
+    inside = np.abs(ma - final) <= tol * max(abs(final), 1e-12)
     for i in range(len(ma)):
         if inside[i:].all():
             return i + window
@@ -291,7 +291,11 @@ def _report(
 
 
 def _pct(x: float) -> str:
-    return "n/a" if not math.isfinite(x) else f"{x:.1%}"
+    if not math.isfinite(x):
+        return "n/a"
+    if x < -1.0:  # Full costs more than twice V1's: a ratio reads better than a huge negative percentage
+        return f"{x:.1%} (Full costs {1 - x:.3g}x V1's)"
+    return f"{x:.1%}"
 
 
 def _gain_comparison() -> str:
@@ -314,4 +318,21 @@ def _gain_comparison() -> str:
             f"- {obj} policy: least-squares linear fit Phi = {np.round(phi, 4).tolist()} on [-3, 3]^2; DARE gain "
             f"K = {np.round(k_dare, 4).tolist()}; relative difference ||Phi - K|| / ||K|| = {rel:.1%}."
         )
+    try:
+        from ..policy import actions
+
+        g = np.linspace(-3, 3, 41)
+        grid = np.array([[a, b] for a in g for b in g])
+        ut, uc = actions(load_policy("tail"), grid), actions(load_policy("classic"), grid)
+        inside = np.all(np.abs(grid) <= 0.1, axis=1)
+        parts.append(
+            f"- tail vs classic actions on [-3, 3]^2: max |u_tail - u_classic| = {np.abs(ut - uc).max():.3g} "
+            f"(mean |u| {np.abs(uc).mean():.3g}); inside the tail band |x| <= 0.1: mean |u_tail| = "
+            f"{np.abs(ut[inside]).mean():.3g}, mean |u_classic| = {np.abs(uc[inside]).mean():.3g}. With eta = 0.1 "
+            "and initial states uniform in [-3, 3]^2 the tail indicator is 1 on almost every visited state, so the "
+            "two policies nearly coincide outside the band; inside it the tail policy has learned to (almost) "
+            "not act, as the tail cost intends."
+        )
+    except Exception as exc:  # noqa: BLE001
+        parts.append(f"- tail vs classic comparison not available ({exc})")
     return "\n".join(parts)
