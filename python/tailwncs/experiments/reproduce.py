@@ -95,9 +95,8 @@ def reproduce(out: Path, quick: bool = False, retrain: bool = False, seed: int =
     figs = {}
     for plant, store in stores.items():
         figs.update(_figures(out, store.rows, logs if plant == "linear" else {}, plant))
-    report = _report(
-        out, {p: st.rows for p, st in stores.items()}, logs, figs, runs, horizon, quick, retrain, time.time() - t0
-    )
+    rows = {p: st.rows for p, st in stores.items()}
+    report = _report(out, rows, logs, figs, runs, horizon, quick, retrain, time.time() - t0, pol)
     return report
 
 
@@ -177,6 +176,7 @@ def _report(
     quick: bool,
     retrain: bool,
     secs: float,
+    pol: dict[str, Path],
 ) -> Path:
     lines = ["# tailwncs reproduction of 'Resource Optimization for Tail-Based Control in WNCS'", ""]
     lines += [
@@ -251,11 +251,13 @@ def _report(
     row("lowest total cost, by M", "Full at every M", best)
     for obj, path in logs.items():
         if path.exists():
-            ep = convergence_epoch(_load_returns(path))
+            r = _load_returns(path)
+            e20, e5 = convergence_epoch(r, 0.2), convergence_epoch(r, 0.05)
             lines.append(
-                f"| convergence epoch, {obj} policy | about {PAPER['convergence_epochs']} | {ep} (both plants) |"
+                f"| convergence epoch, {obj} policy (moving average within 20% / 5% of its final value) | "
+                f"about {PAPER['convergence_epochs']} | {e20} / {e5} of {len(r)} (both plants) |"
             )
-    lines += ["", _gain_comparison(), "", "## Where and why this implementation differs", ""]
+    lines += ["", _gain_comparison(pol), "", "## Where and why this implementation differs", ""]
     diverged = {p: sum(int(r.get("diverged_runs", 0)) for r in rows.values()) for p, rows in rows_by_plant.items()}
     total = {p: sum(int(r["runs"]) for r in rows.values()) for p, rows in rows_by_plant.items()}
     lines += [
@@ -298,7 +300,7 @@ def _pct(x: float) -> str:
     return f"{x:.1%}"
 
 
-def _gain_comparison() -> str:
+def _gain_comparison(pol: dict[str, Path]) -> str:
     """How close the RL classic (LQR-cost) policy's fitted linear gain is to the DARE gain."""
     from .. import kernels
     from ..policy import load_policy, offline_gain
@@ -309,7 +311,7 @@ def _gain_comparison() -> str:
     parts = ["## RL classic policy against the DARE gain", ""]
     for obj in ("classic", "tail"):
         try:
-            phi = offline_gain(load_policy(obj), 2)
+            phi = offline_gain(load_policy(pol[obj]), 2)
         except Exception as exc:  # noqa: BLE001 - a missing policy file is reported, not fatal
             parts.append(f"- {obj}: not available ({exc})")
             continue
@@ -323,7 +325,7 @@ def _gain_comparison() -> str:
 
         g = np.linspace(-3, 3, 41)
         grid = np.array([[a, b] for a in g for b in g])
-        ut, uc = actions(load_policy("tail"), grid), actions(load_policy("classic"), grid)
+        ut, uc = actions(load_policy(pol["tail"]), grid), actions(load_policy(pol["classic"]), grid)
         inside = np.all(np.abs(grid) <= 0.1, axis=1)
         parts.append(
             f"- tail vs classic actions on [-3, 3]^2: max |u_tail - u_classic| = {np.abs(ut - uc).max():.3g} "
