@@ -63,10 +63,10 @@ def run_both(
     return rust, ref
 
 
-def assert_same(rust: tailwncs.Result, ref: tailwncs.Result) -> None:
+def assert_same(rust: tailwncs.Result, ref: tailwncs.Result, tol: dict[str, float] = TOL) -> None:
     assert rust.method == ref.method
     for key in COSTS:
-        np.testing.assert_allclose(getattr(rust, key), getattr(ref, key), err_msg=key, **TOL)
+        np.testing.assert_allclose(getattr(rust, key), getattr(ref, key), err_msg=key, **tol)
     for key in COUNTERS:
         np.testing.assert_array_equal(getattr(rust, key), getattr(ref, key), err_msg=key)
     assert sorted(rust.trajectories) == sorted(ref.trajectories)
@@ -78,12 +78,14 @@ def assert_same(rust: tailwncs.Result, ref: tailwncs.Result) -> None:
             np.testing.assert_array_equal(tr[key], tf[key], err_msg=f"run {r} {key}")
         for key in TRAJ_FLOAT:
             assert tr[key].shape == tf[key].shape, (r, key)
-            np.testing.assert_allclose(tr[key], tf[key], err_msg=f"run {r} {key}", **TOL)
+            np.testing.assert_allclose(tr[key], tf[key], err_msg=f"run {r} {key}", **tol)
 
 
-def check(scenario: Scenario, method: Method | str, seed: int = 7) -> tuple[tailwncs.Result, tailwncs.Result]:
+def check(
+    scenario: Scenario, method: Method | str, seed: int = 7, tol: dict[str, float] = TOL
+) -> tuple[tailwncs.Result, tailwncs.Result]:
     rust, ref = run_both(scenario, method, seed)
-    assert_same(rust, ref)
+    assert_same(rust, ref, tol)
     return rust, ref
 
 
@@ -404,3 +406,22 @@ def test_injected_shapes_are_checked() -> None:
         reference.simulate(BASE, Method("round_robin", "none", "lqr"), runs=2, horizon=10, injected=bad)
     with pytest.raises(tailwncs.InvalidInputError, match="injected.plant"):
         tailwncs.simulate(BASE, Method("round_robin", "none", "lqr"), runs=2, horizon=10, injected=bad)
+
+
+#: Whole ARIMA runs: every fit takes the same Levenberg-Marquardt steps on both sides, but the CSS
+#: optimum of a 50-point window moves by ~1e5 times a perturbation of its last bits, so round-off
+#: (1e-16) grows to ~1e-8 over 60 slots. Slot by slot (`check_followed`) the cores agree to 1e-9.
+ARIMA_WHOLE_RUN_TOL = {"rtol": 1e-7, "atol": 1e-7}
+
+
+@pytest.mark.parametrize("scheduler", SCHEDULERS)
+def test_arima_whole_runs(scheduler: str) -> None:
+    check(BASE, Method(scheduler, "arima", "lqr"), tol=ARIMA_WHOLE_RUN_TOL)
+
+
+@pytest.mark.parametrize("name", ["V2", "V3"])
+def test_arima_presets_whole_runs(name: str) -> None:
+    method = METHODS[name]
+    if not shipped_policy_path(str(method.policy)).exists():
+        pytest.skip(f"shipped policy {method.policy!r} not present")
+    check(BASE, method, tol=ARIMA_WHOLE_RUN_TOL)
