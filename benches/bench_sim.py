@@ -175,7 +175,7 @@ def environment() -> dict[str, Any]:
 def part_a(q: bool) -> list[dict[str, Any]]:
     runs, horizon = (4, 200) if q else (20, 1000)
     print(f"\n(a) variants, Scenario.paper(6), {runs} runs x {horizon} slots, threads = all", flush=True)
-    sc = tw.Scenario.paper(6)
+    sc = _paper(6)
     out = []
     for v in VARIANTS:
         method, pol = resolve(v)
@@ -228,7 +228,7 @@ def part_b(q: bool) -> list[dict[str, Any]] | str:
         msg = f"skipped: tailwncs.reference.simulate is not available ({type(e).__name__}: {e})"
         print(msg)
         return msg
-    sc = tw.Scenario.paper(3)
+    sc = _paper(3)
     inj = make_injected(sc, runs, horizon, 0)
     out = []
     for v in VARIANTS:
@@ -340,7 +340,7 @@ def part_c(q: bool) -> list[dict[str, Any]]:
     out = []
     for m in sizes:
         t0 = time.perf_counter()
-        sc = tw.Scenario.paper(m)
+        sc = _paper(m)
         build = time.perf_counter() - t0
         for v in ("Full", "V1"):
             method, pol = resolve(v)
@@ -383,7 +383,7 @@ def part_c(q: bool) -> list[dict[str, Any]]:
 def part_d(q: bool) -> list[dict[str, Any]]:
     runs, horizon = (10, 200) if q else (100, 1000)
     print(f"\n(d) scaling in threads, Full, Scenario.paper(6), {runs} runs x {horizon} slots", flush=True)
-    sc = tw.Scenario.paper(6)
+    sc = _paper(6)
     method, pol = resolve("Full")
     out = []
     for th in (1, 2):
@@ -424,7 +424,7 @@ def part_e(q: bool) -> dict[str, Any]:
     for v in VARIANTS:
         method, pol = resolve(v)
         for m in sizes:
-            sc = tw.Scenario.paper(m)
+            sc = _paper(m)
             r = measure(tw.simulate, sc, method, runs, horizon, repeat_below=0.0, max_repeats=1)
             r.update(variant=v, policy=pol)
             cells.append(r)
@@ -479,6 +479,15 @@ def part_e(q: bool) -> dict[str, Any]:
     }
 
 
+#: The plant of every scenario (``--plant``): the DESIGN.md default, or the nonlinear mountain car,
+#: whose runs do not diverge (so every nominal plant-slot is simulated).
+PLANT = "linear"
+
+
+def _paper(m: int) -> tw.Scenario:
+    return tw.Scenario.paper(m, system={"plant": PLANT})
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
@@ -487,7 +496,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--grid", action="store_true", help="also time the paper's whole grid (part e; can take minutes)")
     ap.add_argument("--json", metavar="PATH", help="write all the numbers as JSON")
     ap.add_argument("--skip", default="", help="comma-separated parts to skip, e.g. 'b,c'")
+    ap.add_argument("--plant", choices=["linear", "mountain_car"], default="linear", help="plant of every scenario")
     args = ap.parse_args(argv)
+    global PLANT
+    PLANT = args.plant
+    print(f"plant: {PLANT}")
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
 
     env = environment()
