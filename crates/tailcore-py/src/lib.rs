@@ -42,32 +42,15 @@ impl<T> IntoPy<T> for Result<T, Error> {
     }
 }
 
-/// Prefixes the parameter of an error with the batch index it occurred at.
+/// Adds the batch index an error occurred at to its parameter name.
 fn at(i: usize, e: Error) -> Error {
-    match e {
-        Error::InvalidInput {
-            param,
-            expected,
-            got,
-        } => Error::InvalidInput {
-            param: format!("{param}[{i}]"),
-            expected,
-            got,
-        },
-        e @ Error::UnknownComponent { .. } => e,
-        Error::NotPositiveDefinite { param } => Error::NotPositiveDefinite {
-            param: format!("{param}[{i}]"),
-        },
-        Error::NotSchurStable { param } => Error::NotSchurStable {
-            param: format!("{param}[{i}]"),
-        },
-        Error::Singular { param } => Error::Singular {
-            param: format!("{param}[{i}]"),
-        },
-        Error::NoStabilizingSolution { reason } => Error::NoStabilizingSolution {
-            reason: format!("batch item {i}: {reason}"),
-        },
-    }
+    e.map_param(|p| {
+        if p.is_empty() {
+            format!("batch item {i}: ")
+        } else {
+            format!("{p}[{i}]")
+        }
+    })
 }
 
 pub(crate) fn shape_err(param: &str, expected: &str, shape: &[usize]) -> Error {

@@ -58,6 +58,21 @@ fn difference_into(y: &[f64], d: usize, out: &mut Vec<f64>) {
     }
 }
 
+/// e_t = z_t - c - sum_i phi_i z_{t-1-i} - sum_{j < t-p} theta_j e_{t-1-j} (p = phi.len()).
+#[inline(always)]
+fn residual_at(z: &[f64], e: &[f64], t: usize, c: f64, phi: &[f64], theta: &[f64]) -> f64 {
+    let p = phi.len();
+    let mut et = z[t] - c;
+    for (ph, zv) in phi.iter().zip(z[t - p..t].iter().rev()) {
+        et -= ph * zv;
+    }
+    let jmax = theta.len().min(t - p);
+    for (th, ev) in theta[..jmax].iter().zip(e[t - jmax..t].iter().rev()) {
+        et -= th * ev;
+    }
+    et
+}
+
 /// Residuals e (and, if `jac` is given, de/dparams, row-major len x n_params) of the CSS recursion.
 /// Returns the sum of squares over t >= p. e_{t-1-j} enters only for t - 1 - j >= p (j < t - p).
 fn residuals(
@@ -75,18 +90,12 @@ fn residuals(
     let c = params[0];
     let phi = &params[1..1 + p];
     let theta = &params[1 + p..1 + p + q];
+    let step = |z: &[f64], e: &[f64], t: usize| residual_at(z, e, t, c, phi, theta);
     let mut sse = 0.0;
     match jac {
         None => {
             for t in p..n {
-                let mut et = z[t] - c;
-                for (ph, zv) in phi.iter().zip(z[t - p..t].iter().rev()) {
-                    et -= ph * zv;
-                }
-                let jmax = q.min(t - p);
-                for (th, ev) in theta[..jmax].iter().zip(e[t - jmax..t].iter().rev()) {
-                    et -= th * ev;
-                }
+                let et = step(z, e, t);
                 e[t] = et;
                 sse += et * et;
             }
@@ -95,14 +104,8 @@ fn residuals(
             jm.clear();
             jm.resize(n * np, 0.0);
             for t in p..n {
-                let mut et = z[t] - c;
-                for (ph, zv) in phi.iter().zip(z[t - p..t].iter().rev()) {
-                    et -= ph * zv;
-                }
                 let jmax = q.min(t - p);
-                for (th, ev) in theta[..jmax].iter().zip(e[t - jmax..t].iter().rev()) {
-                    et -= th * ev;
-                }
+                let et = step(z, e, t);
                 e[t] = et;
                 sse += et * et;
                 let (past, cur) = jm.split_at_mut(t * np);

@@ -46,6 +46,37 @@ impl Error {
 }
 
 impl Error {
+    /// The same error with its parameter name rewritten by `f` (e.g. to add a batch index or the
+    /// path of a nested field); a DARE failure, which names no parameter, gets `f("")` prefixed.
+    pub fn map_param(self, f: impl Fn(&str) -> String) -> Self {
+        match self {
+            Error::InvalidInput {
+                param,
+                expected,
+                got,
+            } => Error::InvalidInput {
+                param: f(&param),
+                expected,
+                got,
+            },
+            Error::UnknownComponent {
+                param,
+                expected,
+                got,
+            } => Error::UnknownComponent {
+                param: f(&param),
+                expected,
+                got,
+            },
+            Error::NotPositiveDefinite { param } => Error::NotPositiveDefinite { param: f(&param) },
+            Error::NotSchurStable { param } => Error::NotSchurStable { param: f(&param) },
+            Error::Singular { param } => Error::Singular { param: f(&param) },
+            Error::NoStabilizingSolution { reason } => Error::NoStabilizingSolution {
+                reason: format!("{}{reason}", f("")),
+            },
+        }
+    }
+
     pub fn unknown(param: &str, expected: impl Into<String>, got: impl Into<String>) -> Self {
         Error::UnknownComponent {
             param: param.to_string(),

@@ -181,8 +181,15 @@ impl SimConfig {
             return Err(invalid("policies", "at least one policy", "none"));
         }
         for (i, p) in self.policies.iter().enumerate() {
-            p.validate(d, n)
-                .map_err(|e| prefix(&format!("policies[{i}]."), e))?;
+            p.validate(d, n).map_err(|e| {
+                e.map_param(|p| {
+                    if p.is_empty() {
+                        String::new()
+                    } else {
+                        format!("policies[{i}].{p}")
+                    }
+                })
+            })?;
         }
         for (m, s) in self.systems.iter().enumerate() {
             let sz = |name: &str, v: &[f64], want: usize| -> Result<()> {
@@ -321,21 +328,6 @@ impl SimConfig {
     }
 }
 
-fn prefix(p: &str, e: Error) -> Error {
-    match e {
-        Error::InvalidInput {
-            param,
-            expected,
-            got,
-        } => Error::InvalidInput {
-            param: format!("{p}{param}"),
-            expected,
-            got,
-        },
-        other => other,
-    }
-}
-
 /// Runs the simulation: one `RunOutput` per run, in run order.
 pub fn simulate(cfg: &SimConfig) -> Result<Vec<RunOutput>> {
     cfg.validate()?;
@@ -448,29 +440,22 @@ struct Draws<'a> {
 }
 
 impl Draws<'_> {
-    fn channel(&mut self, k: usize, m: usize, per: usize, mm: usize, kk: usize, out: &mut [f64]) {
+    /// Slot k's `out.len()` standard normals of system m: the run's stream, or the injected
+    /// array `pick(inj)` laid out as (run, slot, system, draw).
+    fn normals(
+        &mut self,
+        pick: fn(&Injected) -> &[f64],
+        k: usize,
+        m: usize,
+        mm: usize,
+        kk: usize,
+        out: &mut [f64],
+    ) {
         match self.inj {
             Some((inj, r)) => {
+                let per = out.len();
                 let off = ((r * kk + k) * mm + m) * per;
-                out.copy_from_slice(&inj.channel[off..off + per]);
-            }
-            None => self.rng.fill_normal(out),
-        }
-    }
-    fn receiver(&mut self, k: usize, m: usize, per: usize, mm: usize, kk: usize, out: &mut [f64]) {
-        match self.inj {
-            Some((inj, r)) => {
-                let off = ((r * kk + k) * mm + m) * per;
-                out.copy_from_slice(&inj.receiver[off..off + per]);
-            }
-            None => self.rng.fill_normal(out),
-        }
-    }
-    fn plant(&mut self, k: usize, m: usize, per: usize, mm: usize, kk: usize, out: &mut [f64]) {
-        match self.inj {
-            Some((inj, r)) => {
-                let off = ((r * kk + k) * mm + m) * per;
-                out.copy_from_slice(&inj.plant[off..off + per]);
+                out.copy_from_slice(&pick(inj)[off..off + per]);
             }
             None => self.rng.fill_normal(out),
         }
@@ -572,7 +557,7 @@ fn run_one<const D: usize, const N: usize>(
         }
         // 2. Channels, powers and eligibility.
         for m in 0..mm {
-            draws.channel(k, m, nh, mm, kk, &mut zbuf);
+            draws.normals(|i| &i.channel, k, m, mm, kk, &mut zbuf);
             let f = &mut fs[m * rows * D..(m + 1) * rows * D];
             let h2 = channel_from_normals(cfg.channel, D, &zbuf, omega, f);
             let mut g = SMatrix::<f64, D, D>::zeros();
@@ -641,7 +626,7 @@ fn run_one<const D: usize, const N: usize>(
                 successes += 1;
                 let p = p_tx[c];
                 let v = mmse_cov_info(&prep.s_inv, &ftf[c], p, nv).unwrap_or(prep.s_prior);
-                draws.receiver(k, c, rows, mm, kk, &mut rxbuf);
+                draws.normals(|i| &i.receiver, k, c, mm, kk, &mut rxbuf);
                 let f = &fs[c * rows * D..(c + 1) * rows * D];
                 let x = st[c].x;
                 // F^T y with y = sqrt(p) F x + n.
@@ -727,7 +712,7 @@ fn run_one<const D: usize, const N: usize>(
             for zi in wz.iter_mut() {
                 *zi = 0.0;
             }
-            draws.plant(k, m, D, mm, kk, &mut wz);
+            draws.normals(|i| &i.plant, k, m, mm, kk, &mut wz);
             let w = prep.wl[m] * SVector::<f64, D>::from_column_slice(&wz);
             s.x = step_plant(spec.plant, &prep.a[m], &prep.b[m], &x, &u, &w);
             if s.x
