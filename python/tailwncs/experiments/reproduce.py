@@ -228,6 +228,12 @@ def _report(
             f"{paper_red:.0%}",
             lambda p, m=m: _pct(1 - val(p, "Full", m, "total_cost") / val(p, "V1", m, "total_cost")),
         )
+    for m in (6, 21):
+        row(
+            f"Full's total-cost reduction vs V4 (tail vs classic policy, both CA + GPR) at M = {m}",
+            "Full lower (not quantified)",
+            lambda p, m=m: _pct(1 - val(p, "Full", m, "total_cost") / val(p, "V4", m, "total_cost")),
+        )
     for v, ratio in PAPER["control_ratio_M6"].items():
         row(
             f"Full's control cost / {v}'s at M = 6",
