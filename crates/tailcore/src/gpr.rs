@@ -43,7 +43,6 @@ where
     /// Lower Cholesky factor of K + noise I on the first n rows/columns (identity beyond).
     chol: OMatrix<f64, Nn, Nn>,
     alpha: OMatrix<f64, Nn, Dd>,
-    t: OVector<f64, Nn>,
     /// (sin, cos) of pi t_i / s for each observation time.
     sc: Vec<(f64, f64)>,
     n: usize,
@@ -67,13 +66,6 @@ where
         debug_assert!(nn.value() >= n);
         // sin(pi (t_i - t_j)/s) = sin_i cos_j - cos_i sin_j: n sin_cos calls instead of n^2 sin calls,
         // and the symmetric matrix needs only its lower triangle.
-        let phase = OVector::<f64, Nn>::from_fn_generic(nn, nalgebra::Const::<1>, |i, _| {
-            if i < n {
-                t[i]
-            } else {
-                0.0
-            }
-        });
         let sc: Vec<(f64, f64)> = t
             .iter()
             .map(|&ti| (std::f64::consts::PI * ti / hyper.s).sin_cos())
@@ -110,7 +102,6 @@ where
         Ok(GprFactor {
             chol,
             alpha,
-            t: phase,
             sc,
             n,
             hyper,
@@ -142,11 +133,6 @@ where
         forward_sub(&self.chol, v);
         // Clamped at zero: round-off can make it slightly negative when tq is an observation time.
         (h2 - v.iter().map(|x| x * x).sum::<f64>()).max(0.0)
-    }
-
-    /// Observation times of the factor.
-    pub fn times(&self) -> &[f64] {
-        &self.t.as_slice()[..self.n]
     }
 }
 
