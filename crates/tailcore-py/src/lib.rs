@@ -309,37 +309,69 @@ fn gpr_predict_batch<'py>(
             Error::invalid("t_obs", "at least one observation", "0"),
         ));
     }
+    if d == 0 {
+        return Err(to_pyerr(
+            py,
+            Error::invalid("y_obs", "shape (B, n, D) with D >= 1", "D = 0"),
+        ));
+    }
     let (mean, var) = py
         .detach(|| -> Result<(Array2<f64>, Array1<f64>), Error> {
             tailcore::error::check_finite("t_obs", tv.iter())?;
             tailcore::error::check_finite("y_obs", yv.iter())?;
             tailcore::error::check_finite("t_query", qv.iter())?;
-            let mut mean = Array2::zeros((nb, d));
-            let mut var = Array1::zeros(nb);
-            let mut t = vec![0.0; n];
-            let mut m = vec![0.0; d];
-            for b in 0..nb {
-                t.iter_mut().enumerate().for_each(|(i, x)| *x = tv[[b, i]]);
-                let y = |i: usize, j: usize| yv[[b, i, j]];
-                let vb = if n <= gpr::FIXED_WINDOW && d == 2 {
-                    gpr::GprFactor::new(Const::<{ gpr::FIXED_WINDOW }>, Const::<2>, &t, y, hp)
-                        .map_err(|e| at(b, e))?
-                        .predict_into(qv[[b]], &mut m)
-                } else if n <= gpr::FIXED_WINDOW {
-                    gpr::GprFactor::new(Const::<{ gpr::FIXED_WINDOW }>, nalgebra::Dyn(d), &t, y, hp)
-                        .map_err(|e| at(b, e))?
-                        .predict_into(qv[[b]], &mut m)
-                } else {
-                    gpr::GprFactor::new(nalgebra::Dyn(n), nalgebra::Dyn(d), &t, y, hp)
-                        .map_err(|e| at(b, e))?
-                        .predict_into(qv[[b]], &mut m)
-                };
-                var[b] = vb;
-                mean.row_mut(b)
-                    .iter_mut()
-                    .zip(&m)
-                    .for_each(|(o, v)| *o = *v);
+            use rayon::prelude::*;
+            let mut mean = vec![0.0; nb * d];
+            let mut var = vec![0.0; nb];
+            // Items are independent: spread them over the threads. Each item's numbers do not
+            // depend on the thread count, and the error reported is the lowest-index one.
+            let errors: Vec<Option<Error>> = mean
+                .par_chunks_mut(d.max(1))
+                .zip(var.par_iter_mut())
+                .enumerate()
+                .map_init(
+                    || vec![0.0; n],
+                    |t, (b, (m, vb))| {
+                        t.iter_mut().enumerate().for_each(|(i, x)| *x = tv[[b, i]]);
+                        let y = |i: usize, j: usize| yv[[b, i, j]];
+                        let res = if n <= gpr::FIXED_WINDOW && d == 2 {
+                            gpr::GprFactor::new(
+                                Const::<{ gpr::FIXED_WINDOW }>,
+                                Const::<2>,
+                                t,
+                                y,
+                                hp,
+                            )
+                            .map(|f| f.predict_into(qv[[b]], m))
+                        } else if n <= gpr::FIXED_WINDOW {
+                            gpr::GprFactor::new(
+                                Const::<{ gpr::FIXED_WINDOW }>,
+                                nalgebra::Dyn(d),
+                                t,
+                                y,
+                                hp,
+                            )
+                            .map(|f| f.predict_into(qv[[b]], m))
+                        } else {
+                            gpr::GprFactor::new(nalgebra::Dyn(n), nalgebra::Dyn(d), t, y, hp)
+                                .map(|f| f.predict_into(qv[[b]], m))
+                        };
+                        match res {
+                            Ok(v) => {
+                                *vb = v;
+                                None
+                            }
+                            Err(e) => Some(at(b, e)),
+                        }
+                    },
+                )
+                .collect();
+            if let Some(e) = errors.into_iter().flatten().next() {
+                return Err(e);
             }
+            let mean = Array2::from_shape_vec((nb, d), mean)
+                .map_err(|e| Error::invalid("y_obs", "(B, n, D)", e.to_string()))?;
+            let var = Array1::from(var);
             Ok((mean, var))
         })
         .py_err(py)?;

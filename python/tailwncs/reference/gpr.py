@@ -36,7 +36,7 @@ def _kernel(t1: Array, t2: Array, h: float, l: float, s: float) -> Array:  # noq
     """``R[i, j] = h^2 exp(-2/l^2 sin^2(pi (t1_i - t2_j) / s))``, eq. (16).
 
     The sine of the difference is expanded as ``sin a cos b - cos a sin b`` (a = pi t1_i / s,
-    b = pi t2_j / s), the form gpr.rs evaluates, so both sides round alike.
+    b = pi t2_j / s), the form gpr.rs's prediction factor evaluates, so both sides round alike.
     """
     a = math.pi * t1 / s
     b = math.pi * t2 / s
@@ -45,9 +45,24 @@ def _kernel(t1: Array, t2: Array, h: float, l: float, s: float) -> Array:  # noq
     return h * h * np.exp(-inv_l2 * sn * sn)
 
 
-def _noisy_kernel_matrix(t: Array, h: float, l: float, s: float, noise: float, at: str = "") -> Array:  # noqa: E741
+def _kernel_direct(t1: Array, t2: Array, h: float, l: float, s: float) -> Array:  # noqa: E741
+    """Eq. (16) with the sine of the difference evaluated directly (gpr.rs ``periodic_kernel`` and
+    the log marginal likelihood use this form)."""
+    u = math.pi * (t1[:, None] - t2[None, :]) / s
+    return h * h * np.exp(-2.0 * np.sin(u) ** 2 / (l * l))
+
+
+def _noisy_kernel_matrix(
+    t: Array,
+    h: float,
+    l: float,
+    s: float,
+    noise: float,
+    at: str = "",
+    kernel=None,  # noqa: E741, ANN001
+) -> Array:
     """``K = R(t, t) + noise I``, checked to be positive definite."""
-    K = _kernel(t, t, h, l, s) + noise * np.eye(t.size)
+    K = (kernel or _kernel)(t, t, h, l, s) + noise * np.eye(t.size)
     if not is_positive_definite(K):
         raise NotPositiveDefiniteError(f"`K(t_obs, t_obs) + noise I{at}` is not positive definite")
     return K
@@ -65,7 +80,7 @@ def periodic_kernel(t1: ArrayLike, t2: ArrayLike, h: float, l: float, s: float) 
     _check_hyper(hv, lv, sv, 0.0)
     check_finite("t1", a)
     check_finite("t2", b)
-    return _kernel(a, b, hv, lv, sv)
+    return _kernel_direct(a, b, hv, lv, sv)
 
 
 def _predict_one(
@@ -176,12 +191,12 @@ def gpr_log_marginal_likelihood_grad(
     check_finite("t_obs", t)
     check_finite("y", yv)
     n = t.size
-    K = _noisy_kernel_matrix(t, hv, lv, sv, nv)
+    K = _noisy_kernel_matrix(t, hv, lv, sv, nv, kernel=_kernel_direct)
     alpha = np.linalg.solve(K, yv)
     _, logdet = np.linalg.slogdet(K)
     lml = -0.5 * float(yv @ alpha) - 0.5 * logdet - 0.5 * n * math.log(2.0 * math.pi)
 
-    R = _kernel(t, t, hv, lv, sv)
+    R = _kernel_direct(t, t, hv, lv, sv)
     tau = t[:, None] - t[None, :]
     u = math.pi * tau / sv
     dK = [
