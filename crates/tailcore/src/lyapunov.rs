@@ -100,7 +100,7 @@ where
 }
 
 /// Stabilizing solution P of the DARE P = A^T P A - A^T P B (R + B^T P B)^-1 B^T P A + Q by the
-/// structure-preserving doubling algorithm.
+/// structure-preserving doubling algorithm, refined by Newton (Hewer) when (A, Q) is not detectable.
 pub fn dare<D: DimMin<D, Output = D>, N: DimMin<N, Output = N>>(
     a: &OMatrix<f64, D, D>,
     b: &OMatrix<f64, D, N>,
