@@ -148,11 +148,19 @@ def _fig1(out: Path, logs: dict[str, Path]) -> dict[str, str]:
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for obj, path in logs.items():
         if path.exists():
-            r = _load_returns(path)
-            ax.plot(np.arange(1, len(r) + 1), r, label=f"{obj} objective")
-    ax.set_xlabel("epoch (200 episodes)")
-    ax.set_ylabel("mean discounted return")
-    ax.set_yscale("symlog")
+            with path.open() as fh:
+                rows = list(csv.DictReader(fh))
+            r = np.array([float(x["mean_discounted_return"]) for x in rows])
+            half = np.array([1.96 * float(x["std_discounted_return"]) / np.sqrt(float(x["episodes"])) for x in rows])
+            ep = np.arange(1, len(r) + 1)
+            # Returns are negative costs spanning five decades: plot the cost -return on a log axis.
+            cost = -r
+            (line,) = ax.plot(ep, cost, label=f"{obj} objective")
+            lo = np.maximum(cost - half, cost * 0.5)
+            ax.fill_between(ep, lo, cost + half, color=line.get_color(), alpha=0.25, linewidth=0)
+    ax.set_xlabel("epoch (200 episodes; band: 95% CI of the epoch mean)")
+    ax.set_ylabel("mean discounted cost (-return)")
+    ax.set_yscale("log")
     ax.set_title("Fig. 1: RL convergence (PPO)")
     ax.legend()
     ax.grid(alpha=0.3)
