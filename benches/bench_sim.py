@@ -30,7 +30,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import sys
 import time
 from collections.abc import Callable
@@ -39,6 +38,7 @@ from typing import Any
 import numpy as np
 
 import tailwncs as tw
+from _common import environment, table
 from tailwncs.policy import shipped_policy_path
 from tailwncs.sim import METHODS
 
@@ -132,39 +132,11 @@ def secs(x: float) -> str:
     return f"{x:.3g} s" if x >= 0.1 else f"{x * 1e3:.3g} ms"
 
 
-def table(headers: list[str], rows: list[list[str]], align: str) -> str:
-    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(headers)]
-
-    def line(cells: list[str]) -> str:
-        parts = [c.ljust(w) if a == "l" else c.rjust(w) for c, w, a in zip(cells, widths, align, strict=True)]
-        return "| " + " | ".join(parts) + " |"
-
-    sep = (
-        "|"
-        + "|".join(("-" * (w + 1) + ":") if a == "r" else ("-" * (w + 2)) for w, a in zip(widths, align, strict=True))
-        + "|"
-    )
-    return "\n".join([line(headers), sep, *(line(r) for r in rows)])
-
-
 def method_label(method: Any) -> str:
     if isinstance(method, str):
         m = METHODS[method]
         return f"{m.scheduler}+{m.predictor}+{m.policy}"
     return f"{method['scheduler']}+{method['predictor']}+{method['policy']}"
-
-
-def environment() -> dict[str, Any]:
-    return {
-        "tailwncs": tw.__version__,
-        "numpy": np.__version__,
-        "python": sys.version.split()[0],
-        "platform": platform.platform(),
-        "cpu_count": os.cpu_count(),
-        "loadavg": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "policies": {name: shipped_policy_path(name).exists() for name in ("tail", "classic")},
-    }
 
 
 # ----------------------------------------------------------------------------------------------
