@@ -190,7 +190,7 @@ def ug_case(draw, d=None, n=None):
     Z, Psi, V = spd(rng, d), np.diag(rng.uniform(0, 1, d)), spd(rng, d, 0.01) * 0.1
     W = 0.02 * np.eye(d)
     x = rng.normal(size=d) * draw(st.floats(0.1, 3))
-    return A, B, Phi, Z, x, Psi, V, W, draw(st.floats(0, 1))
+    return A, B, Phi, Z, x, Psi, V, W, draw(st.floats(0, 1, exclude_min=True))  # zeta in (0, 1]
 
 
 def ug_tolerance(A, B, Phi, Z, x, Psi, V, W, zeta) -> tuple[float, float]:

@@ -1,24 +1,183 @@
-"""Conversion of Python inputs into the float64 arrays and scalars the extension takes."""
+"""Conversion of Python inputs into the float64 arrays, scalars and integers the extension takes.
+
+Strict on purpose: booleans, strings, bytes, complex numbers and object arrays are refused where
+real numbers are expected (numpy would silently read ``True`` as 1.0, ``"3"`` as 3.0 and drop the
+imaginary part of a complex value); integers are accepted wherever reals are.
+"""
 
 from __future__ import annotations
+
+import math
+import numbers
+import re
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import errors
 
+#: dtype kinds read as real numbers: signed and unsigned integers and floats.
+_REAL_KINDS = "iuf"
+_KIND_NAMES = {
+    "b": "booleans",
+    "c": "complex values",
+    "O": "Python objects",
+    "U": "strings",
+    "S": "bytes",
+    "M": "datetimes",
+    "m": "timedeltas",
+    "V": "raw records",
+}
+
+#: Largest |dB| (or |dBm|) accepted: 10^(3000/10) = 1e300 leaves headroom below the float64 limit
+#: (1.8e308) for the products of the channel and the receiver, and 1e-300 is still a normal float.
+DB_LIMIT = 3000.0
+#: Largest ARIMA order entry accepted (the fit's Jacobian has n x (1 + p + q) entries).
+ORDER_MAX = 10_000
+
+
+def describe(x: Any) -> str:
+    """A short description of ``x`` for an error message: its repr (cut) and type."""
+    text = repr(x)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return f"{text} ({type(x).__name__})"
+
 
 def f64(x: ArrayLike, name: str) -> NDArray[np.float64]:
-    """A float64 array view of ``x`` (no copy when it already is one, whatever its strides)."""
+    """A float64 array view of ``x`` (no copy when it already is one, whatever its strides).
+
+    Refuses booleans, strings, complex values and anything else numpy would not store as integers
+    or floats, with an :class:`~tailwncs.errors.InvalidInputError` naming ``name``."""
+    if isinstance(x, np.ndarray) and x.dtype == np.float64:
+        return x
+    if isinstance(x, (str, bytes)):
+        raise errors.InvalidInputError(f"invalid `{name}`: expected a real number or array, got {describe(x)}")
     try:
-        return np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise errors.InvalidInputError(f"invalid `{name}`: expected a numeric array, got {type(x).__name__}") from exc
+        a = np.asarray(x)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise errors.InvalidInputError(
+            f"invalid `{name}`: expected a rectangular array of real numbers, got {type(x).__name__}"
+        ) from exc
+    if a.dtype.kind not in _REAL_KINDS:
+        what = _KIND_NAMES.get(a.dtype.kind, f"dtype {a.dtype}")
+        raise errors.InvalidInputError(f"invalid `{name}`: expected real numbers (ints or floats), got {what}")
+    try:
+        return np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:  # pragma: no cover - iuf always converts
+        raise errors.InvalidInputError(f"invalid `{name}`: expected real numbers, got dtype {a.dtype}") from exc
 
 
 def scalar(x: ArrayLike, name: str) -> float:
-    """A Python float from a real scalar, naming ``name`` in the error."""
+    """A Python float from a real scalar (or a one-element array), naming ``name`` in the error."""
+    if isinstance(x, float):
+        return x
+    if isinstance(x, numbers.Integral) and not isinstance(x, (bool, np.bool_)):
+        try:
+            return float(x)
+        except OverflowError:
+            raise errors.InvalidInputError(
+                f"invalid `{name}`: expected a real number within the float range, got {describe(x)}"
+            ) from None
     a = f64(x, name)
     if a.ndim != 0 and a.size != 1:
         raise errors.InvalidInputError(f"invalid `{name}`: expected a scalar, got shape {a.shape}")
     return float(a.reshape(()))
+
+
+def integer(x: Any, name: str, minimum: int | None = None, maximum: int | None = None) -> int:
+    """A Python int from an integer (a Python or numpy integer, not a bool and not a float such as
+    1.7 or 2.0), within [``minimum``, ``maximum``] where given."""
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)):
+        raise errors.InvalidInputError(f"invalid `{name}`: expected an integer, got {describe(x)}")
+    v = int(x)
+    if minimum is not None and v < minimum:
+        raise errors.InvalidInputError(f"invalid `{name}`: expected an integer >= {minimum}, got {v}")
+    if maximum is not None and v > maximum:
+        raise errors.InvalidInputError(f"invalid `{name}`: expected an integer <= {maximum}, got {v}")
+    return v
+
+
+def order3(order: Any, name: str = "order") -> tuple[int, int, int]:
+    """An ARIMA order ``(p, d, q)`` of three non-negative integers."""
+    if isinstance(order, (str, bytes)) or not isinstance(order, (Sequence, np.ndarray)):
+        raise errors.InvalidInputError(
+            f"invalid `{name}`: expected (p, d, q) of non-negative ints, got {describe(order)}"
+        )
+    if len(order) != 3:
+        raise errors.InvalidInputError(
+            f"invalid `{name}`: expected (p, d, q) of non-negative ints, got {len(order)} values {order!r}"
+        )
+    p, d, q = (integer(v, name, maximum=ORDER_MAX) for v in order)
+    if min(p, d, q) < 0:
+        raise errors.InvalidInputError(f"invalid `{name}`: expected non-negative (p, d, q), got {(p, d, q)}")
+    return p, d, q
+
+
+def pair(x: Any, name: str) -> tuple[float, float]:
+    """Two real numbers ``(lo, hi)`` from a sequence of length 2."""
+    if isinstance(x, (str, bytes)) or not isinstance(x, (Sequence, np.ndarray)) or len(x) != 2:
+        raise errors.InvalidInputError(f"invalid `{name}`: expected a pair (lo, hi) of real numbers, got {describe(x)}")
+    return scalar(x[0], name), scalar(x[1], name)
+
+
+def component(x: Any, name: str) -> str:
+    """A component name (a str); anything else is an unknown component."""
+    if not isinstance(x, str):
+        raise errors.UnknownComponentError(f"invalid `{name}`: expected a name (str), got {describe(x)}")
+    return x
+
+
+def boolean_array(x: ArrayLike, name: str) -> NDArray[np.bool_]:
+    """A bool array from booleans (or integers 0 / 1); strings, floats and others are refused."""
+    if isinstance(x, (str, bytes)):
+        raise errors.InvalidInputError(f"invalid `{name}`: expected booleans, got {describe(x)}")
+    try:
+        a = np.asarray(x)
+    except (TypeError, ValueError) as exc:
+        raise errors.InvalidInputError(f"invalid `{name}`: expected a rectangular array of booleans") from exc
+    if a.dtype.kind == "b":
+        return a
+    if a.dtype.kind in "iu" and np.all((a == 0) | (a == 1)):
+        return a.astype(bool)
+    raise errors.InvalidInputError(f"invalid `{name}`: expected booleans (or 0 / 1), got dtype {a.dtype}")
+
+
+def check_psd(name: str, a: NDArray[np.float64]) -> None:
+    """Refuses a square (or batch of square) finite matrix that is not symmetric positive
+    semidefinite: asymmetry beyond 1e-10 of its largest entry (at least 1), or an eigenvalue below
+    -1e-10 times its largest eigenvalue modulus (at least 1). Non-square or non-finite input is
+    left to the shape and finiteness checks; a batch item is named ``name[i]``."""
+    if a.ndim not in (2, 3) or a.shape[-1] != a.shape[-2] or a.shape[-1] == 0 or not np.all(np.isfinite(a)):
+        return
+    items = a.reshape(-1, *a.shape[-2:])
+    for i, m in enumerate(items):
+        at = f"{name}[{i}]" if a.ndim == 3 else name
+        scale = max(1.0, float(np.max(np.abs(m))))
+        asym = np.abs(m - m.T)
+        if np.any(asym > 1e-10 * scale):
+            r, c = np.unravel_index(int(np.argmax(asym)), m.shape)
+            raise errors.InvalidInputError(
+                f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
+                f"got entry ({r},{c}) = {m[r, c]} but ({c},{r}) = {m[c, r]}"
+            )
+        lam = np.linalg.eigvalsh(0.5 * (m + m.T))
+        if lam[0] < -1e-10 * max(1.0, float(np.max(np.abs(lam)))):
+            raise errors.InvalidInputError(
+                f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
+                f"got smallest eigenvalue {lam[0]:.6g}"
+            )
+
+
+def finite_power_of_ten(x: float) -> bool:
+    """Whether ``10^(x / 10)`` is a finite, normal (nonzero) float: |x| <= 3000 (dB or dBm)."""
+    return math.isfinite(x) and abs(x) <= DB_LIMIT
+
+
+def located(exc: errors.TailwncsError, where: str) -> errors.TailwncsError:
+    """``exc`` (same class) with each ``invalid `field`:`` of its message located ``in where``
+    (a file or other source), or ``where`` appended when the message names no field."""
+    msg, n = re.subn(r"invalid `([^`]*)`:", lambda m: f"invalid `{m.group(1)}` in {where}:", str(exc))
+    return type(exc)(msg if n else f"{msg} (in {where})")

@@ -13,7 +13,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _tailcore
-from ._convert import f64, scalar
+from ._convert import boolean_array, check_psd, component, f64, integer, order3, pair, scalar
+from .errors import InvalidInputError
 
 Array = NDArray[np.float64]
 
@@ -49,8 +50,6 @@ def _batch(x: Array, ndim: int, size: int, name: str) -> Array:
         return np.broadcast_to(x, (size, *x.shape))
     if x.ndim == ndim + 1 and x.shape[0] == size:
         return x
-    from .errors import InvalidInputError
-
     raise InvalidInputError(
         f"invalid `{name}`: expected {ndim} dimensions (shared) or {ndim + 1} with batch size {size}, "
         f"got shape {x.shape}"
@@ -66,8 +65,6 @@ def mmse(F: ArrayLike, S: ArrayLike, p: ArrayLike, n0: float) -> tuple[Array, Ar
     if Fa.ndim == 2:
         return _tailcore.mmse(Fa, f64(S, "S"), scalar(p, "p"), scalar(n0, "n0"))
     if Fa.ndim != 3:
-        from .errors import InvalidInputError
-
         raise InvalidInputError(f"invalid `F`: expected shape (r, D) or (B, r, D), got {Fa.shape}")
     b = Fa.shape[0]
     Sa = _batch(f64(S, "S"), 2, b, "S")
@@ -98,8 +95,6 @@ def gpr_predict(
     t = f64(t_obs, "t_obs")
     y = f64(y_obs, "y_obs")
     if t.ndim not in (1, 2):
-        from .errors import InvalidInputError
-
         raise InvalidInputError(f"invalid `t_obs`: expected shape (n,) or (B, n), got {t.shape}")
     hyp = (scalar(h, "h"), scalar(l, "l"), scalar(s, "s"), scalar(noise, "noise"))
     if t.ndim == 1:
@@ -165,13 +160,13 @@ def gpr_fit_ml(
     return _tailcore.gpr_fit_ml(
         f64(t_obs, "t_obs"),
         f64(y, "y"),
-        str(kernel),
+        component(kernel, "kernel"),
         scalar(h, "h"),
         scalar(l, "l"),
         scalar(s, "s"),
         scalar(noise, "noise"),
-        (scalar(amp_bounds[0], "amp_bounds"), scalar(amp_bounds[1], "amp_bounds")),
-        (scalar(l_bounds[0], "l_bounds"), scalar(l_bounds[1], "l_bounds")),
+        pair(amp_bounds, "amp_bounds"),
+        pair(l_bounds, "l_bounds"),
         st,
     )
 
@@ -213,21 +208,36 @@ def upsilon_gamma(
     """Upsilon and Gamma of eq. (13) (``(B Phi)`` in Gamma's second trace, DESIGN.md).
 
     Batched when ``x_hat`` is (batch, D): each matrix argument is then either shared (2-D) or
-    batched (3-D).
+    batched (3-D). ``zeta`` must lie in (0, 1] and ``Z``, ``Psi``, ``V``, ``W`` (a Lyapunov solution
+    and three covariances) must be symmetric positive semidefinite.
     """
     x = f64(x_hat, "x_hat")
     if x.ndim not in (1, 2):
-        from .errors import InvalidInputError
-
         raise InvalidInputError(f"invalid `x_hat`: expected shape (D,) or (B, D), got {x.shape}")
+    z = check_zeta(scalar(zeta, "zeta"))
     mats = [("A", A), ("B", B), ("Phi", Phi), ("Z", Z), ("Psi", Psi), ("V", V), ("W", W)]
     if x.ndim == 1:
         args = [_mat(v, n) for n, v in mats]
-        ups, gam = _tailcore.upsilon_gamma(*args[:4], x, *args[4:], scalar(zeta, "zeta"))
+    else:
+        args = [_batch(_mat(v, n), 2, x.shape[0], n) for n, v in mats]
+    for (name, _), a in zip(mats, args, strict=True):
+        if name in PSD_ARGUMENTS:
+            check_psd(name, a)
+    if x.ndim == 1:
+        ups, gam = _tailcore.upsilon_gamma(*args[:4], x, *args[4:], z)
         return float(ups), float(gam)
-    b = x.shape[0]
-    args = [_batch(_mat(v, n), 2, b, n) for n, v in mats]
-    return _tailcore.upsilon_gamma_batch(*args[:4], x, *args[4:], scalar(zeta, "zeta"))
+    return _tailcore.upsilon_gamma_batch(*args[:4], x, *args[4:], z)
+
+
+#: The arguments of :func:`upsilon_gamma` that must be symmetric positive semidefinite.
+PSD_ARGUMENTS = ("Z", "Psi", "V", "W")
+
+
+def check_zeta(z: float) -> float:
+    """The Lyapunov decrease rate of eq. (13) lies in (0, 1]."""
+    if not 0.0 < z <= 1.0:  # also refuses NaN
+        raise InvalidInputError(f"invalid `zeta`: expected a value in (0, 1], got {z}")
+    return z
 
 
 def g_l(upsilon: float, gamma: float) -> float:
@@ -251,17 +261,25 @@ def arima_forecast(y: ArrayLike, order: Sequence[int] = (1, 0, 1), params: Array
 
 def dbm_to_mw(dbm: ArrayLike) -> float | Array:
     """Power in dBm to mW: ``10^(dBm/10)``."""
-    return 10.0 ** (np.asarray(dbm, dtype=np.float64) / 10.0) if np.ndim(dbm) else _tailcore.dbm_to_mw(float(dbm))
+    a = f64(dbm, "dbm")
+    if a.ndim:
+        with np.errstate(over="ignore"):
+            return 10.0 ** (a / 10.0)
+    return _tailcore.dbm_to_mw(float(a))
 
 
 def mw_to_dbm(mw: ArrayLike) -> float | Array:
     """Power in mW to dBm."""
-    return 10.0 * np.log10(np.asarray(mw, dtype=np.float64)) if np.ndim(mw) else _tailcore.mw_to_dbm(float(mw))
+    a = f64(mw, "mw")
+    if a.ndim:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return 10.0 * np.log10(a)
+    return _tailcore.mw_to_dbm(float(a))
 
 
 def db_to_linear(db: float) -> float:
     """A ratio in dB to linear (20 dB is 100)."""
-    return float(_tailcore.db_to_linear(float(db)))
+    return float(_tailcore.db_to_linear(scalar(db, "db")))
 
 
 def channel_from_normals(kind: str, z: ArrayLike, omega: ArrayLike) -> tuple[Array, float]:
@@ -270,12 +288,14 @@ def channel_from_normals(kind: str, z: ArrayLike, omega: ArrayLike) -> tuple[Arr
     ``complex``: z has 2 D^2 entries, H = (Z_re + i Z_im)/sqrt(2), F = [Omega Re H; Omega Im H]
     (2D x D). ``real``: z has D^2 entries, H = Z, F = Omega H (D x D). Matrices row-major.
     """
-    return _tailcore.channel_from_normals(str(kind), f64(z, "z").ravel(), f64(omega, "omega"))
+    return _tailcore.channel_from_normals(component(kind, "channel"), f64(z, "z").ravel(), f64(omega, "omega"))
 
 
 def snr(p: float, h_fro2: float, n0: float = 1.0, bandwidth: float = 1.0) -> float:
     """Uplink SNR, eq. (3): ``p ||H||_F^2 / (N0 omega)`` (p in mW)."""
-    return float(_tailcore.snr(float(p), float(h_fro2), float(n0), float(bandwidth)))
+    return float(
+        _tailcore.snr(scalar(p, "p"), scalar(h_fro2, "h_fro2"), scalar(n0, "n0"), scalar(bandwidth, "bandwidth"))
+    )
 
 
 def transmit_power(
@@ -293,19 +313,21 @@ def transmit_power(
     else silent (0, False).
     """
     return _tailcore.transmit_power(
-        str(policy),
-        float(h_fro2),
-        float(gamma0),
-        float(n0),
-        float(bandwidth),
-        float(p_max),
-        float(p_fixed),
+        component(policy, "power"),
+        scalar(h_fro2, "h_fro2"),
+        scalar(gamma0, "gamma0"),
+        scalar(n0, "n0"),
+        scalar(bandwidth, "bandwidth"),
+        scalar(p_max, "p_max"),
+        scalar(p_fixed, "p_fixed"),
     )
 
 
 def round_robin(k: int, num_systems: int) -> int:
     """Round robin: system ``k mod M`` transmits in slot k."""
-    return int(_tailcore.round_robin(int(k), int(num_systems)))
+    return int(
+        _tailcore.round_robin(integer(k, "k", maximum=I64_MAX), integer(num_systems, "num_systems", maximum=I64_MAX))
+    )
 
 
 def control_aware_step(
@@ -325,7 +347,7 @@ def control_aware_step(
     normalized power each would use; ``eligible`` whether each can reach gamma_0; ``gl`` G_l(c_m).
     Returns ``(chosen or -1, new queues, new AoI)``.
     """
-    el = np.asarray(eligible, dtype=bool)
+    el = boolean_array(eligible, "eligible")
     return _tailcore.control_aware_step(
         f64(queues, "queues"),
         f64(beta, "beta"),
@@ -345,12 +367,8 @@ def _mat(x: ArrayLike, name: str) -> Array:
 
 
 def _order(order: Sequence[int]) -> tuple[int, int, int]:
-    from .errors import InvalidInputError
+    return order3(order, "order")
 
-    try:
-        p, d, q = (int(v) for v in order)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"invalid `order`: expected (p, d, q) of non-negative ints, got {order!r}") from None
-    if min(p, d, q) < 0:
-        raise InvalidInputError(f"invalid `order`: expected non-negative (p, d, q), got {(p, d, q)}")
-    return p, d, q
+
+#: Largest integer the core's signed 64-bit arguments hold.
+I64_MAX = 2**63 - 1

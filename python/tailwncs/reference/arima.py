@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._convert import order3
 from .channel import array_nd, check_finite, invalid
 
 Array = NDArray[np.float64]
@@ -38,13 +39,8 @@ LAMBDA_MIN = 1e-12
 
 
 def _order(order: Sequence[int]) -> tuple[int, int, int]:
-    try:
-        p, d, q = (int(v) for v in order)
-    except (TypeError, ValueError):
-        raise invalid("order", "(p, d, q) of non-negative ints", repr(order)) from None
-    if min(p, d, q) < 0:
-        raise invalid("order", "non-negative (p, d, q)", (p, d, q))
-    return p, d, q
+    """(p, d, q) of non-negative ints (not bools, not floats such as 1.7), as the kernels check it."""
+    return order3(order, "order")
 
 
 def _validate(y: Array, p: int, d: int, q: int) -> None:

@@ -15,8 +15,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._convert import component, scalar
 from .._convert import f64 as _f64
-from .._convert import scalar
 from ..errors import InvalidInputError, NotPositiveDefiniteError, UnknownComponentError
 
 Array = NDArray[np.float64]
@@ -102,14 +102,15 @@ def is_positive_definite(m: Array) -> bool:
 
 def dbm_to_mw(dbm: ArrayLike) -> float | Array:
     """Power in dBm to mW: ``p_mW = 10^(dBm / 10)`` (an array for array input, else a float)."""
-    a = np.asarray(dbm, dtype=np.float64)
-    mw = 10.0 ** (a / 10.0)
+    a = _f64(dbm, "dbm")
+    with np.errstate(over="ignore"):
+        mw = 10.0 ** (a / 10.0)
     return mw if a.ndim else float(mw)
 
 
 def mw_to_dbm(mw: ArrayLike) -> float | Array:
     """Power in mW to dBm: ``10 log10(p_mW)`` (0 mW is -inf dBm, negative powers NaN)."""
-    a = np.asarray(mw, dtype=np.float64)
+    a = _f64(mw, "mw")
     with np.errstate(divide="ignore", invalid="ignore"):
         dbm = 10.0 * np.log10(a)
     return dbm if a.ndim else float(dbm)
@@ -117,7 +118,8 @@ def mw_to_dbm(mw: ArrayLike) -> float | Array:
 
 def db_to_linear(db: float) -> float:
     """A ratio in dB to linear: ``10^(dB / 10)`` (gamma_0 = 20 dB is 100)."""
-    return float(10.0 ** (float(db) / 10.0))
+    with np.errstate(over="ignore"):
+        return float(np.float64(10.0) ** (scalar(db, "db") / 10.0))
 
 
 def _channel_kind(kind: str) -> str:
@@ -133,7 +135,7 @@ def channel_from_normals(kind: str, z: ArrayLike, omega: ArrayLike) -> tuple[Arr
     ``Z_im = z[D^2:]`` (row-major D x D), and the receiver sees ``F = [Omega Re H; Omega Im H]``
     (2D x D). ``real``: z holds D^2 normals, ``H = Z`` and ``F = Omega H`` (D x D).
     """
-    kind = _channel_kind(str(kind))
+    kind = _channel_kind(component(kind, "channel"))
     om = array_nd(omega, "omega", 2)
     d = om.shape[0]
     if om.shape[1] != d:
@@ -153,8 +155,10 @@ def channel_from_normals(kind: str, z: ArrayLike, omega: ArrayLike) -> tuple[Arr
 
 def snr(p: float, h_fro2: float, n0: float = 1.0, bandwidth: float = 1.0) -> float:
     """Uplink SNR, eq. (3): ``gamma = p ||H||_F^2 / (N0 omega)`` (p in mW; IEEE semantics for 0/0)."""
+    pv, hv = scalar(p, "p"), scalar(h_fro2, "h_fro2")
+    n0v, bw = scalar(n0, "n0"), scalar(bandwidth, "bandwidth")
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return float(np.float64(p) * np.float64(h_fro2) / (np.float64(n0) * np.float64(bandwidth)))
+        return float(np.float64(pv) * np.float64(hv) / (np.float64(n0v) * np.float64(bw)))
 
 
 def transmit_power(
@@ -172,10 +176,13 @@ def transmit_power(
     (truncated channel inversion): the least power reaching gamma_0, ``gamma0 N0 omega / ||H||^2``,
     if it is finite and at most ``p_max``; otherwise the system stays silent: ``(0, False)``.
     """
-    policy = str(policy)
+    policy = component(policy, "power")
+    h_fro2, gamma0 = scalar(h_fro2, "h_fro2"), scalar(gamma0, "gamma0")
+    n0, bandwidth = scalar(n0, "n0"), scalar(bandwidth, "bandwidth")
+    p_max, p_fixed = scalar(p_max, "p_max"), scalar(p_fixed, "p_fixed")
     if policy == "fixed":
-        p = float(p_fixed)
-        return p, snr(p, h_fro2, n0, bandwidth) >= float(gamma0)
+        p = p_fixed
+        return p, snr(p, h_fro2, n0, bandwidth) >= gamma0
     if policy == "inversion":
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             p = float(np.float64(gamma0) * np.float64(n0) * np.float64(bandwidth) / np.float64(h_fro2))

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._convert import scalar
+from .._convert import pair, scalar
 from ..errors import NotPositiveDefiniteError
 from .channel import array_nd, check_finite, check_nonnegative, check_positive, f64, invalid, is_positive_definite
 
@@ -385,6 +385,7 @@ def gpr_fit_ml(
     _check_hyper(hv, lv, sv, nv)
     if kernel not in KERNELS:
         kernel_matrix(kernel, t, t, hv, lv, sv)  # raises UnknownComponentError
+    amp_bounds, l_bounds = pair(amp_bounds, "amp_bounds"), pair(l_bounds, "l_bounds")
     for name, (lo_b, hi_b) in (("gpr_amp_bounds", amp_bounds), ("gpr_l_bounds", l_bounds)):
         if not (math.isfinite(lo_b) and math.isfinite(hi_b) and 0 < lo_b <= hi_b):
             raise invalid(name, "finite bounds 0 < lo <= hi", f"({lo_b}, {hi_b})")

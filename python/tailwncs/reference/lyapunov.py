@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._convert import scalar
+from .._convert import check_psd, scalar
 from ..errors import (
     NoStabilizingSolutionError,
     NotPositiveDefiniteError,
@@ -244,6 +244,8 @@ def _upsilon_gamma_one(
 
 
 _UG_NAMES = ("A", "B", "Phi", "Z", "Psi", "V", "W")
+#: A Lyapunov solution and three covariances: symmetric positive semidefinite.
+_UG_PSD = ("Z", "Psi", "V", "W")
 
 
 def _check_ug_shapes(mats: dict[str, Array], x: Array, batched: bool) -> None:
@@ -284,6 +286,8 @@ def upsilon_gamma(
     """
     x = f64(x_hat, "x_hat")
     z = scalar(zeta, "zeta")
+    if not 0.0 < z <= 1.0:  # also refuses NaN
+        raise invalid("zeta", "a value in (0, 1]", z)
     raw = dict(zip(_UG_NAMES, (A, B, Phi, Z, Psi, V, W), strict=True))
     if x.ndim == 1:
         mats = {name: _matrix(value, name) for name, value in raw.items()}
@@ -291,6 +295,8 @@ def upsilon_gamma(
             if m.ndim != 2:
                 raise invalid(name, "a 2-dimensional array", f"shape {m.shape}")
         _check_ug_shapes(mats, x, batched=False)
+        for name in _UG_PSD:
+            check_psd(name, mats[name])
         return _upsilon_gamma_one(*(mats[n] for n in _UG_NAMES[:4]), x, *(mats[n] for n in _UG_NAMES[4:]), z)
     if x.ndim != 2:
         raise invalid("x_hat", "shape (D,) or (B, D)", f"shape {x.shape}")
@@ -304,6 +310,8 @@ def upsilon_gamma(
             raise invalid(name, f"2 dimensions (shared) or 3 with batch size {b}", f"shape {m.shape}")
         mats[name] = m
     _check_ug_shapes(mats, x, batched=True)
+    for name in _UG_PSD:
+        check_psd(name, mats[name])
     ups, gam = np.empty(b), np.empty(b)
     for i in range(b):
         item = {name: mats[name][i] for name in _UG_NAMES}

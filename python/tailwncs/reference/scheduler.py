@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._convert import scalar
+from .._convert import boolean_array, integer, scalar
 from .channel import array_nd, check_finite, check_nonnegative, check_positive, invalid
 
 Array = NDArray[np.float64]
@@ -18,7 +18,7 @@ __all__ = ["control_aware_step", "round_robin"]
 
 def round_robin(k: int, num_systems: int) -> int:
     """Round robin: system ``k mod M`` transmits in slot k."""
-    k, m = int(k), int(num_systems)
+    k, m = integer(k, "k", maximum=2**63 - 1), integer(num_systems, "num_systems", maximum=2**63 - 1)
     if m < 1:
         raise invalid("num_systems", "M >= 1", m)
     if k < 0:
@@ -70,7 +70,7 @@ def control_aware_step(
             raise invalid(name, f"shape ({m},)", f"shape {a.shape}")
         check_finite(name, a)
         vectors[name] = a
-    el = np.asarray(eligible, dtype=bool).ravel()
+    el = boolean_array(eligible, "eligible").ravel()
     if el.size != m:
         raise invalid("eligible", f"{m} entries", el.size)
     V, pb, pp, bm = scalar(v, "v"), scalar(psi_beta, "psi_beta"), scalar(psi_p, "psi_p"), scalar(b_max, "b_max")
