@@ -9,26 +9,118 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError, model_validator
 
-from .errors import InvalidInputError
+from ._convert import DB_LIMIT, ORDER_MAX, describe, located
+from .errors import InvalidInputError, ResourceLimitError, TailwncsError
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-Matrix = list[list[float]]
-Vector = list[float]
+
+# --- strict input types ---------------------------------------------------------------------------
+# Pydantic's lax mode reads True as 1.0, "3" as 3.0 and 10.0 as the integer 10; these validators
+# accept exactly Python / numpy integers and floats (integers also where reals are expected) and
+# refuse booleans, strings, bytes, complex numbers and everything else, naming the expected type.
+
+
+def _is_real(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _real(v: Any) -> float:
+    if not _is_real(v):
+        raise ValueError(f"expected a real number (int or float), got {describe(v)}")
+    try:
+        return float(v)
+    except OverflowError:
+        raise ValueError(f"expected a real number within the float range, got {describe(v)}") from None
+
+
+def _integer(v: Any) -> int:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+        raise ValueError(f"expected an integer, got {describe(v)}")
+    return int(v)
+
+
+def _rows(v: Any, ndim: int) -> Any:
+    """A numpy array (of real dtype) as nested lists; sequences pass through to the item checks."""
+    if isinstance(v, np.ndarray):
+        if v.dtype.kind not in "iuf":
+            raise ValueError(f"expected real numbers, got an array of dtype {v.dtype}")
+        if v.ndim != ndim:
+            raise ValueError(f"expected a {ndim}-dimensional array, got shape {v.shape}")
+        return v.tolist()
+    if isinstance(v, (str, bytes, Mapping)) or not isinstance(v, Sequence):
+        raise ValueError(
+            f"expected a {'matrix (a list of rows)' if ndim == 2 else 'list'} of real numbers, got {describe(v)}"
+        )
+    return v
+
+
+def _vector(v: Any) -> list[float]:
+    v = _rows(v, 1)
+    for j, x in enumerate(v):
+        if not _is_real(x):
+            raise ValueError(f"expected a list of real numbers, got entry [{j}] = {describe(x)}")
+    return [_real(x) for x in v]
+
+
+def _matrix(v: Any) -> list[list[float]]:
+    v = _rows(v, 2)
+    out = []
+    for i, row in enumerate(v):
+        if isinstance(row, np.ndarray):
+            row = row.tolist()
+        if isinstance(row, (str, bytes, Mapping)) or not isinstance(row, Sequence):
+            raise ValueError(f"expected a matrix (a list of rows) of real numbers, got row [{i}] = {describe(row)}")
+        for j, x in enumerate(row):
+            if not _is_real(x):
+                raise ValueError(f"expected a matrix of real numbers, got entry [{i}][{j}] = {describe(x)}")
+        out.append([_real(x) for x in row])
+    return out
+
+
+def _tuple_input(v: Any) -> Any:
+    if isinstance(v, (str, bytes, Mapping)) or not isinstance(v, (Sequence, np.ndarray)):
+        raise ValueError(f"expected a list of values, got {describe(v)}")
+    return tuple(v)
+
+
+def _db(v: float) -> float:
+    if not (math.isfinite(v) and abs(v) <= DB_LIMIT):
+        raise ValueError(
+            f"expected a dB value whose linear value is finite and nonzero (|x| <= {DB_LIMIT:g}), got {v:g}"
+        )
+    return v
+
+
+#: A real number: an int or a float, never a bool or a string.
+Real = Annotated[float, BeforeValidator(_real)]
+#: An integer: never a bool, a float (even 2.0) or a string.
+Int = Annotated[int, BeforeValidator(_integer)]
+#: A dB (or dBm) value whose power of ten is a finite, normal float.
+Db = Annotated[float, BeforeValidator(lambda v: _db(_real(v)))]
+Matrix = Annotated[list[list[float]], BeforeValidator(_matrix)]
+Vector = Annotated[list[float], BeforeValidator(_vector)]
+Name = Annotated[str, Strict()]
+_Order = Annotated[Int, Field(ge=0, le=ORDER_MAX)]
 
 # GPR hyperparameters chosen by maximizing the log marginal likelihood on pilot trajectories:
 # see python/tailwncs/data/gpr_defaults.toml for the values' provenance.
 GPR_DEFAULTS = {"h": 0.8544, "l": 0.3066, "s": 59.12, "noise": 0.01807}
+
+#: Largest fleet accepted (a documented cap): a scenario holds one validated SystemConfig per
+#: system, and the scheduler's per-slot work is linear in M.
+MAX_SYSTEMS = 10_000
 
 
 def mountain_car_linearization(alpha: float = 0.0025, b: float = 3.0) -> tuple[Matrix, Matrix]:
@@ -63,12 +155,12 @@ class SystemConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     plant: Literal["linear", "mountain_car"] = "linear"
-    alpha: float = 0.0025
-    b: float = 3.0
+    alpha: Real = 0.0025
+    b: Real = 3.0
     A: Matrix | None = None
     B: Matrix | None = None
     W: Matrix | None = None
-    noise_var: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.02
+    noise_var: Annotated[Real, Field(ge=0, allow_inf_nan=False)] = 0.02
     Q: Matrix | None = None
     Y: Matrix | None = None
     eta: Vector | None = None
@@ -140,74 +232,63 @@ class Scenario(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    systems: list[SystemConfig] = Field(min_length=1)
+    systems: list[SystemConfig] = Field(min_length=1, max_length=MAX_SYSTEMS)
     channel: Literal["complex", "real"] = "complex"
     power: Literal["fixed", "inversion"] = "fixed"
-    p_dbm: float = 28.2
-    p_max_dbm: float = 30.0
-    n0: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1.0
-    bandwidth: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1.0
-    gamma0_db: float = 20.0
+    p_dbm: Db = 28.2
+    p_max_dbm: Db = 30.0
+    n0: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = 1.0
+    bandwidth: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = 1.0
+    gamma0_db: Db = 20.0
     omega: Matrix | None = None
     S: Matrix | None = None
-    v: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1000.0
-    zeta: Annotated[float, Field(gt=0, le=1)] = 0.1
-    psi_beta: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
-    psi_p: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
-    gpr_h: Annotated[float, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["h"]
-    gpr_l: Annotated[float, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["l"]
-    gpr_s: Annotated[float, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["s"]
-    gpr_noise: Annotated[float, Field(ge=0, allow_inf_nan=False)] = GPR_DEFAULTS["noise"]
-    gpr_window: Annotated[int, Field(ge=1)] = 10
+    v: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = 1000.0
+    zeta: Annotated[Real, Field(gt=0, le=1)] = 0.1
+    psi_beta: Annotated[Real, Field(ge=0, allow_inf_nan=False)] = 1.0
+    psi_p: Annotated[Real, Field(ge=0, allow_inf_nan=False)] = 1.0
+    gpr_h: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["h"]
+    gpr_l: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["l"]
+    gpr_s: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["s"]
+    gpr_noise: Annotated[Real, Field(ge=0, allow_inf_nan=False)] = GPR_DEFAULTS["noise"]
+    gpr_window: Annotated[Int, Field(ge=1)] = 10
     #: ``periodic`` (eq. 16) or ``rbf`` (scikit-learn's ConstantKernel(h^2) * RBF(l)).
     gpr_kernel: Literal["periodic", "rbf"] = "periodic"
     #: Training data: the last ``gpr_window`` receptions, or the last entries of the controller's
     #: per-slot series of used states (receptions, else its own predictions), leaving out the
     #: newest ``gpr_lag``.
     gpr_data: Literal["receptions", "series"] = "receptions"
-    gpr_lag: Annotated[int, Field(ge=0)] = 0
+    gpr_lag: Annotated[Int, Field(ge=0)] = 0
     #: ``fixed`` hyperparameters, or (h, l) refit by bounded maximum likelihood each time the
     #: training window changes (every slot on the series), from (gpr_h, gpr_l) and
     #: ``gpr_restarts`` random starts drawn from the run's stream.
     gpr_hyper: Literal["fixed", "per-slot"] = "fixed"
-    gpr_restarts: Annotated[int, Field(ge=0, le=100)] = 9
+    gpr_restarts: Annotated[Int, Field(ge=0, le=100)] = 9
     #: ``state``: the GP models the state (the paper); ``residual``: it models the per-step
     #: residuals of the controller's model rollout with the applied actions (beyond the paper;
     #: predictor ``gpr_residual`` selects it per method).
     gpr_target: Literal["state", "residual"] = "state"
-    gpr_amp_bounds: tuple[float, float] = (1e-5, 1e5)
-    gpr_l_bounds: tuple[float, float] = (1e-2, 1e2)
-    arima_order: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] = (
-        1,
-        0,
-        1,
-    )
-    arima_window: Annotated[int, Field(ge=1)] = 50
-    gain_window: Annotated[int, Field(ge=1)] = 20
-    u_min: float = -10.0
-    u_max: float = 10.0
+    gpr_amp_bounds: Annotated[tuple[Real, Real], BeforeValidator(_tuple_input)] = (1e-5, 1e5)
+    gpr_l_bounds: Annotated[tuple[Real, Real], BeforeValidator(_tuple_input)] = (1e-2, 1e2)
+    arima_order: Annotated[tuple[_Order, _Order, _Order], BeforeValidator(_tuple_input)] = (1, 0, 1)
+    arima_window: Annotated[Int, Field(ge=1)] = 50
+    gain_window: Annotated[Int, Field(ge=1)] = 20
+    u_min: Real = -10.0
+    u_max: Real = 10.0
     #: The applied action is ``action_scale * clip(policy output, u_min, u_max)``.
-    action_scale: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1.0
+    action_scale: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = 1.0
     #: Leading slots in which every controller knows its exact state and nobody transmits (the
     #: authors' "training samples"); the scheduler's queues start after them.
-    warmup_slots: Annotated[int, Field(ge=0)] = 0
+    warmup_slots: Annotated[Int, Field(ge=0)] = 0
     #: Policies used where a method names ``tail`` / ``classic``: a shipped name or a JSON path.
-    tail_policy: str = "tail"
-    classic_policy: str = "classic"
-    divergence_bound: Annotated[float, Field(gt=0)] = 1e6
+    tail_policy: Name = "tail"
+    classic_policy: Name = "classic"
+    divergence_bound: Annotated[Real, Field(gt=0)] = 1e6
 
     def __init__(self, **data: Any) -> None:
         try:
             super().__init__(**data)
         except ValidationError as exc:
             raise InvalidInputError(_describe(exc)) from None
-
-    @field_validator("p_dbm", "p_max_dbm", "gamma0_db")
-    @classmethod
-    def _finite_db(cls, v: float) -> float:
-        if not math.isfinite(v):
-            raise ValueError("must be finite")
-        return v
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
@@ -221,7 +302,7 @@ class Scenario(BaseModel):
         d = self.state_dim
         for name, m in (("omega", self.omega), ("S", self.S)):
             if m is not None:
-                a = np.asarray(m, dtype=float)
+                a = _array(name, m)
                 if a.shape != (d, d):
                     raise ValueError(f"`{name}` must have shape ({d}, {d}), got {a.shape}")
                 _finite(name, a)
@@ -251,22 +332,43 @@ class Scenario(BaseModel):
         return self.systems[0].matrices()[1].shape[1]
 
     @classmethod
-    def paper(cls, num_systems: int = 6, **overrides: Any) -> Scenario:
-        """The paper's Section V setting with M = ``num_systems`` identical linearized mountain cars.
+    def paper(cls, num_systems: int | None = None, **overrides: Any) -> Scenario:
+        """The paper's Section V setting with M = ``num_systems`` (default 6) identical linearized
+        mountain cars.
 
         ``overrides`` replace any field; ``system`` (a dict or SystemConfig) replaces the per-system
-        defaults of every system, ``systems`` gives the whole (possibly heterogeneous) fleet.
+        defaults of every system, ``systems`` gives the whole (possibly heterogeneous) fleet. Giving
+        ``systems`` together with ``system``, or with a ``num_systems`` other than its length, is
+        an :class:`InvalidInputError` (one of them would be ignored).
         """
-        if not isinstance(num_systems, (int, np.integer)) or isinstance(num_systems, bool) or num_systems < 1:
-            raise InvalidInputError(f"invalid `num_systems`: expected an integer M >= 1, got {num_systems!r}")
+        if num_systems is not None:
+            _check_num_systems(num_systems)
         system = overrides.pop("system", None)
-        if "systems" not in overrides:
-            sys_cfg = system if isinstance(system, SystemConfig) else SystemConfig(**(system or {}))
-            overrides["systems"] = [sys_cfg] * int(num_systems)
+        if "systems" in overrides:
+            fleet = overrides["systems"]
+            conflicts = []
+            if system is not None:
+                conflicts.append("with `system`")
+            if num_systems is not None and isinstance(fleet, Sequence) and len(fleet) != int(num_systems):
+                conflicts.append(f"with `num_systems` = {num_systems} (the fleet has {len(fleet)})")
+            if conflicts:
+                raise InvalidInputError(
+                    "invalid `systems`: expected the whole fleet alone (`system` and `num_systems` would be "
+                    f"ignored), got it {' and '.join(conflicts)}"
+                )
+            return cls.build(**overrides)
+        if system is not None and not isinstance(system, (SystemConfig, Mapping)):
+            raise InvalidInputError(
+                f"invalid `system`: expected a dict of SystemConfig fields or a SystemConfig, got {describe(system)}"
+            )
+        if isinstance(system, Mapping) and not all(isinstance(k, str) for k in system):
+            raise InvalidInputError(f"invalid `system`: expected field names (str) as keys, got {list(system)!r}")
+        sys_cfg = system if isinstance(system, SystemConfig) else SystemConfig(**dict(system or {}))
+        overrides["systems"] = [sys_cfg] * (6 if num_systems is None else int(num_systems))
         return cls.build(**overrides)
 
     @classmethod
-    def authors(cls, num_systems: int = 6, **overrides: Any) -> Scenario:
+    def authors(cls, num_systems: int | None = None, **overrides: Any) -> Scenario:
         """The setting of the authors' published simulation scripts (which differs from the
         paper's text; ``docs/model.md`` lists every difference): nonlinear mountain cars with gravity
         alpha T = 2.5e-5 and no plant noise, receiver noise sigma^2 = 0.02, channel-inversion power,
@@ -278,14 +380,18 @@ class Scenario(BaseModel):
         Their scripts' bugs are not reproduced (``docs/model.md`` names them).
         """
         base: dict[str, Any] = dict(AUTHORS_FIELDS)
+        base.update(overrides)
+        if "systems" in base:  # the fleet is given: paper() refuses a `system` or another M with it
+            return cls.paper(num_systems=num_systems, **base)
         system = dict(AUTHORS_SYSTEM)
-        given = overrides.pop("system", None)
+        given = base.pop("system", None)
         if isinstance(given, SystemConfig):
             given = given.model_dump(exclude_none=True)
+        if given is not None and not isinstance(given, Mapping):
+            raise InvalidInputError(
+                f"invalid `system`: expected a dict of SystemConfig fields or a SystemConfig, got {describe(given)}"
+            )
         system.update(given or {})
-        base.update(overrides)
-        if "systems" in base:
-            return cls.build(**base)
         return cls.paper(num_systems=num_systems, system=system, **base)
 
     @classmethod
@@ -314,19 +420,32 @@ class Scenario(BaseModel):
 
     @classmethod
     def from_toml(cls, source: str | Path) -> Scenario:
-        """Load a scenario from a TOML file path or TOML text. A file may give ``num_systems`` and
-        a ``[system]`` table instead of the full ``[[systems]]`` list."""
-        p = Path(source) if not str(source).lstrip().startswith(("[", "#")) and "=" not in str(source) else None
+        """Load a scenario from a TOML file path (a ``Path``, or a ``str`` that does not look like
+        TOML text) or TOML text. A file may give ``num_systems`` and a ``[system]`` table instead of
+        the full ``[[systems]]`` list. Every error is an :class:`InvalidInputError` naming the
+        file (``config`` when it cannot be read) and the field."""
+        if isinstance(source, Path):
+            p: Path | None = source
+        elif isinstance(source, str):
+            text = source.lstrip()
+            p = None if text.startswith(("[", "#")) or "=" in text or "\n" in text else Path(source)
+        else:
+            raise InvalidInputError(f"invalid `config`: expected a TOML file path or TOML text, got {describe(source)}")
+        where = f"scenario file {str(p)!r}" if p is not None else "scenario TOML text"
         try:
-            text = p.read_text() if p is not None else str(source)
-            data = tomllib.loads(text)
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise InvalidInputError(f"invalid `config`: cannot read TOML scenario ({exc})") from None
-        if "systems" not in data:
-            m = data.pop("num_systems", 6)
-            return cls.paper(num_systems=m, **data)
-        data.pop("num_systems", None)
-        return cls.build(**data)
+            data = tomllib.loads(p.read_bytes().decode("utf-8") if p is not None else source)
+        except OSError as exc:
+            raise InvalidInputError(f"invalid `config`: cannot read {where} ({exc.strerror or exc})") from None
+        except UnicodeDecodeError as exc:
+            raise InvalidInputError(
+                f"invalid `config`: {where} is not UTF-8 text ({exc.reason} at byte {exc.start})"
+            ) from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InvalidInputError(f"invalid `config`: {where} is not valid TOML ({exc})") from None
+        try:
+            return cls.paper(**data)
+        except TailwncsError as exc:
+            raise located(exc, where) from None
 
 
 #: Scenario fields of :meth:`Scenario.authors` (the published scripts), beside the paper's.
@@ -367,6 +486,19 @@ def _describe(exc: ValidationError, root: str = "scenario") -> str:
         loc = ".".join(str(x) for x in err["loc"]) or root
         msg = err["msg"].removeprefix("Value error, ")
         got = err.get("input")
-        got_s = "" if isinstance(got, dict) else f", got {got!r}"
+        got_s = "" if isinstance(got, dict) or ", got " in msg else f", got {_short(got)}"
         parts.append(f"invalid `{loc}`: {msg}{got_s}")
     return "; ".join(parts)
+
+
+def _short(x: Any) -> str:
+    text = repr(x)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _check_num_systems(m: Any) -> int:
+    if isinstance(m, (bool, np.bool_)) or not isinstance(m, (int, np.integer)) or m < 1:
+        raise InvalidInputError(f"invalid `num_systems`: expected an integer M >= 1, got {describe(m)}")
+    if m > MAX_SYSTEMS:
+        raise ResourceLimitError(f"invalid `num_systems`: expected at most {MAX_SYSTEMS} systems, got {m}")
+    return int(m)
