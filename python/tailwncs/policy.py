@@ -13,6 +13,7 @@ is the DARE gain of each system's (A, B, Q, Y).
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from . import kernels
-from .errors import InvalidInputError, UnknownComponentError
+from ._convert import describe, f64, located
+from .errors import InvalidInputError, TailwncsError, UnknownComponentError
 
 PolicySpec = dict[str, Any]
 NAMED_POLICIES = ("tail", "classic", "tail_stale21", "authors_tail", "authors_classic", "lqr", "zero")
@@ -32,7 +34,9 @@ def zero_policy() -> PolicySpec:
 
 def linear_policy(K: Any) -> PolicySpec:
     """u = -K x with K of shape (N, D)."""
-    k = np.atleast_2d(np.asarray(K, dtype=np.float64))
+    k = np.atleast_2d(f64(K, "K"))
+    if k.ndim != 2:
+        raise InvalidInputError(f"invalid `K`: expected a matrix (N, D), got shape {k.shape}")
     if not np.all(np.isfinite(k)):
         raise InvalidInputError("invalid `K`: expected finite values")
     return {"kind": "linear", "K": k}
@@ -46,8 +50,8 @@ def lqr_policy(A: Any, B: Any, Q: Any, Y: Any) -> PolicySpec:
 def gaussian_policy(mean: Any, std: Any) -> PolicySpec:
     """u ~ N(W_mu x, diag(|W_sigma x| + 1e-6)^2) with W_mu = ``mean`` and W_sigma = ``std`` of shape
     (N, D): MushroomRL's ``StateStdGaussianPolicy`` with linear approximators and no bias."""
-    mu = np.atleast_2d(np.asarray(mean, dtype=np.float64))
-    sd = np.atleast_2d(np.asarray(std, dtype=np.float64))
+    mu = np.atleast_2d(f64(mean, "mean"))
+    sd = np.atleast_2d(f64(std, "std"))
     if mu.shape != sd.shape or mu.ndim != 2:
         raise InvalidInputError(f"invalid `std`: expected the shape of `mean` {mu.shape}, got {sd.shape}")
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(sd))):
@@ -64,26 +68,46 @@ def mlp_policy(
 ) -> PolicySpec:
     """An MLP actor: hidden layers with ``activation``, a linear output, optional tanh squash,
     then ``out_offset + out_scale * y`` (SB3 SAC maps tanh outputs to the action box this way)."""
-    if activation not in ("tanh", "relu", "identity"):
+    if not isinstance(activation, str) or activation not in ("tanh", "relu", "identity"):
         raise UnknownComponentError(
             f"invalid `activation`: expected one of 'tanh', 'relu', 'identity', got {activation!r}"
         )
-    ls = [
-        {
-            "weight": np.atleast_2d(np.asarray(w, dtype=np.float64)),
-            "bias": np.atleast_1d(np.asarray(b, dtype=np.float64)),
-        }
-        for w, b in layers
-    ]
+    if not isinstance(squash, (bool, np.bool_)):
+        raise InvalidInputError(f"invalid `squash`: expected a bool, got {describe(squash)}")
+    if isinstance(layers, (str, bytes, Mapping)) or not isinstance(layers, Sequence) or not layers:
+        raise InvalidInputError(
+            f"invalid `layers`: expected a non-empty list of (weight, bias) pairs, got {describe(layers)}"
+        )
+    ls = []
+    for i, layer in enumerate(layers):
+        if isinstance(layer, (str, bytes, Mapping)) or not isinstance(layer, Sequence) or len(layer) != 2:
+            raise InvalidInputError(f"invalid `layers[{i}]`: expected a (weight, bias) pair, got {describe(layer)}")
+        w = np.atleast_2d(f64(layer[0], f"layers[{i}].weight"))
+        b = np.atleast_1d(f64(layer[1], f"layers[{i}].bias"))
+        if w.ndim != 2 or b.ndim != 1:
+            raise InvalidInputError(
+                f"invalid `layers[{i}]`: expected a weight matrix and a bias vector, got shapes {w.shape}, {b.shape}"
+            )
+        if b.shape != (w.shape[0],):
+            raise InvalidInputError(f"invalid `layers[{i}].bias`: expected shape ({w.shape[0]},), got {b.shape}")
+        if ls and w.shape[1] != ls[-1]["weight"].shape[0]:
+            raise InvalidInputError(
+                f"invalid `layers[{i}].weight`: expected {ls[-1]['weight'].shape[0]} columns (the previous "
+                f"layer's outputs), got shape {w.shape}"
+            )
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+            raise InvalidInputError(f"invalid `layers[{i}]`: expected finite values")
+        ls.append({"weight": w, "bias": b})
     n = ls[-1]["weight"].shape[0]
-    return {
-        "kind": "mlp",
-        "layers": ls,
-        "activation": activation,
-        "squash": bool(squash),
-        "out_scale": np.ones(n) if out_scale is None else np.atleast_1d(np.asarray(out_scale, dtype=np.float64)),
-        "out_offset": np.zeros(n) if out_offset is None else np.atleast_1d(np.asarray(out_offset, dtype=np.float64)),
-    }
+    out = {}
+    for name, v, default in (("out_scale", out_scale, 1.0), ("out_offset", out_offset, 0.0)):
+        a = np.full(n, default) if v is None else np.atleast_1d(f64(v, name))
+        if a.shape != (n,):
+            raise InvalidInputError(f"invalid `{name}`: expected shape ({n},) (one per output), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise InvalidInputError(f"invalid `{name}`: expected finite values")
+        out[name] = a
+    return {"kind": "mlp", "layers": ls, "activation": activation, "squash": bool(squash), **out}
 
 
 def to_json(spec: PolicySpec, meta: dict[str, Any] | None = None) -> str:
@@ -104,31 +128,82 @@ def to_json(spec: PolicySpec, meta: dict[str, Any] | None = None) -> str:
     return json.dumps(out, indent=1)
 
 
-def from_json(text: str) -> PolicySpec:
-    """Inverse of :func:`to_json` (``meta`` is kept under ``spec['meta']``)."""
-    data = json.loads(text)
+#: The fields of each policy kind: (required, optional); ``meta`` is optional for every kind.
+POLICY_FIELDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "zero": ((), ()),
+    "linear": (("K",), ()),
+    "gaussian": (("mean", "std"), ()),
+    "mlp": (("layers",), ("activation", "squash", "out_scale", "out_offset")),
+}
+
+
+def from_dict(data: Mapping[str, Any], source: str = "policy") -> PolicySpec:
+    """A validated policy spec from a dict of plain data (the JSON of :func:`to_json`, or a spec
+    built by the functions above): every error is an :class:`InvalidInputError` naming the field
+    and ``source``."""
+    if not isinstance(data, Mapping):
+        raise InvalidInputError(f"invalid `policy` in {source}: expected an object with a `kind`, got {describe(data)}")
     kind = data.get("kind")
-    if kind == "zero":
-        spec = zero_policy()
-    elif kind == "linear":
-        spec = linear_policy(data["K"])
-    elif kind == "gaussian":
-        spec = gaussian_policy(data["mean"], data["std"])
-    elif kind == "mlp":
-        spec = mlp_policy(
-            [(layer["weight"], layer["bias"]) for layer in data["layers"]],
-            data.get("activation", "tanh"),
-            data.get("squash", False),
-            data.get("out_scale"),
-            data.get("out_offset"),
+    if not isinstance(kind, str) or kind not in POLICY_FIELDS:
+        raise UnknownComponentError(
+            f"invalid `kind` in {source}: expected one of {', '.join(map(repr, POLICY_FIELDS))}, got {kind!r}"
         )
-    else:
+    required, optional = POLICY_FIELDS[kind]
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise InvalidInputError(f"invalid `{missing[0]}` in {source}: expected a value for a {kind!r} policy, got none")
+    extra = sorted(str(k) for k in set(data) - {"kind", "meta", *required, *optional})
+    if extra:
         raise InvalidInputError(
-            f"invalid policy file: expected kind 'zero', 'linear', 'mlp' or 'gaussian', got {kind!r}"
+            f"invalid `{extra[0]}` in {source}: expected only the fields {['kind', *required, *optional, 'meta']} "
+            f"of a {kind!r} policy, got {extra}"
         )
+    try:
+        if kind == "zero":
+            spec = zero_policy()
+        elif kind == "linear":
+            spec = linear_policy(data["K"])
+        elif kind == "gaussian":
+            spec = gaussian_policy(data["mean"], data["std"])
+        else:
+            layers = data["layers"]
+            if isinstance(layers, (str, bytes, Mapping)) or not isinstance(layers, Sequence):
+                raise InvalidInputError(f"invalid `layers`: expected a list of layers, got {describe(layers)}")
+            pairs = []
+            for i, layer in enumerate(layers):
+                if not isinstance(layer, Mapping) or set(layer) != {"weight", "bias"}:
+                    raise InvalidInputError(
+                        f"invalid `layers[{i}]`: expected an object with `weight` and `bias`, got {describe(layer)}"
+                    )
+                pairs.append((layer["weight"], layer["bias"]))
+            spec = mlp_policy(
+                pairs,
+                data.get("activation", "tanh"),
+                data.get("squash", False),
+                data.get("out_scale"),
+                data.get("out_offset"),
+            )
+    except TailwncsError as exc:
+        raise located(exc, source) from None
     if "meta" in data:
         spec["meta"] = data["meta"]
     return spec
+
+
+def from_json(text: str | bytes, source: str = "policy JSON") -> PolicySpec:
+    """Inverse of :func:`to_json` (``meta`` is kept under ``spec['meta']``); every error is an
+    :class:`InvalidInputError` naming ``source`` and the field."""
+    try:
+        data = json.loads(text)
+    except UnicodeDecodeError as exc:
+        raise InvalidInputError(
+            f"invalid `policy`: {source} is not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from None
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError(f"invalid `policy`: {source} is not valid JSON ({exc})") from None
+    except RecursionError:
+        raise InvalidInputError(f"invalid `policy`: {source} is nested too deeply") from None
+    return from_dict(data, source)
 
 
 def shipped_policy_path(name: str) -> Path:
@@ -137,12 +212,22 @@ def shipped_policy_path(name: str) -> Path:
 
 def load_policy(name_or_path: str | Path) -> PolicySpec:
     """A shipped policy by name (``tail``, ``classic``) or a policy JSON file by path."""
+    if not isinstance(name_or_path, (str, Path)):
+        raise InvalidInputError(
+            f"invalid `policy`: expected a policy name or a JSON path, got {describe(name_or_path)}"
+        )
     p = Path(name_or_path)
     if not p.suffix:
         p = shipped_policy_path(str(name_or_path))
-    if not p.exists():
+    if not p.is_file():
         raise InvalidInputError(f"invalid `policy`: no policy file at {p} (train one with `tailwncs train`)")
-    return from_json(p.read_text())
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise InvalidInputError(
+            f"invalid `policy`: cannot read policy file {str(p)!r} ({exc.strerror or exc})"
+        ) from None
+    return from_json(raw, f"policy file {str(p)!r}")
 
 
 def actions(spec: PolicySpec, x: Any, u_min: float = -10.0, u_max: float = 10.0) -> np.ndarray:

@@ -6,15 +6,16 @@ The Python side only assembles the scenario into arrays (once), and summarizes t
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from . import _tailcore
+from ._convert import describe, f64
 from .errors import InvalidInputError, UnknownComponentError
-from .policy import NAMED_POLICIES, PolicySpec, load_policy, lqr_policy, zero_policy
+from .policy import NAMED_POLICIES, PolicySpec, from_dict, load_policy, lqr_policy, zero_policy
 from .scenario import Scenario
 
 SCHEDULERS = ("round_robin", "control_aware", "max_age", "random")
@@ -32,6 +33,14 @@ class Method:
     name: str = ""
 
     def __post_init__(self) -> None:
+        for key in ("scheduler", "predictor", "name"):
+            if not isinstance(getattr(self, key), str):
+                raise InvalidInputError(f"invalid `{key}`: expected a str, got {describe(getattr(self, key))}")
+        if not isinstance(self.policy, (str, Mapping)):
+            raise InvalidInputError(
+                f"invalid `policy`: expected a policy name, a policy .json path or a policy dict, "
+                f"got {describe(self.policy)}"
+            )
         if self.scheduler not in SCHEDULERS:
             raise UnknownComponentError(
                 f"invalid `scheduler`: expected one of {', '.join(SCHEDULERS)}, got {self.scheduler!r}"
@@ -71,12 +80,27 @@ EXTRA_METHODS: dict[str, Method] = {
 METHODS.update(EXTRA_METHODS)
 
 
+#: The keys of a method dict: required, and optional.
+METHOD_KEYS = ("scheduler", "predictor", "policy")
+METHOD_OPTIONAL_KEYS = ("name",)
+
+
 def resolve_method(method: str | Method | dict[str, Any]) -> Method:
-    """A preset name (V1..V4, Full), a :class:`Method`, or a dict of its fields."""
+    """A preset name (V1..V4, Full), a :class:`Method`, or a dict of its fields (``scheduler``,
+    ``predictor``, ``policy`` and optionally ``name``; a missing or unknown key is an error)."""
     if isinstance(method, Method):
         return method
-    if isinstance(method, dict):
-        return Method(**method)
+    if isinstance(method, Mapping):
+        missing = [k for k in METHOD_KEYS if k not in method]
+        extra = sorted(str(k) for k in method if k not in METHOD_KEYS + METHOD_OPTIONAL_KEYS)
+        if missing or extra:
+            problems = ([f"missing {missing}"] if missing else []) + ([f"unknown {extra}"] if extra else [])
+            raise InvalidInputError(
+                f"invalid `method`: expected a dict with the keys {list(METHOD_KEYS)} (and optionally "
+                f"'name'), got {' and '.join(problems)}"
+            )
+        assert {f.name for f in fields(Method)} == set(METHOD_KEYS + METHOD_OPTIONAL_KEYS)
+        return Method(**{str(k): v for k, v in method.items()})
     if isinstance(method, str) and method in METHODS:
         return METHODS[method]
     raise UnknownComponentError(f"invalid `method`: expected one of {', '.join(METHODS)} or a Method, got {method!r}")
@@ -90,8 +114,8 @@ def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[Policy
         policy = scenario.tail_policy
     elif policy == "classic":
         policy = scenario.classic_policy
-    if isinstance(policy, dict):
-        return [policy], [0] * m
+    if isinstance(policy, Mapping):
+        return [from_dict(policy, "the method's policy dict")], [0] * m
     if policy == "zero":
         return [zero_policy()], [0] * m
     if policy == "lqr":
@@ -137,12 +161,7 @@ def build_config(
     for name, v, lo in (("runs", runs, 1), ("horizon", horizon, 1), ("seed", seed, 0), ("threads", threads, 0)):
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < lo:
             raise InvalidInputError(f"invalid `{name}`: expected an integer >= {lo}, got {v!r}")
-    if trajectories is True:
-        traj = list(range(run_offset, run_offset + runs))
-    elif trajectories is False or trajectories is None:
-        traj = []
-    else:
-        traj = [int(i) for i in trajectories]
+    traj = _trajectory_runs(trajectories, runs, run_offset)
     mats = [s.matrices() for s in scenario.systems]
     d, n = mats[0][1].shape
     specs, index = _policies(scenario, meth.policy)
@@ -206,10 +225,80 @@ def build_config(
         "seed": int(seed),
         "threads": int(threads),
         "trajectory_runs": traj,
-        "injected": injected,
+        "injected": None,
         "method_label": meth.label,
     }
+    cfg["injected"] = _check_injected(injected, cfg)
     return cfg
+
+
+def _trajectory_runs(trajectories: Any, runs: int, run_offset: int) -> list[int]:
+    """The run indices to record: every run for True, none for False (or None), else the given
+    indices, each in ``run_offset .. run_offset + runs - 1``."""
+    if trajectories is True or trajectories is np.True_:
+        return list(range(run_offset, run_offset + runs))
+    if trajectories is None or trajectories is False or trajectories is np.False_:
+        return []
+    expected = f"True, False or a sequence of run indices in {run_offset}..{run_offset + runs - 1}"
+    if isinstance(trajectories, np.ndarray):
+        if trajectories.ndim != 1 or (trajectories.size and trajectories.dtype.kind not in "iu"):
+            raise InvalidInputError(
+                f"invalid `trajectories`: expected {expected}, got an array of dtype {trajectories.dtype} "
+                f"and shape {trajectories.shape}"
+            )
+        trajectories = trajectories.tolist()
+    if isinstance(trajectories, (str, bytes, Mapping)) or not isinstance(trajectories, (Sequence, set, frozenset)):
+        raise InvalidInputError(f"invalid `trajectories`: expected {expected}, got {describe(trajectories)}")
+    out = set()
+    for i in trajectories:
+        if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)):
+            raise InvalidInputError(f"invalid `trajectories`: expected {expected}, got an entry {describe(i)}")
+        if not run_offset <= i < run_offset + runs:
+            raise InvalidInputError(f"invalid `trajectories`: expected {expected}, got run {int(i)}")
+        out.add(int(i))
+    return sorted(out)
+
+
+def injected_shapes(cfg: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
+    """The shape of each array of ``injected`` (``tailwncs.reference.sim.make_injected``, draws.rs
+    ``Injected``) for a config of :func:`build_config`."""
+    r, k, m, d, n = cfg["runs"], cfg["horizon"], cfg["A"].shape[0], cfg["d"], cfg["n"]
+    nh, rows = (2 * d * d, 2 * d) if cfg["channel"] == "complex" else (d * d, d)
+    nr = d * int(cfg["gpr_restarts"]) * 2 if cfg["gpr_hyper"] == "per-slot" else 0
+    return {
+        "plant": (r, k, m, d),
+        "channel": (r, k, m, nh),
+        "receiver": (r, k, m, rows),
+        "uniform": (r, k),
+        "policy": (r, k, m, n),
+        "restarts": (r, k, m, nr),
+    }
+
+
+def _check_injected(injected: Any, cfg: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
+    """``injected`` as C-ordered float64 arrays of the expected shapes, or None."""
+    if injected is None:
+        return None
+    shapes = injected_shapes(cfg)
+    if not isinstance(injected, Mapping):
+        raise InvalidInputError(
+            f"invalid `injected`: expected a dict with the keys {list(shapes)} of float arrays, "
+            f"got {describe(injected)}"
+        )
+    missing = [k for k in shapes if k not in injected]
+    extra = sorted(str(k) for k in injected if k not in shapes)
+    if missing or extra:
+        problems = ([f"missing {missing}"] if missing else []) + ([f"unknown {extra}"] if extra else [])
+        raise InvalidInputError(f"invalid `injected`: expected the keys {list(shapes)}, got {' and '.join(problems)}")
+    out = {}
+    for key, shape in shapes.items():
+        a = f64(injected[key], f"injected.{key}")
+        if a.shape != shape:
+            raise InvalidInputError(f"invalid `injected.{key}`: expected shape {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise InvalidInputError(f"invalid `injected.{key}`: expected finite values")
+        out[key] = np.ascontiguousarray(a)
+    return out
 
 
 @dataclass
