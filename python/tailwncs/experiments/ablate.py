@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .settings import FACTORS, SETTING_TITLE, switch_overrides
+from .settings import FACTORS, SETTING_TITLE, check_experiment_args, switch_overrides
 from .sweep import rows_by_method_m, sweep
 
 ABLATION_M = (6, 21)
@@ -64,6 +64,7 @@ def ablate(
 ) -> list[dict[str, Any]]:
     """Run the one-factor ablation into ``out`` (on the ``local`` or ``ray`` executor); returns the
     rows of ``ablation.csv``."""
+    check_experiment_args(runs, horizon, seed, executor)
     import matplotlib
 
     matplotlib.use("Agg")

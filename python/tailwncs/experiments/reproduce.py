@@ -19,7 +19,7 @@ import numpy as np
 from ..policy import shipped_policy_path
 from ..scenario import Scenario
 from ..sim import METRICS, simulate
-from .settings import FACTORS, SETTING_TITLE, scenario_for
+from .settings import FACTORS, SETTING_TITLE, check_experiment_args, scenario_for
 from .sweep import rows_by_method_m, summarize, sweep
 
 SUMMARY_COLUMNS = [
@@ -110,6 +110,7 @@ def reproduce(
     """Run the experiments in both settings (paper as written on the nonlinear mountain car; the
     authors' scripts) and the linearized-plant appendix, the one-factor ablation, and write
     figures, ``summary.csv`` and ``report.md`` into ``out``."""
+    check_experiment_args(runs, horizon, seed, executor)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from ..errors import InvalidInputError
 from ..scenario import AUTHORS_FIELDS, AUTHORS_SYSTEM, Scenario, SystemConfig
 
 SETTINGS = ("paper", "authors", "linearized")
@@ -69,6 +70,12 @@ FACTORS: dict[str, Factor] = {
 PAPER_SYSTEM: dict[str, Any] = {"plant": "mountain_car"}
 
 
+def _factor(name: str) -> Factor:
+    if not isinstance(name, str) or name not in FACTORS:
+        raise InvalidInputError(f"invalid `switched`: expected factors among {', '.join(FACTORS)}, got {name!r}")
+    return FACTORS[name]
+
+
 def _defaults() -> tuple[dict[str, Any], dict[str, Any]]:
     fields = {k: f.default for k, f in Scenario.model_fields.items() if k in AUTHORS_FIELDS}
     system = {k: f.default for k, f in SystemConfig.model_fields.items() if k in AUTHORS_SYSTEM}
@@ -84,7 +91,7 @@ def switch_overrides(setting: str, switched: tuple[str, ...]) -> tuple[dict[str,
     fields: dict[str, Any] = {}
     system: dict[str, Any] = {}
     for name in switched:
-        f = FACTORS[name]
+        f = _factor(name)
         fields.update({k: other[0][k] for k in f.fields})
         system.update({k: other[1][k] for k in f.system})
     return fields, system
@@ -95,7 +102,7 @@ def scenario_for(setting: str, num_systems: int, switched: tuple[str, ...] = (),
     (``paper`` <-> ``authors``); ``overrides`` replace scenario fields last."""
     if setting == "linearized":
         if switched:
-            raise ValueError("the linearized setting has no ablation")
+            raise InvalidInputError("invalid `switched`: expected no factors, the linearized setting has no ablation")
         return Scenario.paper(num_systems=num_systems, **overrides)
     paper_fields, paper_system = _defaults()
     if setting == "paper":
@@ -103,12 +110,26 @@ def scenario_for(setting: str, num_systems: int, switched: tuple[str, ...] = (),
     elif setting == "authors":
         own, other = (dict(AUTHORS_FIELDS), dict(AUTHORS_SYSTEM)), (paper_fields, paper_system)
     else:
-        raise ValueError(f"unknown setting {setting!r}: expected one of {', '.join(SETTINGS)}")
+        raise InvalidInputError(f"invalid `setting`: expected one of {', '.join(SETTINGS)}, got {setting!r}")
     fields, system = dict(own[0]), dict(own[1])
     system.setdefault("plant", "mountain_car")
     for name in switched:
-        f = FACTORS[name]
+        f = _factor(name)
         fields.update({k: other[0][k] for k in f.fields})
         system.update({k: other[1][k] for k in f.system})
     fields.update(overrides)
     return Scenario.paper(num_systems=num_systems, system=system, **fields)
+
+
+def check_experiment_args(runs: int | None, horizon: int, seed: int, executor: str) -> None:
+    """The arguments reproduce and ablate share: ``runs`` None (the default) or an integer >= 2
+    (confidence intervals need two runs; 0 is not "the default"), ``horizon`` >= 1, ``seed`` >= 0."""
+    from .._convert import integer
+    from .sweep import EXECUTORS
+
+    if runs is not None:
+        integer(runs, "runs", minimum=2)
+    integer(horizon, "horizon", minimum=1)
+    integer(seed, "seed", minimum=0)
+    if executor not in EXECUTORS:
+        raise InvalidInputError(f"invalid `executor`: expected one of {', '.join(EXECUTORS)}, got {executor!r}")

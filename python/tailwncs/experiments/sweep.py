@@ -42,7 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InvalidInputError
+from .._convert import describe, located
+from ..errors import InvalidInputError, TailwncsError
 from ..scenario import Scenario, SystemConfig
 from ..sim import METRICS, Result, resolve_method, simulate
 from .settings import scenario_for
@@ -92,8 +93,10 @@ class SweepSpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "sweep") -> SweepSpec:
+        if not isinstance(data, dict):
+            raise InvalidInputError(f"invalid sweep {source!r}: expected a table of keys, got {describe(data)}")
         known = set(cls.__dataclass_fields__)
-        extra = set(data) - known
+        extra = {str(k) for k in data} - known
         if extra:
             raise InvalidInputError(
                 f"invalid sweep {source!r}: unknown keys {sorted(extra)} (expected {sorted(known)})"
@@ -117,7 +120,15 @@ class SweepSpec:
         if not isinstance(self.methods, list) or not self.methods:
             raise bad("methods", "a non-empty list of method names", self.methods)
         for m in self.methods:
-            resolve_method(m)
+            if not isinstance(m, str):
+                raise bad("methods", "a list of method names (str)", m)
+            try:
+                resolve_method(m)
+            except TailwncsError as exc:
+                raise located(exc, repr(source)) from None
+        for table in ("scenario", "system", "axes", "zip"):
+            if not isinstance(getattr(self, table), dict):
+                raise bad(table, "a table of fields", getattr(self, table))
         for table in ("axes", "zip"):
             for k, vals in getattr(self, table).items():
                 if k != "num_systems" and k not in _SCENARIO_FIELDS and k not in _SYSTEM_FIELDS:
@@ -136,7 +147,10 @@ class SweepSpec:
         for k in self.system:
             if k not in _SYSTEM_FIELDS:
                 raise bad(f"system.{k}", "a SystemConfig field", k)
-        self.cells()  # every cell must build
+        try:
+            self.cells()  # every cell must build
+        except TailwncsError as exc:
+            raise located(exc, repr(source)) from None
 
     @property
     def axis_names(self) -> list[str]:
@@ -153,10 +167,10 @@ class SweepSpec:
         for values in self.cell_values():
             fields = {**self.scenario}
             system = {**self.system}
-            m = int(fields.pop("num_systems", 6))
+            m = fields.pop("num_systems", 6)
             for k, v in values.items():
                 if k == "num_systems":
-                    m = int(v)
+                    m = v
                 elif k in _SCENARIO_FIELDS:
                     fields[k] = v
                 else:
@@ -237,6 +251,12 @@ def sweep(
         spec = SweepSpec.from_toml(spec)
     elif isinstance(spec, dict):
         spec = SweepSpec.from_dict(spec)
+    elif isinstance(spec, SweepSpec):
+        spec.validate()
+    else:
+        raise InvalidInputError(
+            f"invalid `spec`: expected a sweep TOML path, a dict or a SweepSpec, got {describe(spec)}"
+        )
     if executor not in EXECUTORS:
         raise InvalidInputError(f"invalid `executor`: expected one of {', '.join(EXECUTORS)}, got {executor!r}")
     out = Path(out)
