@@ -1,14 +1,76 @@
-"""The ``tailwncs`` command: simulate, train, reproduce, ablate, sweep, fit-gpr."""
+"""The ``tailwncs`` command: simulate, train, reproduce, ablate, sweep, fit-gpr.
+
+Every user error (a bad option, file or value, an output that cannot be written, a missing
+optional extra) exits with status 2 and one ``error: ...`` line on stderr; Ctrl-C exits 130.
+Outputs are checked for writability before any work starts.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import os
 import shlex
 import sys
+import tempfile
 from pathlib import Path
 
 from . import __version__
 from .errors import InvalidInputError, TailwncsError
+
+#: The optional extras, by the top-level modules they provide.
+EXTRAS = {"torch": "rl", "stable_baselines3": "rl", "gymnasium": "rl", "ray": "ray"}
+
+
+class MissingExtraError(InvalidInputError):
+    """An optional dependency (an extra of the package) is not installed."""
+
+
+def _require(modules: tuple[str, ...], what: str) -> None:
+    """Imports ``modules`` now, so that a missing extra is reported before any work starts."""
+    for mod in modules:
+        try:
+            importlib.import_module(mod)
+        except ImportError:
+            extra = EXTRAS[mod]
+            raise MissingExtraError(
+                f"{what} needs the `{extra}` extra ({mod} is not installed); install it with: "
+                f"pip install 'tailwncs[{extra}]'"
+            ) from None
+
+
+def _check_int(option: str, value: int, minimum: int) -> None:
+    if value < minimum:
+        raise InvalidInputError(f"invalid `{option}`: expected an integer >= {minimum}, got {value}")
+
+
+def _writable_dir(path: str, option: str) -> Path:
+    """``path`` as a directory that exists (created if needed) and accepts new files."""
+    if not path:
+        raise InvalidInputError(f"invalid `{option}`: expected a directory path, got ''")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InvalidInputError(f"invalid `{option}`: expected a directory, got the file {path!r}")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=p, prefix=".tailwncs-write-check-"):
+            pass
+    except OSError as exc:
+        raise InvalidInputError(f"invalid `{option}`: cannot write into {path!r} ({exc.strerror or exc})") from None
+    return p
+
+
+def _writable_file(path: str, option: str) -> Path:
+    """``path`` as a file that can be written (its directory created if needed)."""
+    if not path:
+        raise InvalidInputError(f"invalid `{option}`: expected a file path, got ''")
+    p = Path(path)
+    if p.is_dir():
+        raise InvalidInputError(f"invalid `{option}`: expected a file path, got the directory {path!r}")
+    _writable_dir(str(p.parent), option)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise InvalidInputError(f"invalid `{option}`: cannot write {path!r} (permission denied)")
+    return p
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -18,7 +80,8 @@ def _simulate(args: argparse.Namespace) -> int:
     from .scenario import Scenario
     from .sim import METRICS, simulate
 
-    scenario = Scenario.from_toml(args.config) if args.config else Scenario.paper(num_systems=args.systems)
+    out = _writable_file(args.out, "--out") if args.out is not None else None
+    scenario = Scenario.from_toml(Path(args.config)) if args.config else Scenario.paper(num_systems=args.systems)
     if args.config and args.systems_given:
         scenario = Scenario.paper(num_systems=args.systems, system=scenario.systems[0]).replace(
             **{k: v for k, v in scenario.model_dump().items() if k != "systems"}
@@ -53,15 +116,31 @@ def _simulate(args: argparse.Namespace) -> int:
     if s["diverged_runs"]:
         slots = res.diverged_slot[res.diverged]
         Console().print(f"[yellow]{s['diverged_runs']} run(s) diverged (first at slot {int(slots.min())}); excluded.")
-    if args.out:
-        res.to_parquet(args.out)
-        Console().print(f"wrote {args.out}")
+    if out is not None:
+        res.to_parquet(str(out))
+        Console().print(f"wrote {out}")
     return 0
 
 
 def _train(args: argparse.Namespace) -> int:
     cmd = "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    for option, value in (
+        ("--epochs", args.epochs),
+        ("--episodes-per-epoch", args.episodes_per_epoch),
+        ("--n-envs", args.n_envs),
+        ("--aoi-period", args.aoi_period),
+    ):
+        _check_int(option, value, 1)
+    _check_int("--seed", args.seed, 0)
+    try:
+        hidden = tuple(int(h) for h in args.hidden.split(",") if h.strip())
+    except ValueError:
+        hidden = ()
+    if not hidden or min(hidden) < 1:
+        raise InvalidInputError(f"invalid `--hidden`: expected comma-separated layer widths >= 1, got {args.hidden!r}")
+    _writable_dir(args.out, "--out")
     if args.algo == "enac":
+        _require(("gymnasium",), "`train --algo enac`")
         from .rl.enac import train_gaussian
 
         # The authors' notebook: 30 epochs of 4 fits x 200 episodes on their RL mountain car.
@@ -75,6 +154,7 @@ def _train(args: argparse.Namespace) -> int:
         )
         print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
         return 0
+    _require(("gymnasium", "torch", "stable_baselines3"), f"`train --algo {args.algo}`")
     from .rl.train import train
 
     r = train(
@@ -86,7 +166,7 @@ def _train(args: argparse.Namespace) -> int:
         seed=args.seed,
         out=args.out,
         n_envs=args.n_envs,
-        hidden=tuple(int(h) for h in args.hidden.split(",") if h),
+        hidden=hidden,
         command=cmd,
         aoi_period=args.aoi_period,
         stale_observation=args.stale_observation,
@@ -96,21 +176,28 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _experiment_args(args: argparse.Namespace) -> dict:
-    """The options reproduce and ablate share, checked."""
+    """The options reproduce and ablate share, checked (the output directory is created and
+    checked for writability, a missing extra reported) before any work starts."""
     if args.runs is not None and args.runs < 2:
         raise InvalidInputError(
             f"invalid `--runs`: expected an integer >= 2 (for confidence intervals), got {args.runs}"
         )
-    if args.horizon < 1:
-        raise InvalidInputError(f"invalid `--horizon`: expected an integer >= 1, got {args.horizon}")
+    _check_int("--horizon", args.horizon, 1)
+    _check_int("--seed", args.seed, 0)
+    if args.executor == "ray":
+        _require(("ray",), "`--executor ray`")
+    out = _writable_dir(args.out, "--out")
     keys = ("quick", "runs", "seed", "horizon", "executor", "address")
-    return {"out": Path(args.out), **{k: getattr(args, k) for k in keys}}
+    return {"out": out, **{k: getattr(args, k) for k in keys}}
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    if args.retrain:
+        _require(("gymnasium", "torch", "stable_baselines3"), "`reproduce --retrain`")
+    kwargs = _experiment_args(args)
     from .experiments.reproduce import reproduce
 
-    reproduce(retrain=args.retrain, **_experiment_args(args))
+    reproduce(retrain=args.retrain, **kwargs)
     return 0
 
 
@@ -129,7 +216,10 @@ def _sweep(args: argparse.Namespace) -> int:
     from .experiments.sweep import SweepSpec, summarize, sweep
 
     spec = SweepSpec.from_toml(args.file)
-    table = sweep(spec, Path(args.out), executor=args.executor, address=args.address)
+    if args.executor == "ray":
+        _require(("ray",), "`--executor ray`")
+    out = _writable_dir(args.out, "--out")
+    table = sweep(spec, out, executor=args.executor, address=args.address)
     rows = summarize(table)
     t = Table(title=f"sweep {args.file}: {table.num_rows} rows in {args.out}")
     axes = spec.axis_names
@@ -149,9 +239,11 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _fit_gpr(args: argparse.Namespace) -> int:
+    _check_int("--seed", args.seed, 0)
+    out = _writable_file(args.out, "--out") if args.out is not None else None
     from .experiments.gpr_fit import fit_gpr_defaults
 
-    fit_gpr_defaults(out=args.out, seed=args.seed)
+    fit_gpr_defaults(out=out, seed=args.seed)
     return 0
 
 
@@ -254,14 +346,28 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except TailwncsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return _error(str(exc))
     except OSError as exc:
-        print(f"error: {exc.strerror or exc} ({exc.filename or ''})", file=sys.stderr)
-        return 2
+        where = f" ({exc.filename})" if exc.filename else ""
+        return _error(f"{exc.strerror or exc}{where}")
+    except ModuleNotFoundError as exc:
+        root = (exc.name or "").split(".")[0]
+        if root not in EXTRAS:
+            raise
+        extra = EXTRAS[root]
+        return _error(
+            f"`{args.command}` needs the `{extra}` extra ({root} is not installed); install it with: "
+            f"pip install 'tailwncs[{extra}]'"
+        )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def _error(message: str) -> int:
+    """Prints ``error: message`` as one line on stderr; the exit status of a user error."""
+    print("error: " + " ".join(message.split()), file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":
