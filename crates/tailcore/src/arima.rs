@@ -1,5 +1,5 @@
 //! ARIMA(p, d, q) one-step prediction (variants V2, V3): conditional-sum-of-squares fit by
-//! Levenberg-Marquardt with the exact Jacobian of the residual recursion.
+//! damped Gauss-Newton with the exact Jacobian of the residual recursion.
 //!
 //! Model on the d-times differenced series z:
 //! z_t = c + sum_i phi_i z_{t-i} + e_t + sum_j theta_j e_{t-j}, with e_t = 0 for t < p.
@@ -25,13 +25,19 @@ impl ArimaOrder {
     }
 }
 
-/// Levenberg-Marquardt settings; fixed so that the Rust core and the numpy reference take the
+/// Damped Gauss-Newton settings; fixed so that the Rust core and the numpy reference take the
 /// same steps.
 pub const MAX_ITER: usize = 20;
 /// Iteration cap of a warm-started fit.
 pub const MAX_ITER_WARM: usize = 4;
-const MAX_TRIES: usize = 8;
+/// Step halvings tried per iteration before giving up.
+const MAX_HALVINGS: usize = 8;
 const REL_TOL: f64 = 1e-8;
+/// Marquardt damping of the normal equations, fixed (the former Levenberg-Marquardt lambda_0): it
+/// keeps them solvable when columns of J are collinear (c and phi on a constant series) and the
+/// steps tame on the few-point windows of a run's first slots, where an undamped step is so
+/// sensitive to round-off that the two cores part after a few slots.
+const DAMPING: f64 = 1e-3;
 
 /// Reusable buffers, so the simulator's per-slot fits do not allocate.
 #[derive(Debug, Clone, Default)]
@@ -44,6 +50,8 @@ pub struct ArimaWorkspace {
     normal: Vec<f64>,
     jtj: Vec<f64>,
     grad: Vec<f64>,
+    jtj_trial: Vec<f64>,
+    grad_trial: Vec<f64>,
     delta: Vec<f64>,
 }
 
@@ -170,6 +178,150 @@ fn residuals_normal(
     sse
 }
 
+/// Largest p and q with a specialised residual pass (`pass_pq`); larger orders use `residuals`.
+const MAX_FAST_ORDER: usize = 2;
+const FAST_NP: usize = 1 + 2 * MAX_FAST_ORDER;
+
+/// The residual recursion for compile-time P and Q, with the same operations in the same order as
+/// `residuals` (+ `residuals_normal` when `JAC`), so the results are bit-identical. The Jacobian
+/// is not stored: only its last Q rows are kept (a ring), and J^T J and -J^T e are accumulated as
+/// each row is formed. The loop-carried values then live in registers, which is what makes the
+/// warm per-slot refits of V2/V3 cheap (issue 10).
+#[inline(always)]
+fn pass_pq<const P: usize, const Q: usize, const JAC: bool>(
+    z: &[f64],
+    params: &[f64],
+    e: &mut Vec<f64>,
+    jtj: &mut [f64],
+    grad: &mut [f64],
+) -> f64 {
+    let np = 1 + P + Q;
+    let n = z.len();
+    e.clear();
+    e.resize(n, 0.0);
+    let c = params[0];
+    let mut phi = [0.0; MAX_FAST_ORDER];
+    let mut theta = [0.0; MAX_FAST_ORDER];
+    phi[..P].copy_from_slice(&params[1..1 + P]);
+    theta[..Q].copy_from_slice(&params[1 + P..1 + P + Q]);
+    // rows[j] is the Jacobian row of t - 1 - j.
+    let mut rows = [[0.0; FAST_NP]; MAX_FAST_ORDER];
+    let mut acc = [0.0; FAST_NP * FAST_NP];
+    let mut g = [0.0; FAST_NP];
+    let mut sse = 0.0;
+    for t in P..n {
+        let jmax = Q.min(t - P);
+        let mut et = z[t] - c;
+        for i in 0..P {
+            et -= phi[i] * z[t - 1 - i];
+        }
+        for j in 0..jmax {
+            et -= theta[j] * e[t - 1 - j];
+        }
+        e[t] = et;
+        sse += et * et;
+        if JAC {
+            let mut row = [0.0; FAST_NP];
+            for (k, rk) in row.iter_mut().enumerate().take(np) {
+                let mut dk = if k == 0 {
+                    -1.0
+                } else if k <= P {
+                    -z[t - k]
+                } else {
+                    let j = k - 1 - P;
+                    if j < t - P {
+                        -e[t - 1 - j]
+                    } else {
+                        0.0
+                    }
+                };
+                for jj in 0..jmax {
+                    dk -= theta[jj] * rows[jj][k];
+                }
+                *rk = dk;
+            }
+            for k in 0..np {
+                g[k] += row[k] * et;
+                for l in k..np {
+                    acc[k * FAST_NP + l] += row[k] * row[l];
+                }
+            }
+            if Q > 0 {
+                for j in (1..Q).rev() {
+                    rows[j] = rows[j - 1];
+                }
+                rows[0] = row;
+            }
+        }
+    }
+    if JAC {
+        for k in 0..np {
+            grad[k] = -g[k];
+            for l in k..np {
+                jtj[k * np + l] = acc[k * FAST_NP + l];
+                jtj[l * np + k] = acc[k * FAST_NP + l];
+            }
+        }
+    }
+    sse
+}
+
+/// Dispatches (p, q) to its specialised pass; `None` when the order has no fast path.
+fn pass_fast<const JAC: bool>(
+    z: &[f64],
+    order: ArimaOrder,
+    params: &[f64],
+    e: &mut Vec<f64>,
+    jtj: &mut [f64],
+    grad: &mut [f64],
+) -> Option<f64> {
+    macro_rules! go {
+        ($p:literal, $q:literal) => {
+            Some(pass_pq::<$p, $q, JAC>(z, params, e, jtj, grad))
+        };
+    }
+    match (order.p, order.q) {
+        (0, 0) => go!(0, 0),
+        (0, 1) => go!(0, 1),
+        (0, 2) => go!(0, 2),
+        (1, 0) => go!(1, 0),
+        (1, 1) => go!(1, 1),
+        (1, 2) => go!(1, 2),
+        (2, 0) => go!(2, 0),
+        (2, 1) => go!(2, 1),
+        (2, 2) => go!(2, 2),
+        _ => None,
+    }
+}
+
+/// The residual pass with the normal equations (J^T J into `jtj`, -J^T e into `grad`, both
+/// resized to the order), by the specialised pass when there is one.
+fn normal_pass(
+    z: &[f64],
+    order: ArimaOrder,
+    params: &[f64],
+    e: &mut Vec<f64>,
+    jac: &mut Vec<f64>,
+    jtj: &mut Vec<f64>,
+    grad: &mut Vec<f64>,
+) -> f64 {
+    let np = order.n_params();
+    jtj.resize(np * np, 0.0);
+    grad.resize(np, 0.0);
+    match pass_fast::<true>(z, order, params, e, jtj, grad) {
+        Some(sse) => sse,
+        None => residuals_normal(z, order, params, e, jac, jtj, grad),
+    }
+}
+
+/// The residual pass alone (residuals into `e`), returning the sum of squares.
+fn sse_pass(z: &[f64], order: ArimaOrder, params: &[f64], e: &mut Vec<f64>) -> f64 {
+    match pass_fast::<false>(z, order, params, e, &mut [], &mut []) {
+        Some(sse) => sse,
+        None => residuals(z, order, params, e, None),
+    }
+}
+
 /// Stationary AR part and invertible MA part: the companion matrices of phi and of -theta are
 /// Schur stable. The fit only accepts steps inside this region (as statsmodels' ARIMA enforces by
 /// default), so the one-step forecasts fed back into the series cannot explode.
@@ -254,6 +406,16 @@ fn validate(y: &[f64], order: ArimaOrder) -> Result<()> {
 
 /// CSS fit of ARIMA(p, d, q) to `y`, starting from `init` (warm start) or from
 /// c = mean(z), phi = theta = 0. Returns [c, phi.., theta..] and the residual variance.
+///
+/// Gauss-Newton with a fixed Marquardt damping and step halving (the step control of R's `nls`):
+/// each iteration solves (J^T J + DAMPING (diag J^T J + 1e-12)) delta = -J^T e once and halves the
+/// step until it stays stationary and invertible (`admissible`) and lowers the sum of squares, at
+/// most MAX_HALVINGS times. It stops when the linearized model predicts an improvement
+/// delta . (-J^T e) of at most REL_TOL of the sum of squares (that last step is still taken), when
+/// an accepted step improves it by at most that much, or when no halving helps. Trials are
+/// evaluated with their normal equations, so an accepted step needs no second pass. One
+/// factorization per iteration and no rejected-damping cascades make a warm per-slot refit a few
+/// passes over the window (issue 10).
 pub fn arima_fit_ws(
     y: &[f64],
     order: ArimaOrder,
@@ -272,7 +434,7 @@ pub fn arima_fit_ws(
             v
         }
     };
-    let mut sse = residuals_normal(
+    let mut sse = normal_pass(
         &z,
         order,
         &params,
@@ -281,7 +443,6 @@ pub fn arima_fit_ws(
         &mut ws.jtj,
         &mut ws.grad,
     );
-    let mut lambda = 1e-3;
     ws.trial.resize(np, 0.0);
     ws.normal.resize(np * np, 0.0);
     ws.delta.resize(np, 0.0);
@@ -291,28 +452,44 @@ pub fn arima_fit_ws(
         if !sse.is_finite() {
             break;
         }
+        ws.normal.copy_from_slice(&ws.jtj);
+        for k in 0..np {
+            ws.normal[k * np + k] += DAMPING * (ws.jtj[k * np + k] + 1e-12);
+        }
+        if !cholesky_solve(&mut ws.normal, &ws.grad, &mut ws.delta, np) {
+            break;
+        }
+        let mut pred = 0.0;
+        for k in 0..np {
+            pred += ws.delta[k] * ws.grad[k];
+        }
+        let last = pred <= REL_TOL * sse.max(1e-300);
+        let mut step = 1.0;
         let mut accepted = None;
-        for _ in 0..MAX_TRIES {
-            ws.normal.copy_from_slice(&ws.jtj);
-            for k in 0..np {
-                ws.normal[k * np + k] += lambda * (ws.jtj[k * np + k] + 1e-12);
+        for _ in 0..=MAX_HALVINGS {
+            for ((t, p), d) in ws.trial.iter_mut().zip(&params).zip(&ws.delta) {
+                *t = p + step * d;
             }
-            if cholesky_solve(&mut ws.normal, &ws.grad, &mut ws.delta, np) {
-                for ((t, p), d) in ws.trial.iter_mut().zip(&params).zip(&ws.delta) {
-                    *t = p + d;
-                }
-                let s_new = if admissible(&ws.trial, order) {
-                    residuals(&z, order, &ws.trial, &mut ws.e_trial, None)
+            if admissible(&ws.trial, order) {
+                let s_new = if last {
+                    sse_pass(&z, order, &ws.trial, &mut ws.e_trial)
                 } else {
-                    f64::INFINITY
+                    normal_pass(
+                        &z,
+                        order,
+                        &ws.trial,
+                        &mut ws.e_trial,
+                        &mut ws.jac,
+                        &mut ws.jtj_trial,
+                        &mut ws.grad_trial,
+                    )
                 };
                 if s_new.is_finite() && s_new < sse {
                     accepted = Some(s_new);
-                    lambda = (lambda / 10.0).max(1e-12);
                     break;
                 }
             }
-            lambda *= 10.0;
+            step *= 0.5;
         }
         let Some(s_new) = accepted else {
             break;
@@ -321,18 +498,11 @@ pub fn arima_fit_ws(
         std::mem::swap(&mut ws.e, &mut ws.e_trial);
         let improvement = sse - s_new;
         sse = s_new;
-        if improvement <= REL_TOL * sse.max(1e-300) {
+        if last || improvement <= REL_TOL * sse.max(1e-300) {
             break;
         }
-        residuals_normal(
-            &z,
-            order,
-            &params,
-            &mut ws.e,
-            &mut ws.jac,
-            &mut ws.jtj,
-            &mut ws.grad,
-        );
+        std::mem::swap(&mut ws.jtj, &mut ws.jtj_trial);
+        std::mem::swap(&mut ws.grad, &mut ws.grad_trial);
     }
     // ws.e now holds the residuals of the returned parameters (trials write to e_trial).
     let dof = (z.len() - order.p).max(1) as f64;
@@ -492,6 +662,30 @@ mod tests {
             for t in order.p..z.len() {
                 let fd = (ep[t] - em[t]) / (2.0 * h);
                 assert!((fd - jac[t * np + k]).abs() < 1e-6, "t={t} k={k}");
+            }
+        }
+    }
+
+    #[test]
+    fn specialised_passes_are_bit_identical_to_the_generic_recursion() {
+        let y = simulate_arma(57, 0.1, 0.5, -0.4);
+        for p in 0..=MAX_FAST_ORDER {
+            for q in 0..=MAX_FAST_ORDER {
+                let order = ArimaOrder { p, d: 1, q };
+                let np = order.n_params();
+                let mut z = Vec::new();
+                difference_into(&y, order.d, &mut z);
+                let params: Vec<f64> = (0..np).map(|k| 0.3 - 0.17 * k as f64).collect();
+                let (mut e, mut jac, mut jtj, mut grad) =
+                    (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+                let sse =
+                    residuals_normal(&z, order, &params, &mut e, &mut jac, &mut jtj, &mut grad);
+                let (mut e2, mut jtj2, mut grad2) = (Vec::new(), vec![0.0; np * np], vec![0.0; np]);
+                let sse2 = pass_fast::<true>(&z, order, &params, &mut e2, &mut jtj2, &mut grad2);
+                assert_eq!(Some(sse), sse2, "{order:?}");
+                assert_eq!((&e, &jtj, &grad), (&e2, &jtj2, &grad2), "{order:?}");
+                let sse3 = pass_fast::<false>(&z, order, &params, &mut e2, &mut [], &mut []);
+                assert_eq!((Some(sse), &e), (sse3, &e2), "{order:?}");
             }
         }
     }

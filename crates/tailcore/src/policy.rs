@@ -47,6 +47,44 @@ pub enum Policy {
     },
 }
 
+/// tanh(x) to about one ulp (Cephes' `tanh`): x + x^3 P(x^2) / Q(x^2) for |x| < 0.625, else
+/// 1 - 2 / (exp(2|x|) + 1). The MLP's hidden units are the simulator's most frequent
+/// transcendental call (every system acts every slot in V2..Full), and libm's tanh, built on
+/// expm1, costs several times this.
+#[inline]
+pub fn tanh(x: f64) -> f64 {
+    const P: [f64; 3] = [
+        -9.643_991_794_250_523e-1,
+        -9.928_772_310_019_186e1,
+        -1.614_687_684_417_084_5e3,
+    ];
+    const Q: [f64; 3] = [
+        1.128_116_784_916_329_3e2,
+        2.235_488_390_601_004_6e3,
+        4.844_063_053_251_255e3,
+    ];
+    let a = x.abs();
+    if a == 0.0 {
+        // Keeps the sign of zero, which x + x z P / Q would lose.
+        x
+    } else if a < 0.625 {
+        let z = x * x;
+        let p = (P[0] * z + P[1]) * z + P[2];
+        let q = ((z + Q[0]) * z + Q[1]) * z + Q[2];
+        x + x * z * p / q
+    } else if a < 22.0 {
+        let y = 1.0 - 2.0 / ((2.0 * a).exp() + 1.0);
+        y.copysign(x)
+    } else {
+        // tanh(22) rounds to 1; also covers +-inf. NaN falls through both tests.
+        if a.is_nan() {
+            x
+        } else {
+            1.0f64.copysign(x)
+        }
+    }
+}
+
 /// Floor added to the Gaussian policy's standard deviation (MushroomRL's `eps`).
 pub const GAUSSIAN_STD_EPS: f64 = 1e-6;
 
@@ -100,7 +138,7 @@ impl Mlp {
                 }
                 if i < last {
                     s = match self.activation {
-                        Activation::Tanh => s.tanh(),
+                        Activation::Tanh => tanh(s),
                         Activation::Relu => s.max(0.0),
                         Activation::Identity => s,
                     };
@@ -110,7 +148,7 @@ impl Mlp {
             std::mem::swap(a, b);
         }
         for (j, o) in out.iter_mut().enumerate() {
-            let v = if self.squash { a[j].tanh() } else { a[j] };
+            let v = if self.squash { tanh(a[j]) } else { a[j] };
             *o = self.out_offset[j] + self.out_scale[j] * v;
         }
     }
@@ -261,6 +299,34 @@ impl Policy {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tanh_is_within_two_ulp_of_libm() {
+        let mut worst = 0.0f64;
+        let mut check = |x: f64| {
+            let (got, want) = (tanh(x), x.tanh());
+            let err = if want == 0.0 {
+                (got - want).abs()
+            } else {
+                ((got - want) / want).abs() / f64::EPSILON
+            };
+            worst = worst.max(err);
+        };
+        for i in -200_000..=200_000 {
+            check(i as f64 * 1.3e-4);
+        }
+        for i in 0..2000 {
+            let x = 10f64.powf(-300.0 + 0.15 * i as f64);
+            check(x);
+            check(-x);
+        }
+        assert!(worst <= 2.0, "worst error {worst} eps");
+        assert_eq!(tanh(0.0).to_bits(), 0.0f64.to_bits());
+        assert_eq!(tanh(-0.0).to_bits(), (-0.0f64).to_bits());
+        assert_eq!((tanh(f64::INFINITY), tanh(f64::NEG_INFINITY)), (1.0, -1.0));
+        assert_eq!((tanh(1e300), tanh(-30.0)), (1.0, -1.0));
+        assert!(tanh(f64::NAN).is_nan());
+    }
 
     #[test]
     fn mlp_linear_layer_equals_linear_policy() {
