@@ -3,7 +3,7 @@
 
 use crate::error::{check_finite, Error, Result};
 use nalgebra::{
-    allocator::Allocator, Cholesky, DefaultAllocator, Dim, DimMin, OMatrix, OVector, LU,
+    allocator::Allocator, Cholesky, DefaultAllocator, Dim, DimMin, OMatrix, OVector, SMatrix, LU,
 };
 
 const MAX_DOUBLINGS: usize = 64;
@@ -68,6 +68,67 @@ where
         a = &a * &a;
     }
     None
+}
+
+/// `dlyap_unchecked` for the simulator's fixed-size matrices: for D = 2 the symmetric Z solves a
+/// 3 x 3 linear system (the Kronecker form of the reference with the symmetry folded in), solved
+/// by Gaussian elimination with partial pivoting, after the Jury test for Schur stability
+/// (|det| < 1 and |tr| < 1 + det). That is ~60 flops against the doubling's ~40 per squaring times
+/// up to a dozen squarings when the closed loop is slow, and it is solved every slot for every
+/// system by the control-aware scheduler. Other D use the doubling.
+pub fn dlyap_fixed<const D: usize>(
+    ac: &SMatrix<f64, D, D>,
+    qz: &SMatrix<f64, D, D>,
+) -> Option<SMatrix<f64, D, D>> {
+    if D != 2 {
+        return dlyap_unchecked(ac, qz);
+    }
+    let (a, b, c, d) = (ac[(0, 0)], ac[(0, 1)], ac[(1, 0)], ac[(1, 1)]);
+    let det = a * d - b * c;
+    let tr = a + d;
+    if !(det.abs() < 1.0 && tr.abs() < 1.0 + det) {
+        return None;
+    }
+    // Unknowns (z11, z12, z22) of A^T Z A - Z = -Q with Z symmetric.
+    let q12 = 0.5 * (qz[(0, 1)] + qz[(1, 0)]);
+    let mut m = [
+        [a * a - 1.0, 2.0 * a * c, c * c, -qz[(0, 0)]],
+        [a * b, a * d + b * c - 1.0, c * d, -q12],
+        [b * b, 2.0 * b * d, d * d - 1.0, -qz[(1, 1)]],
+    ];
+    for col in 0..3 {
+        let piv = (col..3)
+            .max_by(|&i, &j| m[i][col].abs().total_cmp(&m[j][col].abs()))
+            .unwrap_or(col);
+        m.swap(col, piv);
+        let p = m[col][col];
+        if p == 0.0 || !p.is_finite() {
+            return None;
+        }
+        for row in col + 1..3 {
+            let f = m[row][col] / p;
+            for k in col..4 {
+                m[row][k] -= f * m[col][k];
+            }
+        }
+    }
+    let mut x = [0.0; 3];
+    for row in (0..3).rev() {
+        let mut v = m[row][3];
+        for k in row + 1..3 {
+            v -= m[row][k] * x[k];
+        }
+        x[row] = v / m[row][row];
+    }
+    if !x.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let mut z = SMatrix::<f64, D, D>::zeros();
+    z[(0, 0)] = x[0];
+    z[(0, 1)] = x[1];
+    z[(1, 0)] = x[1];
+    z[(1, 1)] = x[2];
+    Some(z)
 }
 
 /// Spectral radius below one, tested by repeated squaring (no eigen-decomposition needed).
@@ -430,6 +491,37 @@ pub fn g_l(upsilon: f64, gamma: f64) -> f64 {
 mod tests {
     use super::*;
     use nalgebra::{DMatrix, Matrix1, Matrix2, Vector2};
+
+    #[test]
+    fn closed_form_2x2_lyapunov_solves_the_equation_and_matches_the_doubling() {
+        let mut rng = crate::rng::Rng::for_run(21, 0);
+        let mut compared = 0;
+        for _ in 0..2000 {
+            let ac = Matrix2::from_fn(|_, _| 0.8 * rng.normal());
+            let g = Matrix2::from_fn(|_, _| rng.normal());
+            let q = g * g.transpose() + Matrix2::identity() * 0.1;
+            let fast = dlyap_fixed(&ac, &q);
+            let rho = ac
+                .complex_eigenvalues()
+                .iter()
+                .map(|v| v.norm())
+                .fold(0.0, f64::max);
+            assert_eq!(fast.is_some(), rho < 1.0, "{ac} rho {rho}");
+            let Some(f) = fast else { continue };
+            // Backward error: the residual is round-off relative to the terms of the equation.
+            let terms = (ac.transpose() * f * ac).norm() + f.norm() + q.norm();
+            let resid = ac.transpose() * f * ac - f + q;
+            assert!(resid.norm() <= 1e-13 * terms, "{resid} for {ac}");
+            // Forward agreement with the doubling where both are well conditioned (||Ac|| < 0.95:
+            // no transient growth, so the doubling's own round-off stays small).
+            if ac.norm() < 0.95 {
+                let s = dlyap_unchecked(&ac, &q).expect("stable");
+                assert!((f - s).norm() <= 1e-12 * s.norm(), "{f} vs {s}");
+                compared += 1;
+            }
+        }
+        assert!(compared > 100, "{compared}");
+    }
 
     fn mountain_car() -> (Matrix2<f64>, nalgebra::Matrix2x1<f64>) {
         let (alpha, b) = (0.0025, 3.0);

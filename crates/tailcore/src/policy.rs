@@ -129,21 +129,23 @@ impl Mlp {
         a.extend_from_slice(x);
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter().enumerate() {
+            // Input-major: every output's sum is still bias + w_0 a_0 + w_1 a_1 + ... in that
+            // order, but the n_out sums advance together instead of one latency-bound chain each.
             b.clear();
-            for o in 0..l.n_out {
-                let row = &l.weight[o * l.n_in..(o + 1) * l.n_in];
-                let mut s = l.bias[o];
-                for (w, v) in row.iter().zip(a.iter()) {
-                    s += w * v;
+            b.extend_from_slice(&l.bias);
+            for (j, &v) in a.iter().enumerate() {
+                for (acc, w) in b.iter_mut().zip(l.weight[j..].iter().step_by(l.n_in)) {
+                    *acc += w * v;
                 }
-                if i < last {
-                    s = match self.activation {
-                        Activation::Tanh => tanh(s),
+            }
+            if i < last {
+                for s in b.iter_mut() {
+                    *s = match self.activation {
+                        Activation::Tanh => tanh(*s),
                         Activation::Relu => s.max(0.0),
-                        Activation::Identity => s,
+                        Activation::Identity => *s,
                     };
                 }
-                b.push(s);
             }
             std::mem::swap(a, b);
         }

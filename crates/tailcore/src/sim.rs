@@ -14,7 +14,7 @@ use crate::channel::{
 pub use crate::draws::Injected;
 use crate::draws::{Draws, Source};
 use crate::error::{check_finite, check_positive, Error, Result};
-use crate::lyapunov::{dlyap_unchecked, fit_gain_normal, g_l, upsilon_gamma};
+use crate::lyapunov::{dlyap_fixed, fit_gain_normal, g_l, upsilon_gamma};
 use crate::policy::Policy;
 use crate::predictor::gpr::{GprOptions, GprPredictor, GprTarget};
 use crate::predictor::residual::ResidualGpr;
@@ -711,7 +711,7 @@ fn run_one<const D: usize, const N: usize>(
                     let phi = current_gain(prep, &st[m], m, cfg.gain_window, &mut gain_fallbacks);
                     let bphi = prep.b[m] * phi;
                     let ac = prep.a[m] - bphi;
-                    let z = match dlyap_unchecked(&ac, &SMatrix::<f64, D, D>::identity()) {
+                    let z = match dlyap_fixed(&ac, &SMatrix::<f64, D, D>::identity()) {
                         Some(z) => z,
                         None => {
                             z_fallbacks += 1;
