@@ -105,10 +105,11 @@ pub fn dlyap_fixed<const D: usize>(
         if p == 0.0 || !p.is_finite() {
             return None;
         }
-        for row in col + 1..3 {
-            let f = m[row][col] / p;
-            for k in col..4 {
-                m[row][k] -= f * m[col][k];
+        let pivot_row = m[col];
+        for r in m.iter_mut().skip(col + 1) {
+            let f = r[col] / p;
+            for (v, pv) in r.iter_mut().zip(pivot_row.iter()).skip(col) {
+                *v -= f * pv;
             }
         }
     }
