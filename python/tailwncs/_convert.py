@@ -40,7 +40,7 @@ ORDER_MAX = 10_000
 
 def describe(x: Any) -> str:
     """A short description of ``x`` for an error message: its repr (cut) and type."""
-    text = repr(x)
+    text = " ".join(repr(x).split())  # one line, whatever the repr
     if len(text) > 60:
         text = text[:57] + "..."
     return f"{text} ({type(x).__name__})"
@@ -61,13 +61,25 @@ def f64(x: ArrayLike, name: str) -> NDArray[np.float64]:
         raise errors.InvalidInputError(
             f"invalid `{name}`: expected a rectangular array of real numbers, got {type(x).__name__}"
         ) from exc
-    if a.dtype.kind not in _REAL_KINDS:
-        what = _KIND_NAMES.get(a.dtype.kind, f"dtype {a.dtype}")
+    if a.dtype.kind not in _REAL_KINDS or (a.dtype.kind == "f" and isinstance(x, (list, tuple)) and _has_bool(x)):
+        what = _KIND_NAMES.get(a.dtype.kind, f"dtype {a.dtype}") if a.dtype.kind not in _REAL_KINDS else "booleans"
         raise errors.InvalidInputError(f"invalid `{name}`: expected real numbers (ints or floats), got {what}")
     try:
         return np.asarray(a, dtype=np.float64)
     except (TypeError, ValueError, OverflowError) as exc:  # pragma: no cover - iuf always converts
         raise errors.InvalidInputError(f"invalid `{name}`: expected real numbers, got dtype {a.dtype}") from exc
+
+
+def _has_bool(x: list | tuple) -> bool:
+    """Whether a nested list holds a bool (numpy reads [0.5, True] as floats)."""
+    stack: list[Any] = [x]
+    while stack:
+        for v in stack.pop():
+            if isinstance(v, (bool, np.bool_)):
+                return True
+            if isinstance(v, (list, tuple)):
+                stack.append(v)
+    return False
 
 
 def scalar(x: ArrayLike, name: str) -> float:
@@ -100,15 +112,22 @@ def integer(x: Any, name: str, minimum: int | None = None, maximum: int | None =
     return v
 
 
+def _is_sequence(x: Any) -> bool:
+    """A list-like of values: a sequence (not a str or bytes) or a 1-D array."""
+    if isinstance(x, np.ndarray):
+        return x.ndim == 1
+    return isinstance(x, Sequence) and not isinstance(x, (str, bytes))
+
+
 def order3(order: Any, name: str = "order") -> tuple[int, int, int]:
     """An ARIMA order ``(p, d, q)`` of three non-negative integers."""
-    if isinstance(order, (str, bytes)) or not isinstance(order, (Sequence, np.ndarray)):
+    if not _is_sequence(order):
         raise errors.InvalidInputError(
             f"invalid `{name}`: expected (p, d, q) of non-negative ints, got {describe(order)}"
         )
     if len(order) != 3:
         raise errors.InvalidInputError(
-            f"invalid `{name}`: expected (p, d, q) of non-negative ints, got {len(order)} values {order!r}"
+            f"invalid `{name}`: expected (p, d, q) of non-negative ints, got {len(order)} values {describe(order)}"
         )
     p, d, q = (integer(v, name, maximum=ORDER_MAX) for v in order)
     if min(p, d, q) < 0:
@@ -118,7 +137,7 @@ def order3(order: Any, name: str = "order") -> tuple[int, int, int]:
 
 def pair(x: Any, name: str) -> tuple[float, float]:
     """Two real numbers ``(lo, hi)`` from a sequence of length 2."""
-    if isinstance(x, (str, bytes)) or not isinstance(x, (Sequence, np.ndarray)) or len(x) != 2:
+    if not _is_sequence(x) or len(x) != 2:
         raise errors.InvalidInputError(f"invalid `{name}`: expected a pair (lo, hi) of real numbers, got {describe(x)}")
     return scalar(x[0], name), scalar(x[1], name)
 
@@ -156,18 +175,19 @@ def check_psd(name: str, a: NDArray[np.float64]) -> None:
     for i, m in enumerate(items):
         at = f"{name}[{i}]" if a.ndim == 3 else name
         scale = max(1.0, float(np.max(np.abs(m))))
-        asym = np.abs(m - m.T)
-        if np.any(asym > 1e-10 * scale):
+        ms = m / scale  # entries in [-1, 1]: no overflow below
+        asym = np.abs(ms - ms.T)
+        if np.any(asym > 1e-10):
             r, c = np.unravel_index(int(np.argmax(asym)), m.shape)
             raise errors.InvalidInputError(
                 f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
                 f"got entry ({r},{c}) = {m[r, c]} but ({c},{r}) = {m[c, r]}"
             )
-        lam = np.linalg.eigvalsh(0.5 * (m + m.T))
-        if lam[0] < -1e-10 * max(1.0, float(np.max(np.abs(lam)))):
+        lam = np.linalg.eigvalsh(0.5 * (ms + ms.T))
+        if lam[0] < -1e-10 * max(1.0 / scale, float(np.max(np.abs(lam)))):
             raise errors.InvalidInputError(
                 f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
-                f"got smallest eigenvalue {lam[0]:.6g}"
+                f"got smallest eigenvalue {lam[0] * scale:.6g}"
             )
 
 

@@ -138,9 +138,12 @@ def _train(args: argparse.Namespace) -> int:
         hidden = ()
     if not hidden or min(hidden) < 1:
         raise InvalidInputError(f"invalid `--hidden`: expected comma-separated layer widths >= 1, got {args.hidden!r}")
-    _writable_dir(args.out, "--out")
     if args.algo == "enac":
         _require(("gymnasium",), "`train --algo enac`")
+    else:
+        _require(("gymnasium", "torch", "stable_baselines3"), f"`train --algo {args.algo}`")
+    _writable_dir(args.out, "--out")
+    if args.algo == "enac":
         from .rl.enac import train_gaussian
 
         # The authors' notebook: 30 epochs of 4 fits x 200 episodes on their RL mountain car.
@@ -154,7 +157,6 @@ def _train(args: argparse.Namespace) -> int:
         )
         print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
         return 0
-    _require(("gymnasium", "torch", "stable_baselines3"), f"`train --algo {args.algo}`")
     from .rl.train import train
 
     r = train(

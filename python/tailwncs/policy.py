@@ -146,7 +146,7 @@ def from_dict(data: Mapping[str, Any], source: str = "policy") -> PolicySpec:
     kind = data.get("kind")
     if not isinstance(kind, str) or kind not in POLICY_FIELDS:
         raise UnknownComponentError(
-            f"invalid `kind` in {source}: expected one of {', '.join(map(repr, POLICY_FIELDS))}, got {kind!r}"
+            f"invalid `kind` in {source}: expected one of {', '.join(map(repr, POLICY_FIELDS))}, got {describe(kind)}"
         )
     required, optional = POLICY_FIELDS[kind]
     missing = [k for k in required if k not in data]

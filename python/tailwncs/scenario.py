@@ -90,7 +90,9 @@ def _matrix(v: Any) -> list[list[float]]:
 
 
 def _tuple_input(v: Any) -> Any:
-    if isinstance(v, (str, bytes, Mapping)) or not isinstance(v, (Sequence, np.ndarray)):
+    if isinstance(v, np.ndarray) and v.ndim == 1:
+        return tuple(v.tolist())
+    if isinstance(v, (str, bytes, Mapping)) or not isinstance(v, Sequence):
         raise ValueError(f"expected a list of values, got {describe(v)}")
     return tuple(v)
 
@@ -492,7 +494,7 @@ def _describe(exc: ValidationError, root: str = "scenario") -> str:
 
 
 def _short(x: Any) -> str:
-    text = repr(x)
+    text = " ".join(repr(x).split())
     return text if len(text) <= 60 else text[:57] + "..."
 
 

@@ -103,7 +103,9 @@ def resolve_method(method: str | Method | dict[str, Any]) -> Method:
         return Method(**{str(k): v for k, v in method.items()})
     if isinstance(method, str) and method in METHODS:
         return METHODS[method]
-    raise UnknownComponentError(f"invalid `method`: expected one of {', '.join(METHODS)} or a Method, got {method!r}")
+    raise UnknownComponentError(
+        f"invalid `method`: expected one of {', '.join(METHODS)} or a Method, got {describe(method)}"
+    )
 
 
 def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[PolicySpec], list[int]]:
@@ -160,10 +162,12 @@ def build_config(
     meth = resolve_method(method)
     for name, v, lo in (("runs", runs, 1), ("horizon", horizon, 1), ("seed", seed, 0), ("threads", threads, 0)):
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < lo:
-            raise InvalidInputError(f"invalid `{name}`: expected an integer >= {lo}, got {v!r}")
-    traj = _trajectory_runs(trajectories, runs, run_offset)
+            raise InvalidInputError(f"invalid `{name}`: expected an integer >= {lo}, got {describe(v)}")
     mats = [s.matrices() for s in scenario.systems]
     d, n = mats[0][1].shape
+    if (trajectories is True or trajectories is np.True_) and runs > 2**20:
+        _check_every_run_recorded(runs, horizon, scenario.num_systems, d, n)
+    traj = _trajectory_runs(trajectories, runs, run_offset)
     specs, index = _policies(scenario, meth.policy)
     p_max = 10 ** (scenario.p_max_dbm / 10)
     cfg: dict[str, Any] = {
@@ -230,6 +234,32 @@ def build_config(
     }
     cfg["injected"] = _check_injected(injected, cfg)
     return cfg
+
+
+#: The core's caps (sim.rs PLANT_SLOT_LIMIT and MEMORY_LIMIT_BYTES).
+PLANT_SLOT_LIMIT = 10**12
+MEMORY_LIMIT_BYTES = 8 << 30
+
+
+def _check_every_run_recorded(runs: int, horizon: int, m: int, d: int, n: int) -> None:
+    """``trajectories=True`` with more than 2^20 runs: the core's own checks of sim.rs
+    ``check_resources`` (same order, sizes and messages), made here because the list of ``runs``
+    indices the core takes would otherwise be built first (2^40 runs: terabytes)."""
+    from .errors import ResourceLimitError
+
+    slots = runs * m * horizon
+    if slots > PLANT_SLOT_LIMIT:
+        raise ResourceLimitError(
+            f"invalid `horizon`: needs runs x systems x horizon = {slots} plant-slots, "
+            f"above the limit of {PLANT_SLOT_LIMIT} plant-slots"
+        )
+    outputs = runs * (5 * m + 2 * 30 + 8) * 8
+    traj = runs * horizon * (m * (2 * d + n + 2) * 8 + 9)
+    if outputs + traj > MEMORY_LIMIT_BYTES:
+        raise ResourceLimitError(
+            f"invalid `{'trajectories' if traj > outputs else 'runs'}`: needs {(outputs + traj) / 2**30:.3f} GiB "
+            f"for outputs and trajectories, above the limit of {MEMORY_LIMIT_BYTES / 2**30:.3f} GiB"
+        )
 
 
 def _trajectory_runs(trajectories: Any, runs: int, run_offset: int) -> list[int]:
@@ -479,7 +509,7 @@ def simulate(
     in chunks, with identical results).
     """
     if not isinstance(run_offset, (int, np.integer)) or isinstance(run_offset, bool) or run_offset < 0:
-        raise InvalidInputError(f"invalid `run_offset`: expected an integer >= 0, got {run_offset!r}")
+        raise InvalidInputError(f"invalid `run_offset`: expected an integer >= 0, got {describe(run_offset)}")
     cfg = build_config(scenario, method, runs, horizon, seed, trajectories, threads, injected, int(run_offset))
     if not progress or injected is not None or runs < 4:
         return result_from_raw(_call(cfg), cfg)

@@ -107,7 +107,7 @@ class SweepSpec:
 
     def validate(self, source: str = "sweep") -> None:
         def bad(key: str, expected: str, got: Any) -> InvalidInputError:
-            return InvalidInputError(f"invalid `{key}` in {source!r}: expected {expected}, got {got!r}")
+            return InvalidInputError(f"invalid `{key}` in {source!r}: expected {expected}, got {describe(got)}")
 
         if self.base not in ("paper", "authors"):
             raise bad("base", "'paper' or 'authors'", self.base)
