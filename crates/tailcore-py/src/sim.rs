@@ -81,12 +81,7 @@ fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
                         ),
                     ));
                 }
-                layers.push(Layer {
-                    weight: w,
-                    bias: b,
-                    n_in: ws[1],
-                    n_out: ws[0],
-                });
+                layers.push(Layer::new(w, b, ws[1], ws[0]));
             }
             let act: String = get(p, "activation")?;
             let activation = match act.as_str() {

@@ -371,19 +371,19 @@ fn bench_scheduler(c: &mut Criterion) {
 }
 
 /// A 2-64-64-1 tanh MLP actor with SAC's tanh squashing, weights ~ N(0, 1/n_in).
-fn mlp_2_64_64_1(rng: &mut Rng) -> Mlp {
-    let sizes = [D, 64, 64, 1];
+fn mlp(rng: &mut Rng, hidden: usize) -> Mlp {
+    let sizes = [D, hidden, hidden, 1];
     let layers = sizes
         .windows(2)
         .map(|w| {
             let (n_in, n_out) = (w[0], w[1]);
             let scale = 1.0 / (n_in as f64).sqrt();
-            Layer {
-                weight: (0..n_in * n_out).map(|_| scale * rng.normal()).collect(),
-                bias: (0..n_out).map(|_| 0.1 * rng.normal()).collect(),
+            Layer::new(
+                (0..n_in * n_out).map(|_| scale * rng.normal()).collect(),
+                (0..n_out).map(|_| 0.1 * rng.normal()).collect(),
                 n_in,
                 n_out,
-            }
+            )
         })
         .collect();
     Mlp {
@@ -401,14 +401,21 @@ fn bench_policy(c: &mut Criterion) {
     let linear = Policy::Linear {
         k: vec![k[(0, 0)], k[(0, 1)]],
     };
-    let mlp = Policy::Mlp(mlp_2_64_64_1(&mut rng));
+    let mlp64 = Policy::Mlp(mlp(&mut rng, 64));
+    // The shipped tail and classic policies' size.
+    let mlp16 = Policy::Mlp(mlp(&mut rng, 16));
     linear.validate(D, 1).unwrap();
-    mlp.validate(D, 1).unwrap();
+    mlp64.validate(D, 1).unwrap();
+    mlp16.validate(D, 1).unwrap();
     let x = [rng.normal(), rng.normal()];
     let (u_min, u_max) = (-1.0, 1.0);
 
     let mut g = c.benchmark_group("policy");
-    for (name, pol) in [("action_linear", &linear), ("action_mlp_2_64_64_1", &mlp)] {
+    for (name, pol) in [
+        ("action_linear", &linear),
+        ("action_mlp_2_16_16_1", &mlp16),
+        ("action_mlp_2_64_64_1", &mlp64),
+    ] {
         g.bench_function(name, |b| {
             let mut out = [0.0; 1];
             let mut buf = (Vec::with_capacity(64), Vec::with_capacity(64));
@@ -418,6 +425,26 @@ fn bench_policy(c: &mut Criterion) {
             })
         });
     }
+    g.bench_function("tanh_x64", |b| {
+        let xs: Vec<f64> = (0..64).map(|i| -4.0 + 0.125 * i as f64).collect();
+        let mut out = vec![0.0; 64];
+        b.iter(|| {
+            for (o, x) in out.iter_mut().zip(black_box(&xs)) {
+                *o = tailcore::policy::tanh(*x);
+            }
+            black_box(out[0])
+        })
+    });
+    g.bench_function("libm_tanh_x64", |b| {
+        let xs: Vec<f64> = (0..64).map(|i| -4.0 + 0.125 * i as f64).collect();
+        let mut out = vec![0.0; 64];
+        b.iter(|| {
+            for (o, x) in out.iter_mut().zip(black_box(&xs)) {
+                *o = x.tanh();
+            }
+            black_box(out[0])
+        })
+    });
     g.finish();
 }
 

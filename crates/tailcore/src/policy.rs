@@ -19,6 +19,28 @@ pub struct Layer {
     pub bias: Vec<f64>,
     pub n_in: usize,
     pub n_out: usize,
+    /// The weights input-major (in x out), so the forward pass is contiguous AXPYs over outputs.
+    weight_t: Vec<f64>,
+}
+
+impl Layer {
+    /// A layer from its row-major (n_out x n_in) weights and its bias.
+    pub fn new(weight: Vec<f64>, bias: Vec<f64>, n_in: usize, n_out: usize) -> Self {
+        let weight_t = if weight.len() == n_in * n_out {
+            (0..n_in * n_out)
+                .map(|idx| weight[(idx % n_out) * n_in + idx / n_out])
+                .collect()
+        } else {
+            Vec::new() // refused by `Mlp::validate`
+        };
+        Layer {
+            weight,
+            bias,
+            n_in,
+            n_out,
+            weight_t,
+        }
+    }
 }
 
 /// An MLP actor: hidden layers with `activation`, a linear output layer, then optionally
@@ -47,11 +69,48 @@ pub enum Policy {
     },
 }
 
-/// tanh(x) to about one ulp (Cephes' `tanh`): x + x^3 P(x^2) / Q(x^2) for |x| < 0.625, else
-/// 1 - 2 / (exp(2|x|) + 1). The MLP's hidden units are the simulator's most frequent
-/// transcendental call (every system acts every slot in V2..Full), and libm's tanh, built on
-/// expm1, costs several times this.
-#[inline]
+/// exp(y) for y in [-45, 0] without branches (so a loop of it vectorizes): y = k ln 2 + r with
+/// |r| <= ln 2 / 2 by the 1.5 * 2^52 rounding trick, exp(r) by its Taylor polynomial to r^13
+/// (truncation below 1e-17), and 2^k from the exponent bits.
+#[inline(always)]
+fn exp_neg(y: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    const C: [f64; 14] = [
+        1.0,
+        1.0,
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5040.0,
+        1.0 / 40320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    let t = y * std::f64::consts::LOG2_E + MAGIC;
+    let kf = t - MAGIC;
+    let r = (y - kf * LN2_HI) - kf * LN2_LO;
+    let mut p = C[13];
+    for c in C[..13].iter().rev() {
+        p = p * r + c;
+    }
+    // The low bits of t hold k (two's complement, |k| <= 65): 2^k has exponent field k + 1023.
+    let k = t.to_bits().wrapping_sub(MAGIC.to_bits()) as i64;
+    p * f64::from_bits(((k + 1023) as u64) << 52)
+}
+
+/// tanh(x) to a few ulp, without branches (Cephes' split): x + x^3 P(x^2) / Q(x^2) for
+/// |x| < 0.625, else (1 - e) / (1 + e) with e = exp(-2|x|). Both halves are computed and one is
+/// selected, so the MLP's loop over a layer vectorizes; libm's tanh (built on expm1, with
+/// data-dependent branches) cost several times more, and the hidden units are the simulator's
+/// most frequent transcendental call (every system acts every slot in V2..Full).
+#[inline(always)]
 pub fn tanh(x: f64) -> f64 {
     const P: [f64; 3] = [
         -9.643_991_794_250_523e-1,
@@ -64,24 +123,18 @@ pub fn tanh(x: f64) -> f64 {
         4.844_063_053_251_255e3,
     ];
     let a = x.abs();
-    if a == 0.0 {
-        // Keeps the sign of zero, which x + x z P / Q would lose.
+    let z = x * x;
+    let p = (P[0] * z + P[1]) * z + P[2];
+    let q = ((z + Q[0]) * z + Q[1]) * z + Q[2];
+    let small = x + x * z * p / q;
+    let e = exp_neg(-2.0 * a.min(22.0));
+    let big = ((1.0 - e) / (1.0 + e)).copysign(x);
+    // a == 0 keeps the sign of zero (x + x z P / Q would lose it); NaN fails both tests.
+    let y = if a < 0.625 { small } else { big };
+    if a == 0.0 || a.is_nan() {
         x
-    } else if a < 0.625 {
-        let z = x * x;
-        let p = (P[0] * z + P[1]) * z + P[2];
-        let q = ((z + Q[0]) * z + Q[1]) * z + Q[2];
-        x + x * z * p / q
-    } else if a < 22.0 {
-        let y = 1.0 - 2.0 / ((2.0 * a).exp() + 1.0);
-        y.copysign(x)
     } else {
-        // tanh(22) rounds to 1; also covers +-inf. NaN falls through both tests.
-        if a.is_nan() {
-            x
-        } else {
-            1.0f64.copysign(x)
-        }
+        y
     }
 }
 
@@ -96,7 +149,12 @@ impl Mlp {
         let mut width = d;
         for (i, l) in self.layers.iter().enumerate() {
             let name = format!("mlp.layers[{i}]");
-            if l.n_in != width || l.weight.len() != l.n_in * l.n_out || l.bias.len() != l.n_out {
+            if l.n_in != width
+                || l.n_out == 0
+                || l.weight.len() != l.n_in * l.n_out
+                || l.weight_t.len() != l.weight.len()
+                || l.bias.len() != l.n_out
+            {
                 return Err(Error::invalid(
                     &name,
                     format!("weight ({}, {width}) and bias ({})", l.n_out, l.n_out),
@@ -133,18 +191,16 @@ impl Mlp {
             // order, but the n_out sums advance together instead of one latency-bound chain each.
             b.clear();
             b.extend_from_slice(&l.bias);
-            for (j, &v) in a.iter().enumerate() {
-                for (acc, w) in b.iter_mut().zip(l.weight[j..].iter().step_by(l.n_in)) {
+            for (&v, col) in a.iter().zip(l.weight_t.chunks_exact(l.n_out)) {
+                for (acc, w) in b.iter_mut().zip(col) {
                     *acc += w * v;
                 }
             }
             if i < last {
-                for s in b.iter_mut() {
-                    *s = match self.activation {
-                        Activation::Tanh => tanh(*s),
-                        Activation::Relu => s.max(0.0),
-                        Activation::Identity => *s,
-                    };
+                match self.activation {
+                    Activation::Tanh => b.iter_mut().for_each(|s| *s = tanh(*s)),
+                    Activation::Relu => b.iter_mut().for_each(|s| *s = s.max(0.0)),
+                    Activation::Identity => {}
                 }
             }
             std::mem::swap(a, b);
@@ -303,7 +359,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn tanh_is_within_two_ulp_of_libm() {
+    fn tanh_is_within_four_ulp_of_libm() {
         let mut worst = 0.0f64;
         let mut check = |x: f64| {
             let (got, want) = (tanh(x), x.tanh());
@@ -322,7 +378,8 @@ mod tests {
             check(x);
             check(-x);
         }
-        assert!(worst <= 2.0, "worst error {worst} eps");
+        eprintln!("tanh worst error {worst} eps");
+        assert!(worst <= 4.0, "worst error {worst} eps");
         assert_eq!(tanh(0.0).to_bits(), 0.0f64.to_bits());
         assert_eq!(tanh(-0.0).to_bits(), (-0.0f64).to_bits());
         assert_eq!((tanh(f64::INFINITY), tanh(f64::NEG_INFINITY)), (1.0, -1.0));
@@ -333,12 +390,7 @@ mod tests {
     #[test]
     fn mlp_linear_layer_equals_linear_policy() {
         let mlp = Mlp {
-            layers: vec![Layer {
-                weight: vec![-0.5, -1.5],
-                bias: vec![0.0],
-                n_in: 2,
-                n_out: 1,
-            }],
+            layers: vec![Layer::new(vec![-0.5, -1.5], vec![0.0], 2, 1)],
             activation: Activation::Tanh,
             squash: false,
             out_scale: vec![1.0],
