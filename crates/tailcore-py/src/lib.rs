@@ -406,6 +406,14 @@ fn gpr_predict_batch<'py>(
             tailcore::error::check_finite("y_obs", yv.iter())?;
             tailcore::error::check_finite("t_query", qv.iter())?;
             use rayon::prelude::*;
+            // Contiguous copies (a no-op for C-ordered input): slice indexing in the item loop
+            // instead of strided ndarray indexing, which cost as much as the kernel itself.
+            let tc = tv.as_standard_layout();
+            let yc = yv.as_standard_layout();
+            let (t_all, y_all) = (
+                tc.as_slice().expect("standard layout"),
+                yc.as_slice().expect("standard layout"),
+            );
             let mut mean = vec![0.0; nb * d];
             let mut var = vec![0.0; nb];
             // Items are independent: spread them over the threads. Each item's numbers do not
@@ -414,42 +422,34 @@ fn gpr_predict_batch<'py>(
                 .par_chunks_mut(d.max(1))
                 .zip(var.par_iter_mut())
                 .enumerate()
-                .map_init(
-                    || vec![0.0; n],
-                    |t, (b, (m, vb))| {
-                        t.iter_mut().enumerate().for_each(|(i, x)| *x = tv[[b, i]]);
-                        let y = |i: usize, j: usize| yv[[b, i, j]];
-                        let res = if n <= gpr::FIXED_WINDOW && d == 2 {
-                            gpr::GprFactor::new(
-                                Const::<{ gpr::FIXED_WINDOW }>,
-                                Const::<2>,
-                                t,
-                                y,
-                                hp,
-                            )
+                .map(|(b, (m, vb))| {
+                    let t = &t_all[b * n..(b + 1) * n];
+                    let yb = &y_all[b * n * d..(b + 1) * n * d];
+                    let y = |i: usize, j: usize| yb[i * d + j];
+                    let res = if n <= gpr::FIXED_WINDOW && d == 2 {
+                        gpr::GprFactor::new(Const::<{ gpr::FIXED_WINDOW }>, Const::<2>, t, y, hp)
                             .map(|f| f.predict_into(qv[[b]], m))
-                        } else if n <= gpr::FIXED_WINDOW {
-                            gpr::GprFactor::new(
-                                Const::<{ gpr::FIXED_WINDOW }>,
-                                nalgebra::Dyn(d),
-                                t,
-                                y,
-                                hp,
-                            )
+                    } else if n <= gpr::FIXED_WINDOW {
+                        gpr::GprFactor::new(
+                            Const::<{ gpr::FIXED_WINDOW }>,
+                            nalgebra::Dyn(d),
+                            t,
+                            y,
+                            hp,
+                        )
+                        .map(|f| f.predict_into(qv[[b]], m))
+                    } else {
+                        gpr::GprFactor::new(nalgebra::Dyn(n), nalgebra::Dyn(d), t, y, hp)
                             .map(|f| f.predict_into(qv[[b]], m))
-                        } else {
-                            gpr::GprFactor::new(nalgebra::Dyn(n), nalgebra::Dyn(d), t, y, hp)
-                                .map(|f| f.predict_into(qv[[b]], m))
-                        };
-                        match res {
-                            Ok(v) => {
-                                *vb = v;
-                                None
-                            }
-                            Err(e) => Some(at(b, e)),
+                    };
+                    match res {
+                        Ok(v) => {
+                            *vb = v;
+                            None
                         }
-                    },
-                )
+                        Err(e) => Some(at(b, e)),
+                    }
+                })
                 .collect();
             if let Some(e) = errors.into_iter().flatten().next() {
                 return Err(e);

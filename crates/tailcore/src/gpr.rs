@@ -68,8 +68,10 @@ where
     /// Lower Cholesky factor of K + noise I on the first n rows/columns (identity beyond).
     chol: OMatrix<f64, Nn, Nn>,
     alpha: OMatrix<f64, Nn, Dd>,
-    /// (sin, cos) of pi t_i / s for each observation time (periodic kernel).
-    sc: Vec<(f64, f64)>,
+    /// sin and cos of pi t_i / s for each observation time (periodic kernel); fixed-size for a
+    /// fixed `Nn`, so a factor of a short window allocates nothing.
+    sin_t: OVector<f64, Nn>,
+    cos_t: OVector<f64, Nn>,
     /// Observation times (RBF kernel).
     t: Vec<f64>,
     n: usize,
@@ -106,21 +108,35 @@ where
         debug_assert!(nn.value() >= n);
         // sin(pi (t_i - t_j)/s) = sin_i cos_j - cos_i sin_j: n sin_cos calls instead of n^2 sin calls,
         // and the symmetric matrix needs only its lower triangle.
-        let sc: Vec<(f64, f64)> = match kernel {
-            Kernel::Periodic => t
-                .iter()
-                .map(|&ti| (std::f64::consts::PI * ti / hyper.s).sin_cos())
-                .collect(),
-            Kernel::Rbf => Vec::new(),
-        };
+        let mut sin_t = OVector::<f64, Nn>::zeros_generic(nn, nalgebra::Const::<1>);
+        let mut cos_t = OVector::<f64, Nn>::zeros_generic(nn, nalgebra::Const::<1>);
+        if kernel == Kernel::Periodic {
+            for (i, &ti) in t.iter().enumerate() {
+                (sin_t[i], cos_t[i]) = (std::f64::consts::PI * ti / hyper.s).sin_cos();
+            }
+        }
         let h2 = hyper.h * hyper.h;
         let inv_l2 = 2.0 / (hyper.l * hyper.l);
         let mut kmat = OMatrix::<f64, Nn, Nn>::identity_generic(nn, nn);
+        // Equispaced times (every lag t_i - t_j is exactly t_{i-j} - t_0, as for integer slot
+        // times spaced evenly, e.g. round robin's receptions): the matrix is Toeplitz, so n kernel
+        // evaluations instead of n(n+1)/2.
+        let toeplitz = kernel == Kernel::Periodic
+            && n <= FIXED_WINDOW
+            && (1..n).all(|i| (0..i).all(|j| t[i] - t[j] == t[i - j] - t[0]));
+        let mut lags = [0.0; FIXED_WINDOW];
+        if toeplitz {
+            for (q, v) in lags.iter_mut().enumerate().take(n) {
+                let sn = (std::f64::consts::PI * (t[q] - t[0]) / hyper.s).sin();
+                *v = h2 * (-inv_l2 * sn * sn).exp();
+            }
+        }
         for i in 0..n {
             for j in 0..=i {
                 let kv = match kernel {
+                    Kernel::Periodic if toeplitz => lags[i - j],
                     Kernel::Periodic => {
-                        let sn = sc[i].0 * sc[j].1 - sc[i].1 * sc[j].0;
+                        let sn = sin_t[i] * cos_t[j] - cos_t[i] * sin_t[j];
                         h2 * (-inv_l2 * sn * sn).exp()
                     }
                     Kernel::Rbf => kernel.eval(t[i], t[j], &hyper),
@@ -136,13 +152,20 @@ where
             });
         }
         let mut alpha = OMatrix::<f64, Nn, Dd>::zeros_generic(nn, dd);
-        let mut col = vec![0.0; n];
+        let mut col_stack = [0.0; FIXED_WINDOW];
+        let mut col_heap = Vec::new();
+        let col: &mut [f64] = if n <= FIXED_WINDOW {
+            &mut col_stack[..n]
+        } else {
+            col_heap.resize(n, 0.0);
+            &mut col_heap
+        };
         for d in 0..alpha.ncols() {
             for (i, c) in col.iter_mut().enumerate() {
                 *c = y(i, d);
             }
-            forward_sub(&kmat, &mut col);
-            backward_sub(&kmat, &mut col);
+            forward_sub(&kmat, col);
+            backward_sub(&kmat, col);
             for (i, c) in col.iter().enumerate() {
                 alpha[(i, d)] = *c;
             }
@@ -151,7 +174,8 @@ where
         Ok(GprFactor {
             chol,
             alpha,
-            sc,
+            sin_t,
+            cos_t,
             t: if kernel == Kernel::Rbf {
                 t.to_vec()
             } else {
@@ -176,7 +200,7 @@ where
             if i >= n {
                 0.0
             } else if self.kernel == Kernel::Periodic {
-                let sn = sq * self.sc[i].1 - cq * self.sc[i].0;
+                let sn = sq * self.cos_t[i] - cq * self.sin_t[i];
                 h2 * (-inv_l2 * sn * sn).exp()
             } else {
                 self.kernel.eval(tq, self.t[i], hp)
@@ -210,12 +234,14 @@ where
         }
         let ljj = d.sqrt();
         m[(j, j)] = ljj;
+        // One division per column, not per entry.
+        let inv = 1.0 / ljj;
         for i in j + 1..n {
             let mut s = m[(i, j)];
             for k in 0..j {
                 s -= m[(i, k)] * m[(j, k)];
             }
-            m[(i, j)] = s / ljj;
+            m[(i, j)] = s * inv;
         }
         for i in 0..j {
             m[(i, j)] = 0.0;

@@ -9,6 +9,7 @@ pub mod arima;
 pub mod channel;
 pub mod draws;
 pub mod error;
+pub mod fastmath;
 pub mod gpr;
 pub mod lyapunov;
 pub mod policy;
