@@ -12,6 +12,11 @@ Parts:
 (d) scaling in threads in {1, 2} on Full, M = 6, 100 runs x 1000 slots;
 (e) ``--grid``: the paper's whole grid (5 variants x M in {3, 6, ..., 21} x 100 runs x 1000 slots =
     42 million nominal plant-slots), end to end. Off by default.
+(f) ``--scale``: V1 and Full at M up to 10^4 systems x 100 runs, one process per point: wall time
+    per plant-slot (linear in M x runs x K) and peak resident memory (O(M x runs)). Off by default.
+
+Every scenario uses the nonlinear mountain car by default (``--plant``), on which no run diverges,
+so every nominal plant-slot is simulated.
 
 A run stops at the slot where a state leaves ``divergence_bound`` (1e6 in the paper's scenario), so
 the plant-slots counted are the ones simulated: ``M * sum over runs of (diverged slot + 1, or the
@@ -21,7 +26,7 @@ scheduler and predictor with the LQR policy instead, and the tables say so. Wall
 ``time.perf_counter`` around ``tailwncs.simulate`` (so they include assembling the config arrays);
 short points are repeated and the best repetition is kept.
 
-Run: ``python benches/bench_sim.py [--quick] [--grid] [--json PATH] [--skip a,b,...]``.
+Run: ``python benches/bench_sim.py [--quick] [--grid] [--scale] [--json PATH] [--skip a,b,...]``.
 """
 
 from __future__ import annotations
@@ -451,9 +456,97 @@ def part_e(q: bool) -> dict[str, Any]:
     }
 
 
+_SCALE_CHILD = r"""
+import json, resource, sys, time
+import tailwncs as tw
+plant, variant, m, runs, horizon = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
+sc = tw.Scenario.paper(m, system={"plant": plant})
+tw.simulate(sc, variant, runs=1, horizon=2, seed=1)  # load policies, warm up
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t = time.perf_counter()
+res = tw.simulate(sc, variant, runs=runs, horizon=horizon, seed=0)
+wall = time.perf_counter() - t
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+diverged = int((res.diverged_slot >= 0).sum())
+print(json.dumps({"wall_s": wall, "peak_extra_kib": after - before, "diverged_runs": diverged}))
+"""
+
+
+def part_f(q: bool) -> list[dict[str, Any]]:
+    """Scale: M up to 10^4 systems x 100 runs for V1 and Full, each point in a fresh process so
+    that its peak resident memory (the high-water mark above what the process held before the
+    call) is its own. Time should grow linearly in M x runs x K (constant ns per plant-slot), and
+    memory in M x runs (the per-run, per-system outputs; no trajectories are recorded)."""
+    import subprocess
+
+    points = (
+        [(100, 10, 10), (1000, 10, 10), (1000, 20, 10), (1000, 10, 20)]
+        if q
+        else [(1000, 100, 10), (10000, 100, 10), (10000, 50, 10), (10000, 100, 20), (10000, 100, 40)]
+    )
+    print(f"\n(f) scale: V1 and Full, (M, runs, K) in {points}, one process per point", flush=True)
+    rows, out = [], []
+    for v in ("V1", "Full"):
+        method, pol = resolve(v)
+        if not isinstance(method, str):
+            print(f"  {v}: shipped policy missing, skipped")
+            continue
+        for m, runs, horizon in points:
+            proc = subprocess.run(
+                [sys.executable, "-c", _SCALE_CHILD, PLANT, v, str(m), str(runs), str(horizon)],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            r = json.loads(proc.stdout.strip().splitlines()[-1])
+            ps = m * runs * horizon
+            r.update(variant=v, m=m, runs=runs, horizon=horizon, plant_slots=ps)
+            r["ns_per_plant_slot"] = 1e9 * r["wall_s"] / ps
+            r["bytes_per_system_run"] = 1024.0 * r["peak_extra_kib"] / (m * runs)
+            out.append(r)
+            rows.append(
+                [
+                    v,
+                    f"{m:,}",
+                    str(runs),
+                    str(horizon),
+                    count(ps),
+                    secs(r["wall_s"]),
+                    f"{r['ns_per_plant_slot']:.0f}",
+                    f"{r['peak_extra_kib'] / 1024:.1f}",
+                    f"{r['bytes_per_system_run']:.0f}",
+                    str(r["diverged_runs"]),
+                ]
+            )
+            print(
+                f"  {v:<4} M={m:<6} runs={runs:<4} K={horizon:<3} {secs(r['wall_s']):>9}  "
+                f"{r['ns_per_plant_slot']:.0f} ns/plant-slot  peak +{r['peak_extra_kib'] / 1024:.1f} MiB",
+                flush=True,
+            )
+    print(
+        table(
+            [
+                "variant",
+                "M",
+                "runs",
+                "K",
+                "plant-slots",
+                "wall",
+                "ns/plant-slot",
+                "peak MiB",
+                "B/(system run)",
+                "diverged",
+            ],
+            rows,
+            "lrrrrrrrrr",
+        )
+    )
+    return out
+
+
 #: The plant of every scenario (``--plant``): the DESIGN.md default, or the nonlinear mountain car,
 #: whose runs do not diverge (so every nominal plant-slot is simulated).
-PLANT = "linear"
+PLANT = "mountain_car"
 
 
 def _paper(m: int) -> tw.Scenario:
@@ -468,7 +561,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--grid", action="store_true", help="also time the paper's whole grid (part e; can take minutes)")
     ap.add_argument("--json", metavar="PATH", help="write all the numbers as JSON")
     ap.add_argument("--skip", default="", help="comma-separated parts to skip, e.g. 'b,c'")
-    ap.add_argument("--plant", choices=["linear", "mountain_car"], default="linear", help="plant of every scenario")
+    ap.add_argument(
+        "--plant", choices=["linear", "mountain_car"], default="mountain_car", help="plant of every scenario"
+    )
+    ap.add_argument("--scale", action="store_true", help="also part f: M = 10^4 x 100 runs, time and peak memory")
     args = ap.parse_args(argv)
     global PLANT
     PLANT = args.plant
@@ -498,6 +594,8 @@ def main(argv: list[str] | None = None) -> int:
         results["d_scaling_threads"] = [public(r) for r in part_d(args.quick)]
     if args.grid and "e" not in skip:
         results["e_grid"] = part_e(args.quick)
+    if args.scale and "f" not in skip:
+        results["f_scale"] = part_f(args.quick)
     results["wall_s"] = time.perf_counter() - t0
     print(f"\nTook {results['wall_s']:.1f} s.")
     if args.json:

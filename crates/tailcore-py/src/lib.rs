@@ -63,6 +63,13 @@ pub(crate) fn guarded<T: Send>(py: Python<'_>, f: impl FnOnce() -> T + Send) -> 
         .map_err(|payload| internal_error(py, payload))
 }
 
+/// Runs the body of a binding with the GIL held and turns a panic into `tailwncs.InternalError`,
+/// for the argument handling around the core call (which [`guarded`] covers).
+pub(crate) fn no_panic<T>(py: Python<'_>, f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f))
+        .unwrap_or_else(|payload| Err(internal_error(py, payload)))
+}
+
 /// Runs `f` on a worker thread while this thread, with the GIL released between looks, checks
 /// for signals every 50 ms: on Ctrl-C it sets `cancel` (which `f` must honour), waits for `f` to
 /// stop and raises the KeyboardInterrupt. Panics become `InternalError` as in [`guarded`].
@@ -189,11 +196,13 @@ fn mmse<'py>(
     p: f64,
     n0: f64,
 ) -> PyResult<Pair2<'py>> {
-    let fm = dmat(&view_nd("F", &f, 2).py_err(py)?);
-    let sm = dmat(&view_nd("S", &s, 2).py_err(py)?);
-    square("S", &sm, fm.ncols()).py_err(py)?;
-    let (g, v) = py.detach(|| channel::mmse(&fm, &sm, p, n0)).py_err(py)?;
-    Ok((to_nd2(&g).into_pyarray(py), to_nd2(&v).into_pyarray(py)))
+    no_panic(py, || {
+        let fm = dmat(&view_nd("F", &f, 2).py_err(py)?);
+        let sm = dmat(&view_nd("S", &s, 2).py_err(py)?);
+        square("S", &sm, fm.ncols()).py_err(py)?;
+        let (g, v) = guarded(py, || channel::mmse(&fm, &sm, p, n0))?.py_err(py)?;
+        Ok((to_nd2(&g).into_pyarray(py), to_nd2(&v).into_pyarray(py)))
+    })
 }
 
 fn mmse_fixed<const R: usize, const D: usize>(
@@ -236,25 +245,25 @@ fn mmse_batch<'py>(
     p: PyReadonlyArrayDyn<'py, f64>,
     n0: f64,
 ) -> PyResult<Pair3<'py>> {
-    let fv = view_ix::<Ix3>("F", &f, 3).py_err(py)?;
-    let sv = view_ix::<Ix3>("S", &s, 3).py_err(py)?;
-    let pv = view_ix::<Ix1>("p", &p, 1).py_err(py)?;
-    let (nb, r, d) = (fv.shape()[0], fv.shape()[1], fv.shape()[2]);
-    if sv.shape() != [nb, d, d] {
-        return Err(to_pyerr(
-            py,
-            shape_err("S", &format!("shape ({nb}, {d}, {d})"), sv.shape()),
-        ));
-    }
-    if pv.len() != nb {
-        return Err(to_pyerr(
-            py,
-            shape_err("p", &format!("shape ({nb},)"), pv.shape()),
-        ));
-    }
-    let pvec: Vec<f64> = pv.iter().copied().collect();
-    let (g, v) = py
-        .detach(|| -> Result<(Array3<f64>, Array3<f64>), Error> {
+    no_panic(py, || {
+        let fv = view_ix::<Ix3>("F", &f, 3).py_err(py)?;
+        let sv = view_ix::<Ix3>("S", &s, 3).py_err(py)?;
+        let pv = view_ix::<Ix1>("p", &p, 1).py_err(py)?;
+        let (nb, r, d) = (fv.shape()[0], fv.shape()[1], fv.shape()[2]);
+        if sv.shape() != [nb, d, d] {
+            return Err(to_pyerr(
+                py,
+                shape_err("S", &format!("shape ({nb}, {d}, {d})"), sv.shape()),
+            ));
+        }
+        if pv.len() != nb {
+            return Err(to_pyerr(
+                py,
+                shape_err("p", &format!("shape ({nb},)"), pv.shape()),
+            ));
+        }
+        let pvec: Vec<f64> = pv.iter().copied().collect();
+        let (g, v) = guarded(py, || -> Result<(Array3<f64>, Array3<f64>), Error> {
             let mut g = Array3::zeros((nb, d, r));
             let mut v = Array3::zeros((nb, d, d));
             match (r, d) {
@@ -274,9 +283,10 @@ fn mmse_batch<'py>(
                 }
             }
             Ok((g, v))
-        })
+        })?
         .py_err(py)?;
-    Ok((g.into_pyarray(py), v.into_pyarray(py)))
+        Ok((g.into_pyarray(py), v.into_pyarray(py)))
+    })
 }
 
 #[pyfunction]
@@ -288,33 +298,35 @@ fn periodic_kernel<'py>(
     l: f64,
     s: f64,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let a = view_nd("t1", &t1, 1).py_err(py)?;
-    let b = view_nd("t2", &t2, 1).py_err(py)?;
-    gpr::GprHyper {
-        h,
-        l,
-        s,
-        noise: 0.0,
-    }
-    .validate()
-    .py_err(py)?;
-    tailcore::error::check_finite("t1", a.iter()).py_err(py)?;
-    tailcore::error::check_finite("t2", b.iter()).py_err(py)?;
-    let entries = a.len() as u128 * b.len() as u128;
-    if entries > MAX_MATRIX_ENTRIES {
-        return Err(to_pyerr(
-            py,
-            Error::resource(
-                "t1, t2",
-                format!("a {} x {} matrix ({entries} entries)", a.len(), b.len()),
-                format!("{MAX_MATRIX_ENTRIES} entries"),
-            ),
-        ));
-    }
-    let out = Array2::from_shape_fn((a.len(), b.len()), |(i, j)| {
-        gpr::periodic_kernel(a[[i]], b[[j]], h, l, s)
-    });
-    Ok(out.into_pyarray(py))
+    no_panic(py, || {
+        let a = view_nd("t1", &t1, 1).py_err(py)?;
+        let b = view_nd("t2", &t2, 1).py_err(py)?;
+        gpr::GprHyper {
+            h,
+            l,
+            s,
+            noise: 0.0,
+        }
+        .validate()
+        .py_err(py)?;
+        tailcore::error::check_finite("t1", a.iter()).py_err(py)?;
+        tailcore::error::check_finite("t2", b.iter()).py_err(py)?;
+        let entries = a.len() as u128 * b.len() as u128;
+        if entries > MAX_MATRIX_ENTRIES {
+            return Err(to_pyerr(
+                py,
+                Error::resource(
+                    "t1, t2",
+                    format!("a {} x {} matrix ({entries} entries)", a.len(), b.len()),
+                    format!("{MAX_MATRIX_ENTRIES} entries"),
+                ),
+            ));
+        }
+        let out = Array2::from_shape_fn((a.len(), b.len()), |(i, j)| {
+            gpr::periodic_kernel(a[[i]], b[[j]], h, l, s)
+        });
+        Ok(out.into_pyarray(py))
+    })
 }
 
 #[pyfunction]
@@ -329,32 +341,32 @@ fn gpr_predict<'py>(
     s: f64,
     noise: f64,
 ) -> PyResult<(Bound<'py, PyArray1<f64>>, f64)> {
-    let t: Vec<f64> = view_nd("t_obs", &t_obs, 1)
-        .py_err(py)?
-        .iter()
-        .copied()
-        .collect();
-    let yv = view_nd("y_obs", &y_obs, 2).py_err(py)?;
-    let (n, d) = (yv.shape()[0], yv.shape()[1]);
-    if n != t.len() {
-        return Err(to_pyerr(
-            py,
-            shape_err(
-                "y_obs",
-                &format!("{} rows, one per entry of t_obs", t.len()),
-                yv.shape(),
-            ),
-        ));
-    }
-    let y: Vec<f64> = (0..n)
-        .flat_map(|i| (0..d).map(move |j| (i, j)))
-        .map(|(i, j)| yv[[i, j]])
-        .collect();
-    let hp = gpr::GprHyper { h, l, s, noise };
-    let (mean, var) = py
-        .detach(|| gpr::gpr_predict(&t, &y, d, t_query, hp))
-        .py_err(py)?;
-    Ok((Array1::from(mean).into_pyarray(py), var))
+    no_panic(py, || {
+        let t: Vec<f64> = view_nd("t_obs", &t_obs, 1)
+            .py_err(py)?
+            .iter()
+            .copied()
+            .collect();
+        let yv = view_nd("y_obs", &y_obs, 2).py_err(py)?;
+        let (n, d) = (yv.shape()[0], yv.shape()[1]);
+        if n != t.len() {
+            return Err(to_pyerr(
+                py,
+                shape_err(
+                    "y_obs",
+                    &format!("{} rows, one per entry of t_obs", t.len()),
+                    yv.shape(),
+                ),
+            ));
+        }
+        let y: Vec<f64> = (0..n)
+            .flat_map(|i| (0..d).map(move |j| (i, j)))
+            .map(|(i, j)| yv[[i, j]])
+            .collect();
+        let hp = gpr::GprHyper { h, l, s, noise };
+        let (mean, var) = guarded(py, || gpr::gpr_predict(&t, &y, d, t_query, hp))?.py_err(py)?;
+        Ok((Array1::from(mean).into_pyarray(py), var))
+    })
 }
 
 #[pyfunction]
@@ -369,39 +381,39 @@ fn gpr_predict_batch<'py>(
     s: f64,
     noise: f64,
 ) -> PyResult<MeanVar<'py>> {
-    let tv = view_ix::<Ix2>("t_obs", &t_obs, 2).py_err(py)?;
-    let yv = view_ix::<Ix3>("y_obs", &y_obs, 3).py_err(py)?;
-    let qv = view_ix::<Ix1>("t_query", &t_query, 1).py_err(py)?;
-    let (nb, n) = (tv.shape()[0], tv.shape()[1]);
-    let d = yv.shape()[2];
-    if yv.shape()[..2] != [nb, n] {
-        return Err(to_pyerr(
-            py,
-            shape_err("y_obs", &format!("shape ({nb}, {n}, D)"), yv.shape()),
-        ));
-    }
-    if qv.len() != nb {
-        return Err(to_pyerr(
-            py,
-            shape_err("t_query", &format!("shape ({nb},)"), qv.shape()),
-        ));
-    }
-    let hp = gpr::GprHyper { h, l, s, noise };
-    hp.validate().py_err(py)?;
-    if n == 0 {
-        return Err(to_pyerr(
-            py,
-            Error::invalid("t_obs", "at least one observation", "0"),
-        ));
-    }
-    if d == 0 {
-        return Err(to_pyerr(
-            py,
-            Error::invalid("y_obs", "shape (B, n, D) with D >= 1", "D = 0"),
-        ));
-    }
-    let (mean, var) = py
-        .detach(|| -> Result<(Array2<f64>, Array1<f64>), Error> {
+    no_panic(py, || {
+        let tv = view_ix::<Ix2>("t_obs", &t_obs, 2).py_err(py)?;
+        let yv = view_ix::<Ix3>("y_obs", &y_obs, 3).py_err(py)?;
+        let qv = view_ix::<Ix1>("t_query", &t_query, 1).py_err(py)?;
+        let (nb, n) = (tv.shape()[0], tv.shape()[1]);
+        let d = yv.shape()[2];
+        if yv.shape()[..2] != [nb, n] {
+            return Err(to_pyerr(
+                py,
+                shape_err("y_obs", &format!("shape ({nb}, {n}, D)"), yv.shape()),
+            ));
+        }
+        if qv.len() != nb {
+            return Err(to_pyerr(
+                py,
+                shape_err("t_query", &format!("shape ({nb},)"), qv.shape()),
+            ));
+        }
+        let hp = gpr::GprHyper { h, l, s, noise };
+        hp.validate().py_err(py)?;
+        if n == 0 {
+            return Err(to_pyerr(
+                py,
+                Error::invalid("t_obs", "at least one observation", "0"),
+            ));
+        }
+        if d == 0 {
+            return Err(to_pyerr(
+                py,
+                Error::invalid("y_obs", "shape (B, n, D) with D >= 1", "D = 0"),
+            ));
+        }
+        let (mean, var) = guarded(py, || -> Result<(Array2<f64>, Array1<f64>), Error> {
             tailcore::error::check_finite("t_obs", tv.iter())?;
             tailcore::error::check_finite("y_obs", yv.iter())?;
             tailcore::error::check_finite("t_query", qv.iter())?;
@@ -458,9 +470,10 @@ fn gpr_predict_batch<'py>(
                 .map_err(|e| Error::invalid("y_obs", "(B, n, D)", e.to_string()))?;
             let var = Array1::from(var);
             Ok((mean, var))
-        })
+        })?
         .py_err(py)?;
-    Ok((mean.into_pyarray(py), var.into_pyarray(py)))
+        Ok((mean.into_pyarray(py), var.into_pyarray(py)))
+    })
 }
 
 #[pyfunction]
@@ -473,17 +486,18 @@ fn gpr_log_marginal_likelihood_grad<'py>(
     s: f64,
     noise: f64,
 ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
-    let t: Vec<f64> = view_nd("t_obs", &t_obs, 1)
-        .py_err(py)?
-        .iter()
-        .copied()
-        .collect();
-    let yv: Vec<f64> = view_nd("y", &y, 1).py_err(py)?.iter().copied().collect();
-    let hp = gpr::GprHyper { h, l, s, noise };
-    let (v, g) = py
-        .detach(|| gpr::gpr_log_marginal_likelihood_grad(&t, &yv, hp))
-        .py_err(py)?;
-    Ok((v, Array1::from(g.to_vec()).into_pyarray(py)))
+    no_panic(py, || {
+        let t: Vec<f64> = view_nd("t_obs", &t_obs, 1)
+            .py_err(py)?
+            .iter()
+            .copied()
+            .collect();
+        let yv: Vec<f64> = view_nd("y", &y, 1).py_err(py)?.iter().copied().collect();
+        let hp = gpr::GprHyper { h, l, s, noise };
+        let (v, g) =
+            guarded(py, || gpr::gpr_log_marginal_likelihood_grad(&t, &yv, hp))?.py_err(py)?;
+        Ok((v, Array1::from(g.to_vec()).into_pyarray(py)))
+    })
 }
 
 /// Bounded maximum-likelihood (h, l) of one dimension: from (h, l) and from each row of
@@ -503,39 +517,40 @@ fn gpr_fit_ml<'py>(
     l_bounds: (f64, f64),
     starts: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<(f64, f64, f64)> {
-    let t: Vec<f64> = view_nd("t_obs", &t_obs, 1)
-        .py_err(py)?
-        .iter()
-        .copied()
-        .collect();
-    let yv: Vec<f64> = view_nd("y", &y, 1).py_err(py)?.iter().copied().collect();
-    let sv = view_nd("starts", &starts, 2).py_err(py)?;
-    if sv.shape()[1] != 2 {
-        return Err(to_pyerr(py, shape_err("starts", "(R, 2)", sv.shape())));
-    }
-    let bounds = gpr::RefitBounds {
-        amp: amp_bounds,
-        l: l_bounds,
-    };
-    bounds.validate().py_err(py)?;
-    let (lo, hi) = bounds.log_box();
-    let mut st = Vec::with_capacity(sv.shape()[0]);
-    for r in 0..sv.shape()[0] {
-        let (u0, u1) = (sv[[r, 0]], sv[[r, 1]]);
-        if !((0.0..=1.0).contains(&u0) && (0.0..=1.0).contains(&u1)) {
-            return Err(to_pyerr(
-                py,
-                Error::invalid("starts", "uniforms in [0, 1]", format!("[{u0}, {u1}]")),
-            ));
+    no_panic(py, || {
+        let t: Vec<f64> = view_nd("t_obs", &t_obs, 1)
+            .py_err(py)?
+            .iter()
+            .copied()
+            .collect();
+        let yv: Vec<f64> = view_nd("y", &y, 1).py_err(py)?.iter().copied().collect();
+        let sv = view_nd("starts", &starts, 2).py_err(py)?;
+        if sv.shape()[1] != 2 {
+            return Err(to_pyerr(py, shape_err("starts", "(R, 2)", sv.shape())));
         }
-        st.push([lo[0] + u0 * (hi[0] - lo[0]), lo[1] + u1 * (hi[1] - lo[1])]);
-    }
-    let kern = sim::gpr_kernel(kernel).py_err(py)?;
-    let hp = gpr::GprHyper { h, l, s, noise };
-    let (fit, lml) = py
-        .detach(|| gpr::gpr_fit_ml(&t, &yv, kern, hp, bounds, &st))
-        .py_err(py)?;
-    Ok((fit.h, fit.l, lml))
+        let bounds = gpr::RefitBounds {
+            amp: amp_bounds,
+            l: l_bounds,
+        };
+        bounds.validate().py_err(py)?;
+        let (lo, hi) = bounds.log_box();
+        let mut st = Vec::with_capacity(sv.shape()[0]);
+        for r in 0..sv.shape()[0] {
+            let (u0, u1) = (sv[[r, 0]], sv[[r, 1]]);
+            if !((0.0..=1.0).contains(&u0) && (0.0..=1.0).contains(&u1)) {
+                return Err(to_pyerr(
+                    py,
+                    Error::invalid("starts", "uniforms in [0, 1]", format!("[{u0}, {u1}]")),
+                ));
+            }
+            st.push([lo[0] + u0 * (hi[0] - lo[0]), lo[1] + u1 * (hi[1] - lo[1])]);
+        }
+        let kern = sim::gpr_kernel(kernel).py_err(py)?;
+        let hp = gpr::GprHyper { h, l, s, noise };
+        let (fit, lml) =
+            guarded(py, || gpr::gpr_fit_ml(&t, &yv, kern, hp, bounds, &st))?.py_err(py)?;
+        Ok((fit.h, fit.l, lml))
+    })
 }
 
 fn abqr(
@@ -560,9 +575,11 @@ fn dare<'py>(
     q: PyReadonlyArrayDyn<'py, f64>,
     r: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let [a, b, q, r] = abqr(&a, &b, &q, &r).py_err(py)?;
-    let p = py.detach(|| lyapunov::dare(&a, &b, &q, &r)).py_err(py)?;
-    Ok(to_nd2(&p).into_pyarray(py))
+    no_panic(py, || {
+        let [a, b, q, r] = abqr(&a, &b, &q, &r).py_err(py)?;
+        let p = guarded(py, || lyapunov::dare(&a, &b, &q, &r))?.py_err(py)?;
+        Ok(to_nd2(&p).into_pyarray(py))
+    })
 }
 
 #[pyfunction]
@@ -573,11 +590,11 @@ fn lqr_gain<'py>(
     q: PyReadonlyArrayDyn<'py, f64>,
     r: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let [a, b, q, r] = abqr(&a, &b, &q, &r).py_err(py)?;
-    let k = py
-        .detach(|| lyapunov::lqr_gain(&a, &b, &q, &r))
-        .py_err(py)?;
-    Ok(to_nd2(&k).into_pyarray(py))
+    no_panic(py, || {
+        let [a, b, q, r] = abqr(&a, &b, &q, &r).py_err(py)?;
+        let k = guarded(py, || lyapunov::lqr_gain(&a, &b, &q, &r))?.py_err(py)?;
+        Ok(to_nd2(&k).into_pyarray(py))
+    })
 }
 
 #[pyfunction]
@@ -586,10 +603,12 @@ fn dlyap<'py>(
     ac: PyReadonlyArrayDyn<'py, f64>,
     qz: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let a = dmat(&view_nd("Ac", &ac, 2).py_err(py)?);
-    let q = dmat(&view_nd("Qz", &qz, 2).py_err(py)?);
-    let z = py.detach(|| lyapunov::dlyap(&a, &q)).py_err(py)?;
-    Ok(to_nd2(&z).into_pyarray(py))
+    no_panic(py, || {
+        let a = dmat(&view_nd("Ac", &ac, 2).py_err(py)?);
+        let q = dmat(&view_nd("Qz", &qz, 2).py_err(py)?);
+        let z = guarded(py, || lyapunov::dlyap(&a, &q))?.py_err(py)?;
+        Ok(to_nd2(&z).into_pyarray(py))
+    })
 }
 
 #[pyfunction]
@@ -598,10 +617,12 @@ fn fit_gain<'py>(
     x: PyReadonlyArrayDyn<'py, f64>,
     u: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let xm = dmat(&view_nd("X", &x, 2).py_err(py)?);
-    let um = dmat(&view_nd("U", &u, 2).py_err(py)?);
-    let phi = py.detach(|| lyapunov::fit_gain(&xm, &um)).py_err(py)?;
-    Ok(to_nd2(&phi).into_pyarray(py))
+    no_panic(py, || {
+        let xm = dmat(&view_nd("X", &x, 2).py_err(py)?);
+        let um = dmat(&view_nd("U", &u, 2).py_err(py)?);
+        let phi = guarded(py, || lyapunov::fit_gain(&xm, &um))?.py_err(py)?;
+        Ok(to_nd2(&phi).into_pyarray(py))
+    })
 }
 
 /// The matrices of one Upsilon/Gamma evaluation, in the order of the Python signature.
@@ -639,32 +660,34 @@ fn upsilon_gamma<'py>(
     w: PyReadonlyArrayDyn<'py, f64>,
     zeta: f64,
 ) -> PyResult<(f64, f64)> {
-    let names = ["A", "B", "Phi", "Z", "Psi", "V", "W"];
-    let arrs = [&a, &b, &phi, &z, &psi, &v, &w];
-    let views: Vec<ArrayViewD<'_, f64>> = arrs
-        .iter()
-        .zip(names)
-        .map(|(x, nm)| view_nd(nm, x, 2))
-        .collect::<Result<_, _>>()
-        .py_err(py)?;
-    let shapes: [&[usize]; 7] = std::array::from_fn(|k| views[k].shape());
-    let UgShapes { d, .. } = ug_shapes(&shapes, false).py_err(py)?;
-    let xv = view_nd("x_hat", &x_hat, 1).py_err(py)?;
-    if xv.len() != d {
-        return Err(to_pyerr(
-            py,
-            shape_err("x_hat", &format!("shape ({d},)"), xv.shape()),
-        ));
-    }
-    for (vw, nm) in views.iter().zip(names) {
-        tailcore::error::check_finite(nm, vw.iter()).py_err(py)?;
-    }
-    tailcore::error::check_finite("x_hat", xv.iter()).py_err(py)?;
-    let m: Vec<DMatrix<f64>> = views.iter().map(dmat).collect();
-    let x = DVector::from_iterator(d, xv.iter().copied());
-    Ok(lyapunov::upsilon_gamma(
-        &m[0], &m[1], &m[2], &m[3], &x, &m[4], &m[5], &m[6], zeta,
-    ))
+    no_panic(py, || {
+        let names = ["A", "B", "Phi", "Z", "Psi", "V", "W"];
+        let arrs = [&a, &b, &phi, &z, &psi, &v, &w];
+        let views: Vec<ArrayViewD<'_, f64>> = arrs
+            .iter()
+            .zip(names)
+            .map(|(x, nm)| view_nd(nm, x, 2))
+            .collect::<Result<_, _>>()
+            .py_err(py)?;
+        let shapes: [&[usize]; 7] = std::array::from_fn(|k| views[k].shape());
+        let UgShapes { d, .. } = ug_shapes(&shapes, false).py_err(py)?;
+        let xv = view_nd("x_hat", &x_hat, 1).py_err(py)?;
+        if xv.len() != d {
+            return Err(to_pyerr(
+                py,
+                shape_err("x_hat", &format!("shape ({d},)"), xv.shape()),
+            ));
+        }
+        for (vw, nm) in views.iter().zip(names) {
+            tailcore::error::check_finite(nm, vw.iter()).py_err(py)?;
+        }
+        tailcore::error::check_finite("x_hat", xv.iter()).py_err(py)?;
+        let m: Vec<DMatrix<f64>> = views.iter().map(dmat).collect();
+        let x = DVector::from_iterator(d, xv.iter().copied());
+        Ok(lyapunov::upsilon_gamma(
+            &m[0], &m[1], &m[2], &m[3], &x, &m[4], &m[5], &m[6], zeta,
+        ))
+    })
 }
 
 fn ug_fixed<const D: usize, const N: usize>(
@@ -702,30 +725,30 @@ fn upsilon_gamma_batch<'py>(
     w: PyReadonlyArrayDyn<'py, f64>,
     zeta: f64,
 ) -> PyResult<Pair1<'py>> {
-    let names = ["A", "B", "Phi", "Z", "Psi", "V", "W"];
-    let arrs = [&a, &b, &phi, &z, &psi, &v, &w];
-    let views: Vec<ArrayView3<'_, f64>> = arrs
-        .iter()
-        .zip(names)
-        .map(|(x, nm)| view_ix::<Ix3>(nm, x, 3))
-        .collect::<Result<_, _>>()
-        .py_err(py)?;
-    let shapes: [&[usize]; 7] = std::array::from_fn(|k| views[k].shape());
-    let UgShapes { d, n } = ug_shapes(&shapes, true).py_err(py)?;
-    let xv = view_ix::<Ix2>("x_hat", &x_hat, 2).py_err(py)?;
-    let nb = xv.shape()[0];
-    if xv.shape()[1] != d || views.iter().any(|vw| vw.shape()[0] != nb) {
-        return Err(to_pyerr(
-            py,
-            shape_err(
-                "x_hat",
-                &format!("shape (batch, {d}) matching the matrices' batch"),
-                xv.shape(),
-            ),
-        ));
-    }
-    let (ups, gam) = py
-        .detach(|| -> Result<(Vec<f64>, Vec<f64>), Error> {
+    no_panic(py, || {
+        let names = ["A", "B", "Phi", "Z", "Psi", "V", "W"];
+        let arrs = [&a, &b, &phi, &z, &psi, &v, &w];
+        let views: Vec<ArrayView3<'_, f64>> = arrs
+            .iter()
+            .zip(names)
+            .map(|(x, nm)| view_ix::<Ix3>(nm, x, 3))
+            .collect::<Result<_, _>>()
+            .py_err(py)?;
+        let shapes: [&[usize]; 7] = std::array::from_fn(|k| views[k].shape());
+        let UgShapes { d, n } = ug_shapes(&shapes, true).py_err(py)?;
+        let xv = view_ix::<Ix2>("x_hat", &x_hat, 2).py_err(py)?;
+        let nb = xv.shape()[0];
+        if xv.shape()[1] != d || views.iter().any(|vw| vw.shape()[0] != nb) {
+            return Err(to_pyerr(
+                py,
+                shape_err(
+                    "x_hat",
+                    &format!("shape (batch, {d}) matching the matrices' batch"),
+                    xv.shape(),
+                ),
+            ));
+        }
+        let (ups, gam) = guarded(py, || -> Result<(Vec<f64>, Vec<f64>), Error> {
             for (vw, nm) in views.iter().zip(names) {
                 tailcore::error::check_finite(nm, vw.iter())?;
             }
@@ -757,12 +780,13 @@ fn upsilon_gamma_batch<'py>(
                 }
             }
             Ok((ups, gam))
-        })
+        })?
         .py_err(py)?;
-    Ok((
-        Array1::from(ups).into_pyarray(py),
-        Array1::from(gam).into_pyarray(py),
-    ))
+        Ok((
+            Array1::from(ups).into_pyarray(py),
+            Array1::from(gam).into_pyarray(py),
+        ))
+    })
 }
 
 #[pyfunction]
@@ -784,15 +808,16 @@ fn arima_fit<'py>(
     q: usize,
     init: Option<PyReadonlyArrayDyn<'py, f64>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let yv: Vec<f64> = view_nd("y", &y, 1).py_err(py)?.iter().copied().collect();
-    let ini: Option<Vec<f64>> = match &init {
-        Some(a) => Some(view_nd("init", a, 1).py_err(py)?.iter().copied().collect()),
-        None => None,
-    };
-    let params = py
-        .detach(|| arima::arima_fit(&yv, order(p, d, q), ini.as_deref()))
-        .py_err(py)?;
-    Ok(Array1::from(params).into_pyarray(py))
+    no_panic(py, || {
+        let yv: Vec<f64> = view_nd("y", &y, 1).py_err(py)?.iter().copied().collect();
+        let ini: Option<Vec<f64>> = match &init {
+            Some(a) => Some(view_nd("init", a, 1).py_err(py)?.iter().copied().collect()),
+            None => None,
+        };
+        let params =
+            guarded(py, || arima::arima_fit(&yv, order(p, d, q), ini.as_deref()))?.py_err(py)?;
+        Ok(Array1::from(params).into_pyarray(py))
+    })
 }
 
 #[pyfunction]
@@ -805,19 +830,23 @@ fn arima_forecast<'py>(
     q: usize,
     params: Option<PyReadonlyArrayDyn<'py, f64>>,
 ) -> PyResult<f64> {
-    let yv: Vec<f64> = view_nd("y", &y, 1).py_err(py)?.iter().copied().collect();
-    let prm: Option<Vec<f64>> = match &params {
-        Some(a) => Some(
-            view_nd("params", a, 1)
-                .py_err(py)?
-                .iter()
-                .copied()
-                .collect(),
-        ),
-        None => None,
-    };
-    py.detach(|| arima::arima_forecast(&yv, order(p, d, q), prm.as_deref()))
+    no_panic(py, || {
+        let yv: Vec<f64> = view_nd("y", &y, 1).py_err(py)?.iter().copied().collect();
+        let prm: Option<Vec<f64>> = match &params {
+            Some(a) => Some(
+                view_nd("params", a, 1)
+                    .py_err(py)?
+                    .iter()
+                    .copied()
+                    .collect(),
+            ),
+            None => None,
+        };
+        guarded(py, || {
+            arima::arima_forecast(&yv, order(p, d, q), prm.as_deref())
+        })?
         .py_err(py)
+    })
 }
 
 #[pyfunction]
@@ -854,32 +883,34 @@ fn channel_from_normals<'py>(
     z: PyReadonlyArrayDyn<'py, f64>,
     omega: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, f64)> {
-    let k = channel_kind(kind).py_err(py)?;
-    let om = view_nd("omega", &omega, 2).py_err(py)?;
-    let d = om.shape()[0];
-    if om.shape()[1] != d {
-        return Err(to_pyerr(
-            py,
-            shape_err("omega", "a square matrix", om.shape()),
-        ));
-    }
-    let zv: Vec<f64> = z.as_array().iter().copied().collect();
-    if zv.len() != k.normals_per_draw(d) {
-        return Err(to_pyerr(
-            py,
-            Error::invalid(
-                "z",
-                format!("{} normals", k.normals_per_draw(d)),
-                format!("{}", zv.len()),
-            ),
-        ));
-    }
-    let omv: Vec<f64> = om.iter().copied().collect();
-    let rows = k.rows(d);
-    let mut f = vec![0.0; rows * d];
-    let h2 = channel::channel_from_normals(k, d, &zv, &omv, &mut f);
-    let fa = Array2::from_shape_vec((rows, d), f).expect("rows * d values");
-    Ok((fa.into_pyarray(py), h2))
+    no_panic(py, || {
+        let k = channel_kind(kind).py_err(py)?;
+        let om = view_nd("omega", &omega, 2).py_err(py)?;
+        let d = om.shape()[0];
+        if om.shape()[1] != d {
+            return Err(to_pyerr(
+                py,
+                shape_err("omega", "a square matrix", om.shape()),
+            ));
+        }
+        let zv: Vec<f64> = z.as_array().iter().copied().collect();
+        if zv.len() != k.normals_per_draw(d) {
+            return Err(to_pyerr(
+                py,
+                Error::invalid(
+                    "z",
+                    format!("{} normals", k.normals_per_draw(d)),
+                    format!("{}", zv.len()),
+                ),
+            ));
+        }
+        let omv: Vec<f64> = om.iter().copied().collect();
+        let rows = k.rows(d);
+        let mut f = vec![0.0; rows * d];
+        let h2 = channel::channel_from_normals(k, d, &zv, &omv, &mut f);
+        let fa = Array2::from_shape_vec((rows, d), f).expect("rows * d values");
+        Ok((fa.into_pyarray(py), h2))
+    })
 }
 
 #[pyfunction]
@@ -911,27 +942,31 @@ fn transmit_power(
     p_max: f64,
     p_fixed: f64,
 ) -> PyResult<(f64, bool)> {
-    let pol = power_policy(policy, p_fixed).py_err(py)?;
-    Ok(channel::transmit_power(
-        pol, h_fro2, gamma0, n0, bandwidth, p_max,
-    ))
+    no_panic(py, || {
+        let pol = power_policy(policy, p_fixed).py_err(py)?;
+        Ok(channel::transmit_power(
+            pol, h_fro2, gamma0, n0, bandwidth, p_max,
+        ))
+    })
 }
 
 #[pyfunction]
 fn round_robin(py: Python<'_>, k: i64, num_systems: i64) -> PyResult<usize> {
-    if num_systems < 1 {
-        return Err(to_pyerr(
-            py,
-            Error::invalid("num_systems", "M >= 1", format!("{num_systems}")),
-        ));
-    }
-    if k < 0 {
-        return Err(to_pyerr(
-            py,
-            Error::invalid("k", "a slot index >= 0", format!("{k}")),
-        ));
-    }
-    Ok(scheduler::round_robin(k as usize, num_systems as usize))
+    no_panic(py, || {
+        if num_systems < 1 {
+            return Err(to_pyerr(
+                py,
+                Error::invalid("num_systems", "M >= 1", format!("{num_systems}")),
+            ));
+        }
+        if k < 0 {
+            return Err(to_pyerr(
+                py,
+                Error::invalid("k", "a slot index >= 0", format!("{k}")),
+            ));
+        }
+        Ok(scheduler::round_robin(k as usize, num_systems as usize))
+    })
 }
 
 type CaOut<'py> = (i64, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
@@ -950,74 +985,76 @@ fn control_aware_step<'py>(
     psi_p: f64,
     b_max: f64,
 ) -> PyResult<CaOut<'py>> {
-    let qv = view_nd("queues", &queues, 2).py_err(py)?;
-    let m = qv.shape()[0];
-    if qv.shape()[1] != 3 {
-        return Err(to_pyerr(
-            py,
-            shape_err("queues", &format!("shape ({m}, 3)"), qv.shape()),
-        ));
-    }
-    let vec1 = |name: &str, a: &PyReadonlyArrayDyn<'py, f64>| -> Result<Vec<f64>, Error> {
-        let vw = view_nd(name, a, 1)?;
-        if vw.len() != m {
-            return Err(shape_err(name, &format!("shape ({m},)"), vw.shape()));
+    no_panic(py, || {
+        let qv = view_nd("queues", &queues, 2).py_err(py)?;
+        let m = qv.shape()[0];
+        if qv.shape()[1] != 3 {
+            return Err(to_pyerr(
+                py,
+                shape_err("queues", &format!("shape ({m}, 3)"), qv.shape()),
+            ));
         }
-        tailcore::error::check_finite(name, vw.iter())?;
-        Ok(vw.iter().copied().collect())
-    };
-    let mut bt = vec1("beta", &beta).py_err(py)?;
-    let ph = vec1("p_hat", &p_hat).py_err(py)?;
-    let glv = vec1("gl", &gl).py_err(py)?;
-    let el: Vec<bool> = eligible.as_array().iter().copied().collect();
-    if el.len() != m {
-        return Err(to_pyerr(
-            py,
-            Error::invalid("eligible", format!("{m} entries"), format!("{}", el.len())),
-        ));
-    }
-    tailcore::error::check_finite("queues", qv.iter()).py_err(py)?;
-    if qv.iter().any(|&x| x < 0.0) {
-        return Err(to_pyerr(
-            py,
-            Error::invalid("queues", "non-negative virtual queues", "a negative entry"),
-        ));
-    }
-    tailcore::error::check_positive("v", v).py_err(py)?;
-    if !(b_max.is_finite() && b_max >= 1.0) {
-        return Err(to_pyerr(
-            py,
-            Error::invalid(
-                "b_max",
-                "B_max >= 1 (the AoI auxiliary variable lies in [1, B_max])",
-                format!("{b_max}"),
-            ),
-        ));
-    }
-    for (nm, val) in [("psi_beta", psi_beta), ("psi_p", psi_p)] {
-        tailcore::error::check_nonnegative(nm, val).py_err(py)?;
-    }
-    let mut q: Vec<scheduler::Queues> = (0..m)
-        .map(|i| scheduler::Queues {
-            qb: qv[[i, 0]],
-            qp: qv[[i, 1]],
-            qc: qv[[i, 2]],
-        })
-        .collect();
-    let prm = scheduler::CaParams {
-        v,
-        psi_beta,
-        psi_p,
-        b_max,
-    };
-    let mut w = vec![0.0; m];
-    let chosen = scheduler::control_aware_step(&mut q, &mut bt, &ph, &el, &glv, &mut w, &prm);
-    let qa = Array2::from_shape_fn((m, 3), |(i, j)| [q[i].qb, q[i].qp, q[i].qc][j]);
-    Ok((
-        chosen.map_or(-1, |c| c as i64),
-        qa.into_pyarray(py),
-        Array1::from(bt).into_pyarray(py),
-    ))
+        let vec1 = |name: &str, a: &PyReadonlyArrayDyn<'py, f64>| -> Result<Vec<f64>, Error> {
+            let vw = view_nd(name, a, 1)?;
+            if vw.len() != m {
+                return Err(shape_err(name, &format!("shape ({m},)"), vw.shape()));
+            }
+            tailcore::error::check_finite(name, vw.iter())?;
+            Ok(vw.iter().copied().collect())
+        };
+        let mut bt = vec1("beta", &beta).py_err(py)?;
+        let ph = vec1("p_hat", &p_hat).py_err(py)?;
+        let glv = vec1("gl", &gl).py_err(py)?;
+        let el: Vec<bool> = eligible.as_array().iter().copied().collect();
+        if el.len() != m {
+            return Err(to_pyerr(
+                py,
+                Error::invalid("eligible", format!("{m} entries"), format!("{}", el.len())),
+            ));
+        }
+        tailcore::error::check_finite("queues", qv.iter()).py_err(py)?;
+        if qv.iter().any(|&x| x < 0.0) {
+            return Err(to_pyerr(
+                py,
+                Error::invalid("queues", "non-negative virtual queues", "a negative entry"),
+            ));
+        }
+        tailcore::error::check_positive("v", v).py_err(py)?;
+        if !(b_max.is_finite() && b_max >= 1.0) {
+            return Err(to_pyerr(
+                py,
+                Error::invalid(
+                    "b_max",
+                    "B_max >= 1 (the AoI auxiliary variable lies in [1, B_max])",
+                    format!("{b_max}"),
+                ),
+            ));
+        }
+        for (nm, val) in [("psi_beta", psi_beta), ("psi_p", psi_p)] {
+            tailcore::error::check_nonnegative(nm, val).py_err(py)?;
+        }
+        let mut q: Vec<scheduler::Queues> = (0..m)
+            .map(|i| scheduler::Queues {
+                qb: qv[[i, 0]],
+                qp: qv[[i, 1]],
+                qc: qv[[i, 2]],
+            })
+            .collect();
+        let prm = scheduler::CaParams {
+            v,
+            psi_beta,
+            psi_p,
+            b_max,
+        };
+        let mut w = vec![0.0; m];
+        let chosen = scheduler::control_aware_step(&mut q, &mut bt, &ph, &el, &glv, &mut w, &prm);
+        let qa = Array2::from_shape_fn((m, 3), |(i, j)| [q[i].qb, q[i].qp, q[i].qc][j]);
+        Ok((
+            chosen.map_or(-1, |c| c as i64),
+            qa.into_pyarray(py),
+            Array1::from(bt).into_pyarray(py),
+        ))
+    })
 }
 
 #[pymodule]

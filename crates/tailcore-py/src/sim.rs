@@ -1,6 +1,6 @@
 //! Binding of the whole-horizon simulator: one call per simulation, arrays in and out.
 
-use crate::{to_pyerr, IntoPy};
+use crate::{guarded, no_panic, to_pyerr, IntoPy};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -374,83 +374,86 @@ fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
 /// Runs a simulation described by `config` (see `tailwncs.sim` for the keys) with the GIL released.
 #[pyfunction]
 fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
-    let cfg = build_config(py, config)?;
-    let cancel = std::sync::atomic::AtomicBool::new(false);
-    let outs = crate::interruptible(py, &cancel, || sim::simulate_cancellable(&cfg, &cancel))?
-        .py_err(py)?;
-    let (r, m, d, n) = (outs.len(), cfg.systems.len(), cfg.d, cfg.n);
-    let res = PyDict::new(py);
-    let per = |f: &dyn Fn(&sim::RunOutput) -> &Vec<f64>| {
-        Array2::from_shape_fn((r, m), |(i, j)| f(&outs[i])[j])
-    };
-    res.set_item("stability_cost", per(&|o| &o.stability).into_pyarray(py))?;
-    res.set_item("control_cost", per(&|o| &o.control).into_pyarray(py))?;
-    res.set_item("aoi", per(&|o| &o.aoi).into_pyarray(py))?;
-    res.set_item("power", per(&|o| &o.power).into_pyarray(py))?;
-    res.set_item("comm_cost", per(&|o| &o.comm).into_pyarray(py))?;
-    let ints = |f: &dyn Fn(&sim::RunOutput) -> i64| Array1::from_iter(outs.iter().map(f));
-    res.set_item("diverged_slot", ints(&|o| o.diverged_slot).into_pyarray(py))?;
-    res.set_item(
-        "diverged_system",
-        ints(&|o| o.diverged_system).into_pyarray(py),
-    )?;
-    res.set_item(
-        "z_fallbacks",
-        ints(&|o| o.z_fallbacks as i64).into_pyarray(py),
-    )?;
-    res.set_item(
-        "gain_fallbacks",
-        ints(&|o| o.gain_fallbacks as i64).into_pyarray(py),
-    )?;
-    res.set_item(
-        "transmissions",
-        ints(&|o| o.transmissions as i64).into_pyarray(py),
-    )?;
-    res.set_item("successes", ints(&|o| o.successes as i64).into_pyarray(py))?;
-    res.set_item(
-        "ca_differs",
-        ints(&|o| o.ca_differs as i64).into_pyarray(py),
-    )?;
-    let bins = sim::AGE_BINS;
-    res.set_item(
-        "pred_err_sq",
-        Array2::from_shape_fn((r, bins), |(i, j)| outs[i].pred_err_sq[j]).into_pyarray(py),
-    )?;
-    res.set_item(
-        "pred_err_n",
-        Array2::from_shape_fn((r, bins), |(i, j)| outs[i].pred_err_n[j] as i64).into_pyarray(py),
-    )?;
-    let trajs = PyDict::new(py);
-    for (i, o) in outs.iter().enumerate() {
-        if let Some(t) = &o.trajectory {
-            // A diverged run stops early: its trajectory has the slots actually simulated.
-            let kk = t.scheduled.len();
-            let tr = PyDict::new(py);
-            let layout = |e: numpy::ndarray::ShapeError| {
-                to_pyerr(
-                    py,
-                    Error::invalid("trajectory", "whole slots", e.to_string()),
-                )
-            };
-            let a3 = |v: &Vec<f64>, w: usize| {
-                Array3::from_shape_vec((kk, m, w), v.clone()).map_err(layout)
-            };
-            let a2 = |v: &Vec<f64>| Array2::from_shape_vec((kk, m), v.clone()).map_err(layout);
-            tr.set_item("x", a3(&t.x, d)?.into_pyarray(py))?;
-            tr.set_item("u", a3(&t.u, n)?.into_pyarray(py))?;
-            tr.set_item("x_used", a3(&t.x_used, d)?.into_pyarray(py))?;
-            tr.set_item("aoi", a2(&t.aoi)?.into_pyarray(py))?;
-            tr.set_item("power", a2(&t.power)?.into_pyarray(py))?;
-            tr.set_item(
-                "scheduled",
-                Array1::from(t.scheduled.clone()).into_pyarray(py),
-            )?;
-            tr.set_item("success", Array1::from(t.success.clone()).into_pyarray(py))?;
-            trajs.set_item(cfg.run_offset + i as u64, tr)?;
+    no_panic(py, || {
+        let cfg = build_config(py, config)?;
+        let cancel = std::sync::atomic::AtomicBool::new(false);
+        let outs = crate::interruptible(py, &cancel, || sim::simulate_cancellable(&cfg, &cancel))?
+            .py_err(py)?;
+        let (r, m, d, n) = (outs.len(), cfg.systems.len(), cfg.d, cfg.n);
+        let res = PyDict::new(py);
+        let per = |f: &dyn Fn(&sim::RunOutput) -> &Vec<f64>| {
+            Array2::from_shape_fn((r, m), |(i, j)| f(&outs[i])[j])
+        };
+        res.set_item("stability_cost", per(&|o| &o.stability).into_pyarray(py))?;
+        res.set_item("control_cost", per(&|o| &o.control).into_pyarray(py))?;
+        res.set_item("aoi", per(&|o| &o.aoi).into_pyarray(py))?;
+        res.set_item("power", per(&|o| &o.power).into_pyarray(py))?;
+        res.set_item("comm_cost", per(&|o| &o.comm).into_pyarray(py))?;
+        let ints = |f: &dyn Fn(&sim::RunOutput) -> i64| Array1::from_iter(outs.iter().map(f));
+        res.set_item("diverged_slot", ints(&|o| o.diverged_slot).into_pyarray(py))?;
+        res.set_item(
+            "diverged_system",
+            ints(&|o| o.diverged_system).into_pyarray(py),
+        )?;
+        res.set_item(
+            "z_fallbacks",
+            ints(&|o| o.z_fallbacks as i64).into_pyarray(py),
+        )?;
+        res.set_item(
+            "gain_fallbacks",
+            ints(&|o| o.gain_fallbacks as i64).into_pyarray(py),
+        )?;
+        res.set_item(
+            "transmissions",
+            ints(&|o| o.transmissions as i64).into_pyarray(py),
+        )?;
+        res.set_item("successes", ints(&|o| o.successes as i64).into_pyarray(py))?;
+        res.set_item(
+            "ca_differs",
+            ints(&|o| o.ca_differs as i64).into_pyarray(py),
+        )?;
+        let bins = sim::AGE_BINS;
+        res.set_item(
+            "pred_err_sq",
+            Array2::from_shape_fn((r, bins), |(i, j)| outs[i].pred_err_sq[j]).into_pyarray(py),
+        )?;
+        res.set_item(
+            "pred_err_n",
+            Array2::from_shape_fn((r, bins), |(i, j)| outs[i].pred_err_n[j] as i64)
+                .into_pyarray(py),
+        )?;
+        let trajs = PyDict::new(py);
+        for (i, o) in outs.iter().enumerate() {
+            if let Some(t) = &o.trajectory {
+                // A diverged run stops early: its trajectory has the slots actually simulated.
+                let kk = t.scheduled.len();
+                let tr = PyDict::new(py);
+                let layout = |e: numpy::ndarray::ShapeError| {
+                    to_pyerr(
+                        py,
+                        Error::invalid("trajectory", "whole slots", e.to_string()),
+                    )
+                };
+                let a3 = |v: &Vec<f64>, w: usize| {
+                    Array3::from_shape_vec((kk, m, w), v.clone()).map_err(layout)
+                };
+                let a2 = |v: &Vec<f64>| Array2::from_shape_vec((kk, m), v.clone()).map_err(layout);
+                tr.set_item("x", a3(&t.x, d)?.into_pyarray(py))?;
+                tr.set_item("u", a3(&t.u, n)?.into_pyarray(py))?;
+                tr.set_item("x_used", a3(&t.x_used, d)?.into_pyarray(py))?;
+                tr.set_item("aoi", a2(&t.aoi)?.into_pyarray(py))?;
+                tr.set_item("power", a2(&t.power)?.into_pyarray(py))?;
+                tr.set_item(
+                    "scheduled",
+                    Array1::from(t.scheduled.clone()).into_pyarray(py),
+                )?;
+                tr.set_item("success", Array1::from(t.success.clone()).into_pyarray(py))?;
+                trajs.set_item(cfg.run_offset + i as u64, tr)?;
+            }
         }
-    }
-    res.set_item("trajectories", trajs)?;
-    Ok(res)
+        res.set_item("trajectories", trajs)?;
+        Ok(res)
+    })
 }
 
 type EnvOut<'py> = (
@@ -480,42 +483,43 @@ fn env_step<'py>(
     u_max: f64,
     tail: &str,
 ) -> PyResult<EnvOut<'py>> {
-    let tail = tail_kind(tail).py_err(py)?;
-    let kind = match plant {
-        "linear" => PlantKind::Linear,
-        "mountain_car" => PlantKind::MountainCar { alpha, b: b_freq },
-        other => {
-            return Err(to_pyerr(
-                py,
-                Error::unknown(
-                    "plant",
-                    "one of 'linear', 'mountain_car'",
-                    format!("{other:?}"),
-                ),
-            ))
-        }
-    };
-    let xv = crate::view_nd("x", &x, 2).py_err(py)?;
-    let (e, d) = (xv.shape()[0], xv.shape()[1]);
-    let uv = crate::view_nd("u", &u, 2).py_err(py)?;
-    let n = uv.shape()[1];
-    let flat =
-        |v: &PyReadonlyArrayDyn<'py, f64>| -> Vec<f64> { v.as_array().iter().copied().collect() };
-    let (av, bv, lv, qv, yv, ev) = (
-        flat(&a),
-        flat(&b),
-        flat(&w_factor),
-        flat(&q),
-        flat(&y),
-        flat(&eta),
-    );
-    let (xf, uf, zf): (Vec<f64>, Vec<f64>, Vec<f64>) = (
-        xv.iter().copied().collect(),
-        uv.iter().copied().collect(),
-        flat(&z),
-    );
-    let (xn, costs) = py
-        .detach(|| -> Result<(Vec<f64>, Vec<f64>), Error> {
+    no_panic(py, || {
+        let tail = tail_kind(tail).py_err(py)?;
+        let kind = match plant {
+            "linear" => PlantKind::Linear,
+            "mountain_car" => PlantKind::MountainCar { alpha, b: b_freq },
+            other => {
+                return Err(to_pyerr(
+                    py,
+                    Error::unknown(
+                        "plant",
+                        "one of 'linear', 'mountain_car'",
+                        format!("{other:?}"),
+                    ),
+                ))
+            }
+        };
+        let xv = crate::view_nd("x", &x, 2).py_err(py)?;
+        let (e, d) = (xv.shape()[0], xv.shape()[1]);
+        let uv = crate::view_nd("u", &u, 2).py_err(py)?;
+        let n = uv.shape()[1];
+        let flat = |v: &PyReadonlyArrayDyn<'py, f64>| -> Vec<f64> {
+            v.as_array().iter().copied().collect()
+        };
+        let (av, bv, lv, qv, yv, ev) = (
+            flat(&a),
+            flat(&b),
+            flat(&w_factor),
+            flat(&q),
+            flat(&y),
+            flat(&eta),
+        );
+        let (xf, uf, zf): (Vec<f64>, Vec<f64>, Vec<f64>) = (
+            xv.iter().copied().collect(),
+            uv.iter().copied().collect(),
+            flat(&z),
+        );
+        let (xn, costs) = guarded(py, || -> Result<(Vec<f64>, Vec<f64>), Error> {
             let env = sim::EnvBatch {
                 plant: kind,
                 a: &av,
@@ -532,17 +536,18 @@ fn env_step<'py>(
             let mut costs = vec![0.0; 2 * e];
             sim::env_step(&env, d, n, &xf, &uf, &zf, &mut xn, &mut costs)?;
             Ok((xn, costs))
-        })
+        })?
         .py_err(py)?;
-    let xa = Array2::from_shape_vec((e, d), xn)
-        .map_err(|er| to_pyerr(py, Error::invalid("x", "(E, D)", er.to_string())))?;
-    let stab = Array1::from_iter((0..e).map(|i| costs[2 * i]));
-    let ctrl = Array1::from_iter((0..e).map(|i| costs[2 * i + 1]));
-    Ok((
-        xa.into_pyarray(py),
-        stab.into_pyarray(py),
-        ctrl.into_pyarray(py),
-    ))
+        let xa = Array2::from_shape_vec((e, d), xn)
+            .map_err(|er| to_pyerr(py, Error::invalid("x", "(E, D)", er.to_string())))?;
+        let stab = Array1::from_iter((0..e).map(|i| costs[2 * i]));
+        let ctrl = Array1::from_iter((0..e).map(|i| costs[2 * i + 1]));
+        Ok((
+            xa.into_pyarray(py),
+            stab.into_pyarray(py),
+            ctrl.into_pyarray(py),
+        ))
+    })
 }
 
 /// Evaluates a policy spec natively on states `x` (B, D): the actions (B, N), clipped to [u_min, u_max].
@@ -555,29 +560,31 @@ fn policy_actions<'py>(
     u_min: f64,
     u_max: f64,
 ) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
-    let pol = policy(py, spec)?;
-    let xv = crate::view_nd("x", &x, 2).py_err(py)?;
-    let (b, d) = (xv.shape()[0], xv.shape()[1]);
-    pol.validate(d, n).py_err(py)?;
-    tailcore::error::check_finite("x", xv.iter()).py_err(py)?;
-    let xf: Vec<f64> = xv.iter().copied().collect();
-    let out = py.detach(|| {
-        let mut out = vec![0.0; b * n];
-        let mut buf = (Vec::new(), Vec::new());
-        for i in 0..b {
-            pol.action(
-                &xf[i * d..(i + 1) * d],
-                u_min,
-                u_max,
-                &mut out[i * n..(i + 1) * n],
-                &mut buf,
-            );
-        }
-        out
-    });
-    let arr = Array2::from_shape_vec((b, n), out)
-        .map_err(|e| to_pyerr(py, Error::invalid("x", "(B, D)", e.to_string())))?;
-    Ok(arr.into_pyarray(py))
+    no_panic(py, || {
+        let pol = policy(py, spec)?;
+        let xv = crate::view_nd("x", &x, 2).py_err(py)?;
+        let (b, d) = (xv.shape()[0], xv.shape()[1]);
+        pol.validate(d, n).py_err(py)?;
+        tailcore::error::check_finite("x", xv.iter()).py_err(py)?;
+        let xf: Vec<f64> = xv.iter().copied().collect();
+        let out = guarded(py, || {
+            let mut out = vec![0.0; b * n];
+            let mut buf = (Vec::new(), Vec::new());
+            for i in 0..b {
+                pol.action(
+                    &xf[i * d..(i + 1) * d],
+                    u_min,
+                    u_max,
+                    &mut out[i * n..(i + 1) * n],
+                    &mut buf,
+                );
+            }
+            out
+        })?;
+        let arr = Array2::from_shape_vec((b, n), out)
+            .map_err(|e| to_pyerr(py, Error::invalid("x", "(B, D)", e.to_string())))?;
+        Ok(arr.into_pyarray(py))
+    })
 }
 
 /// The policy's offline linear fit Phi (N, D) used before 20 (state, action) pairs exist.
@@ -590,12 +597,14 @@ fn policy_offline_gain<'py>(
     u_min: f64,
     u_max: f64,
 ) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
-    let pol = policy(py, spec)?;
-    pol.validate(d, n).py_err(py)?;
-    let g = pol.offline_gain(d, n, u_min, u_max);
-    let arr = Array2::from_shape_vec((n, d), g)
-        .map_err(|e| to_pyerr(py, Error::invalid("policy", "(N, D) gain", e.to_string())))?;
-    Ok(arr.into_pyarray(py))
+    no_panic(py, || {
+        let pol = policy(py, spec)?;
+        pol.validate(d, n).py_err(py)?;
+        let g = pol.offline_gain(d, n, u_min, u_max);
+        let arr = Array2::from_shape_vec((n, d), g)
+            .map_err(|e| to_pyerr(py, Error::invalid("policy", "(N, D) gain", e.to_string())))?;
+        Ok(arr.into_pyarray(py))
+    })
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
