@@ -78,28 +78,41 @@ pub(crate) fn interruptible<T: Send>(
     cancel: &std::sync::atomic::AtomicBool,
     f: impl FnOnce() -> T + Send,
 ) -> PyResult<T> {
-    use std::time::{Duration, Instant};
+    use std::sync::mpsc::{channel, RecvTimeoutError};
+    use std::time::Duration;
     std::thread::scope(|scope| {
-        let handle = scope.spawn(move || std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
+        // The worker hands its result over a channel, so the wait ends the moment it is done
+        // (a sleep-and-look loop added up to its sleep to every call).
+        let (tx, rx) = channel();
+        scope.spawn(move || {
+            let _ = tx.send(std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
+        });
+        let mut rx = Some(rx);
         loop {
-            py.detach(|| {
-                let start = Instant::now();
-                while !handle.is_finished() && start.elapsed() < Duration::from_millis(50) {
-                    std::thread::sleep(Duration::from_millis(2));
+            // The receiver is Send but not Sync: move it into the GIL-free closure and back.
+            let r = rx.take().expect("receiver present");
+            let (got, r) = py.detach(move || (r.recv_timeout(Duration::from_millis(50)), r));
+            rx = Some(r);
+            match got {
+                Ok(Ok(v)) => return Ok(v),
+                Ok(Err(payload)) => return Err(internal_error(py, payload)),
+                Err(RecvTimeoutError::Timeout) => {
+                    if let Err(err) = py.check_signals() {
+                        cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                        let r = rx.take().expect("receiver present");
+                        py.detach(move || {
+                            let _ = r.recv();
+                        });
+                        return Err(err);
+                    }
                 }
-            });
-            if handle.is_finished() {
-                break;
+                Err(RecvTimeoutError::Disconnected) => {
+                    return Err(internal_error(
+                        py,
+                        Box::new("the simulation worker ended without a result"),
+                    ))
+                }
             }
-            if let Err(err) = py.check_signals() {
-                cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                let _ = handle.join();
-                return Err(err);
-            }
-        }
-        match handle.join() {
-            Ok(Ok(v)) => Ok(v),
-            Ok(Err(payload)) | Err(payload) => Err(internal_error(py, payload)),
         }
     })
 }
