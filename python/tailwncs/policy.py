@@ -12,6 +12,7 @@ is the DARE gain of each system's (A, B, Q, Y).
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Mapping, Sequence
 from importlib import resources
@@ -222,12 +223,27 @@ def load_policy(name_or_path: str | Path) -> PolicySpec:
     if not p.is_file():
         raise InvalidInputError(f"invalid `policy`: no policy file at {p} (train one with `tailwncs train`)")
     try:
+        stat = p.stat()
         raw = p.read_bytes()
     except OSError as exc:
         raise InvalidInputError(
             f"invalid `policy`: cannot read policy file {str(p)!r} ({exc.strerror or exc})"
         ) from None
-    return from_json(raw, f"policy file {str(p)!r}")
+    # Parsing and validating a policy costs about a millisecond, which a sweep of short simulations
+    # pays on every call: keep the parsed spec per file content (a copy is handed out, so callers
+    # may mutate theirs).
+    key = (str(p.resolve()), stat.st_mtime_ns, stat.st_size, hash(raw))
+    spec = _LOADED.get(key)
+    if spec is None:
+        spec = from_json(raw, f"policy file {str(p)!r}")
+        if len(_LOADED) >= 64:
+            _LOADED.clear()
+        _LOADED[key] = spec
+    return copy.deepcopy(spec)
+
+
+#: Parsed policy files, keyed by (path, mtime, size, content hash); see :func:`load_policy`.
+_LOADED: dict[tuple[str, int, int, int], PolicySpec] = {}
 
 
 def actions(spec: PolicySpec, x: Any, u_min: float = -10.0, u_max: float = 10.0) -> np.ndarray:
