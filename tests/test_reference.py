@@ -442,14 +442,7 @@ def test_arima_ar_fit_is_least_squares():
     for p in (1, 2, 3):
         design = np.column_stack([np.ones(y.size - p)] + [y[p - 1 - i : y.size - 1 - i] for i in range(p)])
         expected, *_ = np.linalg.lstsq(design, y[p:], rcond=None)
-        fit = ref.arima_fit(y, (p, 0, 0))
-        # The fit stops once the (here exact) linear model predicts at most REL_TOL * SSE of further
-        # improvement, so its excess SSE over the optimum, d^T X^T X d, is bounded by that.
-        sse_opt = float(np.sum((y[p:] - design @ expected) ** 2))
-        d = fit - expected
-        excess = float(d @ design.T @ design @ d)
-        assert excess <= ref_arima.REL_TOL * sse_opt, (p, excess, sse_opt)
-        np.testing.assert_allclose(fit, expected, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(ref.arima_fit(y, (p, 0, 0)), expected, rtol=0, atol=1e-9)
 
 
 def test_arima_jacobian_matches_finite_differences():

@@ -246,7 +246,7 @@ def g_l(upsilon: float, gamma: float) -> float:
 
 
 def arima_fit(y: ArrayLike, order: Sequence[int] = (1, 0, 1), init: ArrayLike | None = None) -> Array:
-    """CSS fit of ARIMA(p, d, q) by damped Gauss-Newton; returns ``[c, phi_1..p, theta_1..q]``."""
+    """CSS fit of ARIMA(p, d, q) by Levenberg-Marquardt; returns ``[c, phi_1..p, theta_1..q]``."""
     p, d, q = _order(order)
     ini = None if init is None else f64(init, "init")
     return _tailcore.arima_fit(f64(y, "y"), p, d, q, ini)

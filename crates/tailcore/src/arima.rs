@@ -1,5 +1,5 @@
 //! ARIMA(p, d, q) one-step prediction (variants V2, V3): conditional-sum-of-squares fit by
-//! damped Gauss-Newton with the exact Jacobian of the residual recursion.
+//! Levenberg-Marquardt with the exact Jacobian of the residual recursion.
 //!
 //! Model on the d-times differenced series z:
 //! z_t = c + sum_i phi_i z_{t-i} + e_t + sum_j theta_j e_{t-j}, with e_t = 0 for t < p.
@@ -25,19 +25,13 @@ impl ArimaOrder {
     }
 }
 
-/// Damped Gauss-Newton settings; fixed so that the Rust core and the numpy reference take the
+/// Levenberg-Marquardt settings; fixed so that the Rust core and the numpy reference take the
 /// same steps.
 pub const MAX_ITER: usize = 20;
 /// Iteration cap of a warm-started fit.
 pub const MAX_ITER_WARM: usize = 4;
-/// Step halvings tried per iteration before giving up.
-const MAX_HALVINGS: usize = 8;
+const MAX_TRIES: usize = 8;
 const REL_TOL: f64 = 1e-8;
-/// Marquardt damping of the normal equations, fixed (the former Levenberg-Marquardt lambda_0): it
-/// keeps them solvable when columns of J are collinear (c and phi on a constant series) and the
-/// steps tame on the few-point windows of a run's first slots, where an undamped step is so
-/// sensitive to round-off that the two cores part after a few slots.
-const DAMPING: f64 = 1e-3;
 
 /// Reusable buffers, so the simulator's per-slot fits do not allocate.
 #[derive(Debug, Clone, Default)]
@@ -406,16 +400,6 @@ fn validate(y: &[f64], order: ArimaOrder) -> Result<()> {
 
 /// CSS fit of ARIMA(p, d, q) to `y`, starting from `init` (warm start) or from
 /// c = mean(z), phi = theta = 0. Returns [c, phi.., theta..] and the residual variance.
-///
-/// Gauss-Newton with a fixed Marquardt damping and step halving (the step control of R's `nls`):
-/// each iteration solves (J^T J + DAMPING (diag J^T J + 1e-12)) delta = -J^T e once and halves the
-/// step until it stays stationary and invertible (`admissible`) and lowers the sum of squares, at
-/// most MAX_HALVINGS times. It stops when the linearized model predicts an improvement
-/// delta . (-J^T e) of at most REL_TOL of the sum of squares (that last step is still taken), when
-/// an accepted step improves it by at most that much, or when no halving helps. Trials are
-/// evaluated with their normal equations, so an accepted step needs no second pass. One
-/// factorization per iteration and no rejected-damping cascades make a warm per-slot refit a few
-/// passes over the window (issue 10).
 pub fn arima_fit_ws(
     y: &[f64],
     order: ArimaOrder,
@@ -443,6 +427,7 @@ pub fn arima_fit_ws(
         &mut ws.jtj,
         &mut ws.grad,
     );
+    let mut lambda = 1e-3;
     ws.trial.resize(np, 0.0);
     ws.normal.resize(np * np, 0.0);
     ws.delta.resize(np, 0.0);
@@ -452,28 +437,19 @@ pub fn arima_fit_ws(
         if !sse.is_finite() {
             break;
         }
-        ws.normal.copy_from_slice(&ws.jtj);
-        for k in 0..np {
-            ws.normal[k * np + k] += DAMPING * (ws.jtj[k * np + k] + 1e-12);
-        }
-        if !cholesky_solve(&mut ws.normal, &ws.grad, &mut ws.delta, np) {
-            break;
-        }
-        let mut pred = 0.0;
-        for k in 0..np {
-            pred += ws.delta[k] * ws.grad[k];
-        }
-        let last = pred <= REL_TOL * sse.max(1e-300);
-        let mut step = 1.0;
         let mut accepted = None;
-        for _ in 0..=MAX_HALVINGS {
-            for ((t, p), d) in ws.trial.iter_mut().zip(&params).zip(&ws.delta) {
-                *t = p + step * d;
+        for _ in 0..MAX_TRIES {
+            ws.normal.copy_from_slice(&ws.jtj);
+            for k in 0..np {
+                ws.normal[k * np + k] += lambda * (ws.jtj[k * np + k] + 1e-12);
             }
-            if admissible(&ws.trial, order) {
-                let s_new = if last {
-                    sse_pass(&z, order, &ws.trial, &mut ws.e_trial)
-                } else {
+            if cholesky_solve(&mut ws.normal, &ws.grad, &mut ws.delta, np) {
+                for ((t, p), d) in ws.trial.iter_mut().zip(&params).zip(&ws.delta) {
+                    *t = p + d;
+                }
+                // Evaluated with its normal equations: an accepted trial then needs no second
+                // pass (the iterates are those of evaluating the sum of squares alone).
+                let s_new = if admissible(&ws.trial, order) {
                     normal_pass(
                         &z,
                         order,
@@ -483,26 +459,29 @@ pub fn arima_fit_ws(
                         &mut ws.jtj_trial,
                         &mut ws.grad_trial,
                     )
+                } else {
+                    f64::INFINITY
                 };
                 if s_new.is_finite() && s_new < sse {
                     accepted = Some(s_new);
+                    lambda = (lambda / 10.0).max(1e-12);
                     break;
                 }
             }
-            step *= 0.5;
+            lambda *= 10.0;
         }
         let Some(s_new) = accepted else {
             break;
         };
         params.copy_from_slice(&ws.trial);
         std::mem::swap(&mut ws.e, &mut ws.e_trial);
-        let improvement = sse - s_new;
-        sse = s_new;
-        if last || improvement <= REL_TOL * sse.max(1e-300) {
-            break;
-        }
         std::mem::swap(&mut ws.jtj, &mut ws.jtj_trial);
         std::mem::swap(&mut ws.grad, &mut ws.grad_trial);
+        let improvement = sse - s_new;
+        sse = s_new;
+        if improvement <= REL_TOL * sse.max(1e-300) {
+            break;
+        }
     }
     // ws.e now holds the residuals of the returned parameters (trials write to e_trial).
     let dof = (z.len() - order.p).max(1) as f64;
@@ -520,7 +499,7 @@ pub fn arima_forecast_ws(
 ) -> f64 {
     difference_into(y, order.d, &mut ws.z);
     let z = std::mem::take(&mut ws.z);
-    residuals(&z, order, params, &mut ws.e, None);
+    sse_pass(&z, order, params, &mut ws.e);
     ws.z = z;
     forecast_from_residuals(y, order, params, ws)
 }

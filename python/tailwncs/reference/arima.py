@@ -6,8 +6,8 @@ conditional sum of squares (CSS) on the d-times differenced series z,
 
     z_t = c + sum_i phi_i z_{t-i} + e_t + sum_j theta_j e_{t-j},   e_t = 0 for t < p,
 
-minimized by damped Gauss-Newton (step halving) with the exact Jacobian of the residual recursion, the same
-constants, the same initial point and the same stopping rules. Parameters are ordered
+minimized by Levenberg-Marquardt with the exact Jacobian of the residual recursion, the same
+constants, the same initial point and the same stopping rule. Parameters are ordered
 ``[c, phi_1..phi_p, theta_1..theta_q]``.
 """
 
@@ -25,18 +25,17 @@ Array = NDArray[np.float64]
 
 __all__ = ["arima_fit", "arima_forecast"]
 
-#: Gauss-Newton iterations (outer loop).
+#: Levenberg-Marquardt iterations (outer loop).
 MAX_ITER = 20
 #: Iteration cap of a warm-started fit (it only has to track the optimum of the shifted window).
 MAX_ITER_WARM = 4
-#: Step halvings tried per iteration before giving up.
-MAX_HALVINGS = 8
-#: Stop when the linearized model predicts an improvement of at most REL_TOL * sse (after taking
-#: that step), or when an accepted step improves the sum of squares by at most that much.
+#: Damping increases (x10) tried per iteration before giving up.
+MAX_TRIES = 8
+#: Stop when an accepted step improves the sum of squares by at most REL_TOL * sse.
 REL_TOL = 1e-8
-#: Fixed Marquardt damping of the normal equations (keeps them solvable when columns of J are
-#: collinear, and the steps tame on the few-point windows of a run's first slots).
-DAMPING = 1e-3
+#: Initial damping; divided by 10 (floor LAMBDA_MIN) on an accepted step, multiplied by 10 on a rejected one.
+LAMBDA_START = 1e-3
+LAMBDA_MIN = 1e-12
 
 
 def _order(order: Sequence[int]) -> tuple[int, int, int]:
@@ -107,7 +106,7 @@ def _cholesky_solve(a: Array, b: Array) -> Array | None:
     """Solves the small SPD system ``a x = b`` by Cholesky-Banachiewicz, or None if ``a`` is not SPD.
 
     Written out (rather than ``np.linalg``) so that its rounding is that of ``cholesky_solve`` in
-    arima.rs: the accept/reject and stopping decisions of the Gauss-Newton steps compare sums of
+    arima.rs: the accept/reject and stopping decisions of Levenberg-Marquardt compare sums of
     squares, and a last-bit difference there can change the iterate by far more than round-off.
     """
     n = b.size
@@ -159,7 +158,7 @@ def admissible(params: Array, p: int, q: int) -> bool:
 
 
 def _fit(z: Array, p: int, q: int, init: Array | None) -> Array:
-    """Damped Gauss-Newton on the CSS objective, as ``arima_fit_ws`` in arima.rs."""
+    """Levenberg-Marquardt on the CSS objective, as ``arima_fit_ws`` in arima.rs."""
     n_params = 1 + p + q
     warm = init is not None and init.size == n_params and admissible(init, p, q)
     if warm:
@@ -172,37 +171,33 @@ def _fit(z: Array, p: int, q: int, init: Array | None) -> Array:
         params = np.zeros(n_params)
         params[0] = total / z.size
     sse, e, jac = _residuals(z, p, q, params)
+    lam = LAMBDA_START
     for _ in range(MAX_ITER_WARM if warm else MAX_ITER):
         if not np.isfinite(sse):
             break
-        # Damped normal equations of the Gauss-Newton step, (J^T J + DAMPING (diag J^T J + 1e-12)) delta
-        # = -J^T e (rows t >= p).
+        # Normal equations of the Gauss-Newton step: J^T J delta = -J^T e (rows t >= p).
         J, r = jac[p:], e[p:]
         jtj = _sum_in_order(J[:, :, None] * J[:, None, :])
         grad = -_sum_in_order(J * r[:, None])
-        delta = _cholesky_solve(jtj + DAMPING * np.diag(np.diag(jtj) + 1e-12), grad)
-        if delta is None:
-            break
-        pred = 0.0
-        for k in range(n_params):
-            pred += delta[k] * grad[k]
-        last = pred <= REL_TOL * max(sse, 1e-300)
-        step = 1.0
         accepted = None
-        for _ in range(MAX_HALVINGS + 1):
-            trial = params + step * delta
-            if admissible(trial, p, q):
-                s_new = _residuals(z, p, q, trial, jacobian=False)[0]
+        for _ in range(MAX_TRIES):
+            # Marquardt's damping of the diagonal: (J^T J + lambda (diag(J^T J) + 1e-12)) delta = -J^T e.
+            normal = jtj + lam * np.diag(np.diag(jtj) + 1e-12)
+            delta = _cholesky_solve(normal, grad)
+            if delta is not None:
+                trial = params + delta
+                s_new = _residuals(z, p, q, trial, jacobian=False)[0] if admissible(trial, p, q) else np.inf
                 if np.isfinite(s_new) and s_new < sse:
                     accepted = (trial, s_new)
+                    lam = max(lam / 10.0, LAMBDA_MIN)
                     break
-            step *= 0.5
+            lam *= 10.0
         if accepted is None:
             break
         params, s_new = accepted
         improvement = sse - s_new
         sse, e, jac = _residuals(z, p, q, params)
-        if last or improvement <= REL_TOL * max(sse, 1e-300):
+        if improvement <= REL_TOL * max(sse, 1e-300):
             break
     return params
 
@@ -230,7 +225,7 @@ def _forecast(y: Array, z: Array, p: int, d: int, q: int, params: Array) -> floa
 
 
 def arima_fit(y: ArrayLike, order: Sequence[int] = (1, 0, 1), init: ArrayLike | None = None) -> Array:
-    """CSS fit of ARIMA(p, d, q) by damped Gauss-Newton; returns ``[c, phi_1..p, theta_1..q]``.
+    """CSS fit of ARIMA(p, d, q) by Levenberg-Marquardt; returns ``[c, phi_1..p, theta_1..q]``.
 
     Starts from ``init`` (a warm start; ignored, as in Rust, when it has a non-finite entry) or from
     ``c = mean(z)``, ``phi = theta = 0``. Needs at least p+d+q+2 points.

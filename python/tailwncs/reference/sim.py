@@ -17,7 +17,7 @@ agree to round-off; without them the reference draws its own normals and uniform
 
 Round-off differences between the two cores stay at round-off in a well-controlled closed loop, but
 not everywhere: an unstable or chaotic closed loop amplifies them, and the ARIMA fit (whose
-Gauss-Newton steps are accepted on a strict decrease of the sum of squares) resolves its
+Levenberg-Marquardt steps are accepted on a strict decrease of the sum of squares) resolves its
 parameters only to about sqrt(eps) and is chaotic in its input on short windows. For those cases
 :func:`simulate_config` can *follow* another simulation's trajectory, so that every slot starts
 from the same state and the two cores can still be compared slot by slot.
