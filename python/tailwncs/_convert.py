@@ -168,27 +168,40 @@ def check_psd(name: str, a: NDArray[np.float64]) -> None:
     """Refuses a square (or batch of square) finite matrix that is not symmetric positive
     semidefinite: asymmetry beyond 1e-10 of its largest entry (at least 1), or an eigenvalue below
     -1e-10 times its largest eigenvalue modulus (at least 1). Non-square or non-finite input is
-    left to the shape and finiteness checks; a batch item is named ``name[i]``."""
+    left to the shape and finiteness checks; a batch item is named ``name[i]``. Vectorized over
+    the batch (2 x 2 eigenvalues in closed form), since it runs on every batched kernel call."""
     if a.ndim not in (2, 3) or a.shape[-1] != a.shape[-2] or a.shape[-1] == 0 or not np.all(np.isfinite(a)):
         return
     items = a.reshape(-1, *a.shape[-2:])
-    for i, m in enumerate(items):
+    scale = np.maximum(1.0, np.max(np.abs(items), axis=(1, 2)))
+    ms = items / scale[:, None, None]  # entries in [-1, 1]: no overflow below
+    asym = np.abs(ms - np.swapaxes(ms, 1, 2))
+    bad = np.flatnonzero(np.any(asym > 1e-10, axis=(1, 2)))
+    if bad.size:
+        i = int(bad[0])
+        m = items[i]
+        r, c = np.unravel_index(int(np.argmax(asym[i])), m.shape)
         at = f"{name}[{i}]" if a.ndim == 3 else name
-        scale = max(1.0, float(np.max(np.abs(m))))
-        ms = m / scale  # entries in [-1, 1]: no overflow below
-        asym = np.abs(ms - ms.T)
-        if np.any(asym > 1e-10):
-            r, c = np.unravel_index(int(np.argmax(asym)), m.shape)
-            raise errors.InvalidInputError(
-                f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
-                f"got entry ({r},{c}) = {m[r, c]} but ({c},{r}) = {m[c, r]}"
-            )
-        lam = np.linalg.eigvalsh(0.5 * (ms + ms.T))
-        if lam[0] < -1e-10 * max(1.0 / scale, float(np.max(np.abs(lam)))):
-            raise errors.InvalidInputError(
-                f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
-                f"got smallest eigenvalue {lam[0] * scale:.6g}"
-            )
+        raise errors.InvalidInputError(
+            f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
+            f"got entry ({r},{c}) = {m[r, c]} but ({c},{r}) = {m[c, r]}"
+        )
+    sym = 0.5 * (ms + np.swapaxes(ms, 1, 2))
+    if sym.shape[-1] == 2:
+        half_tr = 0.5 * (sym[:, 0, 0] + sym[:, 1, 1])
+        rad = np.hypot(0.5 * (sym[:, 0, 0] - sym[:, 1, 1]), sym[:, 0, 1])
+        lo, top = half_tr - rad, np.abs(half_tr) + rad
+    else:
+        lam = np.linalg.eigvalsh(sym)
+        lo, top = lam[:, 0], np.max(np.abs(lam), axis=1)
+    bad = np.flatnonzero(lo < -1e-10 * np.maximum(1.0 / scale, top))
+    if bad.size:
+        i = int(bad[0])
+        at = f"{name}[{i}]" if a.ndim == 3 else name
+        raise errors.InvalidInputError(
+            f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
+            f"got smallest eigenvalue {lo[i] * scale[i]:.6g}"
+        )
 
 
 def finite_power_of_ten(x: float) -> bool:

@@ -216,13 +216,15 @@ def upsilon_gamma(
         raise InvalidInputError(f"invalid `x_hat`: expected shape (D,) or (B, D), got {x.shape}")
     z = check_zeta(scalar(zeta, "zeta"))
     mats = [("A", A), ("B", B), ("Phi", Phi), ("Z", Z), ("Psi", Psi), ("V", V), ("W", W)]
-    if x.ndim == 1:
-        args = [_mat(v, n) for n, v in mats]
-    else:
-        args = [_batch(_mat(v, n), 2, x.shape[0], n) for n, v in mats]
-    for (name, _), a in zip(mats, args, strict=True):
+    raw = [_mat(v, n) for n, v in mats]
+    # Checked before broadcasting, so a shared matrix is checked once, not once per item.
+    for (name, _), a in zip(mats, raw, strict=True):
         if name in PSD_ARGUMENTS:
             check_psd(name, a)
+    if x.ndim == 1:
+        args = raw
+    else:
+        args = [_batch(a, 2, x.shape[0], n) for (n, _), a in zip(mats, raw, strict=True)]
     if x.ndim == 1:
         ups, gam = _tailcore.upsilon_gamma(*args[:4], x, *args[4:], z)
         return float(ups), float(gam)
