@@ -172,6 +172,25 @@ def check_psd(name: str, a: NDArray[np.float64]) -> None:
     the batch (2 x 2 eigenvalues in closed form), since it runs on every batched kernel call."""
     if a.ndim not in (2, 3) or a.shape[-1] != a.shape[-2] or a.shape[-1] == 0 or not np.all(np.isfinite(a)):
         return
+    if a.shape == (2, 2):
+        # One 2 x 2 matrix (every unbatched kernel call): plain floats, a few microseconds.
+        m00, m01, m10, m11 = (float(v) for v in a.ravel())
+        sc = max(1.0, abs(m00), abs(m01), abs(m10), abs(m11))
+        if abs(m01 - m10) / sc > 1e-10:
+            r, c = 0, 1
+            raise errors.InvalidInputError(
+                f"invalid `{name}`: expected a symmetric positive semidefinite matrix, "
+                f"got entry ({r},{c}) = {a[r, c]} but ({c},{r}) = {a[c, r]}"
+            )
+        h, off = 0.5 * (m00 + m11) / sc, 0.5 * (m01 + m10) / sc
+        rad = math.hypot(0.5 * (m00 - m11) / sc, off)
+        lo = h - rad
+        if lo < -1e-10 * max(1.0 / sc, abs(h) + rad):
+            raise errors.InvalidInputError(
+                f"invalid `{name}`: expected a symmetric positive semidefinite matrix, "
+                f"got smallest eigenvalue {lo * sc:.6g}"
+            )
+        return
     items = a.reshape(-1, *a.shape[-2:])
     scale = np.maximum(1.0, np.max(np.abs(items), axis=(1, 2)))
     ms = items / scale[:, None, None]  # entries in [-1, 1]: no overflow below
