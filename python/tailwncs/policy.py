@@ -213,6 +213,12 @@ def shipped_policy_path(name: str) -> Path:
 
 def load_policy(name_or_path: str | Path) -> PolicySpec:
     """A shipped policy by name (``tail``, ``classic``) or a policy JSON file by path."""
+    return copy.deepcopy(load_policy_shared(name_or_path))
+
+
+def load_policy_shared(name_or_path: str | Path) -> PolicySpec:
+    """:func:`load_policy` without the copy: the cached spec itself, for callers that only read it
+    (the simulator converts it to arrays)."""
     if not isinstance(name_or_path, (str, Path)):
         raise InvalidInputError(
             f"invalid `policy`: expected a policy name or a JSON path, got {describe(name_or_path)}"
@@ -239,10 +245,10 @@ def load_policy(name_or_path: str | Path) -> PolicySpec:
         if len(_LOADED) >= 64:
             _LOADED.clear()
         _LOADED[key] = spec
-    return copy.deepcopy(spec)
+    return spec
 
 
-#: Parsed policy files, keyed by (path, mtime, size, content hash); see :func:`load_policy`.
+#: Parsed policy files, keyed by (path, mtime, size, content hash); see :func:`load_policy_shared`.
 _LOADED: dict[tuple[str, int, int, int], PolicySpec] = {}
 
 

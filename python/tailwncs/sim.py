@@ -15,7 +15,7 @@ import numpy as np
 from . import _tailcore
 from ._convert import describe, f64
 from .errors import InvalidInputError, UnknownComponentError
-from .policy import NAMED_POLICIES, PolicySpec, from_dict, load_policy, lqr_policy, zero_policy
+from .policy import NAMED_POLICIES, PolicySpec, from_dict, load_policy_shared, lqr_policy, zero_policy
 from .scenario import Scenario
 
 SCHEDULERS = ("round_robin", "control_aware", "max_age", "random")
@@ -132,7 +132,7 @@ def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[Policy
                 specs.append(lqr_policy(A, B, Q, Y))
             index.append(cache[key])
         return specs, index
-    return [load_policy(policy)], [0] * m
+    return [load_policy_shared(policy)], [0] * m
 
 
 def _psd_factor(W: np.ndarray) -> np.ndarray:

@@ -521,7 +521,12 @@ fn run_all<const D: usize, const N: usize>(
             .map(|r| run_one::<D, N>(cfg, &prep, r, cancel))
             .collect()
     };
-    let outs = if cfg.threads == 0 {
+    let outs = if cfg.threads == 1 || cfg.runs <= 1 {
+        // No pool to build (it costs more than a short simulation): the runs one after another.
+        (0..cfg.runs)
+            .map(|r| run_one::<D, N>(cfg, &prep, r, cancel))
+            .collect()
+    } else if cfg.threads == 0 {
         work()
     } else {
         let pool = rayon::ThreadPoolBuilder::new()
