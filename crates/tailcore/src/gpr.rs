@@ -127,7 +127,8 @@ where
         let mut lags = [0.0; FIXED_WINDOW];
         if toeplitz {
             for (q, v) in lags.iter_mut().enumerate().take(n) {
-                let sn = (std::f64::consts::PI * (t[q] - t[0]) / hyper.s).sin();
+                // sin(pi (t_q - t_0) / s) from the sines and cosines already at hand.
+                let sn = sin_t[q] * cos_t[0] - cos_t[q] * sin_t[0];
                 *v = h2 * (-inv_l2 * sn * sn).exp();
             }
         }
