@@ -75,6 +75,24 @@ fn residual_at(z: &[f64], e: &[f64], t: usize, c: f64, phi: &[f64], theta: &[f64
     et
 }
 
+/// The direct part of de_t/dparam_k (before the feedback through earlier residuals): -1 for c,
+/// -z_{t-k} for phi_k, -e_{t-1-j} for theta_j (0 before the recursion has that residual).
+#[inline(always)]
+fn direct_partial(k: usize, p: usize, z: &[f64], e: &[f64], t: usize) -> f64 {
+    if k == 0 {
+        -1.0
+    } else if k <= p {
+        -z[t - k]
+    } else {
+        let j = k - 1 - p;
+        if j < t - p {
+            -e[t - 1 - j]
+        } else {
+            0.0
+        }
+    }
+}
+
 /// Residuals e (and, if `jac` is given, de/dparams, row-major len x n_params) of the CSS recursion.
 /// Returns the sum of squares over t >= p. e_{t-1-j} enters only for t - 1 - j >= p (j < t - p).
 fn residuals(
@@ -113,18 +131,7 @@ fn residuals(
                 let (past, cur) = jm.split_at_mut(t * np);
                 let row = &mut cur[..np];
                 for (k, rk) in row.iter_mut().enumerate() {
-                    let mut dk = if k == 0 {
-                        -1.0
-                    } else if k <= p {
-                        -z[t - k]
-                    } else {
-                        let j = k - 1 - p;
-                        if j < t - p {
-                            -e[t - 1 - j]
-                        } else {
-                            0.0
-                        }
-                    };
+                    let mut dk = direct_partial(k, p, z, e, t);
                     for (jj, th) in theta[..jmax].iter().enumerate() {
                         dk -= th * past[(t - 1 - jj) * np + k];
                     }
@@ -217,18 +224,7 @@ fn pass_pq<const P: usize, const Q: usize, const JAC: bool>(
         if JAC {
             let mut row = [0.0; FAST_NP];
             for (k, rk) in row.iter_mut().enumerate().take(np) {
-                let mut dk = if k == 0 {
-                    -1.0
-                } else if k <= P {
-                    -z[t - k]
-                } else {
-                    let j = k - 1 - P;
-                    if j < t - P {
-                        -e[t - 1 - j]
-                    } else {
-                        0.0
-                    }
-                };
+                let mut dk = direct_partial(k, P, z, e, t);
                 for jj in 0..jmax {
                     dk -= theta[jj] * rows[jj][k];
                 }
