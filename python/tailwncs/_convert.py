@@ -11,7 +11,7 @@ import math
 import numbers
 import re
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -169,58 +169,60 @@ def check_psd(name: str, a: NDArray[np.float64]) -> None:
     semidefinite: asymmetry beyond 1e-10 of its largest entry (at least 1), or an eigenvalue below
     -1e-10 times its largest eigenvalue modulus (at least 1). Non-square or non-finite input is
     left to the shape and finiteness checks; a batch item is named ``name[i]``. Vectorized over
-    the batch (2 x 2 eigenvalues in closed form), since it runs on every batched kernel call."""
+    the batch (2 x 2 eigenvalues in closed form), since it runs on every batched kernel call; one
+    2 x 2 matrix (every unbatched call) takes the same steps on plain floats."""
     if a.ndim not in (2, 3) or a.shape[-1] != a.shape[-2] or a.shape[-1] == 0 or not np.all(np.isfinite(a)):
         return
     if a.shape == (2, 2):
-        # One 2 x 2 matrix (every unbatched kernel call): plain floats, a few microseconds.
         m00, m01, m10, m11 = (float(v) for v in a.ravel())
         sc = max(1.0, abs(m00), abs(m01), abs(m10), abs(m11))
         if abs(m01 - m10) / sc > 1e-10:
-            r, c = 0, 1
-            raise errors.InvalidInputError(
-                f"invalid `{name}`: expected a symmetric positive semidefinite matrix, "
-                f"got entry ({r},{c}) = {a[r, c]} but ({c},{r}) = {a[c, r]}"
-            )
-        h, off = 0.5 * (m00 + m11) / sc, 0.5 * (m01 + m10) / sc
-        rad = math.hypot(0.5 * (m00 - m11) / sc, off)
-        lo = h - rad
-        if lo < -1e-10 * max(1.0 / sc, abs(h) + rad):
-            raise errors.InvalidInputError(
-                f"invalid `{name}`: expected a symmetric positive semidefinite matrix, "
-                f"got smallest eigenvalue {lo * sc:.6g}"
-            )
+            _refuse_asymmetric(name, a, 0, 1)
+        lo, top = _eig2_bounds(m00 / sc, 0.5 * (m01 + m10) / sc, m11 / sc)
+        if lo < -1e-10 * max(1.0 / sc, top):
+            _refuse_eigenvalue(name, lo * sc)
         return
     items = a.reshape(-1, *a.shape[-2:])
     scale = np.maximum(1.0, np.max(np.abs(items), axis=(1, 2)))
     ms = items / scale[:, None, None]  # entries in [-1, 1]: no overflow below
     asym = np.abs(ms - np.swapaxes(ms, 1, 2))
     bad = np.flatnonzero(np.any(asym > 1e-10, axis=(1, 2)))
+    at = (lambda i: f"{name}[{i}]") if a.ndim == 3 else (lambda i: name)
     if bad.size:
         i = int(bad[0])
-        m = items[i]
-        r, c = np.unravel_index(int(np.argmax(asym[i])), m.shape)
-        at = f"{name}[{i}]" if a.ndim == 3 else name
-        raise errors.InvalidInputError(
-            f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
-            f"got entry ({r},{c}) = {m[r, c]} but ({c},{r}) = {m[c, r]}"
-        )
+        r, c = np.unravel_index(int(np.argmax(asym[i])), items[i].shape)
+        _refuse_asymmetric(at(i), items[i], int(r), int(c))
     sym = 0.5 * (ms + np.swapaxes(ms, 1, 2))
     if sym.shape[-1] == 2:
-        half_tr = 0.5 * (sym[:, 0, 0] + sym[:, 1, 1])
-        rad = np.hypot(0.5 * (sym[:, 0, 0] - sym[:, 1, 1]), sym[:, 0, 1])
-        lo, top = half_tr - rad, np.abs(half_tr) + rad
+        lo, top = _eig2_bounds(sym[:, 0, 0], sym[:, 0, 1], sym[:, 1, 1])
     else:
         lam = np.linalg.eigvalsh(sym)
         lo, top = lam[:, 0], np.max(np.abs(lam), axis=1)
     bad = np.flatnonzero(lo < -1e-10 * np.maximum(1.0 / scale, top))
     if bad.size:
         i = int(bad[0])
-        at = f"{name}[{i}]" if a.ndim == 3 else name
-        raise errors.InvalidInputError(
-            f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
-            f"got smallest eigenvalue {lo[i] * scale[i]:.6g}"
-        )
+        _refuse_eigenvalue(at(i), float(lo[i] * scale[i]))
+
+
+def _eig2_bounds(m00: Any, m01: Any, m11: Any) -> tuple[Any, Any]:
+    """Smallest eigenvalue and largest eigenvalue modulus of the symmetric [[m00, m01], [m01, m11]]
+    (floats or arrays alike)."""
+    half_tr = 0.5 * (m00 + m11)
+    rad = np.hypot(0.5 * (m00 - m11), m01)
+    return half_tr - rad, abs(half_tr) + rad
+
+
+def _refuse_asymmetric(at: str, m: NDArray[np.float64], r: int, c: int) -> NoReturn:
+    raise errors.InvalidInputError(
+        f"invalid `{at}`: expected a symmetric positive semidefinite matrix, "
+        f"got entry ({r},{c}) = {m[r, c]} but ({c},{r}) = {m[c, r]}"
+    )
+
+
+def _refuse_eigenvalue(at: str, lo: float) -> NoReturn:
+    raise errors.InvalidInputError(
+        f"invalid `{at}`: expected a symmetric positive semidefinite matrix, got smallest eigenvalue {lo:.6g}"
+    )
 
 
 def finite_power_of_ten(x: float) -> bool:
