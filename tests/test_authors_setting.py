@@ -35,6 +35,8 @@ from hypothesis import strategies as st
 import tailwncs
 import tailwncs.kernels as kernels
 import tailwncs.reference as reference
+from _equivalence import TOL
+from _equivalence import assert_same as _assert_same
 from tailwncs import Scenario, SystemConfig
 from tailwncs.policy import gaussian_policy, linear_policy, shipped_policy_path
 from tailwncs.reference.gpr import neg_lml_log, posterior
@@ -42,11 +44,9 @@ from tailwncs.reference.sim import _tail_indicator, make_injected, simulate_conf
 from tailwncs.scenario import AUTHORS_FIELDS, AUTHORS_SYSTEM
 from tailwncs.sim import Method, build_config, result_from_raw
 
-TOL = {"rtol": 1e-9, "atol": 1e-9}
 #: See the module docstring: the refit with restarts resolves theta to ~sqrt(ftol) ~ 4.7e-5.
 REFIT_TOL = {"rtol": 5e-5, "atol": 5e-5}
 RUNS = 2
-COSTS = ("stability_cost", "control_cost", "comm_cost", "aoi", "power")
 COUNTERS = (
     "diverged_slot",
     "diverged_system",
@@ -56,8 +56,6 @@ COUNTERS = (
     "successes",
     "ca_differs",
 )
-TRAJ_FLOAT = ("x", "u", "x_used", "aoi", "power")
-TRAJ_EXACT = ("scheduled", "success")
 
 #: The paper's setting on the nonlinear mountain car with the authors' position-only tail.
 PAPER_MC = Scenario.paper(3, system={"plant": "mountain_car", "tail": "position"})
@@ -80,20 +78,7 @@ def run_both(
 
 
 def assert_same(rust: tailwncs.Result, ref: tailwncs.Result, tol: dict[str, float] = TOL) -> None:
-    assert rust.method == ref.method
-    for key in COSTS:
-        np.testing.assert_allclose(getattr(rust, key), getattr(ref, key), err_msg=key, **tol)
-    for key in COUNTERS:
-        np.testing.assert_array_equal(getattr(rust, key), getattr(ref, key), err_msg=key)
-    assert sorted(rust.trajectories) == sorted(ref.trajectories)
-    for r, tr in rust.trajectories.items():
-        tf = ref.trajectories[r]
-        assert sorted(tr) == sorted(tf)
-        for key in TRAJ_EXACT:  # decisions first: a differing schedule explains any later difference
-            np.testing.assert_array_equal(tr[key], tf[key], err_msg=f"run {r} {key}")
-        for key in TRAJ_FLOAT:
-            assert tr[key].shape == tf[key].shape, (r, key)
-            np.testing.assert_allclose(tr[key], tf[key], err_msg=f"run {r} {key}", **tol)
+    _assert_same(rust, ref, tol, counters=COUNTERS)
 
 
 def check(

@@ -26,17 +26,13 @@ import pytest
 
 import tailwncs
 import tailwncs.reference as reference
+from _equivalence import COSTS, COUNTERS, TOL, assert_same
 from tailwncs import Scenario
 from tailwncs.policy import linear_policy, mlp_policy, shipped_policy_path
 from tailwncs.reference.sim import make_injected, simulate_config
 from tailwncs.sim import METHODS, PREDICTORS, SCHEDULERS, Method, build_config, result_from_raw
 
-TOL = {"rtol": 1e-9, "atol": 1e-9}
 K, RUNS = 60, 2
-COSTS = ("stability_cost", "control_cost", "comm_cost", "aoi", "power")
-COUNTERS = ("diverged_slot", "diverged_system", "z_fallbacks", "gain_fallbacks", "transmissions", "successes")
-TRAJ_FLOAT = ("x", "u", "x_used", "aoi", "power")
-TRAJ_EXACT = ("scheduled", "success")
 
 #: A mildly unstable, controllable plant (eigenvalues 1.02 and 0.95).
 TAME = {"A": [[1.02, 0.1], [0.0, 0.95]], "B": [[0.0], [0.5]], "x0": [-1.5, 0.5]}
@@ -61,24 +57,6 @@ def run_both(
     rust = tailwncs.simulate(scenario, method, runs=runs, horizon=horizon, seed=seed, trajectories=True, injected=inj)
     ref = reference.simulate(scenario, method, runs=runs, horizon=horizon, seed=seed, trajectories=True, injected=inj)
     return rust, ref
-
-
-def assert_same(rust: tailwncs.Result, ref: tailwncs.Result, tol: dict[str, float] = TOL) -> None:
-    assert rust.method == ref.method
-    for key in COSTS:
-        np.testing.assert_allclose(getattr(rust, key), getattr(ref, key), err_msg=key, **tol)
-    for key in COUNTERS:
-        np.testing.assert_array_equal(getattr(rust, key), getattr(ref, key), err_msg=key)
-    assert sorted(rust.trajectories) == sorted(ref.trajectories)
-    for r, tr in rust.trajectories.items():
-        tf = ref.trajectories[r]
-        assert sorted(tr) == sorted(tf)
-        # Decisions first: a differing schedule explains any later difference.
-        for key in TRAJ_EXACT:
-            np.testing.assert_array_equal(tr[key], tf[key], err_msg=f"run {r} {key}")
-        for key in TRAJ_FLOAT:
-            assert tr[key].shape == tf[key].shape, (r, key)
-            np.testing.assert_allclose(tr[key], tf[key], err_msg=f"run {r} {key}", **tol)
 
 
 def check(
