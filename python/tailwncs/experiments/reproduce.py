@@ -543,6 +543,7 @@ def _report(
             ci = math.hypot(float(r["stability_cost_ci95"]), float(r["control_cost_ci95"]))
             ours = f"{_fmt(sc)} ({_fmt(ci)})"
         lines.append(f"| {v} | {m} | {_fmt(cost)} ({n} x {k}) | {ours} |")
+    ratios = []
     for m in (6, 21):
         r1, rf = rows_by["authors"].get(("V1", m)), rows_by["authors"].get(("Full", m))
         if r1 is None or rf is None or ("Full", m) not in AUTHORS_SCRIPTS:
@@ -551,13 +552,20 @@ def _report(
             float(r1["stability_cost"]) + float(r1["control_cost"])
         )
         theirs = AUTHORS_SCRIPTS[("Full", m)][0] / AUTHORS_SCRIPTS[("V1", m)][0]
+        ratios.append((m, theirs, ours))
         lines.append(f"| Full / V1 | {m} | {_fmt(theirs)} | {_fmt(ours)} |")
-    lines += [
-        "",
-        "Both put Full above V1. The remaining gap comes from the scripts' bugs that `Scenario.authors` does not "
-        "reproduce (listed in `docs/model.md`: the sine coefficient 4 instead of 3 in Proposed.py's main loop, "
-        "every system fed the last system's stability bound and gain, the receiver's transpose and noise level).",
-    ]
+    if ratios:
+        side = "; ".join(f"at M = {m} Full costs {'more' if o > 1 else 'less'} than V1 here" for m, _, o in ratios)
+        differ = [str(m) for m, t, o in ratios if (t > 1) != (o > 1)]
+        verdict = f"the scripts rank them the other way at M = {', '.join(differ)}" if differ else "so do the scripts"
+        lines += [
+            "",
+            f"{side[0].upper()}{side[1:]}; {verdict}. The size of the "
+            "remaining gap is not measured here; the known differences are the scripts' bugs that "
+            "`Scenario.authors` does not reproduce (listed in `docs/model.md`: the sine coefficient 4 instead of "
+            "3 in Proposed.py's main loop, every system fed the last system's stability bound and gain, the "
+            "receiver's transpose and noise level).",
+        ]
     if v_rows:
         lines += ["", *_v_section(v_rows, horizon)]
     lines += ["", "## Beyond the paper: action-aware prediction", ""]
