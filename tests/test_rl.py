@@ -135,3 +135,28 @@ def test_short_training_improves_the_return(tmp_path) -> None:
     # The untrained Gaussian policy lets the unstable plant run away (discounted return ~ -1e5);
     # eight PPO epochs must bring the (negative) return at least five times closer to zero.
     assert r.returns[-1] > r.returns[0] / 5, r.returns
+
+
+def test_training_leaves_no_folder_in_the_temp_directory(tmp_path, monkeypatch) -> None:
+    pytest.importorskip("torch")
+    import tempfile
+
+    from tailwncs.rl.train import train
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    train(
+        "tail",
+        "ppo",
+        "linear",
+        epochs=1,
+        episodes_per_epoch=8,
+        seed=0,
+        out=tmp_path / "out",
+        progress=False,
+        command="t",
+    )
+    # (torch may cache its own compiler folder there; SB3's logger folders are what we prevent)
+    assert list(scratch.glob("SB3-*")) == []

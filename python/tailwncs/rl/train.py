@@ -152,6 +152,11 @@ def train(
     from ..progress import progress_bar
 
     total = epochs * steps_per_epoch
+    # SB3's default logger makes a fresh SB3-<date> folder in the temp directory per learn()
+    # call even when it writes nothing; the returns are logged to `log_path` instead.
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
     with progress_bar(f"train {objective} ({algo}, {policy})", total=epochs) as bar:
         cb = EpochLog(bar if progress else (lambda n=1: None))
         model.learn(total_timesteps=total, callback=cb)
