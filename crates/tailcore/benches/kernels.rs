@@ -11,7 +11,7 @@ use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use nalgebra::{Const, DMatrix, Matrix1, Matrix2, Matrix2x1, SMatrix, Vector2};
 use std::hint::black_box;
 use std::time::Duration;
-use tailcore::arima::{self, ArimaOrder, ArimaWorkspace};
+use tailcore::arima::{self, ArimaOrder, ArimaWorkspace, BatchWorkspace, Lanes};
 use tailcore::channel::{self, ChannelKind};
 use tailcore::gpr::{self, GprFactor, GprHyper};
 use tailcore::lyapunov;
@@ -241,6 +241,40 @@ fn bench_arima(c: &mut Criterion) {
         let mut ws = ArimaWorkspace::default();
         b.iter(|| arima::arima_forecast_ws(black_box(y), order, black_box(&params), &mut ws))
     });
+    // One slot of V2 at M = 21: 42 warm refits of different windows, one by one and batched.
+    let slot: Vec<Vec<f64>> = (0..42).map(|_| arma11(&mut rng, 51)).collect();
+    let inits: Vec<Vec<f64>> = slot
+        .iter()
+        .map(|s| arima::arima_fit(&s[..50], order, None).unwrap())
+        .collect();
+    let ys: Vec<&[f64]> = slot.iter().map(|s| &s[1..]).collect();
+    let init_refs: Vec<Option<&[f64]>> = inits.iter().map(|v| Some(v.as_slice())).collect();
+    g.bench_function("slot_42_warm_fits_one_by_one", |b| {
+        let mut ws = ArimaWorkspace::default();
+        b.iter(|| {
+            for (y, init) in ys.iter().zip(&init_refs) {
+                black_box(arima::arima_fit_forecast_ws(y, order, *init, &mut ws));
+            }
+        })
+    });
+    for lanes in [Lanes::Portable4, Lanes::Avx2x4, Lanes::Avx512x8] {
+        if !lanes.available() {
+            continue;
+        }
+        g.bench_function(format!("slot_42_warm_fits_batched_{lanes:?}"), |b| {
+            let (mut ws, mut out) = (BatchWorkspace::default(), Vec::new());
+            b.iter(|| {
+                arima::arima_fit_forecast_batch_with(
+                    lanes,
+                    black_box(&ys),
+                    order,
+                    &init_refs,
+                    &mut ws,
+                    &mut out,
+                )
+            })
+        });
+    }
     g.finish();
 }
 

@@ -8,6 +8,11 @@
 
 use crate::error::{check_finite, Error, Result};
 
+mod lanes;
+pub use lanes::{
+    arima_fit_forecast_batch, arima_fit_forecast_batch_with, BatchWorkspace, Fitted, Lanes,
+};
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ArimaOrder {
     pub p: usize,
@@ -180,8 +185,14 @@ fn residuals_normal(
 }
 
 /// Largest p and q with a specialised residual pass (`pass_pq`); larger orders use `residuals`.
-const MAX_FAST_ORDER: usize = 2;
-const FAST_NP: usize = 1 + 2 * MAX_FAST_ORDER;
+pub const MAX_FAST_ORDER: usize = 2;
+/// Parameters of the largest order with a specialised pass.
+pub const FAST_NP: usize = 1 + 2 * MAX_FAST_ORDER;
+
+/// Whether (p, q) has a specialised pass (and a lane-parallel batch fit).
+pub fn pass_fast_order(order: ArimaOrder) -> bool {
+    order.p <= MAX_FAST_ORDER && order.q <= MAX_FAST_ORDER
+}
 
 /// The residual recursion for compile-time P and Q, with the same operations in the same order as
 /// `residuals` (+ `residuals_normal` when `JAC`), so the results are bit-identical. The Jacobian
@@ -522,21 +533,34 @@ fn forecast_from_residuals(
     params: &[f64],
     ws: &mut ArimaWorkspace,
 ) -> f64 {
-    let z = std::mem::take(&mut ws.z);
-    let n = z.len();
+    let n = ws.z.len();
+    let (z, e) = (&ws.z, &ws.e);
+    forecast_value(y, order, params, n, |i| z[n - 1 - i], |j| e[n - 1 - j])
+}
+
+/// The one-step forecast of y from the last values of z (`z_back(i)` = z_{n-1-i}, i < p) and of
+/// the residuals (`e_back(j)` = e_{n-1-j}, read only where n-1-j >= p).
+#[inline(always)]
+fn forecast_value(
+    y: &[f64],
+    order: ArimaOrder,
+    params: &[f64],
+    n: usize,
+    z_back: impl Fn(usize) -> f64,
+    e_back: impl Fn(usize) -> f64,
+) -> f64 {
     let (p, q) = (order.p, order.q);
     let mut zf = params[0];
     for i in 0..p {
         if n > i {
-            zf += params[1 + i] * z[n - 1 - i];
+            zf += params[1 + i] * z_back(i);
         }
     }
     for j in 0..q {
         if n > j && n - 1 - j >= p {
-            zf += params[1 + p + j] * ws.e[n - 1 - j];
+            zf += params[1 + p + j] * e_back(j);
         }
     }
-    ws.z = z;
     let mut yf = zf;
     let mut binom = 1.0;
     for k in 1..=order.d {

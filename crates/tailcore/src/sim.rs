@@ -19,8 +19,10 @@ use crate::policy::Policy;
 use crate::predictor::gpr::{GprOptions, GprPredictor, GprTarget};
 use crate::predictor::residual::ResidualGpr;
 use crate::predictor::{
-    arima::ArimaPredictor, kalman::KalmanPredictor, none::NoPrediction, Context, Model,
-    Observation, Predictor, Scratch,
+    arima::{predict_batch, ArimaPredictor, BatchScratch},
+    kalman::KalmanPredictor,
+    none::NoPrediction,
+    Context, Model, Observation, Predictor, Scratch,
 };
 use crate::rng::Rng;
 use crate::scheduler::{
@@ -653,6 +655,12 @@ fn run_one<const D: usize, const N: usize>(
     let mut pz = [0.0; N];
     let mut mlp_buf = (Vec::new(), Vec::new());
     let mut scratch = Scratch::default();
+    let arima_batch = st
+        .iter()
+        .all(|s| matches!(&s.predictor, Predictor::Arima(p) if p.batches()));
+    let mut arima_scratch = BatchScratch::default();
+    let mut last_rx_buf = vec![SVector::<f64, D>::zeros(); mm];
+    let mut pred_out = vec![(SVector::<f64, D>::zeros(), SMatrix::<f64, D, D>::zeros()); mm];
     let mut pred_err_sq = vec![0.0; AGE_BINS];
     let mut pred_err_n = vec![0u64; AGE_BINS];
     let (mut z_fallbacks, mut gain_fallbacks, mut transmissions, mut successes) =
@@ -669,16 +677,41 @@ fn run_one<const D: usize, const N: usize>(
         let mut rx: Option<(usize, SVector<f64, D>, SMatrix<f64, D, D>)> = None;
         if !warmup {
             // 1. Predictions for every controller (what it knows before this slot's reception).
+            //    ARIMA's M x D fits are independent and run lane-parallel (same numbers).
+            if arima_batch {
+                for (buf, s) in last_rx_buf.iter_mut().zip(&st) {
+                    *buf = s.last_rx;
+                }
+                let mut preds: Vec<&mut ArimaPredictor<D>> = st
+                    .iter_mut()
+                    .filter_map(|s| match &mut s.predictor {
+                        Predictor::Arima(p) => Some(p),
+                        _ => None,
+                    })
+                    .collect();
+                predict_batch(
+                    &mut preds,
+                    &last_rx_buf,
+                    &prep.w,
+                    &mut arima_scratch,
+                    &mut pred_out,
+                );
+                for m in 0..mm {
+                    (x_hat[m], psi[m]) = pred_out[m];
+                }
+            }
             for m in 0..mm {
                 let s = &mut st[m];
-                let mut ctx = Context {
-                    model: prep.model(m),
-                    m,
-                    last_rx: s.last_rx,
-                    draws: &mut draws,
-                    scratch: &mut scratch,
-                };
-                (x_hat[m], psi[m]) = s.predictor.predict(k, &mut ctx);
+                if !arima_batch {
+                    let mut ctx = Context {
+                        model: prep.model(m),
+                        m,
+                        last_rx: s.last_rx,
+                        draws: &mut draws,
+                        scratch: &mut scratch,
+                    };
+                    (x_hat[m], psi[m]) = s.predictor.predict(k, &mut ctx);
+                }
                 let bin = (s.beta as usize).clamp(1, AGE_BINS) - 1;
                 pred_err_sq[bin] += (x_hat[m] - s.x).norm_squared();
                 pred_err_n[bin] += 1;

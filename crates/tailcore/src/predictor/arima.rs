@@ -3,7 +3,10 @@
 //! warm-started from the previous slot's fit; Psi = diag(SSE / (n - p)).
 
 use super::{Context, Model, Observation, Predict, PredictionOut};
-use crate::arima::{arima_fit_forecast_ws, ArimaOrder};
+use crate::arima::{
+    arima_fit_forecast_batch, arima_fit_forecast_ws, pass_fast_order, ArimaOrder, BatchWorkspace,
+    Fitted,
+};
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
 
@@ -27,11 +30,107 @@ impl<const D: usize> ArimaPredictor<D> {
     }
 }
 
+impl<const D: usize> ArimaPredictor<D> {
+    /// Whether `predict_batch` fits this predictor's order lane-parallel.
+    pub fn batches(&self) -> bool {
+        pass_fast_order(self.order)
+    }
+
+    /// Takes dimension d's fit (or its fallback) and returns the prediction of that dimension.
+    fn take_fit(&mut self, d: usize, f: f64, sigma2: f64, params: &[f64], w_dd: f64) -> f64 {
+        if f.is_finite() && sigma2.is_finite() {
+            self.sigma2[d] = sigma2;
+            match &mut self.params[d] {
+                Some(v) => {
+                    v.clear();
+                    v.extend_from_slice(params);
+                }
+                slot => *slot = Some(params.to_vec()),
+            }
+            f
+        } else {
+            // Hold the last value and start the next fit afresh.
+            self.sigma2[d] = w_dd;
+            self.params[d] = None;
+            *self.series[d].back().expect("non-empty series")
+        }
+    }
+
+    /// The prediction without a fit: the last used state once there is one, else `last_rx`.
+    fn hold(&self, last_rx: SVector<f64, D>) -> SVector<f64, D> {
+        let mut xh = last_rx;
+        if !self.series[0].is_empty() {
+            for d in 0..D {
+                xh[d] = *self.series[d].back().expect("series grow together");
+            }
+        }
+        xh
+    }
+}
+
+/// Buffers of `predict_batch`, reused from slot to slot.
+#[derive(Default)]
+pub struct BatchScratch {
+    flat: Vec<f64>,
+    /// (system, dimension, start in `flat`) of each fit.
+    items: Vec<(usize, usize, usize)>,
+    ws: BatchWorkspace,
+    out: Vec<Fitted>,
+}
+
+/// `predict` of every system's ARIMA predictor in one go (`preds[m]` with `last_rx[m]` and
+/// `w[m]`), its M x D fits run lane-parallel by `arima_fit_forecast_batch`: the same numbers as
+/// calling `predict` system by system.
+pub fn predict_batch<const D: usize>(
+    preds: &mut [&mut ArimaPredictor<D>],
+    last_rx: &[SVector<f64, D>],
+    w: &[SMatrix<f64, D, D>],
+    scratch: &mut BatchScratch,
+    out: &mut [PredictionOut<D>],
+) {
+    scratch.flat.clear();
+    scratch.items.clear();
+    for (m, p) in preds.iter().enumerate() {
+        if p.series[0].len() >= p.order.min_points() {
+            for d in 0..D {
+                scratch.items.push((m, d, scratch.flat.len()));
+                scratch.flat.extend(p.series[d].iter().copied());
+            }
+        }
+    }
+    {
+        let ys: Vec<&[f64]> = scratch
+            .items
+            .iter()
+            .map(|&(m, d, start)| &scratch.flat[start..start + preds[m].series[d].len()])
+            .collect();
+        let inits: Vec<Option<&[f64]>> = scratch
+            .items
+            .iter()
+            .map(|&(m, d, _)| preds[m].params[d].as_deref())
+            .collect();
+        if let Some(p) = preds.first() {
+            arima_fit_forecast_batch(&ys, p.order, &inits, &mut scratch.ws, &mut scratch.out);
+        }
+    }
+    for (m, p) in preds.iter_mut().enumerate() {
+        out[m] = (p.hold(last_rx[m]), w[m]);
+    }
+    for (&(m, d, _), fit) in scratch.items.iter().zip(&scratch.out) {
+        let p = &mut preds[m];
+        let np = p.order.n_params();
+        out[m].0[d] = p.take_fit(d, fit.forecast, fit.sigma2, &fit.params[..np], w[m][(d, d)]);
+        if d == D - 1 {
+            out[m].1 = SMatrix::<f64, D, D>::from_diagonal(&p.sigma2);
+        }
+    }
+}
+
 impl<const D: usize, const N: usize> Predict<D, N> for ArimaPredictor<D> {
     fn predict(&mut self, _k: usize, ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
         let w = ctx.model.w;
-        let mut xh = ctx.last_rx;
         if self.series[0].len() >= self.order.min_points() {
+            let mut xh = ctx.last_rx;
             for d in 0..D {
                 let buf = &mut ctx.scratch.series;
                 buf.clear();
@@ -42,25 +141,11 @@ impl<const D: usize, const N: usize> Predict<D, N> for ArimaPredictor<D> {
                     self.params[d].as_deref(),
                     &mut ctx.scratch.arima,
                 );
-                if f.is_finite() && sigma2.is_finite() {
-                    xh[d] = f;
-                    self.sigma2[d] = sigma2;
-                    self.params[d] = Some(params);
-                } else {
-                    // Hold the last value and start the next fit afresh.
-                    xh[d] = *self.series[d].back().expect("non-empty series");
-                    self.sigma2[d] = w[(d, d)];
-                    self.params[d] = None;
-                }
+                xh[d] = self.take_fit(d, f, sigma2, &params, w[(d, d)]);
             }
             return (xh, SMatrix::<f64, D, D>::from_diagonal(&self.sigma2));
         }
-        if !self.series[0].is_empty() {
-            for d in 0..D {
-                xh[d] = *self.series[d].back().expect("series grow together");
-            }
-        }
-        (xh, *w)
+        (self.hold(ctx.last_rx), *w)
     }
 
     fn observe(&mut self, obs: &Observation<D, N>, _model: &Model<'_, D, N>) {
