@@ -65,7 +65,8 @@ pub struct GprFactor<Nn: Dim, Dd: Dim>
 where
     DefaultAllocator: Allocator<Nn, Nn> + Allocator<Nn, Dd> + Allocator<Nn>,
 {
-    /// Lower Cholesky factor of K + noise I on the first n rows/columns (identity beyond).
+    /// Cholesky factor of K + noise I on the first n rows/columns (identity beyond), stored as
+    /// U = L^T (upper triangular).
     chol: OMatrix<f64, Nn, Nn>,
     alpha: OMatrix<f64, Nn, Dd>,
     /// sin and cos of pi t_i / s for each observation time (periodic kernel); fixed-size for a
@@ -218,64 +219,130 @@ where
     }
 }
 
-/// In-place lower Cholesky factorization of the leading n x n block (the padded rest is the
-/// identity and stays so). A plain loop: for the 10 x 10 window it is several times faster than a
-/// generic decomposition. `false` if the block is not positive definite.
+/// In-place Cholesky factorization K = L L^T of the leading n x n block, storing U = L^T in the
+/// upper triangle (U(k, i) = L(i, k)) and zeroing the strict lower one; the padded rest is the
+/// identity and stays so. In column-major storage, column i of U is row i of L, contiguous. The
+/// operations and their order are those of the textbook row-oriented loop (each sum over k
+/// increasing). Windows up to `FIXED_WINDOW` run a copy compiled for their n: the loops are then
+/// unrolled, which matters because the short inner loops of varying length otherwise cost a
+/// mispredicted branch each. `false` if the block is not positive definite.
 fn cholesky_lower<Nn: Dim>(m: &mut OMatrix<f64, Nn, Nn>, n: usize) -> bool
 where
     DefaultAllocator: Allocator<Nn, Nn>,
 {
+    let ld = m.nrows();
+    let a = m.as_mut_slice();
+    with_const_n!(n, cholesky_upper_n, cholesky_upper(a, ld, n), a, ld)
+}
+
+/// Calls `$f::<N>(args)` for 1 <= n <= FIXED_WINDOW (N = n), else `$fallback`.
+macro_rules! with_const_n {
+    ($n:expr, $f:ident, $fallback:expr, $($arg:expr),*) => {
+        match $n {
+            1 => $f::<1>($($arg),*),
+            2 => $f::<2>($($arg),*),
+            3 => $f::<3>($($arg),*),
+            4 => $f::<4>($($arg),*),
+            5 => $f::<5>($($arg),*),
+            6 => $f::<6>($($arg),*),
+            7 => $f::<7>($($arg),*),
+            8 => $f::<8>($($arg),*),
+            9 => $f::<9>($($arg),*),
+            10 => $f::<10>($($arg),*),
+            _ => $fallback,
+        }
+    };
+}
+use with_const_n;
+
+#[inline(always)]
+fn cholesky_upper_n<const N: usize>(a: &mut [f64], ld: usize) -> bool {
+    cholesky_upper(a, ld, N)
+}
+
+#[inline(always)]
+fn cholesky_upper(a: &mut [f64], ld: usize, n: usize) -> bool {
     for j in 0..n {
-        let mut d = m[(j, j)];
-        for k in 0..j {
-            d -= m[(j, k)] * m[(j, k)];
+        let cj = j * ld;
+        let mut d = a[cj + j];
+        for x in &a[cj..cj + j] {
+            d -= x * x;
         }
         if d.is_nan() || d <= 0.0 {
             return false;
         }
         let ljj = d.sqrt();
-        m[(j, j)] = ljj;
+        a[cj + j] = ljj;
         // One division per column, not per entry.
         let inv = 1.0 / ljj;
         for i in j + 1..n {
-            let mut s = m[(i, j)];
-            for k in 0..j {
-                s -= m[(i, k)] * m[(j, k)];
+            let ci = i * ld;
+            // a(j, i) is K(i, j) by symmetry, and becomes U(j, i) = L(i, j).
+            let mut s = a[ci + j];
+            let (uj, ui) = (&a[cj..cj + j], &a[ci..ci + j]);
+            for (x, y) in ui.iter().zip(uj) {
+                s -= x * y;
             }
-            m[(i, j)] = s * inv;
+            a[ci + j] = s * inv;
         }
-        for i in 0..j {
-            m[(i, j)] = 0.0;
+        for v in &mut a[cj + j + 1..cj + n] {
+            *v = 0.0;
         }
     }
     true
 }
 
-/// Solves L x = b in place over the first b.len() rows.
-fn forward_sub<Nn: Dim>(l: &OMatrix<f64, Nn, Nn>, b: &mut [f64])
+/// Solves L x = b in place over the first b.len() rows (U = L^T from `cholesky_lower`).
+fn forward_sub<Nn: Dim>(u: &OMatrix<f64, Nn, Nn>, b: &mut [f64])
 where
     DefaultAllocator: Allocator<Nn, Nn>,
 {
+    let ld = u.nrows();
+    let a = u.as_slice();
+    with_const_n!(b.len(), forward_n, forward(a, ld, b), a, ld, b)
+}
+
+#[inline(always)]
+fn forward_n<const N: usize>(a: &[f64], ld: usize, b: &mut [f64]) {
+    forward(a, ld, &mut b[..N])
+}
+
+#[inline(always)]
+fn forward(a: &[f64], ld: usize, b: &mut [f64]) {
     for i in 0..b.len() {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[(i, k)] * b[k];
+        let ci = i * ld;
+        let (done, rest) = b.split_at_mut(i);
+        let mut s = rest[0];
+        for (x, y) in a[ci..ci + i].iter().zip(done.iter()) {
+            s -= x * y;
         }
-        b[i] = s / l[(i, i)];
+        rest[0] = s / a[ci + i];
     }
 }
 
-/// Solves L^T x = b in place over the first b.len() rows.
-fn backward_sub<Nn: Dim>(l: &OMatrix<f64, Nn, Nn>, b: &mut [f64])
+/// Solves L^T x = b in place over the first b.len() rows (U = L^T from `cholesky_lower`).
+fn backward_sub<Nn: Dim>(u: &OMatrix<f64, Nn, Nn>, b: &mut [f64])
 where
     DefaultAllocator: Allocator<Nn, Nn>,
 {
+    let ld = u.nrows();
+    let a = u.as_slice();
+    with_const_n!(b.len(), backward_n, backward(a, ld, b), a, ld, b)
+}
+
+#[inline(always)]
+fn backward_n<const N: usize>(a: &[f64], ld: usize, b: &mut [f64]) {
+    backward(a, ld, &mut b[..N])
+}
+
+#[inline(always)]
+fn backward(a: &[f64], ld: usize, b: &mut [f64]) {
     for i in (0..b.len()).rev() {
         let mut s = b[i];
         for k in i + 1..b.len() {
-            s -= l[(k, i)] * b[k];
+            s -= a[k * ld + i] * b[k];
         }
-        b[i] = s / l[(i, i)];
+        b[i] = s / a[i * ld + i];
     }
 }
 
