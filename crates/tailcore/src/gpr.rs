@@ -111,11 +111,6 @@ where
         // and the symmetric matrix needs only its lower triangle.
         let mut sin_t = OVector::<f64, Nn>::zeros_generic(nn, nalgebra::Const::<1>);
         let mut cos_t = OVector::<f64, Nn>::zeros_generic(nn, nalgebra::Const::<1>);
-        if kernel == Kernel::Periodic {
-            for (i, &ti) in t.iter().enumerate() {
-                (sin_t[i], cos_t[i]) = (std::f64::consts::PI * ti / hyper.s).sin_cos();
-            }
-        }
         let h2 = hyper.h * hyper.h;
         let inv_l2 = 2.0 / (hyper.l * hyper.l);
         let mut kmat = OMatrix::<f64, Nn, Nn>::identity_generic(nn, nn);
@@ -125,6 +120,23 @@ where
         let toeplitz = kernel == Kernel::Periodic
             && n <= FIXED_WINDOW
             && (1..n).all(|i| (0..i).all(|j| t[i] - t[j] == t[i - j] - t[0]));
+        if kernel == Kernel::Periodic {
+            if toeplitz && n > 2 {
+                // The angles advance by a fixed step: rotate (sin, cos) by it instead of calling
+                // sin_cos per time (a relative error of about i ulp at the i-th time).
+                (sin_t[0], cos_t[0]) = (std::f64::consts::PI * t[0] / hyper.s).sin_cos();
+                let (sd, cd) = (std::f64::consts::PI * (t[1] - t[0]) / hyper.s).sin_cos();
+                for i in 1..n {
+                    let (sp, cp) = (sin_t[i - 1], cos_t[i - 1]);
+                    sin_t[i] = sp * cd + cp * sd;
+                    cos_t[i] = cp * cd - sp * sd;
+                }
+            } else {
+                for (i, &ti) in t.iter().enumerate() {
+                    (sin_t[i], cos_t[i]) = (std::f64::consts::PI * ti / hyper.s).sin_cos();
+                }
+            }
+        }
         let mut lags = [0.0; FIXED_WINDOW];
         if toeplitz {
             for (q, v) in lags.iter_mut().enumerate().take(n) {
@@ -845,6 +857,44 @@ mod tests {
                 && (m1[0] - m2[0]).abs() < 1e-13
                 && (m1[1] - m2[1]).abs() < 1e-13
         );
+    }
+
+    /// The equispaced path (Toeplitz matrix, sines by rotation) against the posterior computed
+    /// from its definition: a dense kernel matrix of `periodic_kernel` entries and nalgebra's
+    /// Cholesky. The rotation adds about i ulp to the i-th sine; cond(K + noise I) <= 1 + n h^2 /
+    /// noise ~ 400 here, so 1e-11 on O(1) means and variances is a bound with room, not a fit.
+    #[test]
+    fn equispaced_factor_matches_the_dense_posterior() {
+        for (t0, dt) in [(0.0, 1.0), (1000.0, 6.0), (37.5, 0.25), (-20.0, 3.0)] {
+            let t: Vec<f64> = (0..10).map(|i| t0 + dt * i as f64).collect();
+            let y: Vec<f64> = (0..20).map(|k| (0.37 * k as f64).sin()).collect();
+            let yf = |i: usize, d: usize| y[i * 2 + d];
+            let f =
+                GprFactor::new(nalgebra::Const::<10>, nalgebra::Const::<2>, &t, yf, HP).unwrap();
+            let kf = |a: f64, b: f64| periodic_kernel(a, b, HP.h, HP.l, HP.s);
+            let k = nalgebra::DMatrix::from_fn(10, 10, |i, j| {
+                kf(t[i], t[j]) + if i == j { HP.noise } else { 0.0 }
+            });
+            let chol = k.cholesky().unwrap();
+            for tq in [t0 + 10.0 * dt, t0 + 2.5 * dt, t[3]] {
+                let r = nalgebra::DVector::from_fn(10, |i, _| kf(tq, t[i]));
+                let kr = chol.solve(&r);
+                let mut mean = [0.0; 2];
+                let var = f.predict_into(tq, &mut mean);
+                for (d, m) in mean.iter().enumerate() {
+                    let yd = nalgebra::DVector::from_fn(10, |i, _| y[i * 2 + d]);
+                    assert!(
+                        (m - kr.dot(&yd)).abs() < 1e-11,
+                        "t0={t0} dt={dt} tq={tq} d={d}"
+                    );
+                }
+                let want = (HP.h * HP.h - r.dot(&kr)).max(0.0);
+                assert!(
+                    (var - want).abs() < 1e-11,
+                    "t0={t0} dt={dt} tq={tq}: {var} vs {want}"
+                );
+            }
+        }
     }
 
     #[test]
