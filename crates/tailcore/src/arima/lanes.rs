@@ -282,21 +282,32 @@ fn fit_chunk<const P: usize, const Q: usize, const NP: usize, const L: usize>(
             if !need.iter().any(|&b| b) {
                 break;
             }
-            let (delta, ok) = lm_solve::<NP, L>(&cur.jtj, &cur.grad, &lambda);
+            // This try and, speculatively, the next one (lambda x 10, the value a rejection
+            // gives): the two solves are independent, so their division chains overlap.
+            let mut lambda_next = lambda;
+            for v in lambda_next.iter_mut() {
+                *v *= 10.0;
+            }
+            let solves = [
+                lm_solve::<NP, L>(&cur.jtj, &cur.grad, &lambda),
+                lm_solve::<NP, L>(&cur.jtj, &cur.grad, &lambda_next),
+            ];
             for l in 0..L {
-                if !need[l] {
-                    continue;
-                }
-                let mut pl = [0.0; FAST_NP];
-                for k in 0..np {
-                    pl[k] = params[k][l] + delta[k][l];
-                }
-                if ok[l] && admissible(&pl[..np], order) {
-                    pending[l] = true;
-                    for k in 0..np {
-                        trial[k][l] = pl[k];
+                for (delta, ok) in &solves {
+                    if !need[l] || !active[l] {
+                        break;
                     }
-                } else {
+                    let mut pl = [0.0; FAST_NP];
+                    for k in 0..np {
+                        pl[k] = params[k][l] + delta[k][l];
+                    }
+                    if ok[l] && admissible(&pl[..np], order) {
+                        pending[l] = true;
+                        for k in 0..np {
+                            trial[k][l] = pl[k];
+                        }
+                        break;
+                    }
                     reject(&mut lambda[l], &mut tries[l], &mut active[l]);
                 }
             }
