@@ -241,39 +241,61 @@ fn bench_arima(c: &mut Criterion) {
         let mut ws = ArimaWorkspace::default();
         b.iter(|| arima::arima_forecast_ws(black_box(y), order, black_box(&params), &mut ws))
     });
-    // One slot of V2 at M = 21: 42 warm refits of different windows, one by one and batched.
-    let slot: Vec<Vec<f64>> = (0..42).map(|_| arma11(&mut rng, 51)).collect();
-    let inits: Vec<Vec<f64>> = slot
-        .iter()
-        .map(|s| arima::arima_fit(&s[..50], order, None).unwrap())
-        .collect();
-    let ys: Vec<&[f64]> = slot.iter().map(|s| &s[1..]).collect();
-    let init_refs: Vec<Option<&[f64]>> = inits.iter().map(|v| Some(v.as_slice())).collect();
-    g.bench_function("slot_42_warm_fits_one_by_one", |b| {
-        let mut ws = ArimaWorkspace::default();
-        b.iter(|| {
-            for (y, init) in ys.iter().zip(&init_refs) {
-                black_box(arima::arima_fit_forecast_ws(y, order, *init, &mut ws));
-            }
-        })
-    });
-    for lanes in [Lanes::Portable4, Lanes::Avx2x4, Lanes::Avx512x8] {
-        if !lanes.available() {
-            continue;
-        }
-        g.bench_function(format!("slot_42_warm_fits_batched_{lanes:?}"), |b| {
-            let (mut ws, mut out) = (BatchWorkspace::default(), Vec::new());
+    // One slot of V2 at M = 21: 42 warm refits of different windows, one by one and batched. Two
+    // kinds of series: ARMA(1,1) ones, and integrated ones (y_t = y_{t-1} + v_t with an AR(1)
+    // velocity, as the mountain car's position in V2's closed loop), whose fits sit near the unit
+    // root, so that most Levenberg-Marquardt tries leave the admissible region and cost a solve
+    // but no pass.
+    let integrated = |rng: &mut Rng, n: usize| -> Vec<f64> {
+        let (mut y, mut v) = (0.0, 0.0);
+        (0..n)
+            .map(|_| {
+                v = 0.9 * v + 0.1 * rng.normal();
+                y += v;
+                y
+            })
+            .collect()
+    };
+    let kinds: [(&str, Vec<Vec<f64>>); 2] = [
+        ("arma11", (0..42).map(|_| arma11(&mut rng, 51)).collect()),
+        (
+            "integrated",
+            (0..42).map(|_| integrated(&mut rng, 51)).collect(),
+        ),
+    ];
+    for (kind, slot) in &kinds {
+        let inits: Vec<Vec<f64>> = slot
+            .iter()
+            .map(|s| arima::arima_fit(&s[..50], order, None).unwrap())
+            .collect();
+        let ys: Vec<&[f64]> = slot.iter().map(|s| &s[1..]).collect();
+        let init_refs: Vec<Option<&[f64]>> = inits.iter().map(|v| Some(v.as_slice())).collect();
+        g.bench_function(format!("slot_42_warm_fits_{kind}_one_by_one"), |b| {
+            let mut ws = ArimaWorkspace::default();
             b.iter(|| {
-                arima::arima_fit_forecast_batch_with(
-                    lanes,
-                    black_box(&ys),
-                    order,
-                    &init_refs,
-                    &mut ws,
-                    &mut out,
-                )
+                for (y, init) in ys.iter().zip(&init_refs) {
+                    black_box(arima::arima_fit_forecast_ws(y, order, *init, &mut ws));
+                }
             })
         });
+        for lanes in [Lanes::Portable4, Lanes::Avx2x4, Lanes::Avx512x8] {
+            if !lanes.available() {
+                continue;
+            }
+            g.bench_function(format!("slot_42_warm_fits_{kind}_batched_{lanes:?}"), |b| {
+                let (mut ws, mut out) = (BatchWorkspace::default(), Vec::new());
+                b.iter(|| {
+                    arima::arima_fit_forecast_batch_with(
+                        lanes,
+                        black_box(&ys),
+                        order,
+                        &init_refs,
+                        &mut ws,
+                        &mut out,
+                    )
+                })
+            });
+        }
     }
     g.finish();
 }
