@@ -8,6 +8,25 @@
 
 use crate::error::{check_finite, Error, Result};
 
+/// `$go!(P, Q)` for the (p, q) of `$order` with a specialised pass (p, q <= MAX_FAST_ORDER), as
+/// compile-time literals; `$other` for every other order.
+macro_rules! match_fast_order {
+    ($order:expr, $go:ident, $other:expr) => {
+        match ($order.p, $order.q) {
+            (0, 0) => $go!(0, 0),
+            (0, 1) => $go!(0, 1),
+            (0, 2) => $go!(0, 2),
+            (1, 0) => $go!(1, 0),
+            (1, 1) => $go!(1, 1),
+            (1, 2) => $go!(1, 2),
+            (2, 0) => $go!(2, 0),
+            (2, 1) => $go!(2, 1),
+            (2, 2) => $go!(2, 2),
+            _ => $other,
+        }
+    };
+}
+
 mod lanes;
 pub use lanes::{
     arima_fit_forecast_batch, arima_fit_forecast_batch_with, BatchWorkspace, Fitted, Lanes,
@@ -281,18 +300,7 @@ fn pass_fast<const JAC: bool>(
             Some(pass_pq::<$p, $q, JAC>(z, params, e, jtj, grad))
         };
     }
-    match (order.p, order.q) {
-        (0, 0) => go!(0, 0),
-        (0, 1) => go!(0, 1),
-        (0, 2) => go!(0, 2),
-        (1, 0) => go!(1, 0),
-        (1, 1) => go!(1, 1),
-        (1, 2) => go!(1, 2),
-        (2, 0) => go!(2, 0),
-        (2, 1) => go!(2, 1),
-        (2, 2) => go!(2, 2),
-        _ => None,
-    }
+    match_fast_order!(order, go, None)
 }
 
 /// The residual pass with the normal equations (J^T J into `jtj`, -J^T e into `grad`, both

@@ -564,18 +564,11 @@ pub(super) fn batch_lanes<const L: usize>(
                 fit_chunk::<$p, $q, { 1 + $p + $q }, L>(&chunk, order, ws, &mut out[start..end])
             };
         }
-        match (order.p, order.q) {
-            (0, 0) => go!(0, 0),
-            (0, 1) => go!(0, 1),
-            (0, 2) => go!(0, 2),
-            (1, 0) => go!(1, 0),
-            (1, 1) => go!(1, 1),
-            (1, 2) => go!(1, 2),
-            (2, 0) => go!(2, 0),
-            (2, 1) => go!(2, 1),
-            (2, 2) => go!(2, 2),
-            _ => scalar_items(ys, order, inits, ws, out, start..end),
-        }
+        match_fast_order!(
+            order,
+            go,
+            scalar_items(ys, order, inits, ws, out, start..end)
+        );
         start = end;
     }
 }
