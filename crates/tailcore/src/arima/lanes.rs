@@ -482,6 +482,8 @@ pub fn arima_fit_forecast_batch_with(
             Lanes::Portable4 => {}
         }
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = lanes; // only the portable lanes exist there
     batch_lanes::<4>(ys, order, inits, ws, out);
 }
 
