@@ -151,6 +151,15 @@ pub(crate) fn shape_err(param: &str, expected: &str, shape: &[usize]) -> Error {
     Error::invalid(param, expected.to_string(), format!("shape {shape:?}"))
 }
 
+/// `Err(err())` when `bad`: the bindings' shape checks, one line each.
+pub(crate) fn fail_if(bad: bool, err: impl FnOnce() -> Error) -> Result<(), Error> {
+    if bad {
+        Err(err())
+    } else {
+        Ok(())
+    }
+}
+
 pub(crate) fn view_nd<'a>(
     name: &str,
     a: &'a PyReadonlyArrayDyn<'_, f64>,
@@ -263,18 +272,14 @@ fn mmse_batch<'py>(
         let sv = view_ix::<Ix3>("S", &s, 3).py_err(py)?;
         let pv = view_ix::<Ix1>("p", &p, 1).py_err(py)?;
         let (nb, r, d) = (fv.shape()[0], fv.shape()[1], fv.shape()[2]);
-        if sv.shape() != [nb, d, d] {
-            return Err(to_pyerr(
-                py,
-                shape_err("S", &format!("shape ({nb}, {d}, {d})"), sv.shape()),
-            ));
-        }
-        if pv.len() != nb {
-            return Err(to_pyerr(
-                py,
-                shape_err("p", &format!("shape ({nb},)"), pv.shape()),
-            ));
-        }
+        fail_if(sv.shape() != [nb, d, d], || {
+            shape_err("S", &format!("shape ({nb}, {d}, {d})"), sv.shape())
+        })
+        .py_err(py)?;
+        fail_if(pv.len() != nb, || {
+            shape_err("p", &format!("shape ({nb},)"), pv.shape())
+        })
+        .py_err(py)?;
         let pvec: Vec<f64> = pv.iter().copied().collect();
         let (g, v) = guarded(py, || -> Result<(Array3<f64>, Array3<f64>), Error> {
             let mut g = Array3::zeros((nb, d, r));
@@ -362,16 +367,14 @@ fn gpr_predict<'py>(
             .collect();
         let yv = view_nd("y_obs", &y_obs, 2).py_err(py)?;
         let (n, d) = (yv.shape()[0], yv.shape()[1]);
-        if n != t.len() {
-            return Err(to_pyerr(
-                py,
-                shape_err(
-                    "y_obs",
-                    &format!("{} rows, one per entry of t_obs", t.len()),
-                    yv.shape(),
-                ),
-            ));
-        }
+        fail_if(n != t.len(), || {
+            shape_err(
+                "y_obs",
+                &format!("{} rows, one per entry of t_obs", t.len()),
+                yv.shape(),
+            )
+        })
+        .py_err(py)?;
         let y: Vec<f64> = (0..n)
             .flat_map(|i| (0..d).map(move |j| (i, j)))
             .map(|(i, j)| yv[[i, j]])
@@ -400,18 +403,14 @@ fn gpr_predict_batch<'py>(
         let qv = view_ix::<Ix1>("t_query", &t_query, 1).py_err(py)?;
         let (nb, n) = (tv.shape()[0], tv.shape()[1]);
         let d = yv.shape()[2];
-        if yv.shape()[..2] != [nb, n] {
-            return Err(to_pyerr(
-                py,
-                shape_err("y_obs", &format!("shape ({nb}, {n}, D)"), yv.shape()),
-            ));
-        }
-        if qv.len() != nb {
-            return Err(to_pyerr(
-                py,
-                shape_err("t_query", &format!("shape ({nb},)"), qv.shape()),
-            ));
-        }
+        fail_if(yv.shape()[..2] != [nb, n], || {
+            shape_err("y_obs", &format!("shape ({nb}, {n}, D)"), yv.shape())
+        })
+        .py_err(py)?;
+        fail_if(qv.len() != nb, || {
+            shape_err("t_query", &format!("shape ({nb},)"), qv.shape())
+        })
+        .py_err(py)?;
         let hp = gpr::GprHyper { h, l, s, noise };
         hp.validate().py_err(py)?;
         if n == 0 {
@@ -685,12 +684,10 @@ fn upsilon_gamma<'py>(
         let shapes: [&[usize]; 7] = std::array::from_fn(|k| views[k].shape());
         let UgShapes { d, .. } = ug_shapes(&shapes, false).py_err(py)?;
         let xv = view_nd("x_hat", &x_hat, 1).py_err(py)?;
-        if xv.len() != d {
-            return Err(to_pyerr(
-                py,
-                shape_err("x_hat", &format!("shape ({d},)"), xv.shape()),
-            ));
-        }
+        fail_if(xv.len() != d, || {
+            shape_err("x_hat", &format!("shape ({d},)"), xv.shape())
+        })
+        .py_err(py)?;
         for (vw, nm) in views.iter().zip(names) {
             tailcore::error::check_finite(nm, vw.iter()).py_err(py)?;
         }
@@ -751,16 +748,17 @@ fn upsilon_gamma_batch<'py>(
         let UgShapes { d, n } = ug_shapes(&shapes, true).py_err(py)?;
         let xv = view_ix::<Ix2>("x_hat", &x_hat, 2).py_err(py)?;
         let nb = xv.shape()[0];
-        if xv.shape()[1] != d || views.iter().any(|vw| vw.shape()[0] != nb) {
-            return Err(to_pyerr(
-                py,
+        fail_if(
+            xv.shape()[1] != d || views.iter().any(|vw| vw.shape()[0] != nb),
+            || {
                 shape_err(
                     "x_hat",
                     &format!("shape (batch, {d}) matching the matrices' batch"),
                     xv.shape(),
-                ),
-            ));
-        }
+                )
+            },
+        )
+        .py_err(py)?;
         let (ups, gam) = guarded(py, || -> Result<(Vec<f64>, Vec<f64>), Error> {
             for (vw, nm) in views.iter().zip(names) {
                 tailcore::error::check_finite(nm, vw.iter())?;
@@ -900,12 +898,10 @@ fn channel_from_normals<'py>(
         let k = channel_kind(kind).py_err(py)?;
         let om = view_nd("omega", &omega, 2).py_err(py)?;
         let d = om.shape()[0];
-        if om.shape()[1] != d {
-            return Err(to_pyerr(
-                py,
-                shape_err("omega", "a square matrix", om.shape()),
-            ));
-        }
+        fail_if(om.shape()[1] != d, || {
+            shape_err("omega", "a square matrix", om.shape())
+        })
+        .py_err(py)?;
         let zv: Vec<f64> = z.as_array().iter().copied().collect();
         if zv.len() != k.normals_per_draw(d) {
             return Err(to_pyerr(
@@ -1001,12 +997,10 @@ fn control_aware_step<'py>(
     no_panic(py, || {
         let qv = view_nd("queues", &queues, 2).py_err(py)?;
         let m = qv.shape()[0];
-        if qv.shape()[1] != 3 {
-            return Err(to_pyerr(
-                py,
-                shape_err("queues", &format!("shape ({m}, 3)"), qv.shape()),
-            ));
-        }
+        fail_if(qv.shape()[1] != 3, || {
+            shape_err("queues", &format!("shape ({m}, 3)"), qv.shape())
+        })
+        .py_err(py)?;
         let vec1 = |name: &str, a: &PyReadonlyArrayDyn<'py, f64>| -> Result<Vec<f64>, Error> {
             let vw = view_nd(name, a, 1)?;
             if vw.len() != m {
