@@ -448,7 +448,11 @@ pub fn arima_fit_ws(
     ws.delta.resize(np, 0.0);
     // A warm start is already near the optimum of the shifted window: a few steps track it.
     let max_iter = if warm { MAX_ITER_WARM } else { MAX_ITER };
-    for _ in 0..max_iter {
+    for it in 0..max_iter {
+        // The last iteration's trial ends the fit whatever it gives, so its normal equations
+        // would never be read: its pass computes the residuals alone (the same operations for
+        // them, so the same bits), a quarter of a full pass's work.
+        let last = it + 1 == max_iter;
         if !sse.is_finite() {
             break;
         }
@@ -464,7 +468,11 @@ pub fn arima_fit_ws(
                 }
                 // Evaluated with its normal equations: an accepted trial then needs no second
                 // pass (the iterates are those of evaluating the sum of squares alone).
-                let s_new = if admissible(&ws.trial, order) {
+                let s_new = if !admissible(&ws.trial, order) {
+                    f64::INFINITY
+                } else if last {
+                    sse_pass(&z, order, &ws.trial, &mut ws.e_trial)
+                } else {
                     normal_pass(
                         &z,
                         order,
@@ -474,8 +482,6 @@ pub fn arima_fit_ws(
                         &mut ws.jtj_trial,
                         &mut ws.grad_trial,
                     )
-                } else {
-                    f64::INFINITY
                 };
                 if s_new.is_finite() && s_new < sse {
                     accepted = Some(s_new);

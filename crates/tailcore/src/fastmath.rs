@@ -69,11 +69,22 @@ pub fn tanh(x: f64) -> f64 {
     let z = x * x;
     let p = (P[0] * z + P[1]) * z + P[2];
     let q = ((z + Q[0]) * z + Q[1]) * z + Q[2];
-    let small = x + x * z * p / q;
     let e = exp_neg(-2.0 * a.min(22.0));
-    let big = ((1.0 - e) / (1.0 + e)).copysign(x);
+    // One division serves both halves: the operands are selected first, and IEEE division of
+    // the same operands gives the same bits, so this equals computing both quotients and
+    // selecting (the divider is the loop's narrowest unit).
+    // The large half's quotient takes x's sign from its numerator (IEEE division is exact in
+    // sign) and is never zero (e < 1), so adding 0 to it leaves its bits.
+    let is_small = a < 0.625;
+    let num = if is_small {
+        x * z * p
+    } else {
+        (1.0 - e).copysign(x)
+    };
+    let den = if is_small { q } else { 1.0 + e };
+    let head = if is_small { x } else { 0.0 };
     // a == 0 keeps the sign of zero (x + x z P / Q would lose it); NaN fails both tests.
-    let y = if a < 0.625 { small } else { big };
+    let y = head + num / den;
     if a == 0.0 || a.is_nan() {
         x
     } else {

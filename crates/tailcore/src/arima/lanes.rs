@@ -42,9 +42,10 @@ struct PassOut<const L: usize> {
     etail: [V<L>; MAX_FAST_ORDER],
 }
 
-/// `pass_pq::<P, Q, true>` for L interleaved series at once, lane by lane the same operations.
+/// `pass_pq::<P, Q, JAC>` for L interleaved series at once, lane by lane the same operations.
+/// Without `JAC` the normal equations are left at zero.
 #[inline(always)]
-fn pass_lanes<const P: usize, const Q: usize, const L: usize>(
+fn pass_lanes<const P: usize, const Q: usize, const L: usize, const JAC: bool>(
     zl: &[f64],
     n: usize,
     params: &[V<L>; FAST_NP],
@@ -82,6 +83,15 @@ fn pass_lanes<const P: usize, const Q: usize, const L: usize>(
         }
         for l in 0..L {
             sse[l] += et[l] * et[l];
+        }
+        if !JAC {
+            if Q > 0 {
+                for j in (1..Q).rev() {
+                    eprev[j] = eprev[j - 1];
+                }
+                eprev[0] = et;
+            }
+            continue;
         }
         let mut row = [[0.0; L]; FAST_NP];
         for (k, rk) in row.iter_mut().enumerate().take(np) {
@@ -260,7 +270,7 @@ fn fit_chunk<const P: usize, const Q: usize, const NP: usize, const L: usize>(
             _ => params[0][l] = ws.z.iter().sum::<f64>() / ws.z.len() as f64,
         }
     }
-    let mut cur = pass_lanes::<P, Q, L>(&ws.zl, nz, &params);
+    let mut cur = pass_lanes::<P, Q, L, true>(&ws.zl, nz, &params);
     let mut lambda = [1e-3; L];
     let mut iters = [0usize; L];
     let mut tries = [0usize; L];
@@ -315,7 +325,17 @@ fn fit_chunk<const P: usize, const Q: usize, const NP: usize, const L: usize>(
         if !pending.iter().any(|&b| b) {
             break;
         }
-        let new = pass_lanes::<P, Q, L>(&ws.zl, nz, &trial);
+        // A trial in its lane's last iteration ends that fit whatever it gives (as in the scalar
+        // fit): when every pending lane is there, nobody reads the normal equations.
+        let needs_jac = (0..L).any(|l| {
+            let max_iter = if warm[l] { MAX_ITER_WARM } else { MAX_ITER };
+            pending[l] && iters[l] + 1 < max_iter
+        });
+        let new = if needs_jac {
+            pass_lanes::<P, Q, L, true>(&ws.zl, nz, &trial)
+        } else {
+            pass_lanes::<P, Q, L, false>(&ws.zl, nz, &trial)
+        };
         for l in 0..L {
             if !pending[l] {
                 continue;
@@ -410,7 +430,7 @@ pub struct Fitted {
 
 /// Fits (warm-started from `inits[i]`) and forecasts each of `ys` one step: item i equals
 /// `arima_fit_forecast_ws(ys[i], order, inits[i], ..)` bit for bit. Orders with p, q <= 2 run
-/// several fits per SIMD lane set (8 with AVX-512, 4 otherwise), chunking series of equal length;
+/// several fits per SIMD lane set ([`Lanes::best`]), chunking series of equal length;
 /// others run one by one. `out` is resized to `ys.len()`.
 pub fn arima_fit_forecast_batch(
     ys: &[&[f64]],
@@ -447,9 +467,14 @@ impl Lanes {
         }
     }
 
-    /// The widest lane set this CPU runs.
+    /// The lane set the simulator uses: AVX2 where the CPU has it, then AVX-512, then portable.
+    /// AVX2 before AVX-512 because it measured faster at every batch size of the paper's grid
+    /// (6 to 42 fits: 25.4 against 27.3 us for 42, 7.0 against 8.9 for 12): the pass is
+    /// throughput-bound, cores that issue one 512-bit or two 256-bit FP operations per cycle gain
+    /// nothing from 8 lanes, and 4-lane chunks lose less to padding and to lanes that wait for
+    /// their chunk's slowest fit. Every lane set gives the same bits, so this is speed only.
     pub fn best() -> Lanes {
-        [Lanes::Avx512x8, Lanes::Avx2x4]
+        [Lanes::Avx2x4, Lanes::Avx512x8]
             .into_iter()
             .find(|l| l.available())
             .unwrap_or(Lanes::Portable4)
