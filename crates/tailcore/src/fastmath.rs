@@ -92,6 +92,93 @@ pub fn tanh(x: f64) -> f64 {
     }
 }
 
+/// ln(x) for positive normal x (the Box-Muller radius takes it of 1 - U, in (0, 1]), without
+/// branches, to within 1 ulp: fdlibm's `__ieee754_log` algorithm (x = 2^k m with m in
+/// [sqrt(2)/2, sqrt(2)), ln m = f - f^2/2 + s (f^2/2 + R(s^2)), s = f / (2 + f)) with its
+/// minimax coefficients, on the bits directly. Zero, negative, subnormal and non-finite inputs
+/// are outside its domain (the caller never passes them).
+#[inline(always)]
+pub fn ln_positive(x: f64) -> f64 {
+    const LN2_HI: f64 = 6.931_471_803_691_238_164_9e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    const LG: [f64; 7] = [
+        6.666_666_666_666_735_13e-1,
+        3.999_999_999_940_941_908e-1,
+        2.857_142_874_366_239_149e-1,
+        2.222_219_843_214_978_396e-1,
+        1.818_357_216_161_805_012e-1,
+        1.531_383_769_920_937_332e-1,
+        1.479_819_860_511_658_591e-1,
+    ];
+    const TWO52: f64 = 4_503_599_627_370_496.0;
+    let bits = x.to_bits();
+    let hi = bits >> 32;
+    let frac_hi = hi & 0x000f_ffff;
+    // Set when the mantissa is >= sqrt(2): then m = mantissa / 2 and k one larger.
+    let up = (frac_hi + 0x95f64) & 0x0010_0000;
+    let m = f64::from_bits((((frac_hi | (up ^ 0x3ff0_0000)) << 32) | (bits & 0xffff_ffff)) as u64);
+    // k + 1023 as an integer below 2^52, turned into a double exactly by the 2^52 trick.
+    let biased = (hi >> 20) + (up >> 20);
+    let k = (f64::from_bits(TWO52.to_bits() | biased) - TWO52) - 1023.0;
+    let f = m - 1.0;
+    let sv = f / (2.0 + f);
+    let z = sv * sv;
+    let w = z * z;
+    let t1 = w * (LG[1] + w * (LG[3] + w * LG[5]));
+    let t2 = z * (LG[0] + w * (LG[2] + w * (LG[4] + w * LG[6])));
+    let r = t2 + t1;
+    let hfsq = 0.5 * f * f;
+    k * LN2_HI - ((hfsq - (sv * (hfsq + r) + k * LN2_LO)) - f)
+}
+
+/// (sin 2 pi u, cos 2 pi u) for 0 <= u < 1 (the Box-Muller angle), without branches, each within
+/// 1e-15 of libm's `sin_cos(2 pi u)`. The reduction is exact in turns: n = round(4u) and
+/// r = u - n/4 in [-1/8, 1/8] (no rounding: u and n/4 are multiples of 2^-53); then fdlibm's
+/// `__kernel_sin` / `__kernel_cos` minimax polynomials at 2 pi r and the quadrant n mod 4 picks
+/// and signs them. Valid for |u| < 2^50.
+#[inline(always)]
+pub fn sin_cos_turns(u: f64) -> (f64, f64) {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    const S: [f64; 6] = [
+        -1.666_666_666_666_663_243_48e-1,
+        8.333_333_333_322_489_461_24e-3,
+        -1.984_126_982_985_794_931_34e-4,
+        2.755_731_370_707_006_767_89e-6,
+        -2.505_076_025_340_686_341_95e-8,
+        1.589_690_995_211_550_102_21e-10,
+    ];
+    const C: [f64; 6] = [
+        4.166_666_666_666_660_190_37e-2,
+        -1.388_888_888_887_410_957_49e-3,
+        2.480_158_728_947_672_941_78e-5,
+        -2.755_731_435_139_066_330_35e-7,
+        2.087_572_321_298_174_827_90e-9,
+        -1.135_964_755_778_819_482_65e-11,
+    ];
+    let t = 4.0 * u + MAGIC;
+    let n = t - MAGIC;
+    let q = t.to_bits().wrapping_sub(MAGIC.to_bits()) & 3;
+    let r = u - 0.25 * n;
+    let x = r * std::f64::consts::TAU;
+    let z = x * x;
+    let v = z * x;
+    let sp = S[1] + z * (S[2] + z * (S[3] + z * (S[4] + z * S[5])));
+    let sin_x = x + v * (S[0] + z * sp);
+    let cp = z * (C[0] + z * (C[1] + z * (C[2] + z * (C[3] + z * (C[4] + z * C[5])))));
+    let hz = 0.5 * z;
+    let w = 1.0 - hz;
+    let cos_x = w + (((1.0 - w) - hz) + z * cp);
+    // sin(n pi/2 + x), cos(n pi/2 + x) for n mod 4 = 0, 1, 2, 3: (s, c), (c, -s), (-s, -c), (-c, s).
+    let odd = q & 1 == 1;
+    let (a, b) = if odd { (cos_x, sin_x) } else { (sin_x, cos_x) };
+    let sin_neg = q & 2 == 2;
+    let cos_neg = (q ^ (q >> 1)) & 1 == 1;
+    (
+        if sin_neg { -a } else { a },
+        if cos_neg { -b } else { b },
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -120,6 +207,72 @@ mod tests {
         assert_eq!((exp_neg(0.0), exp_neg(-0.0)), (1.0, 1.0));
         assert_eq!((exp_neg(-709.0), exp_neg(f64::NEG_INFINITY)), (0.0, 0.0));
         assert!(exp_neg(f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn ln_positive_is_within_one_ulp_of_libm() {
+        let mut worst = 0.0f64;
+        let mut check = |x: f64| {
+            let (got, want) = (ln_positive(x), x.ln());
+            let err = if want == 0.0 {
+                got.abs() / f64::EPSILON
+            } else {
+                ((got - want) / want).abs() / f64::EPSILON
+            };
+            worst = worst.max(err);
+        };
+        // Every Box-Muller argument 1 - U is j 2^-53, j = 1 ..= 2^53: dense near 1, the extremes,
+        // and log-spaced down to the smallest; then other normal numbers.
+        let step = 2f64.powi(-53);
+        for j in 1..=200_000u64 {
+            check(j as f64 * step);
+            check(1.0 - (j - 1) as f64 * step);
+        }
+        for i in 0..=1_000_000u64 {
+            check(1e-6 + i as f64 * (1.0 - 1e-6) / 1e6);
+        }
+        for i in 0..4000 {
+            check(2f64.powf(-1021.0 + 0.5 * i as f64));
+        }
+        for x in [f64::MIN_POSITIVE, 0.5, 2.0f64.sqrt() / 2.0, 2.0f64.sqrt(), f64::MAX] {
+            check(x);
+        }
+        eprintln!("ln worst error {worst} eps");
+        assert!(worst <= 1.0, "worst error {worst} eps");
+        assert_eq!(ln_positive(1.0).to_bits(), 0.0f64.to_bits());
+    }
+
+    #[test]
+    fn sin_cos_turns_matches_libm() {
+        // Against libm at the rounded angle fl(2 pi u): that rounding alone moves the value by up
+        // to half an ulp of an angle below 2 pi (4.4e-16), so the bound is 1e-15 absolute; near
+        // the zeros the exact reduction in turns is the more accurate of the two.
+        let mut worst = 0.0f64;
+        let step = 2f64.powi(-53);
+        let mut check = |u: f64| {
+            let (s, c) = sin_cos_turns(u);
+            let (ws, wc) = (std::f64::consts::TAU * u).sin_cos();
+            worst = worst.max((s - ws).abs()).max((c - wc).abs());
+            assert!(s.abs() <= 1.0 && c.abs() <= 1.0);
+        };
+        for i in 0..2_000_000u64 {
+            check(i as f64 / 2e6);
+        }
+        for j in 0..100_000u64 {
+            for base in [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0] {
+                let u: f64 = base - 5e4 * step + j as f64 * step;
+                if (0.0..1.0).contains(&u) {
+                    check(u);
+                }
+            }
+        }
+        eprintln!("sin_cos_turns worst abs error {worst}");
+        assert!(worst <= 1e-15, "worst abs error {worst}");
+        assert_eq!(sin_cos_turns(0.0), (0.0, 1.0));
+        assert_eq!(sin_cos_turns(0.25), (1.0, 0.0));
+        assert_eq!(sin_cos_turns(0.5).1, -1.0);
+        // Quarter turns are exact (libm's sin(fl(pi)) is 1.2e-16, not 0).
+        assert_eq!(sin_cos_turns(0.5).0.abs(), 0.0);
     }
 
     #[test]
