@@ -65,6 +65,25 @@ pub fn channel_from_normals(
     omega_obs: &[f64],
     f_out: &mut [f64],
 ) -> f64 {
+    // The small dimensions as constants, so the loops unroll (the same operations in the same
+    // order: the same bits); the simulator calls this for every system every slot.
+    match d {
+        1 => channel_body(kind, 1, z, omega_obs, f_out),
+        2 => channel_body(kind, 2, z, omega_obs, f_out),
+        3 => channel_body(kind, 3, z, omega_obs, f_out),
+        4 => channel_body(kind, 4, z, omega_obs, f_out),
+        _ => channel_body(kind, d, z, omega_obs, f_out),
+    }
+}
+
+#[inline(always)]
+fn channel_body(
+    kind: ChannelKind,
+    d: usize,
+    z: &[f64],
+    omega_obs: &[f64],
+    f_out: &mut [f64],
+) -> f64 {
     let (parts, scale) = match kind {
         ChannelKind::Complex => (2, std::f64::consts::FRAC_1_SQRT_2),
         ChannelKind::Real => (1, 1.0),

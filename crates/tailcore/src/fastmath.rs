@@ -173,10 +173,7 @@ pub fn sin_cos_turns(u: f64) -> (f64, f64) {
     let (a, b) = if odd { (cos_x, sin_x) } else { (sin_x, cos_x) };
     let sin_neg = q & 2 == 2;
     let cos_neg = (q ^ (q >> 1)) & 1 == 1;
-    (
-        if sin_neg { -a } else { a },
-        if cos_neg { -b } else { b },
-    )
+    (if sin_neg { -a } else { a }, if cos_neg { -b } else { b })
 }
 
 #[cfg(test)]
@@ -234,7 +231,13 @@ mod tests {
         for i in 0..4000 {
             check(2f64.powf(-1021.0 + 0.5 * i as f64));
         }
-        for x in [f64::MIN_POSITIVE, 0.5, 2.0f64.sqrt() / 2.0, 2.0f64.sqrt(), f64::MAX] {
+        for x in [
+            f64::MIN_POSITIVE,
+            0.5,
+            2.0f64.sqrt() / 2.0,
+            2.0f64.sqrt(),
+            f64::MAX,
+        ] {
             check(x);
         }
         eprintln!("ln worst error {worst} eps");
