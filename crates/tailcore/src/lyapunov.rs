@@ -45,6 +45,13 @@ where
 }
 
 /// `dlyap` without input validation, for the simulator's inner loop; `None` if Ac is not Schur stable.
+///
+/// Never inlined: inlined into a caller's loop at opt-level 3 (the release profile), this rustc
+/// (1.95, nalgebra 0.35) produced wrong solutions, deterministically for a given build (4.22 for
+/// 4.39 in `closed_form_2x2_lyapunov_solves_the_equation_and_matches_the_doubling`), correct with
+/// the inputs behind `black_box`, at opt-level 1 and 2, and compiled on its own. Root cause not
+/// found; the test above catches a regression when run with `--release`.
+#[inline(never)]
 pub fn dlyap_unchecked<D: Dim>(
     ac: &OMatrix<f64, D, D>,
     qz: &OMatrix<f64, D, D>,
