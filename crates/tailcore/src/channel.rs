@@ -65,15 +65,27 @@ pub fn channel_from_normals(
     omega_obs: &[f64],
     f_out: &mut [f64],
 ) -> f64 {
-    // The small dimensions as constants, so the loops unroll (the same operations in the same
-    // order: the same bits); the simulator calls this for every system every slot.
-    match d {
-        1 => channel_body(kind, 1, z, omega_obs, f_out),
-        2 => channel_body(kind, 2, z, omega_obs, f_out),
-        3 => channel_body(kind, 3, z, omega_obs, f_out),
-        4 => channel_body(kind, 4, z, omega_obs, f_out),
-        _ => channel_body(kind, d, z, omega_obs, f_out),
-    }
+    // The small dimensions as constants, so the loops unroll; the simulator calls this for every
+    // system every slot.
+    with_const_n!(
+        d,
+        channel_n,
+        channel_body(kind, d, z, omega_obs, f_out),
+        kind,
+        z,
+        omega_obs,
+        f_out
+    )
+}
+
+#[inline(always)]
+fn channel_n<const N: usize>(
+    kind: ChannelKind,
+    z: &[f64],
+    omega_obs: &[f64],
+    f_out: &mut [f64],
+) -> f64 {
+    channel_body(kind, N, z, omega_obs, f_out)
 }
 
 #[inline(always)]

@@ -247,26 +247,6 @@ where
     with_const_n!(n, cholesky_upper_n, cholesky_upper(a, ld, n), a, ld)
 }
 
-/// Calls `$f::<N>(args)` for 1 <= n <= FIXED_WINDOW (N = n), else `$fallback`.
-macro_rules! with_const_n {
-    ($n:expr, $f:ident, $fallback:expr, $($arg:expr),*) => {
-        match $n {
-            1 => $f::<1>($($arg),*),
-            2 => $f::<2>($($arg),*),
-            3 => $f::<3>($($arg),*),
-            4 => $f::<4>($($arg),*),
-            5 => $f::<5>($($arg),*),
-            6 => $f::<6>($($arg),*),
-            7 => $f::<7>($($arg),*),
-            8 => $f::<8>($($arg),*),
-            9 => $f::<9>($($arg),*),
-            10 => $f::<10>($($arg),*),
-            _ => $fallback,
-        }
-    };
-}
-use with_const_n;
-
 #[inline(always)]
 fn cholesky_upper_n<const N: usize>(a: &mut [f64], ld: usize) -> bool {
     cholesky_upper(a, ld, N)

@@ -84,59 +84,57 @@ fn pass_lanes<const P: usize, const Q: usize, const L: usize, const JAC: bool>(
         for l in 0..L {
             sse[l] += et[l] * et[l];
         }
-        if !JAC {
+        // The Jacobian row of t (it reads e[t-1-j] before the ring below moves) and its sums.
+        if JAC {
+            let mut row = [[0.0; L]; FAST_NP];
+            for (k, rk) in row.iter_mut().enumerate().take(np) {
+                // direct_partial: -1 for c, -z_{t-k} for phi_k, -e_{t-1-j} for theta_j (j < t-P).
+                let mut dk = if k == 0 {
+                    [-1.0; L]
+                } else if k <= P {
+                    let zk = z(t - k);
+                    let mut v = [0.0; L];
+                    for l in 0..L {
+                        v[l] = -zk[l];
+                    }
+                    v
+                } else if k - 1 - P < t - P {
+                    let mut v = [0.0; L];
+                    for l in 0..L {
+                        v[l] = -eprev[k - 1 - P][l];
+                    }
+                    v
+                } else {
+                    [0.0; L]
+                };
+                for jj in 0..jmax {
+                    for l in 0..L {
+                        dk[l] -= params[1 + P + jj][l] * rows[jj][k][l];
+                    }
+                }
+                *rk = dk;
+            }
+            for k in 0..np {
+                for l in 0..L {
+                    g[k][l] += row[k][l] * et[l];
+                }
+                for m in k..np {
+                    for l in 0..L {
+                        acc[k][m][l] += row[k][l] * row[m][l];
+                    }
+                }
+            }
             if Q > 0 {
                 for j in (1..Q).rev() {
-                    eprev[j] = eprev[j - 1];
+                    rows[j] = rows[j - 1];
                 }
-                eprev[0] = et;
-            }
-            continue;
-        }
-        let mut row = [[0.0; L]; FAST_NP];
-        for (k, rk) in row.iter_mut().enumerate().take(np) {
-            // direct_partial: -1 for c, -z_{t-k} for phi_k, -e_{t-1-j} for theta_j (j < t-P).
-            let mut dk = if k == 0 {
-                [-1.0; L]
-            } else if k <= P {
-                let zk = z(t - k);
-                let mut v = [0.0; L];
-                for l in 0..L {
-                    v[l] = -zk[l];
-                }
-                v
-            } else if k - 1 - P < t - P {
-                let mut v = [0.0; L];
-                for l in 0..L {
-                    v[l] = -eprev[k - 1 - P][l];
-                }
-                v
-            } else {
-                [0.0; L]
-            };
-            for jj in 0..jmax {
-                for l in 0..L {
-                    dk[l] -= params[1 + P + jj][l] * rows[jj][k][l];
-                }
-            }
-            *rk = dk;
-        }
-        for k in 0..np {
-            for l in 0..L {
-                g[k][l] += row[k][l] * et[l];
-            }
-            for m in k..np {
-                for l in 0..L {
-                    acc[k][m][l] += row[k][l] * row[m][l];
-                }
+                rows[0] = row;
             }
         }
         if Q > 0 {
             for j in (1..Q).rev() {
-                rows[j] = rows[j - 1];
                 eprev[j] = eprev[j - 1];
             }
-            rows[0] = row;
             eprev[0] = et;
         }
     }
@@ -248,7 +246,8 @@ fn fit_chunk<const P: usize, const Q: usize, const NP: usize, const L: usize>(
     let np = NP;
     let mut nz = 0;
     let mut params = [[0.0; L]; FAST_NP];
-    let mut warm = [false; L];
+    // The scalar fit's iteration cap per lane: fewer for a warm start.
+    let mut max_iter = [MAX_ITER; L];
     for l in 0..L {
         difference_into(chunk.ys[l], order.d, &mut ws.z);
         if l == 0 {
@@ -259,9 +258,12 @@ fn fit_chunk<const P: usize, const Q: usize, const NP: usize, const L: usize>(
         for (t, v) in ws.z.iter().enumerate() {
             ws.zl[t * L + l] = *v;
         }
-        warm[l] = matches!(chunk.inits[l], Some(v) if v.len() == np && admissible(v, order));
+        let warm = matches!(chunk.inits[l], Some(v) if v.len() == np && admissible(v, order));
+        if warm {
+            max_iter[l] = MAX_ITER_WARM;
+        }
         match chunk.inits[l] {
-            Some(v) if warm[l] => {
+            Some(v) if warm => {
                 for k in 0..np {
                     params[k][l] = v[k];
                 }
@@ -327,10 +329,7 @@ fn fit_chunk<const P: usize, const Q: usize, const NP: usize, const L: usize>(
         }
         // A trial in its lane's last iteration ends that fit whatever it gives (as in the scalar
         // fit): when every pending lane is there, nobody reads the normal equations.
-        let needs_jac = (0..L).any(|l| {
-            let max_iter = if warm[l] { MAX_ITER_WARM } else { MAX_ITER };
-            pending[l] && iters[l] + 1 < max_iter
-        });
+        let needs_jac = (0..L).any(|l| pending[l] && iters[l] + 1 < max_iter[l]);
         let new = if needs_jac {
             pass_lanes::<P, Q, L, true>(&ws.zl, nz, &trial)
         } else {
@@ -350,8 +349,7 @@ fn fit_chunk<const P: usize, const Q: usize, const NP: usize, const L: usize>(
                 copy_lane(&mut cur, &new, l);
                 iters[l] += 1;
                 tries[l] = 0;
-                let max_iter = if warm[l] { MAX_ITER_WARM } else { MAX_ITER };
-                if improvement <= REL_TOL * s_new.max(1e-300) || iters[l] == max_iter {
+                if improvement <= REL_TOL * s_new.max(1e-300) || iters[l] == max_iter[l] {
                     active[l] = false;
                 }
             } else {
