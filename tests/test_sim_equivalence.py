@@ -386,15 +386,66 @@ def test_injected_shapes_are_checked() -> None:
         tailwncs.simulate(BASE, Method("round_robin", "none", "lqr"), runs=2, horizon=10, injected=bad)
 
 
-#: Whole ARIMA runs: every fit takes the same Levenberg-Marquardt steps on both sides, but the CSS
-#: optimum of a 50-point window moves by ~1e5 times a perturbation of its last bits, so round-off
-#: (1e-16) grows to ~1e-8 over 60 slots. Slot by slot (`check_followed`) the cores agree to 1e-9.
-ARIMA_WHOLE_RUN_TOL = {"rtol": 1e-7, "atol": 1e-7}
+def _worst_relative(a: tailwncs.Result, b: tailwncs.Result, keys: tuple[str, ...] = ("x", "u", "x_used")) -> float:
+    """max |a - b| / (|b| + 1) over the recorded trajectories ``keys``."""
+    worst = 0.0
+    for r, tr in a.trajectories.items():
+        for key in keys:
+            ref = b.trajectories[r][key]
+            worst = max(worst, float(np.max(np.abs(tr[key] - ref) / (np.abs(ref) + 1.0))))
+    return worst
+
+
+#: Perturbed runs that sample a whole ARIMA run's response to round-off, and the factor between
+#: the largest response seen in them and the tolerance (see `arima_whole_run_tolerance`).
+ENVELOPE_RUNS, ENVELOPE_FACTOR = 8, 4.0
+
+
+def arima_whole_run_tolerance(scenario: Scenario, method: Method, seed: int = 7) -> float:
+    """The relative tolerance of a whole ARIMA run, derived from the run's own conditioning.
+
+    Every fit takes the same Levenberg-Marquardt steps on both sides on the same input, but the two
+    cores round differently elsewhere (the MMSE receiver in information form against eq. 4-5, the
+    Lyapunov solve, ...), and a 50-point CSS optimum moves ~1e5 times a perturbation of its data,
+    with accept/reject decisions that can flip: a whole run is chaotic in its round-off. So:
+
+    1. ``c``: the cores' per-slot disagreement in ulps, measured with the reference following the
+       Rust run (the states each side would use, and the actions; 30 to 40 ulps here);
+    2. the run's response to round-off of that size: the Rust run again with every injected plant
+       and receiver draw perturbed by an independent relative ``U(-c, c) eps``, ``ENVELOPE_RUNS``
+       times, and the largest relative deviation seen;
+    3. times ``ENVELOPE_FACTOR`` = 4: the largest of 8 samples of a heavy-tailed deviation is an
+       estimate, not a bound (the cores' actual difference was up to 1.8 times it on these cases).
+
+    Both cores are CPU-independent (the reference's products and solves avoid BLAS, see
+    ``reference/_linalg.py``; every Rust SIMD path gives the same bits), so the tolerance and the
+    difference are the same on every machine. The floor of 1e-9 is the non-chaotic tolerance.
+    """
+    eps = float(np.finfo(np.float64).eps)
+    inj = make_injected(scenario, RUNS, K, seed)
+    kw = dict(runs=RUNS, horizon=K, seed=seed, trajectories=True)
+    rust = tailwncs.simulate(scenario, method, injected=inj, **kw)
+    cfg = build_config(scenario, method, RUNS, K, seed, True, 0, inj)
+    followed = result_from_raw(simulate_config(cfg, follow=rust.trajectories), cfg)
+    c = max(_worst_relative(rust, followed, ("u", "x_used")) / eps, 1.0)
+    gen = np.random.default_rng(12345)
+    envelope = 0.0
+    for _ in range(ENVELOPE_RUNS):
+        p = dict(inj)
+        for key in ("plant", "receiver"):
+            p[key] = inj[key] * (1.0 + c * eps * gen.uniform(-1.0, 1.0, size=inj[key].shape))
+        envelope = max(envelope, _worst_relative(tailwncs.simulate(scenario, method, injected=p, **kw), rust))
+    tol = max(ENVELOPE_FACTOR * envelope, 1e-9)
+    # A run so ill-conditioned that round-off moves it by 1e-5 compares nothing: fail, don't pass.
+    assert tol <= 1e-5, f"whole-run tolerance {tol:.3g}: the run is too ill-conditioned to compare"
+    return tol
 
 
 @pytest.mark.parametrize("scheduler", SCHEDULERS)
 def test_arima_whole_runs(scheduler: str) -> None:
-    check(BASE, Method(scheduler, "arima", "lqr"), tol=ARIMA_WHOLE_RUN_TOL)
+    method = Method(scheduler, "arima", "lqr")
+    tol = arima_whole_run_tolerance(BASE, method)
+    check(BASE, method, tol={"rtol": tol, "atol": tol})
 
 
 @pytest.mark.parametrize("name", ["V2", "V3"])
@@ -402,4 +453,5 @@ def test_arima_presets_whole_runs(name: str) -> None:
     method = METHODS[name]
     if not shipped_policy_path(str(method.policy)).exists():
         pytest.skip(f"shipped policy {method.policy!r} not present")
-    check(BASE, method, tol=ARIMA_WHOLE_RUN_TOL)
+    tol = arima_whole_run_tolerance(BASE, method)
+    check(BASE, method, tol={"rtol": tol, "atol": tol})

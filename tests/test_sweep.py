@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -157,3 +158,92 @@ def test_bad_sweep_files(tmp_path: Path) -> None:
         SweepSpec.from_toml(bad)
     with pytest.raises(InvalidInputError, match="executor"):
         sweep({"runs": 1, "horizon": 5}, tmp_path / "x", executor="slurm")
+
+
+def _sorted_records(rows: list[dict]) -> list[tuple]:
+    keys = sorted(rows[0])
+    return sorted(tuple(r[k] for k in keys) for r in rows)
+
+
+def test_store_is_a_parquet_dataset(sweep_file: Path, tmp_path: Path) -> None:
+    """pandas, pyarrow.dataset and DuckDB read the folder as is, with the rows sweep() returns."""
+    import duckdb
+    import pandas as pd
+    import pyarrow.dataset as ds
+
+    out = tmp_path / "store"
+    table = sweep(sweep_file, out, progress=False)
+    assert (out / "_sweep.json").exists() and not (out / "sweep.json").exists()
+    want = _sorted_records(table.to_pylist())
+    assert _sorted_records(pd.read_parquet(out).to_dict("records")) == want
+    assert _sorted_records(pq.read_table(out).to_pylist()) == want
+    assert _sorted_records(ds.dataset(out).to_table().to_pylist()) == want
+    con = duckdb.connect()
+    cur = con.execute(f"SELECT * FROM read_parquet('{out}/*.parquet')")
+    names = [d[0] for d in cur.description]
+    assert _sorted_records([dict(zip(names, r, strict=True)) for r in cur.fetchall()]) == want
+
+
+def test_mixed_int_and_float_axis_has_one_type(tmp_path: Path) -> None:
+    import pyarrow.dataset as ds
+
+    spec = dict(runs=2, horizon=20, chunk_runs=2, methods=["V1"], axes={"num_systems": [2], "v": [1, 2.5]})
+    out = tmp_path / "mixed"
+    table = sweep(spec, out, progress=False)
+    assert ds.dataset(out).to_table().num_rows == table.num_rows == 4
+    assert str(ds.dataset(out).schema.field("v").type) == "double"
+
+
+def test_store_refuses_another_sweeps_parts(tmp_path: Path) -> None:
+    spec = dict(runs=2, horizon=20, chunk_runs=1, methods=["V1"], axes={"num_systems": [2]})
+    out = tmp_path / "one"
+    sweep(spec, out, progress=False)
+    grown = sweep({**spec, "runs": 3, "methods": ["V1", "V4"]}, out, progress=False)  # extending is fine
+    assert grown.num_rows == 6
+    with pytest.raises(InvalidInputError, match="holds 6 parts"):
+        sweep({**spec, "horizon": 25}, out, progress=False)
+    with pytest.raises(InvalidInputError, match="another horizon, seed, setting or chunk size"):
+        sweep({**spec, "chunk_runs": 2}, out, progress=False)
+
+
+def test_legacy_manifest_is_moved_out_of_the_readers_way(tmp_path: Path) -> None:
+    spec = dict(runs=1, horizon=10, chunk_runs=1, methods=["V1"], axes={"num_systems": [2]})
+    out = tmp_path / "old"
+    out.mkdir()
+    (out / "sweep.json").write_text("{}")
+    sweep(spec, out, progress=False)
+    assert not (out / "sweep.json").exists()
+    assert pq.read_table(out).num_rows == 1
+
+
+def test_two_sweeps_on_one_store(sweep_file: Path, tmp_path: Path) -> None:
+    """While a sweep writes a store, a second one on it stops with StoreBusyError; the first one's
+    rows are complete and not duplicated, and the lock goes with the process that held it."""
+    from tailwncs.errors import StoreBusyError
+
+    out = tmp_path / "busy"
+    marker = tmp_path / "first-chunk-done"
+    code = textwrap.dedent(
+        f"""
+        import pathlib, time
+        from tailwncs.experiments.sweep import sweep
+        def hook(chunk):
+            pathlib.Path({str(marker)!r}).touch()
+            time.sleep(0.5)
+        sweep({str(sweep_file)!r}, {str(out)!r}, progress=False, on_chunk=hook)
+        """
+    )
+    first = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not marker.exists():
+            assert first.poll() is None, first.stderr.read() if first.stderr else ""
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        with pytest.raises(StoreBusyError, match="another sweep"):
+            sweep(sweep_file, out, progress=False)
+    finally:
+        assert first.wait(timeout=300) == 0
+    again = sweep(sweep_file, out, progress=False)  # the lock was released with the process
+    full = sweep(sweep_file, tmp_path / "alone", progress=False)
+    assert _rows(again) == _rows(full) and again.num_rows == 48

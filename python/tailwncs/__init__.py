@@ -23,6 +23,23 @@ from .scenario import Scenario, SystemConfig
 from .sim import METHODS, Method, Result, simulate
 
 
+def simd_paths() -> dict[str, str]:
+    """The SIMD build each multi-build kernel of the core runs (``rng``, ``mlp``, ``arima_lanes``)
+    and what ``TAILWNCS_SIMD`` requested (``auto`` when unset).
+
+    Every build gives the same bits; ``TAILWNCS_SIMD=portable|avx2|avx512`` forces one, read once
+    per process, so that one machine can check every path. Raises ``InvalidInputError`` naming the
+    variable for an unknown value or a path this CPU cannot run.
+    """
+    from . import _tailcore
+
+    return dict(_tailcore.simd_paths())
+
+
+# A bad TAILWNCS_SIMD fails here, at import, rather than silently running another path.
+simd_paths()
+
+
 def sweep(spec, out, executor: str = "local", address: str | None = None, progress: bool = True):  # noqa: ANN001, ANN201
     """Run or resume a parameter sweep (a TOML path, a dict or a SweepSpec) into the Parquet store
     ``out`` on the ``local`` or ``ray`` executor; returns the rows as a pyarrow Table. See
@@ -38,6 +55,7 @@ __all__ = [
     "Result",
     "Scenario",
     "SystemConfig",
+    "simd_paths",
     "simulate",
     "sweep",
     "InternalError",

@@ -48,11 +48,21 @@ class InternalError(TailwncsError):
     """A bug in the Rust core (a panic caught at the boundary); please report it with its message."""
 
 
+class StoreBusyError(TailwncsError):
+    """A sweep store (a result directory) is being written by another sweep; raised at once rather
+    than letting two writers interleave."""
+
+
+class ClusterUnreachableError(TailwncsError):
+    """A Ray cluster address (``--address``) does not answer."""
+
+
 class UnknownComponentError(InvalidInputError):
     """An unknown method, scheduler, predictor, policy, plant, channel or power policy name."""
 
 
 __all__ = [
+    "ClusterUnreachableError",
     "InternalError",
     "InvalidInputError",
     "NoStabilizingSolutionError",
@@ -61,6 +71,7 @@ __all__ = [
     "NumericalError",
     "ResourceLimitError",
     "SingularMatrixError",
+    "StoreBusyError",
     "TailwncsError",
     "UnknownComponentError",
 ]

@@ -1064,6 +1064,30 @@ fn control_aware_step<'py>(
     })
 }
 
+/// The SIMD path of each kernel with more than one build (`tailcore::simd`), after checking
+/// `TAILWNCS_SIMD`; raises `InvalidInputError` naming the variable for a value this CPU cannot run.
+#[pyfunction]
+fn simd_paths(py: Python<'_>) -> PyResult<Vec<(&'static str, String)>> {
+    use tailcore::simd::{self, Choice};
+    let choice = simd::from_env().py_err(py)?;
+    let wide = if simd::use_avx2() { "avx2" } else { "portable" };
+    Ok(vec![
+        (
+            "requested",
+            match choice {
+                Choice::Auto => "auto".to_string(),
+                Choice::Force(l) => l.name().to_string(),
+            },
+        ),
+        ("rng", wide.to_string()),
+        ("mlp", wide.to_string()),
+        (
+            "arima_lanes",
+            tailcore::arima::Lanes::best().name().to_string(),
+        ),
+    ])
+}
+
 #[pymodule]
 fn _tailcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mmse, m)?)?;
@@ -1091,6 +1115,7 @@ fn _tailcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(transmit_power, m)?)?;
     m.add_function(wrap_pyfunction!(round_robin, m)?)?;
     m.add_function(wrap_pyfunction!(control_aware_step, m)?)?;
+    m.add_function(wrap_pyfunction!(simd_paths, m)?)?;
     sim::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -38,5 +38,6 @@ pub mod predictor;
 pub mod rng;
 pub mod scheduler;
 pub mod sim;
+pub mod simd;
 
 pub use error::{Error, Result};

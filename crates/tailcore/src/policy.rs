@@ -116,7 +116,7 @@ impl Mlp {
     /// Forward pass into `out` (length N), using `buf` as scratch.
     ///
     /// On x86-64 CPUs with AVX2 and FMA the same code is compiled a second time for them and
-    /// chosen at run time, so the layer AXPYs and the branch-free tanh get the wider registers
+    /// chosen at run time (`simd`), so the layer AXPYs and the branch-free tanh get the wider registers
     /// (1.45x on the shipped 2-16-16-1 policies). Rust never fuses a * b + c on its own, so both
     /// builds perform the same IEEE operations in the same order and give identical bits (a test
     /// checks it): results do not depend on the CPU. Every system acts every slot in V2..Full,
@@ -125,10 +125,8 @@ impl Mlp {
     pub fn forward(&self, x: &[f64], out: &mut [f64], buf: &mut (Vec<f64>, Vec<f64>)) {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU supports AVX2, checked just above.
+            if crate::simd::use_avx2() {
+                // SAFETY: `use_avx2` is true only where the CPU has AVX2 and FMA.
                 unsafe { self.forward_avx2(x, out, buf) };
                 return;
             }

@@ -98,13 +98,13 @@ impl Rng {
     }
 }
 
-/// The Box-Muller transform of a block, compiled a second time for AVX2 and chosen at run time;
-/// Rust never fuses a * b + c, so both give the same bits (a test checks it).
+/// The Box-Muller transform of a block, compiled a second time for AVX2 and chosen at run time
+/// (`simd`); Rust never fuses a * b + c, so both give the same bits (a test checks it).
 fn box_muller(u1: &[f64; PAIRS], u2: &[f64; PAIRS], out: &mut [f64; 2 * PAIRS]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
+        if crate::simd::use_avx2() {
+            // SAFETY: `use_avx2` is true only where the CPU has AVX2.
             unsafe { box_muller_avx2(u1, u2, out) };
             return;
         }

@@ -26,6 +26,15 @@ or the order of completion. The store is a directory of Parquet files, one per c
 atomically: a killed sweep resumes with no row lost or duplicated. The dataset has one row per
 (cell, method, run) with the method, one column per axis, the run index, every metric, the
 fairness spread across the systems, the diverged slot and the cell's scenario hash.
+
+The directory is a Parquet dataset as it stands: ``pandas.read_parquet(DIR)``,
+``pyarrow.dataset.dataset(DIR)`` and DuckDB's ``read_parquet('DIR/*.parquet')`` read exactly the
+rows :func:`sweep` returns. Everything else in it starts with ``_`` or ``.``, which those readers
+skip (the Hive/Spark convention): the manifest ``_sweep.json``, the lock ``_sweep.lock`` held while
+a sweep writes (a second sweep on the same directory stops with :class:`StoreBusyError`) and the
+``.part-*.tmp`` files a write goes through. A store holds one sweep: a later sweep may extend it
+(more runs, methods or cells) but refuses parts it would not produce (another horizon, seed,
+setting or chunking), which would otherwise mix into the dataset.
 """
 
 from __future__ import annotations
@@ -43,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from .._convert import describe, located
-from ..errors import InvalidInputError, TailwncsError
+from ..errors import InvalidInputError, StoreBusyError, TailwncsError
 from ..scenario import Scenario, SystemConfig
 from ..sim import METRICS, Result, resolve_method, simulate
 from .settings import scenario_for
@@ -54,6 +63,8 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 EXECUTORS = ("local", "ray")
+#: The store's own files, named so that Parquet readers skip them.
+MANIFEST, LOCK = "_sweep.json", "_sweep.lock"
 ROW_METRICS = (*METRICS, "fairness", "ca_differs", "diverged_slot")
 _SYSTEM_FIELDS = set(SystemConfig.model_fields)
 _SCENARIO_FIELDS = set(Scenario.model_fields) - {"systems"}
@@ -220,21 +231,79 @@ def _part_name(chunk: Chunk, key: str) -> str:
     return f"part-{chunk.cell:05d}-{meth}-{chunk.start:07d}-{chunk.runs}-{key}.parquet"
 
 
-def _write_part(path: Path, spec: SweepSpec, chunk: Chunk, values: dict[str, Any], key: str, rows: dict) -> None:
+def _axis_types(spec: SweepSpec) -> dict[str, Any]:
+    """One Arrow type per axis column, from all of its values, so every part has the same schema
+    (an axis [1, 2.5] is a double column in every part, not int64 in one and double in another)."""
+    import pyarrow as pa
+
+    return {k: pa.array([v[k] for v in spec.cell_values()]).type for k in spec.axis_names}
+
+
+def _write_part(
+    path: Path, spec: SweepSpec, chunk: Chunk, values: dict[str, Any], key: str, rows: dict, types: dict[str, Any]
+) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     n = len(rows["run"])
-    cols: dict[str, Any] = {"method": pa.array([chunk.method] * n)}
+    cols: dict[str, Any] = {"method": pa.array([chunk.method] * n, pa.string())}
     for k in spec.axis_names:
-        cols[k] = pa.array([values[k]] * n)
+        cols[k] = pa.array([values[k]] * n, types[k])
     cols["cell"] = pa.array([chunk.cell] * n, pa.int64())
     for k, v in rows.items():
         cols[k] = pa.array(v)
-    cols["scenario_hash"] = pa.array([key] * n)
-    tmp = path.with_suffix(".tmp")
+    cols["scenario_hash"] = pa.array([key] * n, pa.string())
+    # Hidden while it is written: readers of the directory never see a partial part.
+    tmp = path.with_name(f".{path.stem}.tmp")
     pq.write_table(pa.table(cols), tmp)
     tmp.replace(path)  # atomic: a killed sweep never leaves a half-written part
+
+
+class _StoreLock:
+    """An exclusive, non-blocking ``flock`` on ``DIR/_sweep.lock`` for the sweep's duration. The
+    kernel drops it when the process ends, however it ends, so a killed sweep never leaves a stale
+    lock behind."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / LOCK
+        self.fd: int | None = None
+
+    def __enter__(self) -> _StoreLock:
+        import fcntl
+        import os
+
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 64).decode(errors="replace").strip()
+            os.close(fd)
+            who = f" (process {holder})" if holder.isdigit() else ""
+            raise StoreBusyError(
+                f"store {str(self.path.parent)!r} is being written by another sweep{who}; wait for it to "
+                "finish or choose another `out`"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self.fd = fd
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import os
+
+        if self.fd is not None:
+            os.close(self.fd)  # releases the flock
+            self.fd = None
+
+
+def _check_foreign_parts(out: Path, expected: set[str]) -> None:
+    foreign = sorted(p.name for p in out.glob("part-*.parquet") if p.name not in expected)
+    if foreign:
+        raise InvalidInputError(
+            f"invalid `out`: store {str(out)!r} holds {len(foreign)} parts this sweep would not write "
+            f"(another horizon, seed, setting or chunk size; e.g. {foreign[0]!r}); a store holds one sweep, "
+            "so choose another directory or remove them"
+        )
 
 
 def sweep(
@@ -261,13 +330,36 @@ def sweep(
         raise InvalidInputError(f"invalid `executor`: expected one of {', '.join(EXECUTORS)}, got {executor!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "sweep.json").write_text(json.dumps(spec.__dict__, indent=1, default=str))
+    with _StoreLock(out):
+        return _sweep_locked(spec, out, executor, address, progress, on_chunk)
+
+
+def _sweep_locked(
+    spec: SweepSpec,
+    out: Path,
+    executor: str,
+    address: str | None,
+    progress: bool,
+    on_chunk: Callable[[Chunk], None] | None,
+) -> Any:
+    legacy = out / "sweep.json"  # stores written before the manifest was hidden from readers
+    if legacy.exists():
+        legacy.replace(out / MANIFEST)
+    for stale in [*out.glob(".part-*.tmp"), *out.glob("part-*.tmp")]:
+        stale.unlink()  # a write the previous (killed) sweep did not finish
     scenarios = spec.cells()
     values = spec.cell_values()
+    types = _axis_types(spec)
     keys = [scenario_hash(s) for s in scenarios]
     # A part is reused only for the same scenario, horizon and seed (the method and runs are in its name).
     parts = [hashlib.sha256(f"{k}-{spec.horizon}-{spec.seed}".encode()).hexdigest()[:16] for k in keys]
-    todo = [c for c in spec.chunks() if not (out / _part_name(c, parts[c.cell])).exists()]
+    names = {c: _part_name(c, parts[c.cell]) for c in spec.chunks()}
+    _check_foreign_parts(out, set(names.values()))
+    manifest = {**spec.__dict__, "parts": sorted(names.values())}
+    tmp = out / f".{MANIFEST}.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1, default=str))
+    tmp.replace(out / MANIFEST)
+    todo = [c for c in spec.chunks() if not (out / names[c]).exists()]
     total = len(spec.chunks())
     import contextlib
 
@@ -282,8 +374,7 @@ def sweep(
         bar(total - len(todo))
 
         def done(chunk: Chunk, rows: dict) -> None:
-            path = out / _part_name(chunk, parts[chunk.cell])
-            _write_part(path, spec, chunk, values[chunk.cell], keys[chunk.cell], rows)
+            _write_part(out / names[chunk], spec, chunk, values[chunk.cell], keys[chunk.cell], rows, types)
             bar(1)
             if on_chunk is not None:
                 on_chunk(chunk)
@@ -292,47 +383,22 @@ def sweep(
             for chunk in todo:
                 done(chunk, run_chunk(scenarios[chunk.cell], chunk, spec.horizon, spec.seed))
         else:
-            _run_ray(scenarios, todo, spec, address, done)
-    return load(out, parts)
+            from .executors import run_ray
+
+            run_ray(scenarios, todo, spec.horizon, spec.seed, address, done)
+    return load(out, sorted(names.values()))
 
 
-def _run_ray(scenarios: list[Scenario], todo: list[Chunk], spec: SweepSpec, address: str | None, done) -> None:  # noqa: ANN001
-    try:
-        import ray
-    except ImportError:
-        raise InvalidInputError("the ray executor needs the `ray` extra: pip install 'tailwncs[ray]'") from None
-    started = False
-    if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
-        started = True
-    try:
-        remote = ray.remote(_ray_chunk)
-        # The scenarios go to the object store once; tasks get references.
-        refs = {i: ray.put(s) for i, s in enumerate(scenarios)}
-        pending = {remote.remote(refs[c.cell], c, spec.horizon, spec.seed): c for c in todo}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for r in ready:
-                done(pending.pop(r), ray.get(r))
-    finally:
-        if started:
-            ray.shutdown()
-
-
-def _ray_chunk(scenario: Scenario, chunk: Chunk, horizon: int, seed: int) -> dict[str, np.ndarray]:
-    return run_chunk(scenario, chunk, horizon, seed)
-
-
-def load(out: str | Path, keys: Sequence[str] | None = None) -> Any:
-    """The store's rows as one pyarrow Table sorted by (cell, method, run); with ``keys``, only the
-    parts of those part keys (the current sweep's, when a store also holds an earlier one's)."""
+def load(out: str | Path, names: Sequence[str] | None = None) -> Any:
+    """The store's rows as one pyarrow Table sorted by (cell, method, run); with ``names``, only
+    those part files (the current sweep's)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     parts = sorted(Path(out).glob("part-*.parquet"))
-    if keys is not None:
-        wanted = set(keys)
-        parts = [p for p in parts if p.stem.rsplit("-", 1)[-1] in wanted]
+    if names is not None:
+        wanted = set(names)
+        parts = [p for p in parts if p.name in wanted]
     if not parts:
         return pa.table({})
     table = pa.concat_tables([pq.read_table(p) for p in parts])

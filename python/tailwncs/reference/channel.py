@@ -15,6 +15,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._linalg import mm, solve
 from .._convert import component, scalar
 from .._convert import f64 as _f64
 from ..errors import InvalidInputError, NotPositiveDefiniteError, UnknownComponentError
@@ -146,10 +147,10 @@ def channel_from_normals(kind: str, z: ArrayLike, omega: ArrayLike) -> tuple[Arr
         raise invalid("z", f"{needed} normals", zv.size)
     if kind == "complex":
         h = (zv[: d * d].reshape(d, d) + 1j * zv[d * d :].reshape(d, d)) / math.sqrt(2.0)
-        f = np.vstack([om @ h.real, om @ h.imag])
+        f = np.vstack([mm(om, h.real), mm(om, h.imag)])
     else:
         h = zv.reshape(d, d)
-        f = om @ h
+        f = mm(om, h)
     return f, float(np.sum(np.abs(h) ** 2))
 
 
@@ -209,10 +210,10 @@ def _mmse_one(F: Array, S: Array, p: float, n0: float, at: str = "") -> tuple[Ar
     r = F.shape[0]
     # Eq. (4): G = sqrt(p) S F^T (p F S F^T + n0 I)^-1. The inner matrix is symmetric, so
     # G^T = inner^-1 (sqrt(p) F S) and G is the transpose of one linear solve.
-    inner = p * F @ S @ F.T + n0 * np.eye(r)
-    G = np.linalg.solve(inner, math.sqrt(p) * F @ S).T
+    inner = mm(mm(p * F, S), F.T) + n0 * np.eye(r)
+    G = solve(inner, mm(math.sqrt(p) * F, S)).T
     # Eq. (5): V = S - G sqrt(p) F S.
-    V = S - G @ (math.sqrt(p) * F @ S)
+    V = S - mm(G, mm(math.sqrt(p) * F, S))
     return G, V
 
 

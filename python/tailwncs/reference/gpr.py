@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._linalg import mm, solve
 from .._convert import pair, scalar
 from ..errors import NotPositiveDefiniteError
 from .channel import array_nd, check_finite, check_nonnegative, check_positive, f64, invalid, is_positive_definite
@@ -98,9 +99,9 @@ def _predict_one(
     """Posterior of one window: ``mean = r^T K^-1 Y`` (eq. 24) and ``var = R(k,k) - r^T K^-1 r`` (eq. 23)."""
     K = _noisy_kernel_matrix(t, h, l, s, noise, at)
     r = _kernel(np.array([tq]), t, h, l, s)[0]
-    mean = r @ np.linalg.solve(K, Y)
+    mean = mm(r, solve(K, Y))
     # R(k, k) = h^2. Clamped at zero: round-off can make it slightly negative at an observation time.
-    var = max(h * h - float(r @ np.linalg.solve(K, r)), 0.0)
+    var = max(h * h - float(mm(r, solve(K, r))), 0.0)
     return mean, var
 
 
@@ -260,8 +261,8 @@ def posterior(
     if not is_positive_definite(K):
         return None
     r = kernel_matrix(kernel, np.array([tq]), t, h, l, s)[0]
-    mean = r @ np.linalg.solve(K, Y)
-    var = max(h * h - float(r @ np.linalg.solve(K, r)), 0.0)
+    mean = mm(r, solve(K, Y))
+    var = max(h * h - float(mm(r, solve(K, r))), 0.0)
     return mean, var
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._linalg import mm, norm, solve, trace
 from .._convert import check_psd, scalar
 from ..errors import (
     NoStabilizingSolutionError,
@@ -59,7 +60,7 @@ def _lyapunov_kron(Ac: Array, Qz: Array) -> Array:
     """
     d = Ac.shape[0]
     lhs = np.kron(Ac.T, Ac.T) - np.eye(d * d)
-    return np.linalg.solve(lhs, -Qz.ravel()).reshape(d, d)
+    return solve(lhs, -Qz.ravel()).reshape(d, d)
 
 
 def dlyap(Ac: ArrayLike, Qz: ArrayLike) -> Array:
@@ -80,12 +81,12 @@ def dlyap(Ac: ArrayLike, Qz: ArrayLike) -> Array:
 
 def _riccati_gain(A: Array, B: Array, P: Array, R: Array) -> Array:
     """``K = (R + B^T P B)^-1 B^T P A``."""
-    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    return solve(R + mm(mm(B.T, P), B), mm(mm(B.T, P), A))
 
 
 def _riccati_step(A: Array, B: Array, Q: Array, R: Array, P: Array) -> Array:
     """One step of the Riccati recursion ``A^T P A - A^T P B (R + B^T P B)^-1 B^T P A + Q``."""
-    return A.T @ P @ A - A.T @ P @ B @ _riccati_gain(A, B, P, R) + Q
+    return mm(mm(A.T, P), A) - mm(mm(mm(A.T, P), B), _riccati_gain(A, B, P, R)) + Q
 
 
 def _check_abqr(A: Array, B: Array, Q: Array, R: Array) -> None:
@@ -133,7 +134,7 @@ def dare(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> Array:
     P = np.eye(Aa.shape[0])
     for _ in range(MAX_VALUE_ITER):
         K = _riccati_gain(Aa, Ba, P, Ra)
-        if spectral_radius(Aa - Ba @ K) < 1.0:
+        if spectral_radius(Aa - mm(Ba, K)) < 1.0:
             break
         with np.errstate(over="ignore", invalid="ignore"):
             P = _riccati_step(Aa, Ba, Qa, Ra, P)
@@ -143,24 +144,24 @@ def dare(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> Array:
         raise fail("no stabilizing gain was found")
 
     for _ in range(MAX_NEWTON):
-        Ac = Aa - Ba @ K
+        Ac = Aa - mm(Ba, K)
         if not spectral_radius(Ac) < 1.0:  # Hewer's iterates stay stabilizing unless none exists
             raise fail("the Newton iterate lost stability")
-        P_next = _lyapunov_kron(Ac, Qa + K.T @ Ra @ K)
+        P_next = _lyapunov_kron(Ac, Qa + mm(mm(K.T, Ra), K))
         P_next = 0.5 * (P_next + P_next.T)
         K = _riccati_gain(Aa, Ba, P_next, Ra)
-        delta = np.linalg.norm(P_next - P)
+        delta = norm(P_next - P)
         P = P_next
         if not np.all(np.isfinite(P)):
             break
-        if delta <= 1e-13 * np.linalg.norm(P):
+        if delta <= 1e-13 * norm(P):
             break
     else:
         # Round-off can keep the last steps above 1e-13 for an ill-conditioned DARE; a Newton
         # iteration that has not reached sqrt(eps) after MAX_NEWTON steps has not converged.
-        if not delta <= 1.5e-8 * np.linalg.norm(P):
+        if not delta <= 1.5e-8 * norm(P):
             raise fail("the Newton iteration did not converge")
-    if not (np.all(np.isfinite(P)) and spectral_radius(Aa - Ba @ K) < 1.0):
+    if not (np.all(np.isfinite(P)) and spectral_radius(Aa - mm(Ba, K)) < 1.0):
         raise fail("the closed loop A - B K is not Schur stable")
     return P
 
@@ -194,7 +195,7 @@ def fit_gain(X: ArrayLike, U: ArrayLike) -> Array:
         raise invalid("U", f"{n} rows like X", f"{Ua.shape[0]} rows")
     if n < d:
         raise invalid("X", f"at least {d} rows (one per state dimension)", f"{n} rows")
-    phi = fit_gain_normal(Xa.T @ Xa, Xa.T @ Ua)
+    phi = fit_gain_normal(mm(Xa.T, Xa), mm(Xa.T, Ua))
     if phi is None:
         raise SingularMatrixError("`X^T X` is singular")
     return phi
@@ -218,7 +219,7 @@ def fit_gain_normal(xtx: Array, xtu: Array) -> Array | None:
         return None
     if np.any(np.diag(L) ** 2 < GAIN_PIVOT_TOL):
         return None
-    sol = np.linalg.solve(L.T, np.linalg.solve(L, xtu * scale[:, None]))
+    sol = solve(L.T, solve(L, xtu * scale[:, None]))
     phi_t = sol * scale[:, None]
     return -phi_t.T if np.all(np.isfinite(phi_t)) else None
 
@@ -235,11 +236,16 @@ def _upsilon_gamma_one(
     zeta: float,
 ) -> tuple[float, float]:
     """DESIGN.md "Scheduling bound", literally."""
-    BPhi = B @ Phi
-    M = BPhi.T @ Z @ BPhi
-    upsilon = np.trace(M @ Psi) - np.trace(M @ V)
+    BPhi = mm(B, Phi)
+    M = mm(mm(BPhi.T, Z), BPhi)
+    upsilon = trace(mm(M, Psi)) - trace(mm(M, V))
     E = A - BPhi - zeta * np.eye(A.shape[0])  # A_c - zeta I
-    gamma = x @ E.T @ Z @ E @ x + np.trace(M @ Psi) + np.trace((A.T @ Z @ A - zeta * Z) @ Psi) + np.trace(Z @ W)
+    gamma = (
+        mm(mm(mm(mm(x, E.T), Z), E), x)
+        + trace(mm(M, Psi))
+        + trace(mm(mm(mm(A.T, Z), A) - zeta * Z, Psi))
+        + trace(mm(Z, W))
+    )
     return float(upsilon), float(gamma)
 
 

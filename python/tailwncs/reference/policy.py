@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._linalg import mm, solve
 from ..errors import UnknownComponentError
 from .channel import array_nd, check_finite, invalid
 
@@ -122,7 +123,7 @@ def _mlp_forward(spec: Mapping[str, Any], x: Array) -> Array:
     act = _ACTIVATIONS[str(spec.get("activation", "tanh"))]
     h = x
     for i, (W, b) in enumerate(layers):
-        h = W @ h + b
+        h = mm(W, h) + b
         if i < len(layers) - 1:  # the output layer is linear
             h = act(h)
     if spec.get("squash", False):
@@ -141,9 +142,9 @@ def raw_action(spec: Mapping[str, Any], x: ArrayLike) -> Array:
         return np.zeros(_zero_dim(spec))
     if kind == "linear":
         K = np.asarray(spec["K"], dtype=np.float64).reshape(-1, xa.size)
-        return -(K @ xa)
+        return -mm(K, xa)
     if kind == "gaussian":
-        return np.asarray(spec["mean"], dtype=np.float64).reshape(-1, xa.size) @ xa
+        return mm(np.asarray(spec["mean"], dtype=np.float64).reshape(-1, xa.size), xa)
     return _mlp_forward(spec, xa)
 
 
@@ -178,7 +179,7 @@ def sample_action(
     if not is_stochastic(spec):
         return policy_action(spec, xa, u_min, u_max)
     validate_policy(spec, xa.size, _action_dim(spec, xa.size))
-    sd = np.abs(np.asarray(spec["std"], dtype=np.float64).reshape(-1, xa.size) @ xa) + GAUSSIAN_STD_EPS
+    sd = np.abs(mm(np.asarray(spec["std"], dtype=np.float64).reshape(-1, xa.size), xa)) + GAUSSIAN_STD_EPS
     return np.clip(raw_action(spec, xa) + sd * np.asarray(z, dtype=np.float64), u_min, u_max)
 
 
@@ -200,10 +201,10 @@ def offline_gain(spec: Mapping[str, Any], d: int, n: int, u_min: float = -10.0, 
     # Grid point idx has x_i = GRID[(idx // 11^i) % 11]: the first coordinate varies fastest.
     X = np.array([[GRID[(idx // 11**i) % 11] for i in range(d)] for idx in range(11**d)]).reshape(-1, d)
     U = np.array([policy_action(spec, x, u_min, u_max) for x in X]).reshape(-1, n)
-    xtx, xtu = X.T @ X, X.T @ U
+    xtx, xtu = mm(X.T, X), mm(X.T, U)
     try:
         np.linalg.cholesky(xtx)
     except np.linalg.LinAlgError:
         return np.zeros((n, d))
-    phi = -np.linalg.solve(xtx, xtu).T
+    phi = -solve(xtx, xtu).T
     return phi if np.all(np.isfinite(phi)) else np.zeros((n, d))

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._linalg import mm, solve
 from ..errors import InvalidInputError, NotPositiveDefiniteError, NotSchurStableError, SingularMatrixError
 from ..scenario import Scenario
 from ..sim import Method, Result, build_config, result_from_raw
@@ -348,9 +349,11 @@ class _Sim:
             g = k - s.anchor_k
             if g >= 1:
                 e = fresh[0] - s.plain
-                S = sum(np.linalg.matrix_power(A, i) for i in range(g))
+                S, Ai = np.zeros_like(A), np.eye(A.shape[0])
+                for _ in range(g):
+                    S, Ai = S + Ai, mm(Ai, A)
                 try:
-                    r = np.linalg.solve(S, e)
+                    r = solve(S, e)
                 except np.linalg.LinAlgError:
                     r = e / g
                 if np.all(np.isfinite(r)):
@@ -359,9 +362,9 @@ class _Sim:
             s.anchor_k = k
             s.plain, s.rx, s.rp = fresh[0].copy(), fresh[0].copy(), fresh[1].copy()
         r_next, _ = self.residual_gp(s, float(k + 1))
-        s.plain = A @ s.plain + B @ u
-        s.rx = A @ s.rx + B @ u + r_next
-        s.rp = A @ s.rp @ A.T + W
+        s.plain = mm(A, s.plain) + mm(B, u)
+        s.rx = mm(A, s.rx) + mm(B, u) + r_next
+        s.rp = mm(mm(A, s.rp), A.T) + W
 
     def predict_gpr(self, s: _System, m: int, k: int, draws: Mapping[str, Array]) -> tuple[Array, Array]:
         """predictor/gpr.rs: the posterior at k of the training entries (all receptions kept, or
@@ -517,7 +520,7 @@ class _Sim:
                         phi, singular = self.current_gain(s, m)
                         gain_fallbacks += int(singular)
                         try:
-                            Z = dlyap(self.A[m] - self.B[m] @ phi, np.eye(D))
+                            Z = dlyap(self.A[m] - mm(self.B[m], phi), np.eye(D))
                         except NotSchurStableError:
                             Z = np.eye(D)
                             z_fallbacks += 1
@@ -537,8 +540,8 @@ class _Sim:
                         successes += 1
                         p = p_tx[chosen]
                         G, V = mmse(F[chosen], self.S, p, self.nv)
-                        y = math.sqrt(p) * F[chosen] @ st[chosen].x + math.sqrt(self.nv) * draws["receiver"][k, chosen]
-                        rx = (chosen, G @ y, V)
+                        y = mm(math.sqrt(p) * F[chosen], st[chosen].x) + math.sqrt(self.nv) * draws["receiver"][k, chosen]
+                        rx = (chosen, mm(G, y), V)
                 # 5. AoI and virtual queues (the control-aware step above already applied eq. 22 with
                 # xi = a: a chosen system is eligible, so it succeeded).
                 for m in range(M):
@@ -574,8 +577,8 @@ class _Sim:
                     u = np.zeros(N)
                 x = s.x
                 if _tail_indicator(self.tail[m], x, self.eta[m]):
-                    s.stab += float(x @ self.Q[m] @ x)
-                s.ctrl += float(u @ self.Y[m] @ u)
+                    s.stab += float(mm(mm(x, self.Q[m]), x))
+                s.ctrl += float(mm(mm(u, self.Y[m]), u))
                 s.aoi += s.beta
                 scheduled = chosen == m
                 if scheduled:
@@ -590,13 +593,13 @@ class _Sim:
                     s.gains.append((used.copy(), u.copy()))
                 self.update_predictor(s, m, k, fresh, used, u, psi)
                 # Plant step.
-                w = self.L[m] @ draws["plant"][k, m]
+                w = mm(self.L[m], draws["plant"][k, m])
                 if self.plant[m] == "mountain_car":
                     v_next = x[1] + u[0] + self.alpha[m] * math.sin(self.plant_b[m] * x[0]) + w[1]
                     d_next = x[0] + v_next + w[0]
                     s.x = np.array([d_next, v_next])
                 else:
-                    s.x = self.A[m] @ x + self.B[m] @ u + w
+                    s.x = mm(self.A[m], x) + mm(self.B[m], u) + w
                 if not np.all(np.isfinite(s.x)) or np.any(np.abs(s.x) > self.bound):
                     diverged = (k, m)
                     break
@@ -657,8 +660,8 @@ class _Sim:
                 s.series[i].append(float(used[i]))
         elif self.predictor == "kalman":
             base, P = fresh if fresh is not None else (s.kx, psi)
-            s.kx = self.A[m] @ base + self.B[m] @ u
-            s.kp = self.A[m] @ P @ self.A[m].T + self.W[m]
+            s.kx = mm(self.A[m], base) + mm(self.B[m], u)
+            s.kp = mm(mm(self.A[m], P), self.A[m].T) + self.W[m]
 
 
 def simulate_config(cfg: Mapping[str, Any], follow: Mapping[int, Mapping[str, Array]] | None = None) -> dict[str, Any]:

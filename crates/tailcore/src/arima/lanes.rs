@@ -471,11 +471,27 @@ impl Lanes {
     /// throughput-bound, cores that issue one 512-bit or two 256-bit FP operations per cycle gain
     /// nothing from 8 lanes, and 4-lane chunks lose less to padding and to lanes that wait for
     /// their chunk's slowest fit. Every lane set gives the same bits, so this is speed only.
+    ///
+    /// A path forced by `TAILWNCS_SIMD` (`simd`) is taken instead: `avx512` runs the 8 lanes.
     pub fn best() -> Lanes {
-        [Lanes::Avx2x4, Lanes::Avx512x8]
-            .into_iter()
-            .find(|l| l.available())
-            .unwrap_or(Lanes::Portable4)
+        use crate::simd::{Choice, Level};
+        match crate::simd::choice() {
+            Choice::Force(Level::Portable) => Lanes::Portable4,
+            Choice::Force(Level::Avx2) => Lanes::Avx2x4,
+            Choice::Force(Level::Avx512) => Lanes::Avx512x8,
+            Choice::Auto => [Lanes::Avx2x4, Lanes::Avx512x8]
+                .into_iter()
+                .find(|l| l.available())
+                .unwrap_or(Lanes::Portable4),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Lanes::Portable4 => "portable x4",
+            Lanes::Avx2x4 => "avx2 x4",
+            Lanes::Avx512x8 => "avx512 x8",
+        }
     }
 }
 
