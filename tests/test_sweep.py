@@ -247,3 +247,44 @@ def test_two_sweeps_on_one_store(sweep_file: Path, tmp_path: Path) -> None:
     again = sweep(sweep_file, out, progress=False)  # the lock was released with the process
     full = sweep(sweep_file, tmp_path / "alone", progress=False)
     assert _rows(again) == _rows(full) and again.num_rows == 48
+
+
+def test_plot_command_draws_a_sweep(sweep_file: Path, tmp_path: Path) -> None:
+    """`tailwncs plot DIR --x AXIS --y METRIC --hue COLUMN --log --out FILE` writes the figure; its
+    numbers are summarize()'s means; bad names are one `error:` line naming the option."""
+    from tailwncs.cli import main
+    from tailwncs.experiments.plot import group_stats
+
+    out = tmp_path / "store"
+    table = sweep(sweep_file, out, progress=False)
+    png = tmp_path / "fig.png"
+    assert main(["plot", str(out), "--x", "num_systems", "--y", "total_cost", "--log", "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # pooled over v: the mean per (method, M) over all of that M's runs
+    stats = group_stats(table, "num_systems", "total_cost", "method")
+    d = table.to_pydict()
+    for method, rows in stats.items():
+        for m, mean, _, n in rows:
+            vals = [
+                d["total_cost"][i]
+                for i in range(table.num_rows)
+                if d["method"][i] == method and d["num_systems"][i] == m and d["diverged_slot"][i] < 0
+            ]
+            assert n == len(vals) and abs(mean - sum(vals) / n) <= 1e-12 * max(1.0, abs(mean))
+    assert main(["plot", str(out), "--x", "v", "--y", "aoi", "--hue", "num_systems"]) == 0
+    assert (tmp_path / "store-aoi-vs-v.png").exists()
+    assert pq.read_table(out).num_rows == table.num_rows  # the store is still a clean dataset
+
+
+def test_plot_command_errors(sweep_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tailwncs.cli import main
+
+    out = tmp_path / "store"
+    sweep(sweep_file, out, progress=False)
+    assert main(["plot", str(out), "--x", "warp", "--y", "total_cost"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: invalid `x`") and "num_systems" in err and err.count("\n") == 1
+    assert main(["plot", str(out), "--x", "v", "--y", "speed"]) == 2
+    assert "invalid `y`" in capsys.readouterr().err
+    assert main(["plot", str(tmp_path / "nowhere"), "--x", "v", "--y", "aoi"]) == 2
+    assert "invalid `store`" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""The ``tailwncs`` command: simulate, train, reproduce, ablate, sweep, fit-gpr.
+"""The ``tailwncs`` command: simulate, train, reproduce, ablate, sweep, plot, fit-gpr.
 
 Every user error (a bad option, file or value, an output that cannot be written, a missing
 optional extra) exits with status 2 and one ``error: ...`` line on stderr; Ctrl-C exits 130.
@@ -211,6 +211,16 @@ def _ablate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plot(args: argparse.Namespace) -> int:
+    from .experiments.plot import plot_store
+
+    if args.out is not None:
+        _writable_dir(str(Path(args.out).resolve().parent), "--out")
+    path = plot_store(args.store, args.x, args.y, hue=args.hue, log=args.log, out=args.out)
+    print(f"wrote {path}")
+    return 0
+
+
 def _sweep(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
@@ -331,6 +341,15 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--executor", choices=["local", "ray"], default="local")
     w.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     w.set_defaults(func=_sweep)
+
+    pl = sub.add_parser("plot", help="mean and 95%% CI of a metric against an axis, from a sweep store")
+    pl.add_argument("store", help="sweep store directory (written by sweep, reproduce or ablate)")
+    pl.add_argument("--x", required=True, help="axis of the sweep (or method) on the horizontal axis")
+    pl.add_argument("--y", required=True, help="metric (total_cost, stability_cost, aoi, ...)")
+    pl.add_argument("--hue", default="method", help="one line per value of this column (default: method)")
+    pl.add_argument("--log", action="store_true", help="logarithmic y axis")
+    pl.add_argument("--out", default=None, help="PNG file (default: STORE-Y-vs-X.png beside the store)")
+    pl.set_defaults(func=_plot)
 
     g = sub.add_parser("fit-gpr", help="choose GPR hyperparameters by maximizing the LML on pilot trajectories")
     g.add_argument("--out", default=None, help="write the TOML record here")

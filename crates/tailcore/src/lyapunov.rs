@@ -46,13 +46,32 @@ where
 
 /// `dlyap` without input validation, for the simulator's inner loop; `None` if Ac is not Schur stable.
 ///
-/// Never inlined: inlined into a caller's loop at opt-level 3 (the release profile), this rustc
-/// (1.95, nalgebra 0.35) produced wrong solutions, deterministically for a given build (4.22 for
-/// 4.39 in `closed_form_2x2_lyapunov_solves_the_equation_and_matches_the_doubling`), correct with
-/// the inputs behind `black_box`, at opt-level 1 and 2, and compiled on its own. Root cause not
-/// found; the test above catches a regression when run with `--release`.
+/// Never inlined, because rustc 1.95.0 (LLVM 22.1.2) miscompiles the doubling when it is inlined
+/// into a caller's loop at opt-level 3: in `examples/o3_dlyap.rs` (`cargo run --release --example
+/// o3_dlyap`), the vectorized 2 x 2 product `a = &a * &a` computes the new entry a_21 as
+/// `a21 a21 + a22 a21` instead of `a21 a11 + a22 a21` (one SSE lane multiplies by the wrong
+/// operand: `xmm1 * xmm1` where `[a11, a11] * xmm1` is meant; read off the machine code with gdb
+/// on the first iteration of the failing case). The source is safe code (ours and nalgebra's
+/// static-size product, which reads no uninitialised memory: valgrind is clean), so this is a
+/// compiler bug, not undefined behaviour of this crate. It depends on the surrounding code (the
+/// same loop with one more `println!` is compiled correctly), so the guard is this attribute and
+/// the release-profile test run of CI (`closed_form_2x2_lyapunov_...`), which caught it.
 #[inline(never)]
 pub fn dlyap_unchecked<D: Dim>(
+    ac: &OMatrix<f64, D, D>,
+    qz: &OMatrix<f64, D, D>,
+) -> Option<OMatrix<f64, D, D>>
+where
+    DefaultAllocator: Allocator<D, D>,
+{
+    dlyap_doubling_inlinable(ac, qz)
+}
+
+/// The doubling of `dlyap_unchecked` without its `#[inline(never)]` guard, for the compiler-bug
+/// reproducer `examples/o3_dlyap.rs` only: use `dlyap_unchecked`.
+#[doc(hidden)]
+#[inline]
+pub fn dlyap_doubling_inlinable<D: Dim>(
     ac: &OMatrix<f64, D, D>,
     qz: &OMatrix<f64, D, D>,
 ) -> Option<OMatrix<f64, D, D>>
