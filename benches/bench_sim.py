@@ -606,4 +606,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # The reference as a numpy user writes it: BLAS products and LAPACK solves (the tests use the
+    # reference's CPU-independent forms, which are slower; see tailwncs/reference/_linalg.py).
+    from tailwncs.reference._linalg import blas
+
+    with blas():
+        sys.exit(main())

@@ -53,7 +53,8 @@ where
 /// operand: `xmm1 * xmm1` where `[a11, a11] * xmm1` is meant; read off the machine code with gdb
 /// on the first iteration of the failing case). The source is safe code (ours and nalgebra's
 /// static-size product, which reads no uninitialised memory: valgrind is clean), so this is a
-/// compiler bug, not undefined behaviour of this crate. It depends on the surrounding code (the
+/// compiler bug (with `-C llvm-args=-vectorize-slp=false` the reproducer is compiled correctly,
+/// pointing at LLVM's SLP vectorizer), not undefined behaviour of this crate. It depends on the surrounding code (the
 /// same loop with one more `println!` is compiled correctly), so the guard is this attribute and
 /// the release-profile test run of CI (`closed_form_2x2_lyapunov_...`), which caught it.
 #[inline(never)]

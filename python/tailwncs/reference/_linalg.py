@@ -16,12 +16,29 @@ GPR window of 10, a 16-unit MLP layer), where speed does not matter.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
-__all__ = ["mm", "solve", "norm", "trace"]
+__all__ = ["blas", "mm", "norm", "solve", "trace"]
+
+_BLAS = False
+
+
+@contextmanager
+def blas(enabled: bool = True) -> Iterator[None]:
+    """Within the block, the helpers call numpy's BLAS/LAPACK (``@``, ``np.linalg.solve``, ...):
+    the same results to round-off, CPU-dependent in the last bits, and faster. For benchmarks."""
+    global _BLAS
+    saved, _BLAS = _BLAS, enabled
+    try:
+        yield
+    finally:
+        _BLAS = saved
 
 
 def mm(a: ArrayLike, b: ArrayLike) -> Array:
@@ -29,6 +46,8 @@ def mm(a: ArrayLike, b: ArrayLike) -> Array:
     ``a[i,0] b[0,j] + a[i,1] b[1,j] + ...`` from left to right without fused multiply-adds."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
+    if _BLAS:
+        return np.matmul(a, b)
     if a.ndim not in (1, 2) or b.ndim not in (1, 2):
         raise ValueError(f"mm: 1-D or 2-D operands, got {a.shape} and {b.shape}")
     a2 = a[None, :] if a.ndim == 1 else a
@@ -51,6 +70,8 @@ def mm(a: ArrayLike, b: ArrayLike) -> Array:
 
 def trace(a: ArrayLike) -> float:
     """The sum of the diagonal, left to right."""
+    if _BLAS:
+        return float(np.trace(a))
     d = np.diagonal(np.asarray(a, dtype=np.float64))
     total = 0.0
     for v in d:
@@ -60,6 +81,8 @@ def trace(a: ArrayLike) -> float:
 
 def norm(a: ArrayLike) -> float:
     """The Frobenius (2-) norm, the squares summed left to right (``np.linalg.norm`` uses BLAS)."""
+    if _BLAS:
+        return float(np.linalg.norm(a))
     total = 0.0
     for v in np.asarray(a, dtype=np.float64).ravel():
         total += float(v) * float(v)
@@ -70,6 +93,8 @@ def solve(a: ArrayLike, b: ArrayLike) -> Array:
     """``np.linalg.solve(a, b)`` by Gaussian elimination with partial pivoting (the largest |pivot|,
     ties to the first row), then back substitution; raises ``np.linalg.LinAlgError`` on a zero or
     non-finite pivot, as ``np.linalg.solve`` does on a singular matrix."""
+    if _BLAS:
+        return np.linalg.solve(a, b)
     m = np.array(a, dtype=np.float64)
     rhs = np.array(b, dtype=np.float64)
     vec = rhs.ndim == 1

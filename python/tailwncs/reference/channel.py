@@ -15,10 +15,10 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._linalg import mm, solve
 from .._convert import component, scalar
 from .._convert import f64 as _f64
 from ..errors import InvalidInputError, NotPositiveDefiniteError, UnknownComponentError
+from ._linalg import mm, solve
 
 Array = NDArray[np.float64]
 

@@ -12,9 +12,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._linalg import mm, solve
 from .._convert import pair, scalar
 from ..errors import NotPositiveDefiniteError
+from ._linalg import mm, solve
 from .channel import array_nd, check_finite, check_nonnegative, check_positive, f64, invalid, is_positive_definite
 
 Array = NDArray[np.float64]

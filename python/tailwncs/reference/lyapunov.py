@@ -15,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._linalg import mm, norm, solve, trace
 from .._convert import check_psd, scalar
 from ..errors import (
     NoStabilizingSolutionError,
@@ -23,6 +22,7 @@ from ..errors import (
     NotSchurStableError,
     SingularMatrixError,
 )
+from ._linalg import mm, norm, solve, trace
 from .channel import array_nd, check_finite, check_symmetric, f64, invalid, is_positive_definite
 
 Array = NDArray[np.float64]

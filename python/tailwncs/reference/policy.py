@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._linalg import mm, solve
 from ..errors import UnknownComponentError
+from ._linalg import mm, solve
 from .channel import array_nd, check_finite, invalid
 
 Array = NDArray[np.float64]

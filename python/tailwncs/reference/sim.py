@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._linalg import mm, solve
 from ..errors import InvalidInputError, NotPositiveDefiniteError, NotSchurStableError, SingularMatrixError
 from ..scenario import Scenario
 from ..sim import Method, Result, build_config, result_from_raw
+from ._linalg import mm, solve
 from .arima import arima_fit, arima_forecast
 from .channel import channel_from_normals, check_symmetric, is_positive_definite, mmse, transmit_power
 from .gpr import _fit_ml, posterior
@@ -540,7 +540,10 @@ class _Sim:
                         successes += 1
                         p = p_tx[chosen]
                         G, V = mmse(F[chosen], self.S, p, self.nv)
-                        y = mm(math.sqrt(p) * F[chosen], st[chosen].x) + math.sqrt(self.nv) * draws["receiver"][k, chosen]
+                        y = (
+                            mm(math.sqrt(p) * F[chosen], st[chosen].x)
+                            + math.sqrt(self.nv) * draws["receiver"][k, chosen]
+                        )
                         rx = (chosen, mm(G, y), V)
                 # 5. AoI and virtual queues (the control-aware step above already applied eq. 22 with
                 # xi = a: a chosen system is eligible, so it succeeded).
