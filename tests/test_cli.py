@@ -248,9 +248,11 @@ def test_reproduce_resumes(reproduced: Path) -> None:
     assert {p: p.stat().st_mtime_ns for p in cells if p != lost} == {p: t for p, t in mtimes.items() if p != lost}
     assert len(_read_summary(out / "paper" / "summary.csv")) == 49
 
-    # a changed input is not reused: another horizon simulates new cells beside the old ones
+    # a changed input is not reused: another horizon simulates new cells, the old ones are set aside
+    # (kept in _superseded/, which Parquet readers of the store skip)
     assert main(["reproduce", "--quick", "--runs", "2", "--horizon", "61", "--out", str(out)]) == 0
-    assert len(list((out / "paper").glob("store*/part-*.parquet"))) == 2 * 49
+    assert len(list((out / "paper").glob("store*/part-*.parquet"))) == 49
+    assert len(list((out / "paper").glob("store*/_superseded/part-*.parquet"))) == 49
     assert len(_read_summary(out / "paper" / "summary.csv")) == 49
 
 

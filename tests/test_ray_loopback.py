@@ -143,3 +143,37 @@ def test_unreachable_address_fails_fast(tmp_path: Path) -> None:
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
     assert f"127.0.0.1:{port}" in lines[0]
     assert elapsed < 30, elapsed
+
+
+def test_killed_ray_worker_is_retried_with_identical_rows(tmp_path: Path) -> None:
+    """SIGKILL a Ray worker while it runs a chunk: Ray retries the task and the rows equal a local run."""
+    import signal
+
+    spec = {**SPEC, "runs": 6, "horizon": 50000, "axes": {"num_systems": [21]}}  # ~0.5 s a chunk
+    killed: list[int] = []
+
+    def running_chunk_workers() -> list[int]:
+        pids = []
+        for pid in _descendants(os.getpid()) - {os.getpid()}:
+            try:
+                title = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0]
+            except OSError:
+                continue
+            if title.startswith(b"ray::run_chunk"):
+                pids.append(pid)
+        return pids
+
+    def kill_one(chunk) -> None:  # noqa: ANN001
+        deadline = time.monotonic() + 20
+        while not killed and time.monotonic() < deadline:
+            workers = running_chunk_workers()
+            if workers:
+                os.kill(workers[0], signal.SIGKILL)
+                killed.append(workers[0])
+            else:
+                time.sleep(0.02)
+
+    ray_rows = sweep(spec, tmp_path / "ray", executor="ray", progress=False, on_chunk=kill_one)
+    assert killed, "no running chunk worker was found to kill"
+    local = sweep(spec, tmp_path / "local", progress=False)
+    assert sorted(map(str, ray_rows.to_pylist())) == sorted(map(str, local.to_pylist()))

@@ -194,16 +194,24 @@ def test_mixed_int_and_float_axis_has_one_type(tmp_path: Path) -> None:
     assert str(ds.dataset(out).schema.field("v").type) == "double"
 
 
-def test_store_refuses_another_sweeps_parts(tmp_path: Path) -> None:
+def test_store_sets_another_sweeps_parts_aside(tmp_path: Path) -> None:
+    """A sweep with other inputs moves the old parts to _superseded/ (readers skip it, nothing is
+    lost); going back reuses them without simulating again; extending a sweep keeps its parts."""
     spec = dict(runs=2, horizon=20, chunk_runs=1, methods=["V1"], axes={"num_systems": [2]})
     out = tmp_path / "one"
-    sweep(spec, out, progress=False)
-    grown = sweep({**spec, "runs": 3, "methods": ["V1", "V4"]}, out, progress=False)  # extending is fine
-    assert grown.num_rows == 6
-    with pytest.raises(InvalidInputError, match="holds 6 parts"):
-        sweep({**spec, "horizon": 25}, out, progress=False)
-    with pytest.raises(InvalidInputError, match="another horizon, seed, setting or chunk size"):
-        sweep({**spec, "chunk_runs": 2}, out, progress=False)
+    first = sweep(spec, out, progress=False)
+    grown = sweep({**spec, "runs": 3, "methods": ["V1", "V4"]}, out, progress=False)  # extends
+    assert grown.num_rows == 6 and len(list(out.glob("part-*.parquet"))) == 6
+    other = sweep({**spec, "horizon": 25}, out, progress=False)
+    assert other.num_rows == 2 and pq.read_table(out).num_rows == 2  # the dataset is this sweep
+    assert len(list((out / "_superseded").glob("part-*.parquet"))) == 6
+    kept = {p.name: p.stat().st_mtime_ns for p in (out / "_superseded").glob("part-*.parquet")}
+    back = sweep(spec, out, progress=False, on_chunk=lambda c: pytest.fail(f"{c} simulated again"))
+    assert _rows(back) == _rows(first)
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("part-*.parquet")} == {
+        n: t for n, t in kept.items() if n in {p.name for p in out.glob("part-*.parquet")}
+    }
+    assert pq.read_table(out).num_rows == 2
 
 
 def test_legacy_manifest_is_moved_out_of_the_readers_way(tmp_path: Path) -> None:

@@ -32,9 +32,10 @@ The directory is a Parquet dataset as it stands: ``pandas.read_parquet(DIR)``,
 rows :func:`sweep` returns. Everything else in it starts with ``_`` or ``.``, which those readers
 skip (the Hive/Spark convention): the manifest ``_sweep.json``, the lock ``_sweep.lock`` held while
 a sweep writes (a second sweep on the same directory stops with :class:`StoreBusyError`) and the
-``.part-*.tmp`` files a write goes through. A store holds one sweep: a later sweep may extend it
-(more runs, methods or cells) but refuses parts it would not produce (another horizon, seed,
-setting or chunking), which would otherwise mix into the dataset.
+``.part-*.tmp`` files a write goes through. The directory holds one sweep's parts: a later sweep
+extends it (more runs, methods or cells), and a sweep with other inputs (another horizon, seed,
+setting or chunk size) moves the parts it would not write into ``_superseded/`` instead of mixing
+them into the dataset; they come back, without being simulated again, when a sweep needs them.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ else:  # pragma: no cover
 
 EXECUTORS = ("local", "ray")
 #: The store's own files, named so that Parquet readers skip them.
-MANIFEST, LOCK = "_sweep.json", "_sweep.lock"
+MANIFEST, LOCK, SUPERSEDED = "_sweep.json", "_sweep.lock", "_superseded"
 ROW_METRICS = (*METRICS, "fairness", "ca_differs", "diverged_slot")
 _SYSTEM_FIELDS = set(SystemConfig.model_fields)
 _SCENARIO_FIELDS = set(Scenario.model_fields) - {"systems"}
@@ -296,14 +297,22 @@ class _StoreLock:
             self.fd = None
 
 
-def _check_foreign_parts(out: Path, expected: set[str]) -> None:
-    foreign = sorted(p.name for p in out.glob("part-*.parquet") if p.name not in expected)
-    if foreign:
-        raise InvalidInputError(
-            f"invalid `out`: store {str(out)!r} holds {len(foreign)} parts this sweep would not write "
-            f"(another horizon, seed, setting or chunk size; e.g. {foreign[0]!r}); a store holds one sweep, "
-            "so choose another directory or remove them"
-        )
+def _set_aside_other_parts(out: Path, expected: set[str]) -> int:
+    """Moves the parts this sweep would not write (another sweep's: another horizon, seed, setting
+    or chunk size) into ``out/_superseded/``, which Parquet readers skip, and brings back the ones
+    it needs from there; returns how many were set aside. Nothing is deleted."""
+    aside = out / SUPERSEDED
+    moved = 0
+    for p in sorted(out.glob("part-*.parquet")):
+        if p.name not in expected:
+            aside.mkdir(exist_ok=True)
+            p.replace(aside / p.name)
+            moved += 1
+    if aside.is_dir():
+        for p in sorted(aside.glob("part-*.parquet")):
+            if p.name in expected and not (out / p.name).exists():
+                p.replace(out / p.name)  # an earlier sweep with these very inputs: reused
+    return moved
 
 
 def sweep(
@@ -354,7 +363,7 @@ def _sweep_locked(
     # A part is reused only for the same scenario, horizon and seed (the method and runs are in its name).
     parts = [hashlib.sha256(f"{k}-{spec.horizon}-{spec.seed}".encode()).hexdigest()[:16] for k in keys]
     names = {c: _part_name(c, parts[c.cell]) for c in spec.chunks()}
-    _check_foreign_parts(out, set(names.values()))
+    _set_aside_other_parts(out, set(names.values()))
     manifest = {**spec.__dict__, "parts": sorted(names.values())}
     tmp = out / f".{MANIFEST}.tmp"
     tmp.write_text(json.dumps(manifest, indent=1, default=str))
