@@ -15,7 +15,9 @@ stops with an error before any task runs.
 
 **On a cluster (``address``)** the address is checked first: a TCP connection to the GCS must open
 within ``CONNECT_TIMEOUT`` seconds, or :class:`ClusterUnreachableError` names the address at once
-(otherwise Ray retries for minutes, printing its own time-out warnings).
+(otherwise Ray retries for minutes, printing its own time-out warnings). Where something answers
+that is not a Ray GCS (a proxy, another service), Ray's own handshake gives up after about 20 s;
+its once-a-second warnings are held back and the failure is the same one-line error.
 """
 
 from __future__ import annotations
@@ -97,6 +99,26 @@ def _start_local(ray: Any) -> None:
         )
 
 
+def _join(ray: Any, address: str) -> None:
+    """ray.init on a cluster, with the C++ core's retry warnings (written to fd 2) held back; they
+    are dropped on success and summarised by one error on failure."""
+    import tempfile
+
+    with tempfile.TemporaryFile() as held:
+        saved = os.dup(2)
+        os.dup2(held.fileno(), 2)
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+        except Exception as exc:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError or its own types
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ClusterUnreachableError(
+                f"Ray cluster at {address!r} did not answer as a Ray cluster ({reason})"
+            ) from None
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+
+
 def run_ray(
     scenarios: Sequence[Any],
     todo: Sequence[Any],
@@ -116,7 +138,7 @@ def run_ray(
             _start_local(ray)
         else:
             check_reachable(address)
-            ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+            _join(ray, address)
         started = True
     try:
         if not todo:
