@@ -44,6 +44,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -271,7 +272,6 @@ class _StoreLock:
 
     def __enter__(self) -> _StoreLock:
         import fcntl
-        import os
 
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -290,29 +290,24 @@ class _StoreLock:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        import os
-
         if self.fd is not None:
             os.close(self.fd)  # releases the flock
             self.fd = None
 
 
-def _set_aside_other_parts(out: Path, expected: set[str]) -> int:
+def _set_aside_other_parts(out: Path, expected: set[str]) -> None:
     """Moves the parts this sweep would not write (another sweep's: another horizon, seed, setting
     or chunk size) into ``out/_superseded/``, which Parquet readers skip, and brings back the ones
-    it needs from there; returns how many were set aside. Nothing is deleted."""
+    it needs from there. Nothing is deleted."""
     aside = out / SUPERSEDED
-    moved = 0
     for p in sorted(out.glob("part-*.parquet")):
         if p.name not in expected:
             aside.mkdir(exist_ok=True)
             p.replace(aside / p.name)
-            moved += 1
     if aside.is_dir():
         for p in sorted(aside.glob("part-*.parquet")):
             if p.name in expected and not (out / p.name).exists():
                 p.replace(out / p.name)  # an earlier sweep with these very inputs: reused
-    return moved
 
 
 def sweep(
