@@ -27,6 +27,8 @@ from .errors import InvalidInputError, TailwncsError, UnknownComponentError
 
 PolicySpec = dict[str, Any]
 NAMED_POLICIES = ("tail", "classic", "tail_stale21", "authors_tail", "authors_classic", "lqr", "zero")
+#: What a policy may observe (``observation.rs``): the extra inputs after the D state entries.
+OBSERVATIONS = {"state": 0, "state+age": 1, "state+age+cov": 2}
 
 
 def zero_policy() -> PolicySpec:
@@ -66,9 +68,18 @@ def mlp_policy(
     squash: bool = False,
     out_scale: Any = None,
     out_offset: Any = None,
+    observation: str = "state",
 ) -> PolicySpec:
     """An MLP actor: hidden layers with ``activation``, a linear output, optional tanh squash,
-    then ``out_offset + out_scale * y`` (SB3 SAC maps tanh outputs to the action box this way)."""
+    then ``out_offset + out_scale * y`` (SB3 SAC maps tanh outputs to the action box this way).
+
+    ``observation`` is what its first layer takes (docs/model.md "Age-aware observations"):
+    ``"state"`` (D inputs), ``"state+age"`` (the state, then ln beta) or ``"state+age+cov"`` (then
+    also ln(1 + tr Sigma) of the state's covariance)."""
+    if not isinstance(observation, str) or observation not in OBSERVATIONS:
+        raise UnknownComponentError(
+            f"invalid `observation`: expected one of {', '.join(map(repr, OBSERVATIONS))}, got {describe(observation)}"
+        )
     if not isinstance(activation, str) or activation not in ("tanh", "relu", "identity"):
         raise UnknownComponentError(
             f"invalid `activation`: expected one of 'tanh', 'relu', 'identity', got {activation!r}"
@@ -108,7 +119,10 @@ def mlp_policy(
         if not np.all(np.isfinite(a)):
             raise InvalidInputError(f"invalid `{name}`: expected finite values")
         out[name] = a
-    return {"kind": "mlp", "layers": ls, "activation": activation, "squash": bool(squash), **out}
+    spec = {"kind": "mlp", "layers": ls, "activation": activation, "squash": bool(squash), **out}
+    if observation != "state":  # the key is absent for state-only policies, as before
+        spec["observation"] = observation
+    return spec
 
 
 def to_json(spec: PolicySpec, meta: dict[str, Any] | None = None) -> str:
@@ -134,7 +148,7 @@ POLICY_FIELDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "zero": ((), ()),
     "linear": (("K",), ()),
     "gaussian": (("mean", "std"), ()),
-    "mlp": (("layers",), ("activation", "squash", "out_scale", "out_offset")),
+    "mlp": (("layers",), ("activation", "squash", "out_scale", "out_offset", "observation")),
 }
 
 
@@ -183,6 +197,7 @@ def from_dict(data: Mapping[str, Any], source: str = "policy") -> PolicySpec:
                 data.get("squash", False),
                 data.get("out_scale"),
                 data.get("out_offset"),
+                data.get("observation", "state"),
             )
     except TailwncsError as exc:
         raise located(exc, source) from None
@@ -252,9 +267,36 @@ def load_policy_shared(name_or_path: str | Path) -> PolicySpec:
 _LOADED: dict[tuple[str, int, int, int], PolicySpec] = {}
 
 
+def observation_of(spec: PolicySpec) -> str:
+    """What ``spec`` observes: ``"state"``, ``"state+age"`` or ``"state+age+cov"``."""
+    return str(spec.get("observation", "state"))
+
+
+def policy_input(observation: str, x: Any, beta: Any = 1.0, cov_trace: Any = 0.0) -> np.ndarray:
+    """The input a policy observing ``observation`` takes (``observation.rs``): the states ``x``
+    (B, D) or (D,), then ln(beta) (the AoI, 1 when fresh) and ln(1 + tr Sigma) as it asks."""
+    if observation not in OBSERVATIONS:
+        raise UnknownComponentError(
+            f"invalid `observation`: expected one of {', '.join(map(repr, OBSERVATIONS))}, got {describe(observation)}"
+        )
+    xa = np.asarray(x, dtype=np.float64)
+    single = xa.ndim == 1
+    xa = np.atleast_2d(xa)
+    cols = [xa]
+    if OBSERVATIONS[observation] >= 1:
+        b = np.broadcast_to(np.asarray(beta, dtype=np.float64), xa.shape[:1])
+        cols.append(np.log(np.maximum(b, 1.0))[:, None])
+    if OBSERVATIONS[observation] >= 2:
+        c = np.broadcast_to(np.asarray(cov_trace, dtype=np.float64), xa.shape[:1])
+        cols.append(np.log1p(np.maximum(c, 0.0))[:, None])
+    out = np.concatenate(cols, axis=1)
+    return out[0] if single else out
+
+
 def actions(spec: PolicySpec, x: Any, u_min: float = -10.0, u_max: float = 10.0) -> np.ndarray:
-    """The Rust core's actions of ``spec`` at states ``x`` (B, D) or (D,), clipped to [u_min, u_max]
-    (a Gaussian policy's mean action)."""
+    """The Rust core's actions of ``spec`` at inputs ``x`` (B, D + extra) or (D + extra,), clipped to
+    [u_min, u_max] (a Gaussian policy's mean action). For a state-only policy the input is the
+    state; otherwise build it with :func:`policy_input`."""
     from . import _tailcore
 
     xa = np.asarray(x, dtype=np.float64)

@@ -1,13 +1,13 @@
 //! Binding of the whole-horizon simulator: one call per simulation, arrays in and out.
 
-use crate::{guarded, no_panic, to_pyerr, IntoPy};
+use crate::{fail_if, guarded, no_panic, to_pyerr, IntoPy};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use tailcore::arima::ArimaOrder;
 use tailcore::gpr::{GprHyper, Kernel, RefitBounds};
-use tailcore::policy::{Activation, Layer, Mlp, Policy};
+use tailcore::policy::{Activation, Layer, Mlp, Policy, PolicyInput};
 use tailcore::predictor::gpr::{GprData, GprOptions, GprTarget};
 use tailcore::sim::{
     self, Injected, PlantKind, PredictorKind, SchedulerKind, SimConfig, SystemSpec, TailKind,
@@ -101,12 +101,20 @@ fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
             };
             let (out_scale, _) = array(p, "out_scale")?;
             let (out_offset, _) = array(p, "out_offset")?;
+            let input = match p.get_item("observation")? {
+                Some(o) if !o.is_none() => {
+                    let name: String = o.extract()?;
+                    PolicyInput::parse(&name).py_err(py)?
+                }
+                _ => PolicyInput::State,
+            };
             Ok(Policy::Mlp(Mlp {
                 layers,
                 activation,
                 squash: get(p, "squash")?,
                 out_scale,
                 out_offset,
+                input,
             }))
         }
         "gaussian" => Ok(Policy::Gaussian {
@@ -550,7 +558,8 @@ fn env_step<'py>(
     })
 }
 
-/// Evaluates a policy spec natively on states `x` (B, D): the actions (B, N), clipped to [u_min, u_max].
+/// Evaluates a policy spec natively on inputs `x` (B, D + extra): the state, then the features of
+/// the policy's `observation`. The actions (B, N), clipped to [u_min, u_max].
 #[pyfunction]
 fn policy_actions<'py>(
     py: Python<'py>,
@@ -563,7 +572,17 @@ fn policy_actions<'py>(
     no_panic(py, || {
         let pol = policy(py, spec)?;
         let xv = crate::view_nd("x", &x, 2).py_err(py)?;
-        let (b, d) = (xv.shape()[0], xv.shape()[1]);
+        let (b, width) = (xv.shape()[0], xv.shape()[1]);
+        let extra = pol.input().extra();
+        fail_if(width < extra, || {
+            Error::invalid(
+                "x",
+                format!("(B, D + {extra}) inputs for observation '{}'", pol.input().name()),
+                format!("shape {:?}", xv.shape()),
+            )
+        })
+        .py_err(py)?;
+        let d = width - extra;
         pol.validate(d, n).py_err(py)?;
         tailcore::error::check_finite("x", xv.iter()).py_err(py)?;
         let xf: Vec<f64> = xv.iter().copied().collect();
@@ -572,7 +591,7 @@ fn policy_actions<'py>(
             let mut buf = (Vec::new(), Vec::new());
             for i in 0..b {
                 pol.action(
-                    &xf[i * d..(i + 1) * d],
+                    &xf[i * width..(i + 1) * width],
                     u_min,
                     u_max,
                     &mut out[i * n..(i + 1) * n],

@@ -448,6 +448,7 @@ fn mlp(rng: &mut Rng, hidden: usize) -> Mlp {
         squash: true,
         out_scale: vec![1.0],
         out_offset: vec![0.0],
+        input: tailcore::policy::PolicyInput::State,
     }
 }
 

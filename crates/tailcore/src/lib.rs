@@ -33,6 +33,7 @@ pub mod error;
 pub mod fastmath;
 pub mod gpr;
 pub mod lyapunov;
+pub mod observation;
 pub mod policy;
 pub mod predictor;
 pub mod rng;

@@ -4,6 +4,7 @@
 //! clipped to U = [u_min, u_max].
 
 use crate::error::{check_finite, Error, Result};
+pub use crate::observation::PolicyInput;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Activation {
@@ -52,6 +53,8 @@ pub struct Mlp {
     pub squash: bool,
     pub out_scale: Vec<f64>,
     pub out_offset: Vec<f64>,
+    /// What the first layer takes: the state, then the features of `observation`.
+    pub input: PolicyInput,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -79,7 +82,7 @@ impl Mlp {
         if self.layers.is_empty() {
             return Err(Error::invalid("mlp.layers", "at least one layer", "none"));
         }
-        let mut width = d;
+        let mut width = d + self.input.extra();
         for (i, l) in self.layers.iter().enumerate() {
             let name = format!("mlp.layers[{i}]");
             if l.n_in != width
@@ -173,6 +176,14 @@ impl Mlp {
 }
 
 impl Policy {
+    /// What the policy observes (only an MLP may take more than the state).
+    pub fn input(&self) -> PolicyInput {
+        match self {
+            Policy::Mlp(m) => m.input,
+            _ => PolicyInput::State,
+        }
+    }
+
     pub fn validate(&self, d: usize, n: usize) -> Result<()> {
         match self {
             Policy::Zero => Ok(()),
@@ -281,12 +292,13 @@ impl Policy {
                 let total = pts.pow(d as u32);
                 let mut xtx = vec![0.0; d * d];
                 let mut xtu = vec![0.0; d * n];
-                let mut x = vec![0.0; d];
+                // The features beyond the state at their fresh values (a state received now).
+                let mut x = vec![0.0; d + self.input().extra()];
                 let mut u = vec![0.0; n];
                 let mut buf = (Vec::new(), Vec::new());
                 for idx in 0..total {
                     let mut r = idx;
-                    for xi in x.iter_mut() {
+                    for xi in x[..d].iter_mut() {
                         *xi = -3.0 + 0.6 * (r % pts) as f64;
                         r /= pts;
                     }
@@ -339,6 +351,7 @@ mod tests {
             squash: true,
             out_scale: vec![2.0],
             out_offset: vec![0.1],
+            input: PolicyInput::State,
         };
         mlp.validate(2, 1).unwrap();
         let (mut b1, mut b2) = ((Vec::new(), Vec::new()), (Vec::new(), Vec::new()));
@@ -359,6 +372,7 @@ mod tests {
             squash: false,
             out_scale: vec![1.0],
             out_offset: vec![0.0],
+            input: PolicyInput::State,
         };
         let p = Policy::Mlp(mlp);
         p.validate(2, 1).unwrap();

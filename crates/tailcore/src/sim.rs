@@ -15,6 +15,7 @@ pub use crate::draws::Injected;
 use crate::draws::{Draws, Source};
 use crate::error::{check_finite, check_positive, Error, Result};
 use crate::lyapunov::{dlyap_fixed, fit_gain_normal, g_l, upsilon_gamma};
+use crate::observation;
 use crate::policy::Policy;
 use crate::predictor::gpr::{GprOptions, GprPredictor, GprTarget};
 use crate::predictor::residual::ResidualGpr;
@@ -654,6 +655,7 @@ fn run_one<const D: usize, const N: usize>(
     let mut ubuf = [0.0; N];
     let mut pz = [0.0; N];
     let mut mlp_buf = (Vec::new(), Vec::new());
+    let mut obs_buf = Vec::with_capacity(D + 2);
     let mut scratch = Scratch::default();
     let arima_batch = st
         .iter()
@@ -839,8 +841,19 @@ fn run_one<const D: usize, const N: usize>(
                 if policy.is_stochastic() {
                     draws.fill(Source::Policy, k, m, &mut pz);
                 }
-                policy.sample(
+                let cov_trace = match &fresh {
+                    Some((_, v)) => v.trace(),
+                    None => psi[m].trace(),
+                };
+                observation::fill(
+                    policy.input(),
                     used.as_slice(),
+                    s.beta,
+                    cov_trace,
+                    &mut obs_buf,
+                );
+                policy.sample(
+                    &obs_buf,
                     &pz,
                     cfg.u_min,
                     cfg.u_max,

@@ -9,7 +9,8 @@ A policy is described by a dict (the same content the Rust core's ``Policy`` hol
   "identity", "squash": False, "out_scale": (N,), "out_offset": (N,)}``: hidden layers with the
   activation, a linear output layer, then optionally tanh squashing and the affine map
   ``out_offset + out_scale * v`` to the action box (SAC's convention). Defaults: ``tanh``, no
-  squash, scale 1, offset 0.
+  squash, scale 1, offset 0. An optional ``"observation"`` (``"state"``, ``"state+age"``,
+  ``"state+age+cov"``) makes the first layer take D + 0, 1 or 2 inputs (:mod:`.observation`).
 - ``{"kind": "gaussian", "mean": W_mu (N, D), "std": W_sigma (N, D)}``: u ~ N(W_mu x,
   diag(|W_sigma x| + 1e-6)^2), drawn as ``W_mu x + (|W_sigma x| + 1e-6) z`` from standard normals z
   (:func:`sample_action`); its deterministic output is the mean.
@@ -28,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import UnknownComponentError
 from ._linalg import mm, solve
 from .channel import array_nd, check_finite, invalid
+from .observation import extra_inputs
 
 Array = NDArray[np.float64]
 
@@ -96,7 +98,7 @@ def validate_policy(spec: Mapping[str, Any], d: int, n: int) -> None:
         layers = _layers(spec)
         if not layers:
             raise invalid("mlp.layers", "at least one layer", "none")
-        width = d
+        width = d + extra_inputs(spec)
         for i, (W, b) in enumerate(layers):
             name = f"mlp.layers[{i}]"
             n_out, n_in = W.shape
@@ -160,9 +162,10 @@ def _action_dim(spec: Mapping[str, Any], d: int) -> int:
 
 
 def policy_action(spec: Mapping[str, Any], x: ArrayLike, u_min: float = -10.0, u_max: float = 10.0) -> Array:
-    """Policy output for state ``x`` (D,) clipped to ``[u_min, u_max]`` (``Policy::action``)."""
+    """Policy output for input ``x`` (D + extra,) clipped to ``[u_min, u_max]`` (``Policy::action``)."""
     xa = array_nd(x, "x", 1)
-    validate_policy(spec, xa.size, _action_dim(spec, xa.size))
+    d = xa.size - (extra_inputs(spec) if _kind(spec) == "mlp" else 0)
+    validate_policy(spec, d, _action_dim(spec, d))
     return np.clip(raw_action(spec, xa), u_min, u_max)
 
 
@@ -200,7 +203,9 @@ def offline_gain(spec: Mapping[str, Any], d: int, n: int, u_min: float = -10.0, 
         return -np.asarray(spec["mean"], dtype=np.float64).reshape(n, d)
     # Grid point idx has x_i = GRID[(idx // 11^i) % 11]: the first coordinate varies fastest.
     X = np.array([[GRID[(idx // 11**i) % 11] for i in range(d)] for idx in range(11**d)]).reshape(-1, d)
-    U = np.array([policy_action(spec, x, u_min, u_max) for x in X]).reshape(-1, n)
+    # The features beyond the state at their fresh values (0: a state received now, exactly).
+    fresh = np.zeros(extra_inputs(spec))
+    U = np.array([policy_action(spec, np.concatenate([x, fresh]), u_min, u_max) for x in X]).reshape(-1, n)
     xtx, xtu = mm(X.T, X), mm(X.T, U)
     try:
         np.linalg.cholesky(xtx)

@@ -42,6 +42,7 @@ from .arima import arima_fit, arima_forecast
 from .channel import channel_from_normals, check_symmetric, is_positive_definite, mmse, transmit_power
 from .gpr import _fit_ml, posterior
 from .lyapunov import dlyap, fit_gain, g_l, upsilon_gamma
+from .observation import policy_input
 from .policy import is_stochastic, offline_gain, sample_action
 from .scheduler import control_aware_step, round_robin
 
@@ -157,7 +158,7 @@ def _reference_policy(spec: Mapping[str, Any], d: int, n: int) -> dict[str, Any]
             w, b = layer
             layers.append((np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64)))
     out: dict[str, Any] = {"kind": "mlp", "layers": layers}
-    for key in ("activation", "squash", "out_scale", "out_offset"):
+    for key in ("activation", "squash", "out_scale", "out_offset", "observation"):
         if key in spec:
             out[key] = spec[key]
     return out
@@ -575,7 +576,9 @@ class _Sim:
                         fresh = (used, fresh[1])
                 if applied:
                     z = draws["policy"][k, m] if is_stochastic(self.policy[m]) else np.zeros(N)
-                    u = self.action_scale * sample_action(self.policy[m], used, z, self.u_min, self.u_max)
+                    cov = fresh[1] if fresh is not None else psi
+                    inp = policy_input(self.policy[m], used, s.beta, cov)
+                    u = self.action_scale * sample_action(self.policy[m], inp, z, self.u_min, self.u_max)
                 else:
                     u = np.zeros(N)
                 x = s.x
