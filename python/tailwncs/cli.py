@@ -122,8 +122,19 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train(args: argparse.Namespace) -> int:
-    cmd = "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+def _num_systems(text: str) -> int | tuple[int, int]:
+    """``--num-systems``: ``M`` or ``LO-HI``."""
+    try:
+        parts = [int(v) for v in text.split("-")]
+    except ValueError:
+        parts = []
+    if len(parts) not in (1, 2) or min(parts) < 1 or parts[0] > parts[-1]:
+        raise InvalidInputError(f"invalid `--num-systems`: expected M or LO-HI with 1 <= LO <= HI, got {text!r}")
+    return parts[0] if len(parts) == 1 else (parts[0], parts[1])
+
+
+def _train(args: argparse.Namespace, command: str | None = None) -> int:
+    cmd = command or "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     for option, value in (
         ("--epochs", args.epochs),
         ("--episodes-per-epoch", args.episodes_per_epoch),
@@ -158,7 +169,24 @@ def _train(args: argparse.Namespace) -> int:
         print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
         return 0
     from .rl.train import train
+    from .scenario import Scenario, SystemConfig
 
+    if args.config:
+        fleet = Scenario.from_toml(Path(args.config)).systems
+        if any(sc != fleet[0] for sc in fleet[1:]):
+            raise InvalidInputError(
+                f"invalid `--config`: expected a scenario whose systems are identical (one policy is trained "
+                f"for one plant), got {len(fleet)} differing systems in {args.config}"
+            )
+        system = fleet[0]
+        if args.plant is not None:
+            system = system.model_copy(update={"plant": args.plant})
+    else:
+        system = SystemConfig(plant=args.plant or "linear")
+    num_systems = _num_systems(args.num_systems) if args.num_systems else None
+    horizon = args.horizon if args.horizon is not None else (1000 if num_systems else 50)
+    _check_int("--horizon", horizon, 1)
+    init_state = system.matrices()[6] if args.start == "x0" else None
     r = train(
         objective=args.objective,
         algo=args.algo,
@@ -172,6 +200,13 @@ def _train(args: argparse.Namespace) -> int:
         command=cmd,
         aoi_period=args.aoi_period,
         stale_observation=args.stale_observation,
+        system=system,
+        horizon=horizon,
+        num_systems=num_systems,
+        predictor=args.predictor,
+        observation=args.observation,
+        init_state=init_state,
+        name=args.name,
     )
     print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
     return 0
@@ -308,6 +343,28 @@ def build_parser() -> argparse.ArgumentParser:
         default="model",
         help="between receptions observe the last reception or its model rollout with the applied actions",
     )
+    t.add_argument(
+        "--plant",
+        choices=["linear", "mountain_car"],
+        default=None,
+        help="the plant trained on (default: linear, the linearized mountain car, or --config's)",
+    )
+    t.add_argument("--config", help="a scenario TOML whose (identical) systems give the plant")
+    t.add_argument(
+        "--num-systems",
+        help="train on what the simulator gives a controller: round robin over M systems (or M drawn per "
+        "episode from LO-HI) through the paper's channel, the --predictor in between",
+    )
+    t.add_argument("--predictor", choices=["none", "kalman"], default="kalman")
+    t.add_argument("--observation", choices=["state", "state+age", "state+age+cov"], default="state")
+    t.add_argument("--horizon", type=int, help="episode length (default 50; 1000 with --num-systems)")
+    t.add_argument(
+        "--start",
+        choices=["uniform", "x0"],
+        default="uniform",
+        help="episodes start uniform in [-3, 3]^D or at the system's x0 (the simulation's start)",
+    )
+    t.add_argument("--name", help="file name of the policy (default: the objective)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="policies")
     t.set_defaults(func=_train)

@@ -8,6 +8,13 @@ the model rollout observed in between; ``tailwncs train --aoi-period 21``). ``au
 the authors' published eNAC tail policy (the weights their notebook logs) and
 ``authors_classic`` its classic-cost counterpart rebuilt with ``tailwncs train-gaussian``. ``lqr``
 is the DARE gain of each system's (A, B, Q, Y).
+
+Trained on the nonlinear mountain car (each file's ``meta`` records plant, observation,
+predictor, age process and command): ``tail_mc`` and ``classic_mc`` (Algorithm 1 on the exact
+state; the paper setting's policies), ``tail_rr`` (the state a round-robin controller with the
+Kalman predictor has, M drawn per episode) and ``tail_age`` (the same information, observing also
+ln beta and ln(1 + tr Sigma): the age-aware policy of the ``V1+A`` preset). In a method, ``tail``,
+``classic`` and ``aware`` name the scenario's ``tail_policy``, ``classic_policy`` and ``aware_policy``.
 """
 
 from __future__ import annotations
@@ -26,7 +33,20 @@ from ._convert import describe, f64, located
 from .errors import InvalidInputError, TailwncsError, UnknownComponentError
 
 PolicySpec = dict[str, Any]
-NAMED_POLICIES = ("tail", "classic", "tail_stale21", "authors_tail", "authors_classic", "lqr", "zero")
+NAMED_POLICIES = (
+    "tail",
+    "classic",
+    "tail_stale21",
+    "tail_mc",
+    "classic_mc",
+    "tail_rr",
+    "tail_age",
+    "aware",
+    "authors_tail",
+    "authors_classic",
+    "lqr",
+    "zero",
+)
 #: What a policy may observe (``observation.rs``): the extra inputs after the D state entries.
 OBSERVATIONS = {"state": 0, "state+age": 1, "state+age+cov": 2}
 

@@ -281,9 +281,11 @@ class Scenario(BaseModel):
     #: Leading slots in which every controller knows its exact state and nobody transmits (the
     #: authors' "training samples"); the scheduler's queues start after them.
     warmup_slots: Annotated[Int, Field(ge=0)] = 0
-    #: Policies used where a method names ``tail`` / ``classic``: a shipped name or a JSON path.
+    #: Policies used where a method names ``tail`` / ``classic`` / ``aware`` (the age-aware policy
+    #: of ``V1+A``): a shipped name or a JSON path.
     tail_policy: Name = "tail"
     classic_policy: Name = "classic"
+    aware_policy: Name = "tail_age"
     divergence_bound: Annotated[Real, Field(gt=0)] = 1e6
 
     def __init__(self, **data: Any) -> None:

@@ -71,11 +71,13 @@ METHODS: dict[str, Method] = {
     "V4": Method("control_aware", "gpr", "classic", "V4"),
     "Full": Method("control_aware", "gpr", "tail", "Full"),
 }
-# Beyond the paper: action-aware prediction (the GP corrects the model rollout) and the model
-# predictor with round robin.
+# Beyond the paper: action-aware prediction (the GP corrects the model rollout), the model
+# predictor with round robin, and with it the age-aware policy trained on what that controller
+# sees (issue 18).
 EXTRA_METHODS: dict[str, Method] = {
     "Full+": Method("control_aware", "gpr_residual", "tail", "Full+"),
     "V1+K": Method("round_robin", "kalman", "tail", "V1+K"),
+    "V1+A": Method("round_robin", "kalman", "aware", "V1+A"),
 }
 METHODS.update(EXTRA_METHODS)
 
@@ -110,12 +112,14 @@ def resolve_method(method: str | Method | dict[str, Any]) -> Method:
 
 def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[PolicySpec], list[int]]:
     """Policy specs and each system's index into them; ``tail`` / ``classic`` name the scenario's
-    ``tail_policy`` / ``classic_policy``."""
+    ``tail_policy`` / ``classic_policy``, ``aware`` its ``aware_policy``."""
     m = scenario.num_systems
     if policy == "tail":
         policy = scenario.tail_policy
     elif policy == "classic":
         policy = scenario.classic_policy
+    elif policy == "aware":
+        policy = scenario.aware_policy
     if isinstance(policy, Mapping):
         return [from_dict(policy, "the method's policy dict")], [0] * m
     if policy == "zero":

@@ -36,8 +36,10 @@ SUMMARY_COLUMNS = [
 GRID_M = (3, 6, 9, 12, 15, 18, 21)
 QUICK_AUTHORS_M = (6, 21)
 VARIANTS = ("V1", "V2", "V3", "V4", "Full")
-# Beyond the paper: action-aware prediction (Full+) and the model predictor with round robin (V1+K).
-BEYOND = ("Full+", "V1+K")
+# Beyond the paper: action-aware prediction (Full+), the model predictor with round robin (V1+K)
+# and, in the paper setting whose plant and channel it was trained on, the age-aware policy (V1+A).
+BEYOND = ("Full+", "V1+K", "V1+A")
+PAPER_ONLY = ("V1+A",)
 # The residual GP of Full+ keeps the paper's GPR (periodic kernel, fixed ML hyperparameters, the
 # last receptions) in both settings: the authors' per-slot series refit models states, not residuals.
 RESIDUAL_GPR = ("gpr_kernel", "gpr_hyper", "gpr_h", "gpr_l", "gpr_s", "gpr_noise", "gpr_data", "gpr_window", "gpr_lag")
@@ -80,20 +82,40 @@ def convergence_epoch(returns: np.ndarray, tol: float = 0.2, window: int = 5) ->
     return len(returns)
 
 
-def _policies(out: Path, retrain: bool, quick: bool, seed: int) -> dict[str, Path]:
-    """CSV logs of both objectives (retrained into ``out/policies`` if asked)."""
-    logs = {}
-    if retrain:
-        from ..rl.train import train
+#: The RL policies the experiments run: the linearized plant's (appendix), the mountain car's
+#: (paper setting) and the age-aware one (V1+A), with the scenario field that names each.
+RL_POLICIES = {
+    "tail": ("linearized", "tail_policy"),
+    "classic": ("linearized", "classic_policy"),
+    "tail_mc": ("paper", "tail_policy"),
+    "classic_mc": ("paper", "classic_policy"),
+    "tail_age": ("paper", "aware_policy"),
+}
 
-        epochs = 20 if quick else 100
-        for obj in ("tail", "classic"):
-            cmd = f"tailwncs train --objective {obj} --algo ppo --policy mlp --epochs {epochs} --seed {seed}"
-            r = train(objective=obj, epochs=epochs, seed=seed, out=out / "policies", command=cmd)
-            logs[obj] = r.log_path
-    else:
-        for obj in ("tail", "classic"):
-            logs[obj] = shipped_policy_path(obj).with_name(f"{obj}_returns.csv")
+
+def _policies(out: Path, retrain: bool, quick: bool, seed: int) -> dict[str, Path]:
+    """CSV logs of the RL policies; retrained into ``out/policies`` if asked, each by the command
+    recorded in its shipped metadata with ``--seed`` and ``--out`` replaced (and a fifth of the
+    epochs when ``quick``)."""
+    import json
+    import shlex
+
+    logs = {}
+    for name in RL_POLICIES:
+        if not retrain:
+            logs[name] = shipped_policy_path(name).with_name(f"{name}_returns.csv")
+            continue
+        from ..cli import _train, build_parser
+
+        argv = shlex.split(json.loads(shipped_policy_path(name).read_text())["meta"]["command"])[1:]
+        args = build_parser().parse_args(argv)
+        args.seed, args.out, args.name = seed, str(out / "policies"), name
+        if quick:
+            args.epochs = max(1, args.epochs // 5)
+        args.epochs_given = True
+        cmd = shlex.join(["tailwncs", *argv]) + f"  # rerun with --seed {seed} --epochs {args.epochs}"
+        _train(args, command=cmd)
+        logs[name] = out / "policies" / f"{name}_returns.csv"
     return logs
 
 
@@ -124,20 +146,22 @@ def reproduce(
     # per plant-slot), so the quick run samples their setting at M = 6 and 21 with fewer runs.
     authors_runs = min(runs, 4) if quick else runs
     logs = _policies(out, retrain, quick, seed)
-    overrides: dict[str, Any] = {}
+    overrides: dict[str, dict[str, Any]] = {"paper": {}, "linearized": {}}
     if retrain:
-        overrides = {obj + "_policy": str(out / "policies" / f"{obj}.json") for obj in logs}
+        for name, (setting, field) in RL_POLICIES.items():
+            overrides[setting][field] = str(out / "policies" / f"{name}.json")
     plan = {
-        "paper": (GRID_M, runs, overrides),
+        "paper": (GRID_M, runs, overrides["paper"]),
         "authors": (QUICK_AUTHORS_M if quick else GRID_M, authors_runs, {}),
-        "linearized": (GRID_M, runs, overrides),
+        "linearized": (GRID_M, runs, overrides["linearized"]),
     }
     paper_gpr = {k: Scenario.model_fields[k].default for k in RESIDUAL_GPR}
     rows: dict[str, dict[tuple[str, int], dict[str, Any]]] = {}
     for name, (ms, r, ov) in plan.items():
         # Each setting is a sweep over M (the sweep machinery: resumable store, any executor);
         # Full+ keeps the paper's GPR for its residuals, so it is a sweep of its own.
-        groups = [(list(VARIANTS) + ([v for v in BEYOND if v != "Full+"] if name != "linearized" else []), {})]
+        beyond = [v for v in BEYOND if v != "Full+" and (name == "paper" or v not in PAPER_ONLY)]
+        groups = [(list(VARIANTS) + (beyond if name != "linearized" else []), {})]
         if name != "linearized":
             groups.append((["Full+"], paper_gpr))
         rows[name] = {}
@@ -146,7 +170,7 @@ def reproduce(
             table = sweep(spec, out / name / ("store" if k == 0 else "store-residual"), executor, address)
             rows[name].update(rows_by_method_m(table))
     _write_summaries(out, rows)
-    figs_pred = _prediction_figure(out, runs, horizon, seed, overrides)
+    figs_pred = _prediction_figure(out, runs, horizon, seed, overrides["paper"])
     v_rows, v_fig = v_sweep(
         out / "v_sweep", runs=4 if quick else 20, horizon=horizon, seed=seed, executor=executor, address=address
     )
@@ -568,26 +592,32 @@ def _report(
         ]
     if v_rows:
         lines += ["", *_v_section(v_rows, horizon)]
-    lines += ["", "## Beyond the paper: action-aware prediction", ""]
+    lines += ["", "## Beyond the paper: action-aware prediction and age-aware control", ""]
     lines += [
         "Full+ = control-aware + residual GPR (the controller rolls its model forward with the actions it "
         "applied; a GP over the model's per-step residuals corrects the rollout) + tail policy; V1+K = round robin "
-        "+ the open-loop model predictor + tail policy. Total cost (95% CI):",
+        "+ the open-loop model predictor + tail policy; V1+A = round robin + the same predictor + the age-aware "
+        "policy `tail_age`, trained on the mountain car with what that controller sees (round robin over M in "
+        "[1, 30] through the paper's channel, the predictor in between) and observing its state's age and "
+        "covariance (paper setting only: the plant and channel it was trained on). Total cost (95% CI):",
         "",
-        "| setting | M | V1 | Full | Full+ | V1+K | Full+ / V1 | Full+ / Full |",
-        "|---|---|---|---|---|---|---|---|",
+        "| setting | M | V1 | Full | Full+ | V1+K | V1+A | Full+ / V1 | V1+A / V1 |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    cols = ("V1", "Full", "Full+", "V1+K", "V1+A")
     for name in ("paper", "authors"):
-        for m in (6, 21):
-            r = {v: rows_by[name].get((v, m)) for v in ("V1", "Full", "Full+", "V1+K")}
-            if any(x is None for x in r.values()):
+        for m in sorted({mm for (_, mm) in rows_by[name]}):
+            r = {v: rows_by[name].get((v, m)) for v in cols}
+            if any(r[v] is None for v in ("V1", "Full", "Full+", "V1+K")):
                 continue
-            t = {v: float(x["total_cost"]) for v, x in r.items()}
-            c = {v: float(x["total_cost_ci95"]) for v, x in r.items()}
+            t = {v: float(x["total_cost"]) for v, x in r.items() if x is not None}
+            c = {v: float(x["total_cost_ci95"]) for v, x in r.items() if x is not None}
+            cell = {v: f"{_fmt(t[v])} ({_fmt(c[v])})" if v in t else "-" for v in cols}
+            aware = _fmt(t["V1+A"] / t["V1"]) if "V1+A" in t else "-"
             lines.append(
                 f"| {SETTING_TITLE[name]} | {m} | "
-                + " | ".join(f"{_fmt(t[v])} ({_fmt(c[v])})" for v in ("V1", "Full", "Full+", "V1+K"))
-                + f" | {_fmt(t['Full+'] / t['V1'])} | {_fmt(t['Full+'] / t['Full'])} |"
+                + " | ".join(cell[v] for v in cols)
+                + f" | {_fmt(t['Full+'] / t['V1'])} | {aware} |"
             )
     lines += [
         "",

@@ -27,11 +27,13 @@ SETTING_TITLE = {
 
 @dataclass(frozen=True)
 class Factor:
-    """One difference between the paper as written and the authors' scripts."""
+    """One difference between the paper as written and the authors' scripts, or (``values``) a
+    choice of this package that either setting can switch to the given field values."""
 
     label: str
     fields: tuple[str, ...] = ()
     system: tuple[str, ...] = ()
+    values: tuple[tuple[str, Any], ...] = ()
 
 
 FACTORS: dict[str, Factor] = {
@@ -65,9 +67,16 @@ FACTORS: dict[str, Factor] = {
         fields=("gpr_data", "gpr_window", "gpr_lag"),
     ),
     "tail_indicator": Factor("tail indicator: any |x_d| > 0.1 -> directional (their cal_cost)", system=("tail",)),
+    "linearized_policy": Factor(
+        "RL policies trained on the linearized plant (eq. 31) instead of the setting's",
+        values=(("tail_policy", "tail"), ("classic_policy", "classic")),
+    ),
 }
 
 PAPER_SYSTEM: dict[str, Any] = {"plant": "mountain_car"}
+#: The paper setting runs the RL policies trained on the plant it controls, the nonlinear
+#: mountain car (``tail_mc``, ``classic_mc``); ``linearized_policy`` switches to the eq. (31) ones.
+PAPER_FIELDS: dict[str, Any] = {"tail_policy": "tail_mc", "classic_policy": "classic_mc"}
 
 
 def _factor(name: str) -> Factor:
@@ -80,7 +89,15 @@ def _defaults() -> tuple[dict[str, Any], dict[str, Any]]:
     fields = {k: f.default for k, f in Scenario.model_fields.items() if k in AUTHORS_FIELDS}
     system = {k: f.default for k, f in SystemConfig.model_fields.items() if k in AUTHORS_SYSTEM}
     system.update(PAPER_SYSTEM)
+    fields.update(PAPER_FIELDS)
     return fields, system
+
+
+def _switch(f: Factor, other: tuple[dict[str, Any], dict[str, Any]], fields: dict, system: dict) -> None:
+    """Applies factor ``f``: the other setting's values of its fields, or its own ``values``."""
+    fields.update({k: other[0][k] for k in f.fields})
+    system.update({k: other[1][k] for k in f.system})
+    fields.update(dict(f.values))
 
 
 def switch_overrides(setting: str, switched: tuple[str, ...]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -91,9 +108,7 @@ def switch_overrides(setting: str, switched: tuple[str, ...]) -> tuple[dict[str,
     fields: dict[str, Any] = {}
     system: dict[str, Any] = {}
     for name in switched:
-        f = _factor(name)
-        fields.update({k: other[0][k] for k in f.fields})
-        system.update({k: other[1][k] for k in f.system})
+        _switch(_factor(name), other, fields, system)
     return fields, system
 
 
@@ -114,9 +129,7 @@ def scenario_for(setting: str, num_systems: int, switched: tuple[str, ...] = (),
     fields, system = dict(own[0]), dict(own[1])
     system.setdefault("plant", "mountain_car")
     for name in switched:
-        f = _factor(name)
-        fields.update({k: other[0][k] for k in f.fields})
-        system.update({k: other[1][k] for k in f.system})
+        _switch(_factor(name), other, fields, system)
     fields.update(overrides)
     return Scenario.paper(num_systems=num_systems, system=system, **fields)
 

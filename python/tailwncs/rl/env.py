@@ -15,7 +15,8 @@ import numpy as np
 
 from .. import _tailcore
 from ..errors import InvalidInputError
-from ..scenario import SystemConfig
+from ..scenario import Scenario, SystemConfig
+from .information import Information, Uplink, check_num_systems
 
 OBJECTIVES = ("tail", "classic")
 
@@ -28,7 +29,7 @@ class _Plant:
             raise InvalidInputError(f"invalid `objective`: expected one of {', '.join(OBJECTIVES)}, got {objective!r}")
         self.system = system or SystemConfig()
         A, B, W, Q, Y, eta, _ = self.system.matrices()
-        self.A, self.B, self.Q, self.Y = A, B, Q, Y
+        self.A, self.B, self.W, self.Q, self.Y = A, B, W, Q, Y
         self.eta = eta if objective == "tail" else np.zeros_like(eta)
         # The classic cost charges every nonzero state whatever the system's tail indicator.
         self.tail = self.system.tail if objective == "tail" else "any"
@@ -39,6 +40,10 @@ class _Plant:
             self.L = vec @ np.diag(np.sqrt(np.clip(lam, 0.0, None)))
         self.d, self.n = B.shape
         self.u_min, self.u_max = float(u_min), float(u_max)
+
+    def clip(self, u: np.ndarray) -> np.ndarray:
+        """The applied action (what ``env_step`` applies)."""
+        return np.clip(np.asarray(u, dtype=np.float64), self.u_min, self.u_max)
 
     def step(self, x: np.ndarray, u: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = self.system
@@ -61,11 +66,45 @@ class _Plant:
         )
 
 
+def _information(
+    plant: _Plant,
+    num_systems: int | tuple[int, int] | None,
+    predictor: str,
+    observation: str,
+    scenario: Scenario | None,
+) -> Information | None:
+    """The simulator's information process (``information.py``), or None: the exact state."""
+    if num_systems is None:
+        if observation != "state":
+            raise InvalidInputError(
+                f"invalid `observation`: {observation!r} needs receptions (give `num_systems`), got none"
+            )
+        return None
+    sc = scenario if scenario is not None else Scenario.paper(1, system=plant.system)
+    return Information(
+        plant.A, plant.B, plant.W, Uplink(sc, plant.d), predictor, observation, check_num_systems(num_systems)
+    )
+
+
+def _init_state(init_state: Any, d: int) -> np.ndarray | None:
+    if init_state is None:
+        return None
+    x0 = np.asarray(init_state, dtype=np.float64).ravel()
+    if x0.shape != (d,) or not np.all(np.isfinite(x0)):
+        raise InvalidInputError(f"invalid `init_state`: expected {d} finite values, got {init_state!r}")
+    return x0
+
+
 class TailControlEnv(gym.Env):
     """One plant; observation x, action u in [-10, 10]^N, reward -(x^T Q x f + u^T Y u) with the
     tail indicator f (``objective="tail"``) or f = 1 (``"classic"``, eta = 0); 50-step episodes
-    from x_0 uniform in [-init_range, init_range]^D. ``discount`` is reported in ``info`` for
-    the discounted return (the learner uses its own gamma)."""
+    from x_0 uniform in [-init_range, init_range]^D (or from ``init_state``). ``discount`` is
+    reported in ``info`` for the discounted return (the learner uses its own gamma).
+
+    With ``num_systems`` (M, or a range drawn per episode) the controller sees what the simulator
+    gives it (``information.py``): receptions by round robin over M systems through the
+    ``scenario``'s channel (default ``Scenario.paper``), the ``predictor`` (``none`` or
+    ``kalman``) in between, and the policy input of ``observation``."""
 
     metadata = {"render_modes": []}
 
@@ -79,14 +118,22 @@ class TailControlEnv(gym.Env):
         u_min: float = -10.0,
         u_max: float = 10.0,
         render_mode: str | None = None,
+        num_systems: int | tuple[int, int] | None = None,
+        predictor: str = "kalman",
+        observation: str = "state",
+        init_state: Any = None,
+        scenario: Scenario | None = None,
     ) -> None:
         super().__init__()
         if horizon < 1:
             raise InvalidInputError(f"invalid `horizon`: expected >= 1, got {horizon}")
         self.plant = _Plant(system, objective, u_min, u_max)
         self.horizon, self.discount, self.init_range = int(horizon), float(discount), float(init_range)
+        self.info = _information(self.plant, num_systems, predictor, observation, scenario)
+        self.init_state = _init_state(init_state, self.plant.d)
         d, n = self.plant.d, self.plant.n
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(d,), dtype=np.float32)
+        obs_dim = self.info.obs_dim if self.info else d
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
         self.action_space = gym.spaces.Box(np.float32(u_min), np.float32(u_max), shape=(n,), dtype=np.float32)
         self.render_mode = render_mode
         self._x = np.zeros(d)
@@ -94,20 +141,31 @@ class TailControlEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        self._x = self.np_random.uniform(-self.init_range, self.init_range, size=self.plant.d)
+        if self.init_state is not None:
+            self._x = self.init_state.copy()
+        else:
+            self._x = self.np_random.uniform(-self.init_range, self.init_range, size=self.plant.d)
         self._t = 0
-        return self._x.astype(np.float32), {}
+        obs = self.info.reset(self._x, self.np_random) if self.info else self._x
+        return obs.astype(np.float32), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         u = np.asarray(action, dtype=np.float64).reshape(1, self.plant.n)
+        if self.info and not self.info.acts:
+            u = np.zeros_like(u)  # no fresh state and no predictor: the controller applies 0
         z = self.np_random.standard_normal(self.plant.d)
         xn, stab, ctrl = self.plant.step(self._x[None, :], u, z[None, :])
         self._x = xn[0]
         self._t += 1
         reward = -float(stab[0] + ctrl[0])
         truncated = self._t >= self.horizon
-        info = {"stability_cost": float(stab[0]), "control_cost": float(ctrl[0])}
-        return self._x.astype(np.float32), reward, False, truncated, info
+        info: dict[str, Any] = {"stability_cost": float(stab[0]), "control_cost": float(ctrl[0])}
+        if self.info:
+            obs = self.info.step(self.plant.clip(u[0]), self._x, self.np_random)
+            info["aoi"] = self.info.beta
+        else:
+            obs = self._x
+        return obs.astype(np.float32), reward, False, truncated, info
 
 
 def make_vec_env(n_envs: int = 8, seed: int = 0, **kwargs: Any) -> TailControlVecEnv:
@@ -141,6 +199,11 @@ if _VecEnvBase is not None:
             u_max: float = 10.0,
             aoi_period: int = 1,
             stale_observation: str = "model",
+            num_systems: int | tuple[int, int] | None = None,
+            predictor: str = "kalman",
+            observation: str = "state",
+            init_state: Any = None,
+            scenario: Scenario | None = None,
         ) -> None:
             if n_envs < 1:
                 raise InvalidInputError(f"invalid `n_envs`: expected >= 1, got {n_envs}")
@@ -156,8 +219,22 @@ if _VecEnvBase is not None:
             # actions (`model`, the V1+K predictor). The reward is always on the true state.
             self.aoi_period, self.stale_observation = int(aoi_period), stale_observation
             self.plant = _Plant(system, objective, u_min, u_max)
+            if num_systems is not None and aoi_period != 1:
+                raise InvalidInputError(
+                    f"invalid `aoi_period`: expected 1 with `num_systems` (which sets the receptions), got {aoi_period}"
+                )
+            # With `num_systems`, environment i sees what the simulator gives system `index` of
+            # M (information.py), as a TailControlEnv with the same arguments does.
+            self.infos = [_information(self.plant, num_systems, predictor, observation, scenario)]
+            if self.infos[0] is not None:
+                self.infos += [
+                    _information(self.plant, num_systems, predictor, observation, scenario) for _ in range(n_envs - 1)
+                ]
+            self.init_state = _init_state(init_state, self.plant.d)
             d, n = self.plant.d, self.plant.n
-            obs_space = gym.spaces.Box(-np.inf, np.inf, shape=(d,), dtype=np.float32)
+            obs_dim = self.infos[0].obs_dim if self.infos[0] is not None else d
+            self._obs = np.zeros((n_envs, obs_dim))
+            obs_space = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
             act_space = gym.spaces.Box(np.float32(u_min), np.float32(u_max), shape=(n,), dtype=np.float32)
             super().__init__(n_envs, obs_space, act_space)
             self.horizon, self.discount, self.init_range = int(horizon), float(discount), float(init_range)
@@ -174,10 +251,15 @@ if _VecEnvBase is not None:
             self.episode_discounted_returns: list[float] = []
 
         def _reset_one(self, i: int) -> None:
-            self._x[i] = self.rngs[i].uniform(-self.init_range, self.init_range, size=self.plant.d)
+            if self.init_state is not None:
+                self._x[i] = self.init_state
+            else:
+                self._x[i] = self.rngs[i].uniform(-self.init_range, self.init_range, size=self.plant.d)
             if self.aoi_period > 1:  # drawn only then, so the default stream is unchanged
                 self._phase[i] = int(self.rngs[i].integers(self.aoi_period))
             self._seen[i] = self._x[i]
+            info = self.infos[0] if self.infos[0] is None else self.infos[i]
+            self._obs[i] = self._seen[i] if info is None else info.reset(self._x[i].copy(), self.rngs[i])
             self._t[i] = 0
             self._ret[i] = 0.0
             self._disc_ret[i] = 0.0
@@ -185,7 +267,7 @@ if _VecEnvBase is not None:
         def reset(self) -> np.ndarray:
             for i in range(self.num_envs):
                 self._reset_one(i)
-            return self._seen.astype(np.float32)
+            return self._obs.astype(np.float32)
 
         def _observe(self, u: np.ndarray) -> None:
             """What each controller has after the step: the fresh state on a reception, else its
@@ -206,15 +288,27 @@ if _VecEnvBase is not None:
 
         def step_wait(self):  # noqa: ANN201 - SB3's VecEnvStepReturn
             z = np.stack([r.standard_normal(self.plant.d) for r in self.rngs])
-            xn, stab, ctrl = self.plant.step(self._x, self._actions, z)
+            tracked = self.infos[0] is not None
+            u = self._actions
+            if tracked:
+                # No fresh state and no predictor: the controller applies 0 (V1).
+                idle = np.array([not info.acts for info in self.infos])
+                u = np.where(idle[:, None], 0.0, u)
+            xn, stab, ctrl = self.plant.step(self._x, u, z)
             rewards = -(stab + ctrl)
             self._disc_ret += self.discount**self._t * rewards
             self._ret += rewards
             self._t += 1
             self._x = xn
-            self._observe(self._actions)
+            if tracked:
+                uc = self.plant.clip(u)
+                for i, info in enumerate(self.infos):
+                    self._obs[i] = info.step(uc[i], xn[i], self.rngs[i])
+            else:
+                self._observe(self._actions)
+                self._obs = self._seen.copy()
             dones = self._t >= self.horizon
-            obs = self._seen.astype(np.float32)
+            obs = self._obs.astype(np.float32)
             infos: list[dict[str, Any]] = [
                 {"stability_cost": float(stab[i]), "control_cost": float(ctrl[i])} for i in range(self.num_envs)
             ]
@@ -225,7 +319,7 @@ if _VecEnvBase is not None:
                 self.episode_returns.append(float(self._ret[i]))
                 self.episode_discounted_returns.append(float(self._disc_ret[i]))
                 self._reset_one(i)
-                obs[i] = self._seen[i].astype(np.float32)
+                obs[i] = self._obs[i].astype(np.float32)
             return obs, rewards.astype(np.float32), dones, infos
 
         def close(self) -> None:

@@ -49,11 +49,21 @@ def train(
     command: str | None = None,
     aoi_period: int = 1,
     stale_observation: str = "model",
+    horizon: int = 50,
+    num_systems: int | tuple[int, int] | None = None,
+    predictor: str = "kalman",
+    observation: str = "state",
+    init_state: Any = None,
+    name: str | None = None,
 ) -> TrainResult:
     """Train a policy on the ``objective`` cost (an MLP actor has ``hidden`` tanh layers: small, since
-    the simulator evaluates it for every system every slot) and write ``{objective}.json`` (plain weights),
-    ``{objective}_returns.csv``, the SB3 model zip and the command that produced them to ``out``.
-    ``aoi_period`` > 1 trains under stale information (see ``TailControlVecEnv``)."""
+    the simulator evaluates it for every system every slot) and write ``{name}.json`` (plain weights;
+    ``name`` defaults to the objective), ``{name}_returns.csv``, the SB3 model zip and the command
+    that produced them to ``out``. ``system`` is the plant (default the linearized mountain car).
+    ``aoi_period`` > 1 trains under stale information (see ``TailControlVecEnv``); ``num_systems``
+    (M or a range drawn per episode) trains on what the simulator gives a controller
+    (``information.py``: round robin receptions through the paper's channel, ``predictor``
+    between them, the policy input of ``observation``), ``horizon`` steps from ``init_state``."""
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
@@ -65,14 +75,16 @@ def train(
         raise InvalidInputError(f"invalid `algo`: expected one of {', '.join(ALGOS)}, got {algo!r}")
     if policy not in POLICIES:
         raise InvalidInputError(f"invalid `policy`: expected one of {', '.join(POLICIES)}, got {policy!r}")
-    for name, v in (("epochs", epochs), ("episodes_per_epoch", episodes_per_epoch), ("n_envs", n_envs)):
+    for param, v in (("epochs", epochs), ("episodes_per_epoch", episodes_per_epoch), ("n_envs", n_envs)):
         if v < 1:
-            raise InvalidInputError(f"invalid `{name}`: expected >= 1, got {v}")
+            raise InvalidInputError(f"invalid `{param}`: expected >= 1, got {v}")
     if episodes_per_epoch % n_envs:
         raise InvalidInputError(f"invalid `n_envs`: expected a divisor of episodes_per_epoch={episodes_per_epoch}")
+    if horizon < 1:
+        raise InvalidInputError(f"invalid `horizon`: expected >= 1, got {horizon}")
     torch.manual_seed(seed)
     torch.set_num_threads(1)
-    horizon = 50
+    name = name or objective
     base = TailControlVecEnv(
         n_envs=n_envs,
         seed=seed,
@@ -81,6 +93,10 @@ def train(
         horizon=horizon,
         aoi_period=aoi_period,
         stale_observation=stale_observation,
+        num_systems=num_systems,
+        predictor=predictor,
+        observation=observation,
+        init_state=init_state,
     )
     # Rewards span orders of magnitude on an unstable plant: normalize them for the learner only;
     # observations stay raw so the exported actor acts on true states.
@@ -116,7 +132,7 @@ def train(
         )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    log_path = out / f"{objective}_returns.csv"
+    log_path = out / f"{name}_returns.csv"
     returns: list[float] = []
 
     class EpochLog(BaseCallback):
@@ -157,11 +173,30 @@ def train(
     from stable_baselines3.common.logger import Logger
 
     model.set_logger(Logger(folder=None, output_formats=[]))
-    with progress_bar(f"train {objective} ({algo}, {policy})", total=epochs) as bar:
+    with progress_bar(f"train {name} ({algo}, {policy})", total=epochs) as bar:
         cb = EpochLog(bar if progress else (lambda n=1: None))
         model.learn(total_timesteps=total, callback=cb)
     spec = export_sb3(model)
+    if observation != "state":
+        spec["observation"] = observation
+    sysc = system or SystemConfig()
+    if num_systems is not None:
+        lo, hi = (num_systems, num_systems) if isinstance(num_systems, int) else tuple(num_systems)
+        ages = f"round robin over M in [{lo}, {hi}] per episode, the paper's channel"
+        pred = predictor
+    elif aoi_period > 1:
+        ages = f"a reception every {aoi_period} steps, exact"
+        pred = {"model": "kalman (mean, exact receptions)", "last": "none (last reception held)"}[stale_observation]
+    else:
+        ages, pred = "the exact state every step", "none"
     meta = {
+        "plant": sysc.plant,
+        "system": sysc.model_dump(mode="json") if hasattr(sysc, "model_dump") else str(sysc),
+        "observation": observation,
+        "predictor": pred,
+        "age_process": ages,
+        "horizon": horizon,
+        "init_state": None if init_state is None else [float(v) for v in np.ravel(init_state)],
         "objective": objective,
         "algo": algo,
         "policy": policy,
@@ -172,9 +207,9 @@ def train(
         "final_mean_discounted_return": returns[-1] if returns else None,
         "command": command or "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
     }
-    policy_path = out / f"{objective}.json"
+    policy_path = out / f"{name}.json"
     policy_path.write_text(to_json(spec, meta))
-    model.save(out / f"{objective}_{algo}_{policy}.zip")
-    (out / f"{objective}_command.txt").write_text(meta["command"] + "\n")
-    (out / f"{objective}_meta.json").write_text(json.dumps(meta, indent=1))
+    model.save(out / f"{name}_{algo}_{policy}.zip")
+    (out / f"{name}_command.txt").write_text(meta["command"] + "\n")
+    (out / f"{name}_meta.json").write_text(json.dumps(meta, indent=1))
     return TrainResult(policy_path, log_path, np.array(returns), spec)

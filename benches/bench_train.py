@@ -1,0 +1,91 @@
+"""Training throughput (issue 18): env-steps per second of the training environments on the
+information the simulator gives (round robin over M in [1, 30], the paper's channel, the Kalman
+predictor, the age-aware input), side by side in one run:
+
+* ``TailControlVecEnv``: N environments per call (plants stepped in one call into the Rust core);
+* ``DummyVecEnv`` over N ``TailControlEnv`` (gymnasium, one plant per call): what a user wrapping
+  the single environment gets;
+
+and a short PPO training run (the shipped ``tail_age`` settings) with where its time goes.
+
+    python benches/bench_train.py            # ~1 min on 2 cores
+    python benches/bench_train.py --quick
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from _common import environment, table
+
+from tailwncs.rl.env import TailControlEnv, TailControlVecEnv
+from tailwncs.scenario import SystemConfig
+
+MC = SystemConfig(plant="mountain_car")
+KW = {
+    "system": MC,
+    "horizon": 1000,
+    "num_systems": (1, 30),
+    "predictor": "kalman",
+    "observation": "state+age+cov",
+    "init_state": [-1.5, 0.0],
+}
+
+
+def _rate(env, n_envs: int, steps: int) -> float:
+    env.reset()
+    act = np.zeros((n_envs, 1), dtype=np.float32)
+    t = time.perf_counter()
+    for _ in range(steps):
+        env.step(act)
+    return n_envs * steps / (time.perf_counter() - t)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    steps = 300 if args.quick else 3000
+    rows, out = [], {"environment": environment(), "env_steps_per_s": {}}
+    for n in (1, 8, 64):
+        vec = TailControlVecEnv(n_envs=n, seed=0, **KW)
+        dummy = DummyVecEnv([lambda: TailControlEnv(**KW) for _ in range(n)])
+        dummy.seed(0)
+        s = max(steps // n, 20) if n > 8 else steps
+        r_vec, r_dummy = _rate(vec, n, s), _rate(dummy, n, s)
+        out["env_steps_per_s"][n] = {"TailControlVecEnv": r_vec, "DummyVecEnv(TailControlEnv)": r_dummy}
+        rows.append([str(n), f"{r_vec:,.0f}", f"{r_dummy:,.0f}", f"{r_vec / r_dummy:.2f}"])
+    print(table(["envs", "TailControlVecEnv steps/s", "DummyVecEnv steps/s", "ratio"], rows, "rrrr"))
+
+    # PPO as `tailwncs train` runs it for tail_age (8 envs, 8000-step rollouts, 5 epochs of
+    # minibatches of 500), a few epochs, timed whole and with the env stepping alone.
+    import tempfile
+
+    from tailwncs.rl.train import train
+
+    epochs = 2 if args.quick else 6
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        train(epochs=epochs, episodes_per_epoch=8, out=tmp, progress=False, **KW, name="bench")
+        wall = time.perf_counter() - t
+    total = epochs * 8 * 1000
+    env_only = total / _rate(TailControlVecEnv(n_envs=8, seed=0, **KW), 8, total // 8)
+    out["ppo"] = {"steps": total, "wall_s": wall, "env_s": env_only}
+    print(
+        f"\nPPO ({epochs} epochs x 8000 steps): {wall:.1f} s, {total / wall:,.0f} env-steps/s; "
+        f"stepping the env alone takes {env_only:.1f} s ({100 * env_only / wall:.0f}%), "
+        f"the rest is the actor/critic forward passes and the PPO update"
+    )
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
