@@ -147,3 +147,46 @@ def test_bad_information_arguments() -> None:
     pytest.importorskip("stable_baselines3")
     with pytest.raises(InvalidInputError, match="aoi_period"):
         rl.TailControlVecEnv(n_envs=2, num_systems=4, aoi_period=3)
+
+
+def test_train_cli_on_the_mountain_car_records_what_it_trained_on(tmp_path) -> None:
+    """`tailwncs train --plant mountain_car --num-systems ... --observation state+age+cov` writes
+    an age-aware policy whose metadata names plant, observation, predictor and age process, and
+    which `simulate` runs natively."""
+    pytest.importorskip("torch")
+    import json
+
+    from tailwncs.cli import main
+
+    argv = ["train", "--plant", "mountain_car", "--num-systems", "2-8", "--predictor", "kalman",
+            "--observation", "state+age+cov", "--epochs", "1", "--episodes-per-epoch", "16",
+            "--name", "aware", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    spec = json.loads((tmp_path / "aware.json").read_text())
+    meta = spec["meta"]
+    assert spec["observation"] == "state+age+cov" and len(spec["layers"][0]["weight"][0]) == 4
+    assert meta["plant"] == "mountain_car" and meta["observation"] == "state+age+cov"
+    assert meta["predictor"] == "kalman" and "M in [2, 8]" in meta["age_process"]
+    assert "--num-systems 2-8" in meta["command"] and meta["horizon"] == 50
+    res = tailwncs.simulate(Scenario.paper(4, system=MC), Method("round_robin", "kalman", str(tmp_path / "aware.json")),
+                            runs=2, horizon=50)
+    assert np.all(np.isfinite(res.total_cost))
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["--num-systems", "5-2"], "--num-systems"),
+        (["--num-systems", "x"], "--num-systems"),
+        (["--observation", "state+age"], "observation"),
+        (["--num-systems", "4", "--aoi-period", "3"], "aoi_period"),
+    ],
+)
+def test_train_cli_rejects_bad_information_options(tmp_path, argv: list[str], match: str) -> None:
+    pytest.importorskip("torch")
+    from tailwncs.cli import _train, build_parser
+
+    args = build_parser().parse_args(["train", *argv, "--epochs", "1", "--out", str(tmp_path)])
+    args.epochs_given = True
+    with pytest.raises(InvalidInputError, match=match):
+        _train(args)

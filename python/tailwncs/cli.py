@@ -134,7 +134,7 @@ def _num_systems(text: str) -> int | tuple[int, int]:
 
 
 def _train(args: argparse.Namespace, command: str | None = None) -> int:
-    cmd = command or "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    cmd = command or "tailwncs " + " ".join(shlex.quote(a) for a in getattr(args, "argv", sys.argv[1:]))
     for option, value in (
         ("--epochs", args.epochs),
         ("--episodes-per-epoch", args.episodes_per_epoch),
@@ -184,7 +184,7 @@ def _train(args: argparse.Namespace, command: str | None = None) -> int:
     else:
         system = SystemConfig(plant=args.plant or "linear")
     num_systems = _num_systems(args.num_systems) if args.num_systems else None
-    horizon = args.horizon if args.horizon is not None else (1000 if num_systems else 50)
+    horizon = args.horizon if args.horizon is not None else 50
     _check_int("--horizon", horizon, 1)
     init_state = system.matrices()[6] if args.start == "x0" else None
     r = train(
@@ -357,7 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--predictor", choices=["none", "kalman"], default="kalman")
     t.add_argument("--observation", choices=["state", "state+age", "state+age+cov"], default="state")
-    t.add_argument("--horizon", type=int, help="episode length (default 50; 1000 with --num-systems)")
+    t.add_argument("--horizon", type=int, help="episode length (default 50)")
     t.add_argument(
         "--start",
         choices=["uniform", "x0"],
@@ -421,6 +421,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.systems_given = "--systems" in argv
     args.epochs_given = "--epochs" in argv
+    args.argv = list(argv)
     try:
         return int(args.func(args))
     except TailwncsError as exc:
