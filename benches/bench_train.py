@@ -1,5 +1,5 @@
 """Training throughput (issue 18): env-steps per second of the training environments on the
-information the simulator gives (round robin over M in [1, 30], the paper's channel, the Kalman
+information the simulator gives (round robin over M in [1, 21], the paper's channel, the Kalman
 predictor, the age-aware input), side by side in one run:
 
 * ``TailControlVecEnv``: N environments per call (plants stepped in one call into the Rust core);
@@ -26,13 +26,14 @@ from tailwncs.rl.env import TailControlEnv, TailControlVecEnv
 from tailwncs.scenario import SystemConfig
 
 MC = SystemConfig(plant="mountain_car")
+#: The shipped tail_age's environment (its meta's command): 50-step episodes from x0 uniform in
+#: [-3, 3]^2, round robin over M in [1, 21], the Kalman predictor, the age-aware input.
 KW = {
     "system": MC,
-    "horizon": 1000,
-    "num_systems": (1, 30),
+    "horizon": 50,
+    "num_systems": (1, 21),
     "predictor": "kalman",
     "observation": "state+age+cov",
-    "init_state": [-1.5, 0.0],
 }
 
 
@@ -64,8 +65,8 @@ def main() -> None:
         rows.append([str(n), f"{r_vec:,.0f}", f"{r_dummy:,.0f}", f"{r_vec / r_dummy:.2f}"])
     print(table(["envs", "TailControlVecEnv steps/s", "DummyVecEnv steps/s", "ratio"], rows, "rrrr"))
 
-    # PPO as `tailwncs train` runs it for tail_age (8 envs, 8000-step rollouts, 5 epochs of
-    # minibatches of 500), a few epochs, timed whole and with the env stepping alone.
+    # PPO as `tailwncs train` runs it for tail_age (8 envs, 160 episodes = 8000-step rollouts,
+    # 5 epochs of minibatches of 500), a few epochs, timed whole and with the env stepping alone.
     import tempfile
 
     from tailwncs.rl.train import train
@@ -73,9 +74,9 @@ def main() -> None:
     epochs = 2 if args.quick else 6
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        train(epochs=epochs, episodes_per_epoch=8, out=tmp, progress=False, **KW, name="bench")
+        train(epochs=epochs, episodes_per_epoch=160, out=tmp, progress=False, **KW, name="bench")
         wall = time.perf_counter() - t
-    total = epochs * 8 * 1000
+    total = epochs * 160 * 50
     env_only = total / _rate(TailControlVecEnv(n_envs=8, seed=0, **KW), 8, total // 8)
     out["ppo"] = {"steps": total, "wall_s": wall, "env_s": env_only}
     print(
