@@ -20,8 +20,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import environment, table
 
+from _common import environment, table
 from tailwncs.rl.env import TailControlEnv, TailControlVecEnv
 from tailwncs.scenario import SystemConfig
 

@@ -62,7 +62,7 @@ def test_round_robin_ages_and_the_model_rollout() -> None:
             x_hat = A @ (x_hat if env.info.fresh is None else env.info.fresh[0]) + B @ u.astype(np.float64)
         obs, *_ = env.step(u)
     expected = [1 if k % 5 == idx else None for k in range(40)]
-    for k, (a, e) in enumerate(zip(ages, expected)):
+    for k, (a, e) in enumerate(zip(ages, expected, strict=True)):
         if e == 1:
             assert a == 1
         elif k > idx:
@@ -116,8 +116,14 @@ def test_a_policy_scores_in_simulate_what_it_scored_in_training(predictor: str) 
     M, horizon, episodes = 6, 200, 96
     pol = _aware_policy()
     env = rl.TailControlVecEnv(
-        n_envs=8, seed=1, system=MC, horizon=horizon, num_systems=M, predictor=predictor,
-        observation="state+age+cov", init_state=X0,
+        n_envs=8,
+        seed=1,
+        system=MC,
+        horizon=horizon,
+        num_systems=M,
+        predictor=predictor,
+        observation="state+age+cov",
+        init_state=X0,
     )
     obs = env.reset()
     while len(env.episode_returns) < episodes:
@@ -129,8 +135,9 @@ def test_a_policy_scores_in_simulate_what_it_scored_in_training(predictor: str) 
     se = math.sqrt(train_cost.var(ddof=1) / train_cost.size + sim_cost.var(ddof=1) / sim_cost.size)
     assert abs(train_cost.mean() - sim_cost.mean()) <= 4 * se, (train_cost.mean(), sim_cost.mean(), se)
     # Not vacuous: the standard error resolves the cost of a different age process.
-    other = tailwncs.simulate(Scenario.paper(2 * M, system=MC), Method("round_robin", predictor, pol), runs=16,
-                              horizon=horizon, seed=2)
+    other = tailwncs.simulate(
+        Scenario.paper(2 * M, system=MC), Method("round_robin", predictor, pol), runs=16, horizon=horizon, seed=2
+    )
     other_cost = (np.asarray(other.stability_cost) + np.asarray(other.control_cost)).mean()
     assert abs(other_cost - train_cost.mean()) > 4 * se
 
@@ -158,9 +165,25 @@ def test_train_cli_on_the_mountain_car_records_what_it_trained_on(tmp_path) -> N
 
     from tailwncs.cli import main
 
-    argv = ["train", "--plant", "mountain_car", "--num-systems", "2-8", "--predictor", "kalman",
-            "--observation", "state+age+cov", "--epochs", "1", "--episodes-per-epoch", "16",
-            "--name", "aware", "--out", str(tmp_path)]
+    argv = [
+        "train",
+        "--plant",
+        "mountain_car",
+        "--num-systems",
+        "2-8",
+        "--predictor",
+        "kalman",
+        "--observation",
+        "state+age+cov",
+        "--epochs",
+        "1",
+        "--episodes-per-epoch",
+        "16",
+        "--name",
+        "aware",
+        "--out",
+        str(tmp_path),
+    ]
     assert main(argv) == 0
     spec = json.loads((tmp_path / "aware.json").read_text())
     meta = spec["meta"]
@@ -168,8 +191,9 @@ def test_train_cli_on_the_mountain_car_records_what_it_trained_on(tmp_path) -> N
     assert meta["plant"] == "mountain_car" and meta["observation"] == "state+age+cov"
     assert meta["predictor"] == "kalman" and "M in [2, 8]" in meta["age_process"]
     assert "--num-systems 2-8" in meta["command"] and meta["horizon"] == 50
-    res = tailwncs.simulate(Scenario.paper(4, system=MC), Method("round_robin", "kalman", str(tmp_path / "aware.json")),
-                            runs=2, horizon=50)
+    res = tailwncs.simulate(
+        Scenario.paper(4, system=MC), Method("round_robin", "kalman", str(tmp_path / "aware.json")), runs=2, horizon=50
+    )
     assert np.all(np.isfinite(res.total_cost))
 
 

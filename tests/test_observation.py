@@ -92,6 +92,11 @@ def test_json_round_trip_and_bad_input() -> None:
     with pytest.raises(UnknownComponentError, match="observation"):
         mlp_policy([(np.ones((1, 2)), [0.0])], observation="age")
     with pytest.raises(InvalidInputError, match="layers"):  # a state+age policy needs D + 1 inputs
-        tailwncs.simulate(BASE, Method("round_robin", "none", mlp_policy([(np.ones((1, 2)), [0.0])], observation="state+age")), runs=1, horizon=5)
+        tailwncs.simulate(
+            BASE,
+            Method("round_robin", "none", mlp_policy([(np.ones((1, 2)), [0.0])], observation="state+age")),
+            runs=1,
+            horizon=5,
+        )
     with pytest.raises(InvalidInputError, match="`x`"):
         actions(_mlp(1, "state+age+cov"), np.zeros((3, 1)))

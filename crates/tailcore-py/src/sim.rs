@@ -577,7 +577,10 @@ fn policy_actions<'py>(
         fail_if(width < extra, || {
             Error::invalid(
                 "x",
-                format!("(B, D + {extra}) inputs for observation '{}'", pol.input().name()),
+                format!(
+                    "(B, D + {extra}) inputs for observation '{}'",
+                    pol.input().name()
+                ),
                 format!("shape {:?}", xv.shape()),
             )
         })

@@ -852,14 +852,7 @@ fn run_one<const D: usize, const N: usize>(
                     cov_trace,
                     &mut obs_buf,
                 );
-                policy.sample(
-                    &obs_buf,
-                    &pz,
-                    cfg.u_min,
-                    cfg.u_max,
-                    &mut ubuf,
-                    &mut mlp_buf,
-                );
+                policy.sample(&obs_buf, &pz, cfg.u_min, cfg.u_max, &mut ubuf, &mut mlp_buf);
                 u = SVector::<f64, N>::from_column_slice(&ubuf) * cfg.action_scale;
             }
             let x = s.x;
