@@ -28,7 +28,7 @@ def _env(**kw: object) -> rl.TailControlEnv:
     return rl.TailControlEnv(**{**args, **kw})
 
 
-@pytest.mark.parametrize("predictor", ["none", "kalman"])
+@pytest.mark.parametrize("predictor", ["none", "kalman", "gpr", "gpr_residual"])
 @pytest.mark.parametrize("observation", ["state", "state+age", "state+age+cov"])
 def test_env_passes_the_checkers(predictor: str, observation: str) -> None:
     from gymnasium.utils.env_checker import check_env
@@ -106,7 +106,7 @@ def _aware_policy() -> dict:
     return mlp_policy([(w, np.zeros(6)), (v, [0.0])], "tanh", observation="state+age+cov")
 
 
-@pytest.mark.parametrize("predictor", ["none", "kalman"])
+@pytest.mark.parametrize("predictor", ["none", "kalman", "gpr", "gpr_residual"])
 def test_a_policy_scores_in_simulate_what_it_scored_in_training(predictor: str) -> None:
     """The same plant, predictor and age process (M = 6, round robin, 200 slots from x0): the mean
     per-slot cost of the training environment and of `simulate` estimate the same expectation, so
@@ -148,7 +148,9 @@ def test_bad_information_arguments() -> None:
     with pytest.raises(InvalidInputError, match="num_systems"):
         _env(num_systems=(5, 2))
     with pytest.raises(InvalidInputError, match="predictor"):
-        _env(predictor="gpr")
+        _env(predictor="arima")
+    with pytest.raises(InvalidInputError, match="gpr_kernel"):
+        _env(predictor="gpr", scenario=Scenario.paper(1, system=MC, gpr_hyper="per-slot"))
     with pytest.raises(InvalidInputError, match="init_state"):
         _env(init_state=[1.0])
     pytest.importorskip("stable_baselines3")

@@ -355,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="train on what the simulator gives a controller: round robin over M systems (or M drawn per "
         "episode from LO-HI) through the paper's channel, the --predictor in between",
     )
-    t.add_argument("--predictor", choices=["none", "kalman"], default="kalman")
+    t.add_argument("--predictor", choices=["none", "kalman", "gpr", "gpr_residual"], default="kalman")
     t.add_argument("--observation", choices=["state", "state+age", "state+age+cov"], default="state")
     t.add_argument("--horizon", type=int, help="episode length (default 50)")
     t.add_argument(

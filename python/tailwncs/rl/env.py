@@ -16,7 +16,7 @@ import numpy as np
 from .. import _tailcore
 from ..errors import InvalidInputError
 from ..scenario import Scenario, SystemConfig
-from .information import Information, Uplink, check_num_systems
+from .information import Information, Uplink, check_num_systems, gpr_settings
 
 OBJECTIVES = ("tail", "classic")
 
@@ -82,7 +82,14 @@ def _information(
         return None
     sc = scenario if scenario is not None else Scenario.paper(1, system=plant.system)
     return Information(
-        plant.A, plant.B, plant.W, Uplink(sc, plant.d), predictor, observation, check_num_systems(num_systems)
+        plant.A,
+        plant.B,
+        plant.W,
+        Uplink(sc, plant.d),
+        predictor,
+        observation,
+        check_num_systems(num_systems),
+        gpr_settings(sc, predictor),
     )
 
 
@@ -103,8 +110,8 @@ class TailControlEnv(gym.Env):
 
     With ``num_systems`` (M, or a range drawn per episode) the controller sees what the simulator
     gives it (``information.py``): receptions by round robin over M systems through the
-    ``scenario``'s channel (default ``Scenario.paper``), the ``predictor`` (``none`` or
-    ``kalman``) in between, and the policy input of ``observation``."""
+    ``scenario``'s channel (default ``Scenario.paper``), the ``predictor`` (``none``, ``kalman``,
+    ``gpr``, ``gpr_residual``) in between, and the policy input of ``observation``."""
 
     metadata = {"render_modes": []}
 
