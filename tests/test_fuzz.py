@@ -255,8 +255,9 @@ CHOICES = {
     "gpr_data": ["receptions", "series"],
     "gpr_hyper": ["fixed", "per-slot"],
     "gpr_target": ["state", "residual"],
-    "tail_policy": ["tail", "classic", "lqr", "zero", "authors_tail", "tail_stale21"],
-    "classic_policy": ["tail", "classic", "lqr", "zero", "authors_classic"],
+    "tail_policy": ["tail", "classic", "lqr", "zero", "authors_tail", "tail_stale21", "tail_mc", "tail_age"],
+    "classic_policy": ["tail", "classic", "lqr", "zero", "authors_classic", "classic_mc"],
+    "aware_policy": ["tail_age", "tail_rr", "tail", "lqr", "zero"],
 }
 
 
@@ -472,7 +473,7 @@ def fuzz_kernels(max_examples: int) -> None:
 
 def fuzz_scenario(max_examples: int) -> None:
     @settings(SETTINGS, max_examples=max_examples)
-    @given(scenario_kwargs(), st.sampled_from(["V1", "V2", "V4", "Full", "Full+", "V1+K"]), st.integers(1, 8))
+    @given(scenario_kwargs(), st.sampled_from(["V1", "V2", "V4", "Full", "Full+", "V1+K", "V1+A"]), st.integers(1, 8))
     def run(case: tuple[Any, dict, dict], method: str, horizon: int) -> None:
         m, fields, system = case
         sc = check(lambda: Scenario.paper(m, system=system, **fields), lambda v: isinstance(v, Scenario))

@@ -428,7 +428,12 @@ fn bench_scheduler(c: &mut Criterion) {
 
 /// A 2-64-64-1 tanh MLP actor with SAC's tanh squashing, weights ~ N(0, 1/n_in).
 fn mlp(rng: &mut Rng, hidden: usize) -> Mlp {
-    let sizes = [D, hidden, hidden, 1];
+    mlp_with_input(rng, hidden, tailcore::policy::PolicyInput::State)
+}
+
+/// The same actor taking the state and the features of `input` (observation.rs).
+fn mlp_with_input(rng: &mut Rng, hidden: usize, input: tailcore::policy::PolicyInput) -> Mlp {
+    let sizes = [D + input.extra(), hidden, hidden, 1];
     let layers = sizes
         .windows(2)
         .map(|w| {
@@ -448,7 +453,7 @@ fn mlp(rng: &mut Rng, hidden: usize) -> Mlp {
         squash: true,
         out_scale: vec![1.0],
         out_offset: vec![0.0],
-        input: tailcore::policy::PolicyInput::State,
+        input,
     }
 }
 
@@ -478,6 +483,36 @@ fn bench_policy(c: &mut Criterion) {
             let mut buf = (Vec::with_capacity(64), Vec::with_capacity(64));
             b.iter(|| {
                 pol.action(black_box(&x), u_min, u_max, &mut out, &mut buf);
+                black_box(out[0])
+            })
+        });
+    }
+    // What the slot loop does per acting controller: build the input (observation::fill), then
+    // the forward pass; the state-only and the age-aware (state, ln beta, ln(1 + tr Sigma))
+    // shipped sizes side by side.
+    let aware16 = Policy::Mlp(mlp_with_input(
+        &mut rng,
+        16,
+        tailcore::policy::PolicyInput::StateAgeCov,
+    ));
+    aware16.validate(D, 1).unwrap();
+    for (name, pol) in [
+        ("input_and_action_mlp_2_16_16_1", &mlp16),
+        ("input_and_action_mlp_4_16_16_1_age_aware", &aware16),
+    ] {
+        g.bench_function(name, |b| {
+            let mut out = [0.0; 1];
+            let mut buf = (Vec::with_capacity(64), Vec::with_capacity(64));
+            let mut inp = Vec::with_capacity(D + 2);
+            b.iter(|| {
+                tailcore::observation::fill(
+                    pol.input(),
+                    black_box(&x),
+                    black_box(7.0),
+                    black_box(0.35),
+                    &mut inp,
+                );
+                pol.action(&inp, u_min, u_max, &mut out, &mut buf);
                 black_box(out[0])
             })
         });
