@@ -69,7 +69,10 @@ def test_minimal_sweep_file(sweep_file: Path, tmp_path: Path) -> None:
     assert len(rows) == 12 and all(r["runs"] == 4 for r in rows)
     # a cell's rows equal a direct simulate call with the same seed
     d = table.to_pydict()
-    sc = tailwncs.Scenario.paper(3, system={"plant": "mountain_car"}, v=10.0)
+    # (the paper setting: the mountain car and its policies tail_mc / classic_mc)
+    sc = tailwncs.Scenario.paper(
+        3, system={"plant": "mountain_car"}, v=10.0, tail_policy="tail_mc", classic_policy="classic_mc"
+    )
     direct = tailwncs.simulate(sc, "Full", runs=4, horizon=60, seed=0).total_cost
     mine = [
         d["total_cost"][i]
