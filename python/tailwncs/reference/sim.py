@@ -164,6 +164,18 @@ def _reference_policy(spec: Mapping[str, Any], d: int, n: int) -> dict[str, Any]
     return out
 
 
+def gap_residual(A: Array, e: Array, g: int) -> Array:
+    """predictor/residual.rs: the constant per-step residual r that the model turns into the gap
+    e over g steps, sum_{i<g} A^i r = e (e / g if that sum of powers is singular)."""
+    S, Ai = np.zeros_like(A), np.eye(A.shape[0])
+    for _ in range(g):
+        S, Ai = S + Ai, mm(Ai, A)
+    try:
+        return solve(S, e)
+    except np.linalg.LinAlgError:
+        return e / g
+
+
 # ----------------------------------------------------------------------------------------------
 # Per-system state.
 # ----------------------------------------------------------------------------------------------
@@ -349,14 +361,7 @@ class _Sim:
         if fresh is not None:
             g = k - s.anchor_k
             if g >= 1:
-                e = fresh[0] - s.plain
-                S, Ai = np.zeros_like(A), np.eye(A.shape[0])
-                for _ in range(g):
-                    S, Ai = S + Ai, mm(Ai, A)
-                try:
-                    r = solve(S, e)
-                except np.linalg.LinAlgError:
-                    r = e / g
+                r = gap_residual(A, fresh[0] - s.plain, g)
                 if np.all(np.isfinite(r)):
                     s.res_t.append((s.anchor_k + 1 + k) / 2.0)
                     s.res_r.append(r)

@@ -32,6 +32,7 @@ import numpy as np
 from .. import kernels
 from ..errors import InvalidInputError
 from ..policy import OBSERVATIONS, policy_input
+from ..reference.sim import gap_residual
 
 #: The predictors the training environments run between receptions (``predictor/*.rs``).
 PREDICTORS = ("none", "kalman", "gpr", "gpr_residual")
@@ -123,14 +124,7 @@ class _ResidualGpr:
         if fresh is not None:
             g = k - self.anchor
             if g >= 1:
-                e = fresh[0] - self.plain
-                S, Ap = np.zeros_like(A), np.eye(A.shape[0])
-                for _ in range(g):
-                    S, Ap = S + Ap, A @ Ap
-                try:
-                    r = np.linalg.solve(S, e)
-                except np.linalg.LinAlgError:
-                    r = e / g
+                r = gap_residual(A, fresh[0] - self.plain, g)
                 if np.all(np.isfinite(r)):
                     self.t.append((self.anchor + 1 + k) / 2.0)
                     self.r.append(r)
