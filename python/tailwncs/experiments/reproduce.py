@@ -598,8 +598,9 @@ def _report(
         "applied; a GP over the model's per-step residuals corrects the rollout) + tail policy; V1+K = round robin "
         "+ the open-loop model predictor + tail policy; V1+A = round robin + the same predictor + the age-aware "
         "policy `tail_age`, trained on the mountain car with what that controller sees (round robin over M in "
-        "[1, 21] through the paper's channel, the Kalman rollout in between, 50-step episodes) and observing its state's age and "
-        "covariance (paper setting only: the plant and channel it was trained on). Total cost (95% CI):",
+        "[1, 21] through the paper's channel, the Kalman rollout in between, 50-step episodes) and observing "
+        "its state's age and covariance (paper setting only: the plant and channel it was trained on). "
+        "Total cost (95% CI):",
         "",
         "| setting | M | V1 | Full | Full+ | V1+K | V1+A | Full+ / V1 | V1+A / V1 |",
         "|---|---|---|---|---|---|---|---|---|",
