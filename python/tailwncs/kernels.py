@@ -41,6 +41,7 @@ __all__ = [
     "snr",
     "transmit_power",
     "upsilon_gamma",
+    "voi_value",
 ]
 
 
@@ -361,6 +362,33 @@ def control_aware_step(
         scalar(psi_p, "psi_p"),
         scalar(b_max, "b_max"),
     )
+
+
+def voi_value(
+    A: ArrayLike,
+    B: ArrayLike,
+    Phi: ArrayLike,
+    Q: ArrayLike,
+    Y: ArrayLike,
+    W: ArrayLike,
+    eta: ArrayLike,
+    x_hat: ArrayLike,
+    Psi: ArrayLike,
+    V: ArrayLike,
+    horizon: int = 5,
+) -> float:
+    """Value of information of one loop over ``horizon`` slots (docs/model.md, decision 21): the
+    expected reduction of the stage cost of the next H slots if the controller receives its state
+    now (MMSE error covariance ``V``) rather than acting on its prediction (``x_hat``, ``Psi``),
+    for the linearized loop ``x' = A x + B u + w``, ``u = -Phi x_used``, ``w ~ N(0, W)``, the cost
+    weights ``Q``, ``Y`` and tail thresholds ``eta`` (all zero: the quadratic cost, in closed form;
+    otherwise the Gaussian tail approximation of the decision)."""
+    mats = [("A", A), ("B", B), ("Phi", Phi), ("Q", Q), ("Y", Y), ("W", W), ("Psi", Psi), ("V", V)]
+    raw = [_mat(v, n) for n, v in mats]
+    e = f64(eta, "eta").reshape(-1)
+    x = f64(x_hat, "x_hat").reshape(-1)
+    h = integer(horizon, "voi_horizon", maximum=I64_MAX)
+    return float(_tailcore.voi_value(*raw[:6], e, x, raw[6], raw[7], h))
 
 
 def _mat(x: ArrayLike, name: str) -> Array:

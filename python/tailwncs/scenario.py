@@ -246,6 +246,13 @@ class Scenario(BaseModel):
     S: Matrix | None = None
     v: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = 1000.0
     zeta: Annotated[Real, Field(gt=0, le=1)] = 0.1
+    #: Look-ahead H (slots) of the value of information priced by the ``voi`` and ``dpp`` schedulers.
+    voi_horizon: Annotated[Int, Field(ge=1, le=1000)] = 5
+    #: ``dpp``'s time-average AoI budget per system (None: M, the number of systems) and its
+    #: time-average power budget: the normalized power p/P_max summed over the systems that
+    #: transmit, per slot (0.5: half of the uplink's full-power slots; 1 per channel never binds).
+    dpp_aoi_budget: Annotated[Real, Field(gt=0, allow_inf_nan=False)] | None = None
+    dpp_power_budget: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = 0.5
     psi_beta: Annotated[Real, Field(ge=0, allow_inf_nan=False)] = 1.0
     psi_p: Annotated[Real, Field(ge=0, allow_inf_nan=False)] = 1.0
     gpr_h: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = GPR_DEFAULTS["h"]

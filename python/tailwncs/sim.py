@@ -18,7 +18,7 @@ from .errors import InvalidInputError, UnknownComponentError
 from .policy import NAMED_POLICIES, PolicySpec, from_dict, load_policy_shared, lqr_policy, zero_policy
 from .scenario import Scenario
 
-SCHEDULERS = ("round_robin", "control_aware", "max_age", "random")
+SCHEDULERS = ("round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp")
 PREDICTORS = ("none", "arima", "gpr", "gpr_residual", "kalman")
 METRICS = ("total_cost", "comm_cost", "stability_cost", "control_cost", "aoi", "power")
 
@@ -219,6 +219,9 @@ def build_config(
         "arima_window": scenario.arima_window,
         "gain_window": scenario.gain_window,
         "v": scenario.v,
+        "voi_horizon": scenario.voi_horizon,
+        "dpp_aoi_budget": float(scenario.dpp_aoi_budget or scenario.num_systems),
+        "dpp_power_budget": scenario.dpp_power_budget,
         "psi_beta": scenario.psi_beta,
         "psi_p": scenario.psi_p,
         "zeta": scenario.zeta,
@@ -355,7 +358,7 @@ class Result:
     gain_fallbacks: np.ndarray
     transmissions: np.ndarray
     successes: np.ndarray
-    #: Per run: slots in which the control-aware scheduler chose differently from max-age.
+    #: Per run: slots in which the scheduler chose differently from max-age (any scheduler).
     ca_differs: np.ndarray
     #: Per run and age a = 1..30 (the last bin: 30 and older): sum of ||x_hat - x||^2 over the
     #: (slot, system) pairs predicted with AoI beta(k-1) = a, and their count.

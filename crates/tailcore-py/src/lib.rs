@@ -658,6 +658,109 @@ fn ug_shapes(mats: &[&[usize]; 7], batched: bool) -> Result<UgShapes, Error> {
     Ok(UgShapes { d, n })
 }
 
+fn voi_fixed<const D: usize, const N: usize>(
+    m: &[ArrayViewD<'_, f64>],
+    eta: &[f64],
+    x: &[f64],
+    horizon: usize,
+) -> f64 {
+    use nalgebra::SMatrix;
+    let sq = |k: usize| SMatrix::<f64, D, D>::from_fn(|i, j| m[k][[i, j]]);
+    let a = sq(0);
+    let bm = SMatrix::<f64, D, N>::from_fn(|i, j| m[1][[i, j]]);
+    let phi = SMatrix::<f64, N, D>::from_fn(|i, j| m[2][[i, j]]);
+    let y = SMatrix::<f64, N, N>::from_fn(|i, j| m[4][[i, j]]);
+    let (q, w, psi, v) = (sq(3), sq(5), sq(6), sq(7));
+    let look = scheduler::voi::Lookahead::new(&a, &w, horizon);
+    let wts = scheduler::voi::Weights { q: &q, y: &y, eta };
+    scheduler::voi::value(
+        &look,
+        &a,
+        &bm,
+        &phi,
+        &wts,
+        &SVector::<f64, D>::from_column_slice(x),
+        &psi,
+        &v,
+    )
+}
+
+/// The value of information of one system over `horizon` slots (scheduler/voi.rs).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn voi_value<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArrayDyn<'py, f64>,
+    b: PyReadonlyArrayDyn<'py, f64>,
+    phi: PyReadonlyArrayDyn<'py, f64>,
+    q: PyReadonlyArrayDyn<'py, f64>,
+    y: PyReadonlyArrayDyn<'py, f64>,
+    w: PyReadonlyArrayDyn<'py, f64>,
+    eta: PyReadonlyArrayDyn<'py, f64>,
+    x_hat: PyReadonlyArrayDyn<'py, f64>,
+    psi: PyReadonlyArrayDyn<'py, f64>,
+    v: PyReadonlyArrayDyn<'py, f64>,
+    horizon: i64,
+) -> PyResult<f64> {
+    no_panic(py, || {
+        let names = ["A", "B", "Phi", "Q", "Y", "W", "Psi", "V"];
+        let arrs = [&a, &b, &phi, &q, &y, &w, &psi, &v];
+        let views: Vec<ArrayViewD<'_, f64>> = arrs
+            .iter()
+            .zip(names)
+            .map(|(x, nm)| view_nd(nm, x, 2))
+            .collect::<Result<_, _>>()
+            .py_err(py)?;
+        let d = views[0].shape()[0];
+        let n = views[1].shape().get(1).copied().unwrap_or(0);
+        fail_if(!(1..=4).contains(&d) || !(1..=2).contains(&n), || {
+            Error::invalid(
+                "A",
+                "1 <= D <= 4 and B of shape (D, N) with 1 <= N <= 2",
+                format!("A {:?}, B {:?}", views[0].shape(), views[1].shape()),
+            )
+        })
+        .py_err(py)?;
+        let want: [[usize; 2]; 8] = [[d, d], [d, n], [n, d], [d, d], [n, n], [d, d], [d, d], [d, d]];
+        for ((vw, nm), sh) in views.iter().zip(names).zip(want) {
+            fail_if(vw.shape() != sh, || {
+                shape_err(nm, &format!("shape ({}, {})", sh[0], sh[1]), vw.shape())
+            })
+            .py_err(py)?;
+            tailcore::error::check_finite(nm, vw.iter()).py_err(py)?;
+        }
+        let mut vecs = Vec::new();
+        for (nm, arr) in [("eta", &eta), ("x_hat", &x_hat)] {
+            let vw = view_nd(nm, arr, 1).py_err(py)?;
+            fail_if(vw.len() != d, || shape_err(nm, &format!("shape ({d},)"), vw.shape()))
+                .py_err(py)?;
+            tailcore::error::check_finite(nm, vw.iter()).py_err(py)?;
+            vecs.push(vw.iter().copied().collect::<Vec<f64>>());
+        }
+        let limit = tailcore::sim::VOI_HORIZON_LIMIT as i64;
+        fail_if(!(1..=limit).contains(&horizon), || {
+            Error::invalid(
+                "voi_horizon",
+                format!("1 <= H <= {limit} slots"),
+                format!("{horizon}"),
+            )
+        })
+        .py_err(py)?;
+        let h = horizon as usize;
+        let (e, x) = (&vecs[0], &vecs[1]);
+        guarded(py, || match (d, n) {
+            (1, 1) => voi_fixed::<1, 1>(&views, e, x, h),
+            (1, 2) => voi_fixed::<1, 2>(&views, e, x, h),
+            (2, 1) => voi_fixed::<2, 1>(&views, e, x, h),
+            (2, 2) => voi_fixed::<2, 2>(&views, e, x, h),
+            (3, 1) => voi_fixed::<3, 1>(&views, e, x, h),
+            (3, 2) => voi_fixed::<3, 2>(&views, e, x, h),
+            (4, 1) => voi_fixed::<4, 1>(&views, e, x, h),
+            _ => voi_fixed::<4, 2>(&views, e, x, h),
+        })
+    })
+}
+
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
 fn upsilon_gamma<'py>(
@@ -1115,6 +1218,7 @@ fn _tailcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(transmit_power, m)?)?;
     m.add_function(wrap_pyfunction!(round_robin, m)?)?;
     m.add_function(wrap_pyfunction!(control_aware_step, m)?)?;
+    m.add_function(wrap_pyfunction!(voi_value, m)?)?;
     m.add_function(wrap_pyfunction!(simd_paths, m)?)?;
     sim::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -295,12 +295,15 @@ fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
         "control_aware" => SchedulerKind::ControlAware,
         "max_age" => SchedulerKind::MaxAge,
         "random" => SchedulerKind::Random,
+        "voi" => SchedulerKind::Voi,
+        "whittle" => SchedulerKind::Whittle,
+        "dpp" => SchedulerKind::Dpp,
         other => {
             return Err(to_pyerr(
                 py,
                 Error::unknown(
                     "scheduler",
-                    "one of 'round_robin', 'control_aware', 'max_age', 'random'",
+                    "one of 'round_robin', 'control_aware', 'max_age', 'random', 'voi', 'whittle', 'dpp'",
                     format!("{other:?}"),
                 ),
             ))
@@ -361,6 +364,9 @@ fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
         arima_window: get(c, "arima_window")?,
         gain_window: get(c, "gain_window")?,
         v: get(c, "v")?,
+        voi_horizon: get(c, "voi_horizon")?,
+        dpp_aoi_budget: get(c, "dpp_aoi_budget")?,
+        dpp_power_budget: get(c, "dpp_power_budget")?,
         psi_beta: get(c, "psi_beta")?,
         psi_p: get(c, "psi_p")?,
         zeta: get(c, "zeta")?,

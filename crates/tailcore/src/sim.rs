@@ -27,8 +27,15 @@ use crate::predictor::{
 };
 use crate::rng::Rng;
 use crate::scheduler::{
-    control_aware::ControlAware, max_age::MaxAge, random::RandomScheduler, round_robin::RoundRobin,
-    CaParams, Outcome, Scheduler, SlotView,
+    control_aware::ControlAware,
+    dpp::Dpp,
+    max_age::MaxAge,
+    max_age_choose,
+    random::RandomScheduler,
+    round_robin::RoundRobin,
+    voi::{value as voi_value, Lookahead, Voi, Weights},
+    whittle::Whittle,
+    CaParams, Loops, Outcome, Scheduler, SlotView,
 };
 use nalgebra::{Cholesky, SMatrix, SVector};
 use rayon::prelude::*;
@@ -63,6 +70,9 @@ pub enum SchedulerKind {
     ControlAware,
     MaxAge,
     Random,
+    Voi,
+    Whittle,
+    Dpp,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -121,6 +131,11 @@ pub struct SimConfig {
     pub arima_window: usize,
     pub gain_window: usize,
     pub v: f64,
+    /// Look-ahead H (slots) of the value of information (`voi`, `dpp`).
+    pub voi_horizon: usize,
+    /// Time-average AoI budget per system and power budget of `dpp`.
+    pub dpp_aoi_budget: f64,
+    pub dpp_power_budget: f64,
     pub psi_beta: f64,
     pub psi_p: f64,
     pub zeta: f64,
@@ -173,7 +188,7 @@ pub struct RunOutput {
     pub gain_fallbacks: u64,
     pub transmissions: u64,
     pub successes: u64,
-    /// Slots in which the control-aware scheduler chose differently from max-age.
+    /// Slots in which the scheduler chose differently from max-age (every scheduler).
     pub ca_differs: u64,
     /// Prediction error by age: sum of ||x_hat - x||^2 and count over (slot, system) with AoI
     /// beta(k-1) = a, for a = 1..AGE_BINS (the last bin holds every older age).
@@ -181,6 +196,9 @@ pub struct RunOutput {
     pub pred_err_n: Vec<u64>,
     pub trajectory: Option<Trajectory>,
 }
+
+/// Largest look-ahead of the value of information (its cost is linear in H per system and slot).
+pub const VOI_HORIZON_LIMIT: usize = 1000;
 
 /// Age bins of the prediction-error accumulator.
 pub const AGE_BINS: usize = 30;
@@ -310,6 +328,15 @@ impl SimConfig {
             ));
         }
         check_positive("divergence_bound", self.divergence_bound)?;
+        if !(1..=VOI_HORIZON_LIMIT).contains(&self.voi_horizon) {
+            return Err(invalid(
+                "voi_horizon",
+                format!("1 <= H <= {VOI_HORIZON_LIMIT} slots"),
+                format!("{}", self.voi_horizon),
+            ));
+        }
+        check_positive("dpp_aoi_budget", self.dpp_aoi_budget)?;
+        check_positive("dpp_power_budget", self.dpp_power_budget)?;
         for (name, w) in [
             ("arima_window", self.arima_window),
             ("gain_window", self.gain_window),
@@ -477,6 +504,8 @@ struct Prepared<const D: usize, const N: usize> {
     offline_gain: Vec<SMatrix<f64, N, D>>,
     s_inv: SMatrix<f64, D, D>,
     s_prior: SMatrix<f64, D, D>,
+    /// A^h and N_h of each system for the value of information (empty unless a scheduler prices).
+    lookahead: Vec<Lookahead<D>>,
 }
 
 impl<const D: usize, const N: usize> Prepared<D, N> {
@@ -517,6 +546,14 @@ fn run_all<const D: usize, const N: usize>(
         offline_gain: cfg.systems.iter().map(|s| gains[s.policy]).collect(),
         s_inv,
         s_prior,
+        lookahead: match pricing_horizon(cfg) {
+            Some(h) => cfg
+                .systems
+                .iter()
+                .map(|s| Lookahead::new(&mat(&s.a), &mat(&s.w), h))
+                .collect(),
+            None => Vec::new(),
+        },
     };
     let work = || -> Vec<RunOutput> {
         (0..cfg.runs)
@@ -575,8 +612,32 @@ fn new_predictor<const D: usize, const N: usize>(
     }
 }
 
+/// The look-ahead of the schedulers that price a reception.
+fn pricing_horizon(cfg: &SimConfig) -> Option<usize> {
+    matches!(cfg.scheduler, SchedulerKind::Voi | SchedulerKind::Dpp).then_some(cfg.voi_horizon)
+}
+
 fn new_scheduler(cfg: &SimConfig) -> Scheduler {
+    let flat = |f: fn(&SystemSpec) -> &Vec<f64>| -> Vec<f64> {
+        cfg.systems.iter().flat_map(|s| f(s).iter().copied()).collect()
+    };
     match cfg.scheduler {
+        SchedulerKind::Voi => Scheduler::Voi(Voi {
+            horizon: cfg.voi_horizon,
+        }),
+        SchedulerKind::Whittle => Scheduler::Whittle(Whittle::new(
+            cfg.d,
+            flat(|s| &s.a),
+            flat(|s| &s.w),
+            flat(|s| &s.q),
+        )),
+        SchedulerKind::Dpp => Scheduler::Dpp(Dpp::new(
+            cfg.v,
+            cfg.voi_horizon,
+            cfg.dpp_aoi_budget,
+            cfg.dpp_power_budget,
+            cfg.systems.len(),
+        )),
         SchedulerKind::RoundRobin => Scheduler::RoundRobin(RoundRobin),
         SchedulerKind::MaxAge => Scheduler::MaxAge(MaxAge),
         SchedulerKind::Random => Scheduler::Random(RandomScheduler),
@@ -618,6 +679,22 @@ fn run_one<const D: usize, const N: usize>(
         success: Vec::with_capacity(kk),
     });
     let mut scheduler = new_scheduler(cfg);
+    let priced = scheduler.pricing().is_some();
+    let mut loops = Loops::default();
+    if priced {
+        loops = Loops {
+            d: D,
+            n: N,
+            x_hat: vec![0.0; mm * D],
+            psi: vec![0.0; mm * D * D],
+            v: vec![0.0; mm * D * D],
+            gain: vec![0.0; mm * N * D],
+            q: cfg.systems.iter().flat_map(|s| s.q.iter().copied()).collect(),
+            y: cfg.systems.iter().flat_map(|s| s.y.iter().copied()).collect(),
+            value: vec![0.0; mm],
+        };
+    }
+    let mut differs = 0u64;
     let mut st: Vec<SysState<D, N>> = cfg
         .systems
         .iter()
@@ -767,14 +844,32 @@ fn run_one<const D: usize, const N: usize>(
                     gl[m] = g_l(ups, gam);
                 }
             }
+            if priced {
+                price::<D, N>(
+                    cfg,
+                    prep,
+                    &st,
+                    &x_hat,
+                    &psi,
+                    &ftf,
+                    &p_tx,
+                    nv,
+                    &mut loops,
+                    &mut gain_fallbacks,
+                );
+            }
             let view = SlotView {
                 k,
                 beta: &betas,
                 p_hat: &p_hat,
                 eligible: &elig,
                 bound: &gl,
+                loops: priced.then_some(&loops),
             };
             chosen = scheduler.choose(&view, &mut || draws.uniform(k));
+            if chosen != max_age_choose(&betas, &elig) {
+                differs += 1;
+            }
             // 4. Transmission and MMSE decoding.
             if let Some(c) = chosen {
                 transmissions += 1;
@@ -928,7 +1023,7 @@ fn run_one<const D: usize, const N: usize>(
         gain_fallbacks,
         transmissions,
         successes,
-        ca_differs: scheduler.differs_from_max_age(),
+        ca_differs: differs,
         pred_err_sq,
         pred_err_n,
         trajectory: traj,
@@ -1106,6 +1201,58 @@ fn env_step_fixed<const D: usize, const N: usize>(
             .copy_from_slice(step_plant(env.plant, &a, &b, &xi, &ui, &w).as_slice());
     }
     Ok(())
+}
+
+/// The pricing stage: fills `loops` (x_hat, Psi, the V a reception would leave, the gain Phi and
+/// the value of information of every system) for the schedulers that price a reception.
+#[allow(clippy::too_many_arguments)]
+fn price<const D: usize, const N: usize>(
+    cfg: &SimConfig,
+    prep: &Prepared<D, N>,
+    st: &[SysState<D, N>],
+    x_hat: &[SVector<f64, D>],
+    psi: &[SMatrix<f64, D, D>],
+    ftf: &[SMatrix<f64, D, D>],
+    p_tx: &[f64],
+    nv: f64,
+    loops: &mut Loops,
+    gain_fallbacks: &mut u64,
+) {
+    for m in 0..st.len() {
+        let phi = current_gain(prep, &st[m], m, cfg.gain_window, gain_fallbacks);
+        let v = if p_tx[m] > 0.0 {
+            mmse_cov_info(&prep.s_inv, &ftf[m], p_tx[m], nv).unwrap_or(prep.s_prior)
+        } else {
+            prep.s_prior
+        };
+        let wts = Weights {
+            q: &prep.q[m],
+            y: &prep.y[m],
+            eta: &cfg.systems[m].eta,
+        };
+        loops.value[m] = voi_value(
+            &prep.lookahead[m],
+            &prep.a[m],
+            &prep.b[m],
+            &phi,
+            &wts,
+            &x_hat[m],
+            &psi[m],
+            &v,
+        );
+        loops.x_hat[m * D..(m + 1) * D].copy_from_slice(x_hat[m].as_slice());
+        for i in 0..D {
+            for j in 0..D {
+                loops.psi[(m * D + i) * D + j] = psi[m][(i, j)];
+                loops.v[(m * D + i) * D + j] = v[(i, j)];
+            }
+        }
+        for i in 0..N {
+            for j in 0..D {
+                loops.gain[(m * N + i) * D + j] = phi[(i, j)];
+            }
+        }
+    }
 }
 
 /// Phi of eq. (12) from the last `window` (used state, action) pairs, or the policy's offline fit.

@@ -1,6 +1,9 @@
-"""Uplink schedulers, numpy reference of ``crates/tailcore/src/scheduler.rs`` (DESIGN.md "Control-aware scheduler").
+"""Uplink schedulers, numpy reference of ``crates/tailcore/src/scheduler/`` (DESIGN.md "Control-aware scheduler").
 
-Round robin, and one slot of the control-aware drift-plus-penalty rule of eq. (22).
+Round robin, one slot of the control-aware drift-plus-penalty rule of eq. (22), and the rules that
+price a reception (docs/model.md, decisions 21-23): the value of information (``voi_value``), the
+Whittle index of Gauss-Markov remote estimation (``WhittleIndex``) and drift-plus-penalty with the
+control cost as penalty (``dpp_weights`` / ``dpp_update``).
 """
 
 from __future__ import annotations
@@ -8,12 +11,25 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+import math
+
 from .._convert import boolean_array, integer, scalar
+from ._linalg import mm, trace
 from .channel import array_nd, check_finite, check_nonnegative, check_positive, invalid
 
 Array = NDArray[np.float64]
 
-__all__ = ["control_aware_step", "round_robin"]
+__all__ = [
+    "WhittleIndex",
+    "argmax_eligible",
+    "control_aware_step",
+    "dpp_update",
+    "dpp_weights",
+    "erfc",
+    "round_robin",
+    "tail_second_moment",
+    "voi_value",
+]
 
 
 def round_robin(k: int, num_systems: int) -> int:
@@ -102,3 +118,221 @@ def control_aware_step(
         new_q[i, 1] = max(qp - gamma_p, 0.0) + (ph[i] if a else 0.0)
         new_q[i, 2] = max(qc - (1.0 if a else 0.0), 0.0) + g[i]
     return chosen, new_q, new_beta
+
+
+# -- value of information (voi.rs) -------------------------------------------------------------
+
+
+def argmax_eligible(score: ArrayLike, eligible: ArrayLike) -> int | None:
+    """The eligible system of largest score (ties to the lowest index; a NaN never wins)."""
+    best: int | None = None
+    for m, (v, ok) in enumerate(zip(np.asarray(score, dtype=np.float64), np.asarray(eligible, dtype=bool))):
+        if ok and (best is None or v > score[best] or math.isnan(score[best])):
+            best = m
+    return best
+
+
+def erfc(x: float) -> float:
+    """erfc by Numerical Recipes' Chebyshev fit ``erfcc`` (fractional error below 1.2e-7), the
+    same operations as voi.rs (``math.exp`` is the C library's, as Rust's ``f64::exp``)."""
+    z = abs(x)
+    t = 1.0 / (1.0 + 0.5 * z)
+    poly = (
+        -z * z
+        - 1.26551223
+        + t
+        * (
+            1.00002368
+            + t
+            * (
+                0.37409196
+                + t
+                * (
+                    0.09678418
+                    + t
+                    * (
+                        -0.18628806
+                        + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))
+                    )
+                )
+            )
+        )
+    )
+    r = t * math.exp(poly)
+    return r if x >= 0.0 else 2.0 - r
+
+
+_INV_SQRT_2PI = 0.3989422804014327
+
+
+def _pdf(z: float) -> float:
+    return _INV_SQRT_2PI * math.exp(-0.5 * z * z)
+
+
+def _sf(z: float) -> float:
+    return 0.5 * erfc(z * 0.7071067811865476)
+
+
+def tail_second_moment(mu: float, s2: float, eta: float) -> float:
+    """``E[x^2 1{|x| > eta}]`` for ``x ~ N(mu, s2)``: with ``s = sqrt(s2)``, ``a = (eta - mu)/s``,
+    ``b = (-eta - mu)/s``: ``(mu^2 + s2)(1 - Phi(a) + Phi(b)) + s (phi(a)(mu + eta) - phi(b)(mu - eta))``;
+    ``s2 <= 0`` is the point mass at mu."""
+    mu, s2, eta = float(mu), float(s2), float(eta)
+    if s2 <= 0.0 or math.isnan(s2):
+        return mu * mu if abs(mu) > eta else 0.0
+    s = math.sqrt(s2)
+    a = (eta - mu) / s
+    b = (-eta - mu) / s
+    m2 = mu * mu + s2
+    return m2 * (_sf(a) + _sf(-b)) + s * (_pdf(a) * (mu + eta) - _pdf(b) * (mu - eta))
+
+
+def voi_value(
+    A: ArrayLike,
+    B: ArrayLike,
+    phi: ArrayLike,
+    Q: ArrayLike,
+    Y: ArrayLike,
+    W: ArrayLike,
+    eta: ArrayLike,
+    x_hat: ArrayLike,
+    psi: ArrayLike,
+    V: ArrayLike,
+    horizon: int,
+) -> float:
+    """Value of information of one system over ``horizon`` = H slots (docs/model.md, decision 21).
+
+    With ``Acl = A - B Phi``, ``N_h = sum_{j<h} A^j W A^j^T`` and ``D = Psi - V``:
+    ``sum_{h=1..H} [c(Acl^h x_hat, A^h Psi A^h^T + N_h) - c(Acl^h x_hat, Acl^h D Acl^h^T + A^h V A^h^T + N_h)]
+    - sum_{h=0..H-1} tr(Phi^T Y Phi Acl^h D Acl^h^T)``, where ``c(mu, S) = mu^T Q mu + tr(Q S)`` for the
+    quadratic cost (every eta = 0; then the mean terms cancel) and ``sum_d Q_dd E[x_d^2 1{|x_d| > eta_d}]``
+    (``tail_second_moment`` of the marginals) for the tail cost."""
+    A, B, phi = (np.asarray(v, dtype=np.float64) for v in (A, B, phi))
+    Q, Y, W = (np.asarray(v, dtype=np.float64) for v in (Q, Y, W))
+    x_hat, psi, V = (np.asarray(v, dtype=np.float64) for v in (x_hat, psi, V))
+    eta = np.asarray(eta, dtype=np.float64)
+    H = integer(horizon, "voi_horizon", maximum=1000)
+    if H < 1:
+        raise invalid("voi_horizon", "1 <= H <= 1000 slots", H)
+    d = A.shape[0]
+    a_cl = A - mm(B, phi)
+    dpsi = psi - V
+    k_u = mm(mm(phi.T, Y), phi)
+    quadratic = all(float(e) == 0.0 for e in eta)
+    P = np.eye(d)
+    Ah, Nh = np.eye(d), np.zeros((d, d))
+    val = 0.0
+    for _ in range(H):
+        Nh = mm(mm(A, Nh), A.T) + W
+        Ah = mm(A, Ah)
+        pd = mm(mm(P, dpsi), P.T)
+        val -= trace(mm(k_u, pd))
+        P = mm(a_cl, P)
+        s_no = mm(mm(Ah, psi), Ah.T)
+        s_rx = mm(mm(P, dpsi), P.T) + mm(mm(Ah, V), Ah.T)
+        if quadratic:
+            val += trace(mm(Q, s_no - s_rx))
+        else:
+            mu = mm(P, x_hat)
+            sn, sr = s_no + Nh, s_rx + Nh
+            c_no = c_rx = 0.0
+            for i in range(d):
+                c_no += float(Q[i, i]) * tail_second_moment(mu[i], sn[i, i], eta[i])
+            for i in range(d):
+                c_rx += float(Q[i, i]) * tail_second_moment(mu[i], sr[i, i], eta[i])
+            val += c_no - c_rx
+    return val
+
+
+# -- Whittle index (whittle.rs) ----------------------------------------------------------------
+
+
+class WhittleIndex:
+    """The Whittle index ``W(h) = h f(h+1) - sum_{j=1..h} f(j)`` with ``f(h) = tr(Q E_h)``,
+    ``E_h = sum_{j<h} A^j W A^j^T`` (Tripathi and Modiano, Allerton 2019), per system, carried
+    incrementally and reset on a reception."""
+
+    def __init__(self, A: list[Array], W: list[Array], Q: list[Array]) -> None:
+        self.A = [np.asarray(a, dtype=np.float64) for a in A]
+        self.W = [np.asarray(w, dtype=np.float64) for w in W]
+        self.Q = [np.asarray(q, dtype=np.float64) for q in Q]
+        m = len(self.A)
+        self.e_next: list[Array] = [np.zeros_like(a) for a in self.A]
+        self.f_next, self.f_sum, self.index = np.zeros(m), np.zeros(m), np.zeros(m)
+        for i in range(m):
+            self.reset(i)
+
+    def _tr(self, i: int, e: Array) -> float:
+        q, d = self.Q[i], e.shape[0]
+        t = 0.0
+        for r in range(d):
+            for c in range(d):
+                t += float(q[r, c]) * float(e[c, r])
+        return t
+
+    def reset(self, i: int) -> None:
+        """Age 1: sum f(1), E_2 = A W A^T + W, f_next = f(2)."""
+        self.e_next[i] = self.W[i].copy()
+        self.f_sum[i] = 0.0
+        self.f_next[i] = self._tr(i, self.e_next[i])
+        self.advance(i)
+        self.index[i] = self.f_next[i] - self.f_sum[i]
+
+    def advance(self, i: int) -> None:
+        """Age h to h + 1: f_sum += f(h+1), E_{h+2} = A E_{h+1} A^T + W."""
+        self.f_sum[i] += self.f_next[i]
+        a = self.A[i]
+        self.e_next[i] = mm(mm(a, self.e_next[i]), a.T) + self.W[i]
+        self.f_next[i] = self._tr(i, self.e_next[i])
+
+    def update(self, beta_now: ArrayLike) -> None:
+        """After a slot, with every system's AoI beta(k)."""
+        for i, b in enumerate(np.asarray(beta_now, dtype=np.float64)):
+            if b == 1.0:
+                self.reset(i)
+            else:
+                self.advance(i)
+                self.index[i] = float(b) * self.f_next[i] - self.f_sum[i]
+
+
+# -- drift-plus-penalty on the control cost (dpp.rs) --------------------------------------------
+
+
+def dpp_weights(
+    z_age: ArrayLike, z_power: float, beta: ArrayLike, p_hat: ArrayLike, value: ArrayLike, v: float
+) -> Array:
+    """``w_m = Z_P p_hat_m - Z_m beta_m(k-1) - V VoI_m`` (docs/model.md, decision 23); the eligible
+    system of least negative weight transmits (``ca_choose``'s rule), else nobody."""
+    z, b, ph, val = (np.asarray(x, dtype=np.float64) for x in (z_age, beta, p_hat, value))
+    return np.array([z_power * ph[m] - z[m] * b[m] - v * val[m] for m in range(z.size)])
+
+
+def dpp_update(
+    z_age: ArrayLike,
+    z_power: float,
+    beta_now: ArrayLike,
+    p_hat: ArrayLike,
+    chosen: int | None,
+    aoi_budget: float,
+    power_budget: float,
+) -> tuple[Array, float]:
+    """``Z_m <- max(Z_m + beta_m(k) - A_bar, 0)``, ``Z_P <- max(Z_P + sum_m a_m p_hat_m - P_bar, 0)``."""
+    z, b, ph = (np.asarray(x, dtype=np.float64) for x in (z_age, beta_now, p_hat))
+    new = np.array([max(z[m] + b[m] - aoi_budget, 0.0) for m in range(z.size)])
+    power = 0.0
+    if chosen is not None:
+        power += float(ph[chosen])
+    return new, max(z_power + power - power_budget, 0.0)
+
+
+def least_negative(weights: ArrayLike, eligible: ArrayLike) -> int | None:
+    """The eligible system of least weight if that weight is negative (ties to the lowest index)."""
+    w = np.asarray(weights, dtype=np.float64)
+    el = np.asarray(eligible, dtype=bool)
+    best: int | None = None
+    for m in range(w.size):
+        if el[m] and (best is None or w[m] < w[best]):
+            best = m
+    if best is not None and not w[best] < 0.0:
+        return None
+    return best

@@ -44,7 +44,16 @@ from .gpr import _fit_ml, posterior
 from .lyapunov import dlyap, fit_gain, g_l, upsilon_gamma
 from .observation import policy_input
 from .policy import is_stochastic, offline_gain, sample_action
-from .scheduler import control_aware_step, round_robin
+from .scheduler import (
+    WhittleIndex,
+    argmax_eligible,
+    control_aware_step,
+    dpp_update,
+    dpp_weights,
+    least_negative,
+    round_robin,
+    voi_value,
+)
 
 Array = NDArray[np.float64]
 
@@ -480,6 +489,8 @@ class _Sim:
         diverged: tuple[int, int] | None = None
 
         ca_differs = 0
+        whittle = WhittleIndex(self.A, self.W, self.Q) if self.scheduler == "whittle" else None
+        dpp_z, dpp_zp = np.zeros(M), 0.0
         pred_err_sq, pred_err_n = np.zeros(AGE_BINS), np.zeros(AGE_BINS, dtype=np.int64)
         for k in range(K):
             forced = follow is not None and k < follow["x"].shape[0]
@@ -519,6 +530,25 @@ class _Sim:
                     chosen = min(int(math.floor(draws["uniform"][k] * M)), M - 1)
                 elif self.scheduler == "max_age":
                     chosen = age_choice
+                elif self.scheduler in ("voi", "dpp"):
+                    value = np.zeros(M)
+                    for m in range(M):
+                        s, (x_hat, psi) = st[m], pred[m]
+                        phi, singular = self.current_gain(s, m)
+                        gain_fallbacks += int(singular)
+                        V = self.mmse_cov(F[m], p_tx[m])
+                        value[m] = voi_value(
+                            self.A[m], self.B[m], phi, self.Q[m], self.Y[m], self.W[m], self.eta[m],
+                            x_hat, psi, V, cfg["voi_horizon"],
+                        )  # fmt: skip
+                    if self.scheduler == "voi":
+                        chosen = argmax_eligible(value, elig)
+                    else:
+                        w = dpp_weights(dpp_z, dpp_zp, betas, p_hat, value, cfg["v"])
+                        chosen = least_negative(w, elig)
+                elif self.scheduler == "whittle":
+                    assert whittle is not None
+                    chosen = argmax_eligible(whittle.index, elig)
                 else:  # control_aware, eq. (22)
                     gl = np.zeros(M)
                     for m in range(M):
@@ -538,7 +568,7 @@ class _Sim:
                         queues, betas, p_hat, elig, gl, cfg["v"], cfg["psi_beta"], cfg["psi_p"], b_max
                     )
                     chosen = None if c < 0 else int(c)
-                    ca_differs += int(chosen != age_choice)
+                ca_differs += int(chosen != age_choice)
                 # 4. Transmission and MMSE decoding: success iff the scheduled system is eligible.
                 if chosen is not None:
                     transmissions += 1
@@ -557,6 +587,13 @@ class _Sim:
                     st[m].beta = 1.0 if rx is not None and rx[0] == m else st[m].beta + 1.0
                     if new_queues is not None:
                         st[m].queues = new_queues[m]
+                beta_now = np.array([s.beta for s in st])
+                if self.scheduler == "whittle":
+                    whittle.update(beta_now)
+                elif self.scheduler == "dpp":
+                    dpp_z, dpp_zp = dpp_update(
+                        dpp_z, dpp_zp, beta_now, p_hat, chosen, cfg["dpp_aoi_budget"], cfg["dpp_power_budget"]
+                    )
             if traj is not None:
                 traj["scheduled"][k] = -1 if chosen is None else chosen
                 traj["success"][k] = rx is not None

@@ -3,15 +3,13 @@
 //! negative weight Q_P p_hat - Q_C - Q_B beta(k-1) transmits, or nobody.
 
 use super::{
-    ca_choose, ca_update, ca_weight, max_age_choose, CaParams, Outcome, Queues, Schedule, SlotView,
+    ca_choose, ca_update, ca_weight, CaParams, Outcome, Queues, Schedule, SlotView,
 };
 
 pub struct ControlAware {
     prm: CaParams,
     queues: Vec<Queues>,
     weights: Vec<f64>,
-    /// Slots in which the choice differed from max-age's.
-    pub differs_from_max_age: u64,
 }
 
 impl ControlAware {
@@ -21,7 +19,6 @@ impl ControlAware {
             prm,
             queues: vec![Queues::initial(prm.b_max); systems],
             weights: vec![0.0; systems],
-            differs_from_max_age: 0,
         }
     }
 }
@@ -35,11 +32,7 @@ impl Schedule for ControlAware {
         for (m, w) in self.weights.iter_mut().enumerate() {
             *w = ca_weight(&self.queues[m], view.p_hat[m], view.beta[m]);
         }
-        let chosen = ca_choose(&self.weights, view.eligible);
-        if chosen != max_age_choose(view.beta, view.eligible) {
-            self.differs_from_max_age += 1;
-        }
-        chosen
+        ca_choose(&self.weights, view.eligible)
     }
 
     fn update(&mut self, out: &Outcome<'_>) {

@@ -1,12 +1,36 @@
-//! Uplink schedulers: round robin and the control-aware drift-plus-penalty rule (eq. 22),
-//! plus the max-age and random baselines. The pure per-slot rules are here; one file per
+//! Uplink schedulers: round robin and the control-aware drift-plus-penalty rule (eq. 22), the
+//! max-age and random baselines, and the rules that price a reception: value of information
+//! (`voi`), the Whittle index of Gauss-Markov remote estimation (`whittle`) and drift-plus-penalty
+//! with the control cost as penalty (`dpp`). The pure per-slot rules are here; one file per
 //! scheduler wraps them behind one small interface: `choose(slot view) -> Option<m>` and
 //! `update(outcome)`.
 
 pub mod control_aware;
+pub mod dpp;
 pub mod max_age;
 pub mod random;
 pub mod round_robin;
+pub mod voi;
+pub mod whittle;
+
+/// What the base station knows of every loop, for the schedulers that price a reception
+/// (`Schedule::pricing` is `Some(H)`); filled by the simulator's pricing stage, never otherwise.
+/// Per system, row-major: the prediction x_hat (D) and its covariance Psi (D x D), the covariance
+/// V a reception would leave (D x D, the MMSE receiver at this slot's channel and power), the
+/// closed-loop gain Phi of u ~ -Phi x (N x D, eq. 12), the cost weights Q (D x D) and Y (N x N),
+/// and the value of information over H slots (voi.rs).
+#[derive(Debug, Clone, Default)]
+pub struct Loops {
+    pub d: usize,
+    pub n: usize,
+    pub x_hat: Vec<f64>,
+    pub psi: Vec<f64>,
+    pub v: Vec<f64>,
+    pub gain: Vec<f64>,
+    pub q: Vec<f64>,
+    pub y: Vec<f64>,
+    pub value: Vec<f64>,
+}
 
 /// What a scheduler sees before choosing in slot `k`.
 pub struct SlotView<'a> {
@@ -19,6 +43,8 @@ pub struct SlotView<'a> {
     pub eligible: &'a [bool],
     /// G_l(c_m) of every system, eq. (21); filled only for schedulers whose `needs_bound` is true.
     pub bound: &'a [f64],
+    /// Predictions, covariances, gains and values; `Some` only for schedulers whose `pricing` is.
+    pub loops: Option<&'a Loops>,
 }
 
 /// What happened in the slot.
@@ -38,6 +64,10 @@ pub trait Schedule {
     fn needs_bound(&self) -> bool {
         false
     }
+    /// `Some(H)` if `SlotView::loops` must be filled, with values over a look-ahead of H slots.
+    fn pricing(&self) -> Option<usize> {
+        None
+    }
     /// At most one system to transmit; `uniform` draws the slot's uniform if needed.
     fn choose(&mut self, view: &SlotView<'_>, uniform: &mut dyn FnMut() -> f64) -> Option<usize>;
     fn update(&mut self, _outcome: &Outcome<'_>) {}
@@ -49,6 +79,9 @@ pub enum Scheduler {
     ControlAware(control_aware::ControlAware),
     MaxAge(max_age::MaxAge),
     Random(random::RandomScheduler),
+    Voi(voi::Voi),
+    Whittle(whittle::Whittle),
+    Dpp(dpp::Dpp),
 }
 
 impl Scheduler {
@@ -58,11 +91,18 @@ impl Scheduler {
             Scheduler::ControlAware(s) => s,
             Scheduler::MaxAge(s) => s,
             Scheduler::Random(s) => s,
+            Scheduler::Voi(s) => s,
+            Scheduler::Whittle(s) => s,
+            Scheduler::Dpp(s) => s,
         }
     }
 
     pub fn needs_bound(&mut self) -> bool {
         self.inner().needs_bound()
+    }
+
+    pub fn pricing(&mut self) -> Option<usize> {
+        self.inner().pricing()
     }
 
     pub fn choose(
@@ -75,14 +115,6 @@ impl Scheduler {
 
     pub fn update(&mut self, outcome: &Outcome<'_>) {
         self.inner().update(outcome)
-    }
-
-    /// Slots in which the control-aware choice differed from max-age's (0 for other schedulers).
-    pub fn differs_from_max_age(&self) -> u64 {
-        match self {
-            Scheduler::ControlAware(s) => s.differs_from_max_age,
-            _ => 0,
-        }
     }
 }
 
