@@ -576,10 +576,12 @@ ALL_ELIGIBLE = Scenario.paper(3, system=STABLE, zeta=0.9, gamma0_db=-30.0)
 
 def test_ca_differs() -> None:
     horizon = 40
-    for sched in ("round_robin", "max_age", "random"):
+    # Every scheduler's count: max-age's is 0; round robin is max-age on an always-eligible
+    # fleet; the random scheduler is not.
+    for sched, zero in (("round_robin", True), ("max_age", True), ("random", False)):
         rust, ref = run_both(ALL_ELIGIBLE, Method(sched, "gpr", "lqr"), horizon=horizon)
-        np.testing.assert_array_equal(rust.ca_differs, 0)
-        np.testing.assert_array_equal(ref.ca_differs, 0)
+        np.testing.assert_array_equal(rust.ca_differs, ref.ca_differs)
+        assert np.all(rust.ca_differs == 0) == zero
     rust, ref = run_both(ALL_ELIGIBLE, Method("control_aware", "gpr", "lqr"), horizon=horizon)
     assert_same(rust, ref)  # includes ca_differs
     assert np.all((rust.ca_differs >= 0) & (rust.ca_differs <= horizon))

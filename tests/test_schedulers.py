@@ -239,3 +239,93 @@ def test_bad_scheduler_parameters_name_themselves() -> None:
         Scenario.paper(3, dpp_aoi_budget=-1.0)
     with pytest.raises(InvalidInputError, match="dpp_power_budget"):
         Scenario.paper(3, dpp_power_budget=0.0)
+
+
+# -- the multi-channel uplink -------------------------------------------------------------------
+
+#: sha256 digests (first 32 hex digits) of results and trajectories recorded with the
+#: single-channel slot loop before the uplink had sub-channels (commit a1cda41), for
+#: Scenario.paper(4, power="inversion", gamma0_db=33), tail_mc, 2 runs x 200 slots, seed 19.
+SINGLE_CHANNEL_DIGESTS = {
+    "round_robin+none": "40c18b6511f929534001752f4b3f25ab",
+    "round_robin+kalman": "19211d89f4753c16c4c7882165e7b411",
+    "round_robin+gpr": "5fae5a55c3e3269ff6cbafcf109b2892",
+    "round_robin+gpr_residual": "019bab3980f504e445c282b596eeb92e",
+    "control_aware+none": "6545875439c8f22274917f1700e7a699",
+    "control_aware+kalman": "f8dc237f66c5b7f82a1cd8203d89a230",
+    "control_aware+gpr": "2ad9708a0bfacbfc2240a90c7af450b3",
+    "control_aware+gpr_residual": "e76d4e45732f97b643c11fcdcaf63ba2",
+    "max_age+none": "70184f3872bfe9fe46da08087214de1a",
+    "max_age+kalman": "3b9341e989a32d201de63531d973cad0",
+    "max_age+gpr": "6c13932b528d1430417bc85481f46119",
+    "max_age+gpr_residual": "2af52d28ac1e193a6f784909135e9732",
+    "random+none": "144646414c69741b21d79dc5df4ef658",
+    "random+kalman": "fdd878d7b8aa8f3c6da84b19c585ea06",
+    "random+gpr": "65103b4cacb508bd86cce44d7f40bea5",
+    "random+gpr_residual": "156ab9868fcb22a1d804589d7a0ff81e",
+}
+
+
+def _digest(r: tailwncs.Result) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in ("stability_cost", "control_cost", "aoi", "power", "transmissions", "successes"):
+        h.update(np.ascontiguousarray(getattr(r, k)).tobytes())
+    for i in sorted(r.trajectories):
+        for k in sorted(r.trajectories[i]):
+            h.update(np.ascontiguousarray(r.trajectories[i][k]).tobytes())
+    return h.hexdigest()[:32]
+
+
+@pytest.mark.parametrize("case", sorted(SINGLE_CHANNEL_DIGESTS))
+def test_one_channel_is_the_single_channel_loop_bit_for_bit(case: str) -> None:
+    sched, pred = case.split("+")
+    sc = Scenario.paper(4, power="inversion", gamma0_db=33.0)
+    r = tailwncs.simulate(sc, Method(sched, pred, "tail_mc"), runs=2, horizon=200, seed=19, trajectories=True)
+    assert _digest(r) == SINGLE_CHANNEL_DIGESTS[case]
+
+
+TWO = BASE.replace(channels=2)
+SCHEDULERS_ALL = ("round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp")
+
+
+@pytest.mark.parametrize("predictor", ["none", "kalman", "gpr"])
+@pytest.mark.parametrize("scheduler", SCHEDULERS_ALL)
+def test_two_channels_match_the_reference(scheduler: str, predictor: str) -> None:
+    rust, ref = run_both(TWO, Method(scheduler, predictor, "lqr"))
+    assert_same(rust, ref)
+    sched = rust.trajectories[0]["scheduled"]
+    assert sched.shape == (60, 2)
+    both = sched[(sched >= 0).all(axis=1)]
+    assert np.all(both[:, 0] != both[:, 1])  # distinct systems on the two channels
+
+
+@pytest.mark.parametrize("scheduler", ["round_robin", "max_age", "voi", "dpp", "random"])
+def test_channels_on_a_heterogeneous_fleet_match_the_reference(scheduler: str) -> None:
+    scenario = HETERO.replace(channels=3)
+    rust, ref = run_both(scenario, Method(scheduler, "kalman", "tail"))
+    assert_same(rust, ref)
+
+
+def test_more_channels_serve_more_systems() -> None:
+    sc = Scenario.paper(6)
+    one = tailwncs.simulate(sc, Method("round_robin", "kalman", "tail"), runs=2, horizon=300, seed=3, trajectories=True)
+    two = tailwncs.simulate(
+        sc.replace(channels=2), Method("round_robin", "kalman", "tail"), runs=2, horizon=300, seed=3, trajectories=True
+    )
+    assert np.all(two.transmissions == 2 * one.transmissions)
+    # Round robin on 2 channels: systems 2k and 2k + 1 (mod M) in slot k; the mean AoI of a
+    # loss-free round robin over M/2 slots is (M/2 + 1)/2.
+    np.testing.assert_array_equal(two.trajectories[0]["scheduled"][:3], [[0, 1], [2, 3], [4, 5]])
+    assert two.aoi.mean() == pytest.approx((3 + 1) / 2, abs=0.02)
+    # As many channels as systems: every system is received every slot.
+    full = tailwncs.simulate(sc.replace(channels=6), Method("max_age", "kalman", "tail"), runs=1, horizon=100, seed=3)
+    assert full.aoi.mean() == pytest.approx(1.0, abs=0.011)
+
+
+def test_channels_are_validated() -> None:
+    with pytest.raises(InvalidInputError, match="channels"):
+        Scenario.paper(3, channels=0)
+    with pytest.raises(InvalidInputError, match="channels"):
+        Scenario.paper(3, channels=65)

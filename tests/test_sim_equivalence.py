@@ -82,14 +82,16 @@ def test_scheduler_predictor(scheduler: str, predictor: str) -> None:
 
 
 def test_the_schedulers_differ() -> None:
-    """The grid above is not four copies of one schedule."""
+    """The grid above is not copies of one schedule (the Whittle index is max-age on these
+    identical loops, by design: test_schedulers.py)."""
+    distinct = [s for s in SCHEDULERS if s != "whittle"]
     schedules = {
         s: tailwncs.simulate(BASE, Method(s, "gpr", "lqr"), runs=1, horizon=K, seed=7, trajectories=True)
         .trajectories[0]["scheduled"]
         .tolist()
-        for s in SCHEDULERS
+        for s in distinct
     }
-    assert len({tuple(v) for v in schedules.values()}) == len(SCHEDULERS)
+    assert len({tuple(v) for v in schedules.values()}) == len(distinct)
 
 
 def check_followed(
@@ -441,7 +443,13 @@ def arima_whole_run_tolerance(scenario: Scenario, method: Method, seed: int = 7)
     return tol
 
 
-@pytest.mark.parametrize("scheduler", SCHEDULERS)
+#: The rules that price a reception (voi, dpp) choose by the ARIMA forecasts themselves, so a
+#: round-off flip of one choice changes a whole run: they are compared slot by slot only
+#: (`test_arima_slot_by_slot`), as is the Whittle index (it is max-age on these loops).
+WHOLE_RUN_SCHEDULERS = ("round_robin", "control_aware", "max_age", "random")
+
+
+@pytest.mark.parametrize("scheduler", WHOLE_RUN_SCHEDULERS)
 def test_arima_whole_runs(scheduler: str) -> None:
     method = Method(scheduler, "arima", "lqr")
     tol = arima_whole_run_tolerance(BASE, method)

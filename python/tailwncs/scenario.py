@@ -236,6 +236,9 @@ class Scenario(BaseModel):
 
     systems: list[SystemConfig] = Field(min_length=1, max_length=MAX_SYSTEMS)
     channel: Literal["complex", "real"] = "complex"
+    #: Orthogonal sub-channels C of the uplink, each with its own fading per system: up to C
+    #: distinct systems transmit per slot (1: the paper's single channel).
+    channels: Annotated[Int, Field(ge=1, le=64)] = 1
     power: Literal["fixed", "inversion"] = "fixed"
     p_dbm: Db = 28.2
     p_max_dbm: Db = 30.0

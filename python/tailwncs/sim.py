@@ -170,7 +170,7 @@ def build_config(
     mats = [s.matrices() for s in scenario.systems]
     d, n = mats[0][1].shape
     if (trajectories is True or trajectories is np.True_) and runs > 2**20:
-        _check_every_run_recorded(runs, horizon, scenario.num_systems, d, n)
+        _check_every_run_recorded(runs, horizon, scenario.num_systems, d, n, scenario.channels)
     traj = _trajectory_runs(trajectories, runs, run_offset)
     specs, index = _policies(scenario, meth.policy)
     p_max = 10 ** (scenario.p_max_dbm / 10)
@@ -192,6 +192,7 @@ def build_config(
         "policy_index": index,
         "policies": specs,
         "channel": scenario.channel,
+        "channels": scenario.channels,
         "power": scenario.power,
         "p_mw": 10 ** (scenario.p_dbm / 10),
         "p_max_mw": p_max,
@@ -248,7 +249,7 @@ PLANT_SLOT_LIMIT = 10**12
 MEMORY_LIMIT_BYTES = 8 << 30
 
 
-def _check_every_run_recorded(runs: int, horizon: int, m: int, d: int, n: int) -> None:
+def _check_every_run_recorded(runs: int, horizon: int, m: int, d: int, n: int, c: int = 1) -> None:
     """``trajectories=True`` with more than 2^20 runs: the core's own checks of sim.rs
     ``check_resources`` (same order, sizes and messages), made here because the list of ``runs``
     indices the core takes would otherwise be built first (2^40 runs: terabytes)."""
@@ -261,7 +262,7 @@ def _check_every_run_recorded(runs: int, horizon: int, m: int, d: int, n: int) -
             f"above the limit of {PLANT_SLOT_LIMIT} plant-slots"
         )
     outputs = runs * (5 * m + 2 * 30 + 8) * 8
-    traj = runs * horizon * (m * (2 * d + n + 2) * 8 + 9)
+    traj = runs * horizon * (m * (2 * d + n + 2) * 8 + 9 * c)
     if outputs + traj > MEMORY_LIMIT_BYTES:
         raise ResourceLimitError(
             f"invalid `{'trajectories' if traj > outputs else 'runs'}`: needs {(outputs + traj) / 2**30:.3f} GiB "
@@ -300,13 +301,15 @@ def injected_shapes(cfg: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
     """The shape of each array of ``injected`` (``tailwncs.reference.sim.make_injected``, draws.rs
     ``Injected``) for a config of :func:`build_config`."""
     r, k, m, d, n = cfg["runs"], cfg["horizon"], cfg["A"].shape[0], cfg["d"], cfg["n"]
+    c = int(cfg["channels"])
     nh, rows = (2 * d * d, 2 * d) if cfg["channel"] == "complex" else (d * d, d)
+    nh *= c
     nr = d * int(cfg["gpr_restarts"]) * 2 if cfg["gpr_hyper"] == "per-slot" else 0
     return {
         "plant": (r, k, m, d),
         "channel": (r, k, m, nh),
         "receiver": (r, k, m, rows),
-        "uniform": (r, k),
+        "uniform": (r, k) if c == 1 else (r, k, c),
         "policy": (r, k, m, n),
         "restarts": (r, k, m, nr),
     }

@@ -721,7 +721,16 @@ fn voi_value<'py>(
             )
         })
         .py_err(py)?;
-        let want: [[usize; 2]; 8] = [[d, d], [d, n], [n, d], [d, d], [n, n], [d, d], [d, d], [d, d]];
+        let want: [[usize; 2]; 8] = [
+            [d, d],
+            [d, n],
+            [n, d],
+            [d, d],
+            [n, n],
+            [d, d],
+            [d, d],
+            [d, d],
+        ];
         for ((vw, nm), sh) in views.iter().zip(names).zip(want) {
             fail_if(vw.shape() != sh, || {
                 shape_err(nm, &format!("shape ({}, {})", sh[0], sh[1]), vw.shape())
@@ -732,8 +741,10 @@ fn voi_value<'py>(
         let mut vecs = Vec::new();
         for (nm, arr) in [("eta", &eta), ("x_hat", &x_hat)] {
             let vw = view_nd(nm, arr, 1).py_err(py)?;
-            fail_if(vw.len() != d, || shape_err(nm, &format!("shape ({d},)"), vw.shape()))
-                .py_err(py)?;
+            fail_if(vw.len() != d, || {
+                shape_err(nm, &format!("shape ({d},)"), vw.shape())
+            })
+            .py_err(py)?;
             tailcore::error::check_finite(nm, vw.iter()).py_err(py)?;
             vecs.push(vw.iter().copied().collect::<Vec<f64>>());
         }

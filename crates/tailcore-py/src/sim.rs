@@ -346,6 +346,7 @@ fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
         systems,
         policies,
         channel,
+        channels: get(c, "channels")?,
         power,
         p_max_mw: get(c, "p_max_mw")?,
         n0: get(c, "n0")?,
@@ -440,7 +441,8 @@ fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound
         for (i, o) in outs.iter().enumerate() {
             if let Some(t) = &o.trajectory {
                 // A diverged run stops early: its trajectory has the slots actually simulated.
-                let kk = t.scheduled.len();
+                let nc = cfg.channels;
+                let kk = t.scheduled.len() / nc;
                 let tr = PyDict::new(py);
                 let layout = |e: numpy::ndarray::ShapeError| {
                     to_pyerr(
@@ -457,11 +459,20 @@ fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound
                 tr.set_item("x_used", a3(&t.x_used, d)?.into_pyarray(py))?;
                 tr.set_item("aoi", a2(&t.aoi)?.into_pyarray(py))?;
                 tr.set_item("power", a2(&t.power)?.into_pyarray(py))?;
-                tr.set_item(
-                    "scheduled",
-                    Array1::from(t.scheduled.clone()).into_pyarray(py),
-                )?;
-                tr.set_item("success", Array1::from(t.success.clone()).into_pyarray(py))?;
+                // One channel: (K,) as before; C channels: (K, C), the system on each channel.
+                if nc == 1 {
+                    tr.set_item(
+                        "scheduled",
+                        Array1::from(t.scheduled.clone()).into_pyarray(py),
+                    )?;
+                    tr.set_item("success", Array1::from(t.success.clone()).into_pyarray(py))?;
+                } else {
+                    let sched =
+                        Array2::from_shape_vec((kk, nc), t.scheduled.clone()).map_err(layout)?;
+                    let ok = Array2::from_shape_vec((kk, nc), t.success.clone()).map_err(layout)?;
+                    tr.set_item("scheduled", sched.into_pyarray(py))?;
+                    tr.set_item("success", ok.into_pyarray(py))?;
+                }
                 trajs.set_item(cfg.run_offset + i as u64, tr)?;
             }
         }

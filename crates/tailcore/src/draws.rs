@@ -4,8 +4,8 @@
 use crate::rng::Rng;
 
 /// Pre-drawn standard normals and uniforms, for testing against the reference simulator.
-/// Layouts (row-major): plant (R, K, M, D), channel (R, K, M, normals per H), receiver (R, K, M,
-/// rows of F), uniform (R, K), policy (R, K, M, N) normals of stochastic policies, restarts
+/// Layouts (row-major): plant (R, K, M, D), channel (R, K, M, C x normals per H: the C
+/// sub-channels' draws one after another), receiver (R, K, M, rows of F), uniform (R, K, C), policy (R, K, M, N) normals of stochastic policies, restarts
 /// (R, K, M, D x gpr_restarts x 2) uniforms of the GPR refit's starting points. Runs are indexed
 /// from 0 within the call.
 #[derive(Debug, Clone)]
@@ -34,6 +34,7 @@ pub struct Draws<'a> {
     inj: Option<(&'a Injected, usize)>,
     systems: usize,
     horizon: usize,
+    channels: usize,
 }
 
 impl<'a> Draws<'a> {
@@ -42,12 +43,14 @@ impl<'a> Draws<'a> {
         inj: Option<(&'a Injected, usize)>,
         systems: usize,
         horizon: usize,
+        channels: usize,
     ) -> Self {
         Draws {
             rng,
             inj,
             systems,
             horizon,
+            channels,
         }
     }
 
@@ -78,10 +81,10 @@ impl<'a> Draws<'a> {
         }
     }
 
-    /// The slot's uniform (the random scheduler).
-    pub fn uniform(&mut self, k: usize) -> f64 {
+    /// The slot's i-th uniform, i < C (the random scheduler).
+    pub fn uniform(&mut self, k: usize, i: usize) -> f64 {
         match self.inj {
-            Some((inj, r)) => inj.uniform[r * self.horizon + k],
+            Some((inj, r)) => inj.uniform[(r * self.horizon + k) * self.channels + i],
             None => self.rng.uniform(),
         }
     }

@@ -40,5 +40,6 @@ pub mod rng;
 pub mod scheduler;
 pub mod sim;
 pub mod simd;
+pub mod slot;
 
 pub use error::{Error, Result};

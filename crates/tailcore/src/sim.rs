@@ -2,41 +2,22 @@
 //! slots in one call, runs in parallel with rayon, each run's randomness derived from
 //! (seed, run index) only.
 //!
-//! Per slot k: every controller predicts its state (x_hat, Psi); channels are drawn; the
-//! scheduler picks at most one sensor; the scheduled sensor transmits and is decoded by the MMSE
-//! receiver (success iff gamma >= gamma_0); AoI, virtual queues and predictors are updated; each
-//! controller applies its policy to the state it has; costs accumulate; the plants step.
+//! Per slot k (the stages of slot.rs): every controller predicts its state (x_hat, Psi);
+//! channels are drawn on each of the C sub-channels; schedulers that price a reception see the
+//! loops' predictions, covariances, gains and values; the scheduler ranks sensors and at most C
+//! of them transmit on distinct channels, each decoded by the MMSE receiver (success iff
+//! gamma >= gamma_0); AoI, virtual queues and predictors are updated; each controller applies its
+//! policy to the state it has; costs accumulate; the plants step.
 
 use crate::arima::ArimaOrder;
-use crate::channel::{
-    channel_from_normals, mmse_cov_info, transmit_power, ChannelKind, PowerPolicy,
-};
+use crate::channel::{ChannelKind, PowerPolicy};
 pub use crate::draws::Injected;
-use crate::draws::{Draws, Source};
 use crate::error::{check_finite, check_positive, Error, Result};
-use crate::lyapunov::{dlyap_fixed, fit_gain_normal, g_l, upsilon_gamma};
-use crate::observation;
+use crate::lyapunov::fit_gain_normal;
 use crate::policy::Policy;
-use crate::predictor::gpr::{GprOptions, GprPredictor, GprTarget};
-use crate::predictor::residual::ResidualGpr;
-use crate::predictor::{
-    arima::{predict_batch, ArimaPredictor, BatchScratch},
-    kalman::KalmanPredictor,
-    none::NoPrediction,
-    Context, Model, Observation, Predictor, Scratch,
-};
-use crate::rng::Rng;
-use crate::scheduler::{
-    control_aware::ControlAware,
-    dpp::Dpp,
-    max_age::MaxAge,
-    max_age_choose,
-    random::RandomScheduler,
-    round_robin::RoundRobin,
-    voi::{value as voi_value, Lookahead, Voi, Weights},
-    whittle::Whittle,
-    CaParams, Loops, Outcome, Scheduler, SlotView,
-};
+use crate::predictor::gpr::GprOptions;
+use crate::predictor::Model;
+use crate::scheduler::voi::Lookahead;
 use nalgebra::{Cholesky, SMatrix, SVector};
 use rayon::prelude::*;
 use std::collections::VecDeque;
@@ -113,6 +94,9 @@ pub struct SimConfig {
     pub systems: Vec<SystemSpec>,
     pub policies: Vec<Policy>,
     pub channel: ChannelKind,
+    /// Orthogonal sub-channels C of the uplink, each with its own fading per system: at most C
+    /// systems transmit per slot (C = 1: the paper's uplink).
+    pub channels: usize,
     pub power: PowerPolicy,
     pub p_max_mw: f64,
     /// Receiver noise power N0 (the plant noise is each system's W).
@@ -196,6 +180,9 @@ pub struct RunOutput {
     pub pred_err_n: Vec<u64>,
     pub trajectory: Option<Trajectory>,
 }
+
+/// Most sub-channels of the uplink.
+pub const CHANNEL_LIMIT: usize = 64;
 
 /// Largest look-ahead of the value of information (its cost is linear in H per system and slot).
 pub const VOI_HORIZON_LIMIT: usize = 1000;
@@ -328,6 +315,13 @@ impl SimConfig {
             ));
         }
         check_positive("divergence_bound", self.divergence_bound)?;
+        if !(1..=CHANNEL_LIMIT).contains(&self.channels) {
+            return Err(invalid(
+                "channels",
+                format!("1 <= C <= {CHANNEL_LIMIT} sub-channels"),
+                format!("{}", self.channels),
+            ));
+        }
         if !(1..=VOI_HORIZON_LIMIT).contains(&self.voi_horizon) {
             return Err(invalid(
                 "voi_horizon",
@@ -380,14 +374,14 @@ impl SimConfig {
                 (
                     "injected.channel",
                     inj.channel.len(),
-                    r * k * m * self.channel.normals_per_draw(d),
+                    r * k * m * self.channels * self.channel.normals_per_draw(d),
                 ),
                 (
                     "injected.receiver",
                     inj.receiver.len(),
                     r * k * m * self.channel.rows(d),
                 ),
-                ("injected.uniform", inj.uniform.len(), r * k),
+                ("injected.uniform", inj.uniform.len(), r * k * self.channels),
                 ("injected.policy", inj.policy.len(), r * k * m * n),
                 (
                     "injected.restarts",
@@ -443,7 +437,7 @@ impl SimConfig {
         // Per run: 5 per-system outputs and the prediction-error bins; per recorded run and slot:
         // x, x_used, u, aoi, power per system, and the schedule.
         let outputs = r * (5 * m + 2 * AGE_BINS as u128 + 8) * 8;
-        let traj = recorded * k * (m * (2 * d + n + 2) * 8 + 9);
+        let traj = recorded * k * (m * (2 * d + n + 2) * 8 + 9 * self.channels as u128);
         let bytes = outputs + traj;
         if bytes > MEMORY_LIMIT_BYTES {
             let param = if traj > outputs {
@@ -466,10 +460,7 @@ pub fn simulate(cfg: &SimConfig) -> Result<Vec<RunOutput>> {
     simulate_cancellable(cfg, &AtomicBool::new(false))
 }
 
-/// Slots between two looks at the cancellation flag.
-const CANCEL_CHECK_SLOTS: usize = 16;
-
-/// [`simulate`] that stops within `CANCEL_CHECK_SLOTS` slots of every run once `cancel` is set,
+/// [`simulate`] that stops within 16 slots of every run once `cancel` is set,
 /// returning `Error::Cancelled` (the bindings set it on Ctrl-C).
 pub fn simulate_cancellable(cfg: &SimConfig, cancel: &AtomicBool) -> Result<Vec<RunOutput>> {
     cfg.validate()?;
@@ -493,23 +484,23 @@ pub fn simulate_cancellable(cfg: &SimConfig, cancel: &AtomicBool) -> Result<Vec<
     )
 }
 
-struct Prepared<const D: usize, const N: usize> {
-    a: Vec<SMatrix<f64, D, D>>,
-    b: Vec<SMatrix<f64, D, N>>,
-    w: Vec<SMatrix<f64, D, D>>,
-    wl: Vec<SMatrix<f64, D, D>>,
-    q: Vec<SMatrix<f64, D, D>>,
-    y: Vec<SMatrix<f64, N, N>>,
+pub(crate) struct Prepared<const D: usize, const N: usize> {
+    pub(crate) a: Vec<SMatrix<f64, D, D>>,
+    pub(crate) b: Vec<SMatrix<f64, D, N>>,
+    pub(crate) w: Vec<SMatrix<f64, D, D>>,
+    pub(crate) wl: Vec<SMatrix<f64, D, D>>,
+    pub(crate) q: Vec<SMatrix<f64, D, D>>,
+    pub(crate) y: Vec<SMatrix<f64, N, N>>,
     /// The offline fit of each system's applied action (action_scale included).
-    offline_gain: Vec<SMatrix<f64, N, D>>,
-    s_inv: SMatrix<f64, D, D>,
-    s_prior: SMatrix<f64, D, D>,
+    pub(crate) offline_gain: Vec<SMatrix<f64, N, D>>,
+    pub(crate) s_inv: SMatrix<f64, D, D>,
+    pub(crate) s_prior: SMatrix<f64, D, D>,
     /// A^h and N_h of each system for the value of information (empty unless a scheduler prices).
-    lookahead: Vec<Lookahead<D>>,
+    pub(crate) lookahead: Vec<Lookahead<D>>,
 }
 
 impl<const D: usize, const N: usize> Prepared<D, N> {
-    fn model(&self, m: usize) -> Model<'_, D, N> {
+    pub(crate) fn model(&self, m: usize) -> Model<'_, D, N> {
         Model {
             a: &self.a[m],
             b: &self.b[m],
@@ -546,7 +537,7 @@ fn run_all<const D: usize, const N: usize>(
         offline_gain: cfg.systems.iter().map(|s| gains[s.policy]).collect(),
         s_inv,
         s_prior,
-        lookahead: match pricing_horizon(cfg) {
+        lookahead: match crate::slot::pricing_horizon(cfg) {
             Some(h) => cfg
                 .systems
                 .iter()
@@ -558,13 +549,13 @@ fn run_all<const D: usize, const N: usize>(
     let work = || -> Vec<RunOutput> {
         (0..cfg.runs)
             .into_par_iter()
-            .map(|r| run_one::<D, N>(cfg, &prep, r, cancel))
+            .map(|r| crate::slot::run_one::<D, N>(cfg, &prep, r, cancel))
             .collect()
     };
     let outs = if cfg.threads == 1 || cfg.runs <= 1 {
         // No pool to build (it costs more than a short simulation): the runs one after another.
         (0..cfg.runs)
-            .map(|r| run_one::<D, N>(cfg, &prep, r, cancel))
+            .map(|r| crate::slot::run_one::<D, N>(cfg, &prep, r, cancel))
             .collect()
     } else if cfg.threads == 0 {
         work()
@@ -579,467 +570,6 @@ fn run_all<const D: usize, const N: usize>(
         return Err(Error::Cancelled);
     }
     Ok(outs)
-}
-
-/// One plant and its controller during a run.
-struct SysState<const D: usize, const N: usize> {
-    x: SVector<f64, D>,
-    last_rx: SVector<f64, D>,
-    beta: f64,
-    predictor: Predictor<D, N>,
-    /// (used state, applied action) pairs of the online gain fit, eq. (12).
-    gains: VecDeque<(SVector<f64, D>, SVector<f64, N>)>,
-    stab: f64,
-    ctrl: f64,
-    aoi: f64,
-    pow: f64,
-}
-
-fn new_predictor<const D: usize, const N: usize>(
-    cfg: &SimConfig,
-    x0: SVector<f64, D>,
-) -> Predictor<D, N> {
-    match cfg.predictor {
-        PredictorKind::None => Predictor::None(NoPrediction),
-        PredictorKind::Arima => {
-            Predictor::Arima(ArimaPredictor::new(cfg.arima_order, cfg.arima_window))
-        }
-        PredictorKind::Gpr if cfg.gpr.target == GprTarget::Residual => Predictor::Residual(
-            ResidualGpr::new(cfg.gpr.kernel, cfg.gpr.hyper, cfg.gpr.window, x0),
-        ),
-        PredictorKind::Gpr => Predictor::Gpr(GprPredictor::new(cfg.gpr)),
-        PredictorKind::Kalman => Predictor::Kalman(KalmanPredictor::new(x0)),
-    }
-}
-
-/// The look-ahead of the schedulers that price a reception.
-fn pricing_horizon(cfg: &SimConfig) -> Option<usize> {
-    matches!(cfg.scheduler, SchedulerKind::Voi | SchedulerKind::Dpp).then_some(cfg.voi_horizon)
-}
-
-fn new_scheduler(cfg: &SimConfig) -> Scheduler {
-    let flat = |f: fn(&SystemSpec) -> &Vec<f64>| -> Vec<f64> {
-        cfg.systems.iter().flat_map(|s| f(s).iter().copied()).collect()
-    };
-    match cfg.scheduler {
-        SchedulerKind::Voi => Scheduler::Voi(Voi {
-            horizon: cfg.voi_horizon,
-        }),
-        SchedulerKind::Whittle => Scheduler::Whittle(Whittle::new(
-            cfg.d,
-            flat(|s| &s.a),
-            flat(|s| &s.w),
-            flat(|s| &s.q),
-        )),
-        SchedulerKind::Dpp => Scheduler::Dpp(Dpp::new(
-            cfg.v,
-            cfg.voi_horizon,
-            cfg.dpp_aoi_budget,
-            cfg.dpp_power_budget,
-            cfg.systems.len(),
-        )),
-        SchedulerKind::RoundRobin => Scheduler::RoundRobin(RoundRobin),
-        SchedulerKind::MaxAge => Scheduler::MaxAge(MaxAge),
-        SchedulerKind::Random => Scheduler::Random(RandomScheduler),
-        SchedulerKind::ControlAware => Scheduler::ControlAware(ControlAware::new(
-            CaParams {
-                v: cfg.v,
-                psi_beta: cfg.psi_beta,
-                psi_p: cfg.psi_p,
-                b_max: cfg.horizon as f64,
-            },
-            cfg.systems.len(),
-        )),
-    }
-}
-
-fn run_one<const D: usize, const N: usize>(
-    cfg: &SimConfig,
-    prep: &Prepared<D, N>,
-    r: usize,
-    cancel: &AtomicBool,
-) -> RunOutput {
-    let mm = cfg.systems.len();
-    let kk = cfg.horizon;
-    let run_index = cfg.run_offset + r as u64;
-    let mut draws = Draws::new(
-        Rng::for_run(cfg.seed, run_index),
-        cfg.injected.as_ref().map(|i| (i, r)),
-        mm,
-        kk,
-    );
-    let record = cfg.trajectory_runs.contains(&run_index);
-    let mut traj = record.then(|| Trajectory {
-        x: Vec::with_capacity(kk * mm * D),
-        u: Vec::with_capacity(kk * mm * N),
-        x_used: Vec::with_capacity(kk * mm * D),
-        aoi: Vec::with_capacity(kk * mm),
-        power: Vec::with_capacity(kk * mm),
-        scheduled: Vec::with_capacity(kk),
-        success: Vec::with_capacity(kk),
-    });
-    let mut scheduler = new_scheduler(cfg);
-    let priced = scheduler.pricing().is_some();
-    let mut loops = Loops::default();
-    if priced {
-        loops = Loops {
-            d: D,
-            n: N,
-            x_hat: vec![0.0; mm * D],
-            psi: vec![0.0; mm * D * D],
-            v: vec![0.0; mm * D * D],
-            gain: vec![0.0; mm * N * D],
-            q: cfg.systems.iter().flat_map(|s| s.q.iter().copied()).collect(),
-            y: cfg.systems.iter().flat_map(|s| s.y.iter().copied()).collect(),
-            value: vec![0.0; mm],
-        };
-    }
-    let mut differs = 0u64;
-    let mut st: Vec<SysState<D, N>> = cfg
-        .systems
-        .iter()
-        .map(|s| {
-            let x0 = SVector::<f64, D>::from_column_slice(&s.x0);
-            SysState {
-                x: x0,
-                last_rx: x0,
-                beta: 1.0,
-                predictor: new_predictor(cfg, x0),
-                gains: VecDeque::new(),
-                stab: 0.0,
-                ctrl: 0.0,
-                aoi: 0.0,
-                pow: 0.0,
-            }
-        })
-        .collect();
-    let omega = &cfg.omega_obs;
-    let rows = cfg.channel.rows(D);
-    let nh = cfg.channel.normals_per_draw(D);
-    let nv = cfg.channel.noise_var(cfg.n0);
-    let mut zbuf = vec![0.0; nh];
-    let mut fs = vec![0.0; mm * rows * D];
-    let mut ftf = vec![SMatrix::<f64, D, D>::zeros(); mm];
-    let mut p_tx = vec![0.0; mm];
-    let mut p_hat = vec![0.0; mm];
-    let mut elig = vec![false; mm];
-    let mut x_hat = vec![SVector::<f64, D>::zeros(); mm];
-    let mut psi = vec![SMatrix::<f64, D, D>::zeros(); mm];
-    let mut gl = vec![0.0; mm];
-    let mut betas = vec![0.0; mm];
-    let mut rxbuf = vec![0.0; rows];
-    let mut wz = [0.0; D];
-    let mut ubuf = [0.0; N];
-    let mut pz = [0.0; N];
-    let mut mlp_buf = (Vec::new(), Vec::new());
-    let mut obs_buf = Vec::with_capacity(D + 2);
-    let mut scratch = Scratch::default();
-    let arima_batch = st
-        .iter()
-        .all(|s| matches!(&s.predictor, Predictor::Arima(p) if p.batches()));
-    let mut arima_scratch = BatchScratch::default();
-    let mut last_rx_buf = vec![SVector::<f64, D>::zeros(); mm];
-    let mut pred_out = vec![(SVector::<f64, D>::zeros(), SMatrix::<f64, D, D>::zeros()); mm];
-    let mut pred_err_sq = vec![0.0; AGE_BINS];
-    let mut pred_err_n = vec![0u64; AGE_BINS];
-    let (mut z_fallbacks, mut gain_fallbacks, mut transmissions, mut successes) =
-        (0u64, 0u64, 0u64, 0u64);
-    let mut diverged: Option<(usize, usize)> = None;
-
-    'slots: for k in 0..kk {
-        // The result is discarded when cancelled: stop this run at once.
-        if k % CANCEL_CHECK_SLOTS == 0 && cancel.load(Ordering::Relaxed) {
-            break 'slots;
-        }
-        let warmup = k < cfg.warmup_slots;
-        let mut chosen = None;
-        let mut rx: Option<(usize, SVector<f64, D>, SMatrix<f64, D, D>)> = None;
-        if !warmup {
-            // 1. Predictions for every controller (what it knows before this slot's reception).
-            //    ARIMA's M x D fits are independent and run lane-parallel (same numbers).
-            if arima_batch {
-                for (buf, s) in last_rx_buf.iter_mut().zip(&st) {
-                    *buf = s.last_rx;
-                }
-                let mut preds: Vec<&mut ArimaPredictor<D>> = st
-                    .iter_mut()
-                    .filter_map(|s| match &mut s.predictor {
-                        Predictor::Arima(p) => Some(p),
-                        _ => None,
-                    })
-                    .collect();
-                predict_batch(
-                    &mut preds,
-                    &last_rx_buf,
-                    &prep.w,
-                    &mut arima_scratch,
-                    &mut pred_out,
-                );
-                for m in 0..mm {
-                    (x_hat[m], psi[m]) = pred_out[m];
-                }
-            }
-            for m in 0..mm {
-                let s = &mut st[m];
-                if !arima_batch {
-                    let mut ctx = Context {
-                        model: prep.model(m),
-                        m,
-                        last_rx: s.last_rx,
-                        draws: &mut draws,
-                        scratch: &mut scratch,
-                    };
-                    (x_hat[m], psi[m]) = s.predictor.predict(k, &mut ctx);
-                }
-                let bin = (s.beta as usize).clamp(1, AGE_BINS) - 1;
-                pred_err_sq[bin] += (x_hat[m] - s.x).norm_squared();
-                pred_err_n[bin] += 1;
-            }
-            // 2. Channels, powers and eligibility.
-            for m in 0..mm {
-                draws.fill(Source::Channel, k, m, &mut zbuf);
-                let f = &mut fs[m * rows * D..(m + 1) * rows * D];
-                let h2 = channel_from_normals(cfg.channel, D, &zbuf, omega, f);
-                let mut g = SMatrix::<f64, D, D>::zeros();
-                for row in 0..rows {
-                    for i in 0..D {
-                        for j in 0..D {
-                            g[(i, j)] += f[row * D + i] * f[row * D + j];
-                        }
-                    }
-                }
-                ftf[m] = g;
-                let (p, ok) = transmit_power(
-                    cfg.power,
-                    h2,
-                    cfg.gamma0,
-                    cfg.n0,
-                    cfg.bandwidth,
-                    cfg.p_max_mw,
-                );
-                p_tx[m] = p;
-                elig[m] = ok;
-                p_hat[m] = p / cfg.p_max_mw;
-                betas[m] = st[m].beta;
-            }
-            // 3. Scheduling; the stability bound G_l(c) of eq. (21) only when the scheduler uses it.
-            if scheduler.needs_bound() {
-                for m in 0..mm {
-                    let phi = current_gain(prep, &st[m], m, cfg.gain_window, &mut gain_fallbacks);
-                    let bphi = prep.b[m] * phi;
-                    let ac = prep.a[m] - bphi;
-                    let z = match dlyap_fixed(&ac, &SMatrix::<f64, D, D>::identity()) {
-                        Some(z) => z,
-                        None => {
-                            z_fallbacks += 1;
-                            SMatrix::identity()
-                        }
-                    };
-                    let v =
-                        mmse_cov_info(&prep.s_inv, &ftf[m], p_tx[m], nv).unwrap_or(prep.s_prior);
-                    let (ups, gam) = upsilon_gamma(
-                        &prep.a[m], &prep.b[m], &phi, &z, &x_hat[m], &psi[m], &v, &prep.w[m],
-                        cfg.zeta,
-                    );
-                    gl[m] = g_l(ups, gam);
-                }
-            }
-            if priced {
-                price::<D, N>(
-                    cfg,
-                    prep,
-                    &st,
-                    &x_hat,
-                    &psi,
-                    &ftf,
-                    &p_tx,
-                    nv,
-                    &mut loops,
-                    &mut gain_fallbacks,
-                );
-            }
-            let view = SlotView {
-                k,
-                beta: &betas,
-                p_hat: &p_hat,
-                eligible: &elig,
-                bound: &gl,
-                loops: priced.then_some(&loops),
-            };
-            chosen = scheduler.choose(&view, &mut || draws.uniform(k));
-            if chosen != max_age_choose(&betas, &elig) {
-                differs += 1;
-            }
-            // 4. Transmission and MMSE decoding.
-            if let Some(c) = chosen {
-                transmissions += 1;
-                if elig[c] {
-                    successes += 1;
-                    let p = p_tx[c];
-                    let v = mmse_cov_info(&prep.s_inv, &ftf[c], p, nv).unwrap_or(prep.s_prior);
-                    draws.fill(Source::Receiver, k, c, &mut rxbuf);
-                    let f = &fs[c * rows * D..(c + 1) * rows * D];
-                    let x = st[c].x;
-                    // F^T y with y = sqrt(p) F x + n.
-                    let mut fty = SVector::<f64, D>::zeros();
-                    for row in 0..rows {
-                        let mut yr = rxbuf[row] * nv.sqrt();
-                        for j in 0..D {
-                            yr += p.sqrt() * f[row * D + j] * x[j];
-                        }
-                        for i in 0..D {
-                            fty[i] += f[row * D + i] * yr;
-                        }
-                    }
-                    let x_tilde = v * fty * (p.sqrt() / nv);
-                    rx = Some((c, x_tilde, v));
-                }
-            }
-            // 5. AoI and the scheduler's state.
-            for m in 0..mm {
-                let ok = rx.as_ref().is_some_and(|(c, _, _)| *c == m);
-                st[m].beta = if ok { 1.0 } else { st[m].beta + 1.0 };
-                betas[m] = st[m].beta;
-            }
-            scheduler.update(&Outcome {
-                chosen,
-                success: rx.as_ref().map(|(c, _, _)| *c),
-                beta: &betas,
-                p_hat: &p_hat,
-                bound: &gl,
-            });
-        }
-        if let Some(t) = traj.as_mut() {
-            t.scheduled.push(chosen.map_or(-1, |c| c as i64));
-            t.success.push(rx.is_some());
-        }
-        // 6. Control, costs, predictor updates, plant step.
-        for m in 0..mm {
-            let spec = &cfg.systems[m];
-            let s = &mut st[m];
-            let fresh = if warmup {
-                // Fully observed: the exact state, known without error.
-                Some((s.x, SMatrix::<f64, D, D>::zeros()))
-            } else {
-                rx.as_ref()
-                    .filter(|(c, _, _)| *c == m)
-                    .map(|(_, xt, v)| (*xt, *v))
-            };
-            let policy = &cfg.policies[spec.policy];
-            let (used, applied) = match &fresh {
-                Some((xt, _)) => (*xt, true),
-                None if s.predictor.acts_without_reception() => (x_hat[m], true),
-                None => (s.last_rx, false),
-            };
-            let mut u = SVector::<f64, N>::zeros();
-            if applied {
-                if policy.is_stochastic() {
-                    draws.fill(Source::Policy, k, m, &mut pz);
-                }
-                let cov_trace = match &fresh {
-                    Some((_, v)) => v.trace(),
-                    None => psi[m].trace(),
-                };
-                observation::fill(
-                    policy.input(),
-                    used.as_slice(),
-                    s.beta,
-                    cov_trace,
-                    &mut obs_buf,
-                );
-                policy.sample(&obs_buf, &pz, cfg.u_min, cfg.u_max, &mut ubuf, &mut mlp_buf);
-                u = SVector::<f64, N>::from_column_slice(&ubuf) * cfg.action_scale;
-            }
-            let x = s.x;
-            let (stab, ctrl) = stage_cost(&x, &u, &prep.q[m], &prep.y[m], &spec.eta, spec.tail);
-            s.stab += stab;
-            s.ctrl += ctrl;
-            s.aoi += s.beta;
-            let a = chosen == Some(m);
-            if a {
-                s.pow += p_hat[m];
-            }
-            if let Some(t) = traj.as_mut() {
-                t.x.extend_from_slice(x.as_slice());
-                t.u.extend_from_slice(u.as_slice());
-                t.x_used.extend_from_slice(used.as_slice());
-                t.aoi.push(s.beta);
-                t.power.push(if a { p_hat[m] } else { 0.0 });
-            }
-            if applied {
-                if s.gains.len() == cfg.gain_window {
-                    s.gains.pop_front();
-                }
-                s.gains.push_back((used, u));
-            }
-            if let Some((xt, _)) = fresh {
-                s.last_rx = xt;
-            }
-            let obs = Observation {
-                k,
-                fresh,
-                used,
-                u,
-                psi: if warmup { SMatrix::zeros() } else { psi[m] },
-            };
-            s.predictor.observe(&obs, &prep.model(m));
-            // Plant step.
-            for zi in wz.iter_mut() {
-                *zi = 0.0;
-            }
-            draws.fill(Source::Plant, k, m, &mut wz);
-            let w = prep.wl[m] * SVector::<f64, D>::from_column_slice(&wz);
-            s.x = step_plant(spec.plant, &prep.a[m], &prep.b[m], &x, &u, &w);
-            if s.x
-                .iter()
-                .any(|v| !v.is_finite() || v.abs() > cfg.divergence_bound)
-            {
-                diverged = Some((k, m));
-                break 'slots;
-            }
-        }
-    }
-
-    if let (Some((kd, _)), Some(t)) = (diverged, traj.as_mut()) {
-        // Keep whole slots only: the diverged slot was recorded for some systems.
-        t.x.truncate(kd * mm * D);
-        t.u.truncate(kd * mm * N);
-        t.x_used.truncate(kd * mm * D);
-        t.aoi.truncate(kd * mm);
-        t.power.truncate(kd * mm);
-        t.scheduled.truncate(kd);
-        t.success.truncate(kd);
-    }
-    let nan = || vec![f64::NAN; mm];
-    let mut out = RunOutput {
-        stability: nan(),
-        control: nan(),
-        aoi: nan(),
-        power: nan(),
-        comm: nan(),
-        diverged_slot: diverged.map_or(-1, |(k, _)| k as i64),
-        diverged_system: diverged.map_or(-1, |(_, m)| m as i64),
-        z_fallbacks,
-        gain_fallbacks,
-        transmissions,
-        successes,
-        ca_differs: differs,
-        pred_err_sq,
-        pred_err_n,
-        trajectory: traj,
-    };
-    if diverged.is_none() {
-        let kf = kk as f64;
-        for (m, s) in st.iter().enumerate() {
-            out.stability[m] = s.stab / kf;
-            out.control[m] = s.ctrl / kf;
-            out.aoi[m] = s.aoi / kf;
-            out.power[m] = s.pow / kf;
-            out.comm[m] =
-                cfg.psi_beta * (1.0 + out.aoi[m]).ln() + cfg.psi_p * (1.0 + out.power[m]).ln();
-        }
-    }
-    out
 }
 
 /// One plant transition, eq. (1) for `Linear`; the mountain car of DESIGN.md otherwise
@@ -1203,72 +733,20 @@ fn env_step_fixed<const D: usize, const N: usize>(
     Ok(())
 }
 
-/// The pricing stage: fills `loops` (x_hat, Psi, the V a reception would leave, the gain Phi and
-/// the value of information of every system) for the schedulers that price a reception.
-#[allow(clippy::too_many_arguments)]
-fn price<const D: usize, const N: usize>(
-    cfg: &SimConfig,
-    prep: &Prepared<D, N>,
-    st: &[SysState<D, N>],
-    x_hat: &[SVector<f64, D>],
-    psi: &[SMatrix<f64, D, D>],
-    ftf: &[SMatrix<f64, D, D>],
-    p_tx: &[f64],
-    nv: f64,
-    loops: &mut Loops,
-    gain_fallbacks: &mut u64,
-) {
-    for m in 0..st.len() {
-        let phi = current_gain(prep, &st[m], m, cfg.gain_window, gain_fallbacks);
-        let v = if p_tx[m] > 0.0 {
-            mmse_cov_info(&prep.s_inv, &ftf[m], p_tx[m], nv).unwrap_or(prep.s_prior)
-        } else {
-            prep.s_prior
-        };
-        let wts = Weights {
-            q: &prep.q[m],
-            y: &prep.y[m],
-            eta: &cfg.systems[m].eta,
-        };
-        loops.value[m] = voi_value(
-            &prep.lookahead[m],
-            &prep.a[m],
-            &prep.b[m],
-            &phi,
-            &wts,
-            &x_hat[m],
-            &psi[m],
-            &v,
-        );
-        loops.x_hat[m * D..(m + 1) * D].copy_from_slice(x_hat[m].as_slice());
-        for i in 0..D {
-            for j in 0..D {
-                loops.psi[(m * D + i) * D + j] = psi[m][(i, j)];
-                loops.v[(m * D + i) * D + j] = v[(i, j)];
-            }
-        }
-        for i in 0..N {
-            for j in 0..D {
-                loops.gain[(m * N + i) * D + j] = phi[(i, j)];
-            }
-        }
-    }
-}
-
 /// Phi of eq. (12) from the last `window` (used state, action) pairs, or the policy's offline fit.
-fn current_gain<const D: usize, const N: usize>(
+pub(crate) fn current_gain<const D: usize, const N: usize>(
     prep: &Prepared<D, N>,
-    s: &SysState<D, N>,
+    gains: &VecDeque<(SVector<f64, D>, SVector<f64, N>)>,
     m: usize,
     window: usize,
     fallbacks: &mut u64,
 ) -> SMatrix<f64, N, D> {
-    if s.gains.len() < window {
+    if gains.len() < window {
         return prep.offline_gain[m];
     }
     let mut xtx = SMatrix::<f64, D, D>::zeros();
     let mut xtu = SMatrix::<f64, D, N>::zeros();
-    for (x, u) in &s.gains {
+    for (x, u) in gains {
         xtx += x * x.transpose();
         xtu += x * u.transpose();
     }

@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 import math
+from collections.abc import Callable
 
 from .._convert import boolean_array, integer, scalar
 from ._linalg import mm, trace
@@ -110,14 +111,81 @@ def control_aware_step(
     new_beta = np.empty(m)
     for i in range(m):
         a = i == chosen
-        qb, qp, qc = (float(x) for x in q[i])
         new_beta[i] = 1.0 if a else b[i] + 1.0
-        gamma_b = _aux(V * pb, qb, 1.0, bm)
-        gamma_p = _aux(V * pp, qp, 0.0, 1.0)
-        new_q[i, 0] = max(qb - gamma_b, 0.0) + new_beta[i]
-        new_q[i, 1] = max(qp - gamma_p, 0.0) + (ph[i] if a else 0.0)
-        new_q[i, 2] = max(qc - (1.0 if a else 0.0), 0.0) + g[i]
+        new_q[i] = ca_queue_update(q[i], new_beta[i], ph[i] if a else 0.0, 1.0 if a else 0.0, g[i], V, pb, pp, bm)
     return chosen, new_q, new_beta
+
+
+def ca_queue_update(
+    q: ArrayLike, beta_now: float, a_p_hat: float, xi: float, gl: float, v: float, psi_beta: float, psi_p: float, b_max: float
+) -> Array:
+    """One system's queues after a slot (eq. 22): ``Q_B <- max(Q_B - gamma_B, 0) + beta(k)``,
+    ``Q_P <- max(Q_P - gamma_P, 0) + a p_hat``, ``Q_C <- max(Q_C - xi, 0) + G_l(c)``."""
+    qb, qp, qc = (float(x) for x in np.asarray(q, dtype=np.float64))
+    gamma_b = _aux(v * psi_beta, qb, 1.0, b_max)
+    gamma_p = _aux(v * psi_p, qp, 0.0, 1.0)
+    return np.array(
+        [max(qb - gamma_b, 0.0) + float(beta_now), max(qp - gamma_p, 0.0) + float(a_p_hat), max(qc - xi, 0.0) + float(gl)]
+    )
+
+
+def ca_weights(queues: ArrayLike, beta: ArrayLike, p_hat: ArrayLike) -> Array:
+    """``w_m = Q_P p_hat_m - Q_C - Q_B beta_m(k-1)`` of eq. (22)."""
+    q = np.asarray(queues, dtype=np.float64)
+    return np.array([q[i, 1] * p_hat[i] - q[i, 2] - q[i, 0] * beta[i] for i in range(q.shape[0])])
+
+
+def top_by(score: ArrayLike, eligible: ArrayLike, count: int, better: Callable[[float, float], bool]) -> list[int]:
+    """Up to ``count`` eligible systems in order of ``better`` (ties to the lowest index), by
+    repeated selection (scheduler/mod.rs ``top_by``)."""
+    sc = [float(x) for x in np.asarray(score, dtype=np.float64)]
+    el = [bool(x) for x in np.asarray(eligible, dtype=bool)]
+    out: list[int] = []
+    for _ in range(count):
+        best: int | None = None
+        for m in range(len(sc)):
+            if el[m] and m not in out and (best is None or better(sc[m], sc[best])):
+                best = m
+        if best is None:
+            break
+        out.append(best)
+    return out
+
+
+def rank(
+    scheduler: str,
+    k: int,
+    channels: int,
+    beta: Array,
+    p_hat: Array,
+    eligible: Array,
+    score: Array | None,
+    uniforms: Array,
+) -> list[int]:
+    """The scheduler's ranked systems (scheduler/*.rs ``choose``): blind rules (round robin,
+    random) give min(C, M) systems; the others eligible candidates, one on a single channel and
+    all of them on C > 1. ``score`` is the rule's per-system score: the VoI (voi), the Whittle
+    index (whittle), the dpp or eq. (22) weight (dpp, control_aware)."""
+    m = beta.size
+    want = 1 if channels == 1 else m
+    if scheduler == "round_robin":
+        return [(k * channels + i) % m for i in range(min(channels, m))]
+    if scheduler == "random":
+        out: list[int] = []
+        for i in range(min(channels, m)):
+            left = m - i
+            j = min(int(math.floor(float(uniforms[i]) * left)), left - 1)
+            out.append([s for s in range(m) if s not in out][j])
+        return out
+    if scheduler == "max_age":
+        return top_by(beta, eligible, want, lambda a, b: a > b)
+    assert score is not None
+    if scheduler in ("voi", "whittle"):
+        return top_by(score, eligible, want, lambda a, b: a > b or math.isnan(b))
+    out = top_by(score, eligible, want, lambda a, b: a < b)  # least negative weight
+    while out and not score[out[-1]] < 0.0:
+        out.pop()
+    return out
 
 
 # -- value of information (voi.rs) -------------------------------------------------------------

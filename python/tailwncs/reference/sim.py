@@ -44,16 +44,7 @@ from .gpr import _fit_ml, posterior
 from .lyapunov import dlyap, fit_gain, g_l, upsilon_gamma
 from .observation import policy_input
 from .policy import is_stochastic, offline_gain, sample_action
-from .scheduler import (
-    WhittleIndex,
-    argmax_eligible,
-    control_aware_step,
-    dpp_update,
-    dpp_weights,
-    least_negative,
-    round_robin,
-    voi_value,
-)
+from .scheduler import WhittleIndex, ca_queue_update, ca_weights, dpp_weights, rank, top_by, voi_value
 
 Array = NDArray[np.float64]
 
@@ -73,14 +64,15 @@ def draw_counts(channel: str, d: int) -> tuple[int, int]:
 
 
 def _draw_run(
-    rng: np.random.Generator, horizon: int, m: int, d: int, nh: int, rows: int, n: int, nr: int
+    rng: np.random.Generator, horizon: int, m: int, d: int, nh: int, rows: int, n: int, nr: int, c: int = 1
 ) -> dict[str, Array]:
-    """One run's standard normals and uniforms, in the layout of draws.rs ``Injected`` without the run axis."""
+    """One run's standard normals and uniforms, in the layout of draws.rs ``Injected`` without the
+    run axis (C sub-channels: C channel draws per system and C uniforms per slot)."""
     return {
         "plant": rng.standard_normal((horizon, m, d)),
-        "channel": rng.standard_normal((horizon, m, nh)),
+        "channel": rng.standard_normal((horizon, m, c * nh)),
         "receiver": rng.standard_normal((horizon, m, rows)),
-        "uniform": rng.random(horizon),
+        "uniform": rng.random(horizon) if c == 1 else rng.random((horizon, c)),
         "policy": rng.standard_normal((horizon, m, n)),
         "restarts": rng.random((horizon, m, nr)),
     }
@@ -100,9 +92,10 @@ INJECTED_KEYS = ("plant", "channel", "receiver", "uniform", "policy", "restarts"
 def make_injected(scenario: Scenario, runs: int, horizon: int, seed: int) -> dict[str, Array]:
     """Pre-drawn standard normals and uniforms for ``simulate(..., injected=...)``, both cores.
 
-    Keys and shapes (draws.rs ``Injected``): ``plant`` (R, K, M, D), ``channel`` (R, K, M, nh) with
-    nh = 2 D^2 for the complex channel and D^2 for the real one, ``receiver`` (R, K, M, rows) with
-    rows = 2D (complex) or D (real), ``uniform`` (R, K), ``policy`` (R, K, M, N) normals of a
+    Keys and shapes (draws.rs ``Injected``): ``plant`` (R, K, M, D), ``channel`` (R, K, M, C nh) with
+    nh = 2 D^2 for the complex channel and D^2 for the real one (the C sub-channels' draws one
+    after another), ``receiver`` (R, K, M, rows) with rows = 2D (complex) or D (real), ``uniform``
+    (R, K), or (R, K, C) on C > 1 sub-channels, ``policy`` (R, K, M, N) normals of a
     stochastic policy, ``restarts`` (R, K, M, D x gpr_restarts x 2) uniforms of the GPR refit's
     starting points (empty unless ``gpr_hyper = "per-slot"``). Run r is drawn from
     ``np.random.default_rng([seed, r])``, the stream the reference simulator uses for run r without
@@ -111,7 +104,8 @@ def make_injected(scenario: Scenario, runs: int, horizon: int, seed: int) -> dic
     m, d, n = scenario.num_systems, scenario.state_dim, scenario.action_dim
     nh, rows = draw_counts(scenario.channel, d)
     nr = _restart_draws(scenario.gpr_hyper, scenario.gpr_restarts, d)
-    parts = [_draw_run(np.random.default_rng([seed, r]), horizon, m, d, nh, rows, n, nr) for r in range(runs)]
+    c = scenario.channels
+    parts = [_draw_run(np.random.default_rng([seed, r]), horizon, m, d, nh, rows, n, nr, c) for r in range(runs)]
     return {key: np.stack([p[key] for p in parts]) for key in INJECTED_KEYS}
 
 
@@ -120,7 +114,8 @@ def _injected_run(cfg: Mapping[str, Any], r: int, nh: int, rows: int) -> dict[st
     inj = cfg["injected"]
     runs, horizon, m, d = cfg["runs"], cfg["horizon"], cfg["A"].shape[0], cfg["d"]
     nr = _restart_draws(cfg["gpr_hyper"], cfg["gpr_restarts"], d)
-    per = {"plant": d, "channel": nh, "receiver": rows, "policy": int(cfg["n"]), "restarts": nr}
+    c = int(cfg["channels"])
+    per = {"plant": d, "channel": c * nh, "receiver": rows, "policy": int(cfg["n"]), "restarts": nr}
     out: dict[str, Array] = {}
     for key, w in per.items():
         a = np.asarray(inj[key], dtype=np.float64).ravel()
@@ -131,12 +126,12 @@ def _injected_run(cfg: Mapping[str, Any], r: int, nh: int, rows: int) -> dict[st
             )
         out[key] = a.reshape(runs, horizon, m, w)[r]
     u = np.asarray(inj["uniform"], dtype=np.float64).ravel()
-    if u.size != runs * horizon:
+    if u.size != runs * horizon * c:
         raise InvalidInputError(
-            f"invalid `injected.uniform`: expected {runs * horizon} values (runs x horizon x systems x draws), "
+            f"invalid `injected.uniform`: expected {runs * horizon * c} values (runs x horizon x channels), "
             f"got {u.size}"
         )
-    out["uniform"] = u.reshape(runs, horizon)[r]
+    out["uniform"] = u.reshape(runs, horizon)[r] if c == 1 else u.reshape(runs, horizon, c)[r]
     return out
 
 
@@ -301,6 +296,7 @@ class _Sim:
         self.nv = 0.5 * cfg["n0"] if self.channel == "complex" else float(cfg["n0"])
         self.p_max = float(cfg["p_max_mw"])
         self.scheduler, self.predictor = cfg["scheduler"], cfg["predictor"]
+        self.c = int(cfg["channels"])
         self.order = tuple(int(v) for v in cfg["arima_order"])
         self.gpr = (cfg["gpr_h"], cfg["gpr_l"], cfg["gpr_s"], cfg["gpr_noise"])
         self.gpr_kernel, self.gpr_data = cfg["gpr_kernel"], cfg["gpr_data"]
@@ -441,6 +437,122 @@ class _Sim:
 
     # -- the run -----------------------------------------------------------------------------
 
+    # -- the slot's stages (slot.rs) ------------------------------------------------------------
+
+    def channels_stage(self, k: int, draws: Mapping[str, Array]) -> dict[str, Any]:
+        """Each system's fading, power and eligibility on each of the C sub-channels, row-major
+        over (system, channel), and its best channel: the eligible one of least power (ties to
+        the lowest index), else the one of least power."""
+        cfg, M, C = self.cfg, self.m, self.c
+        F, p_tx, elig = [], np.zeros(M * C), np.zeros(M * C, dtype=bool)
+        best = np.zeros(M, dtype=np.int64)
+        for m in range(M):
+            z = np.asarray(draws["channel"][k, m]).reshape(C, -1)
+            b: tuple[int, float, bool] | None = None
+            for ch in range(C):
+                f, h2 = channel_from_normals(self.channel, z[ch], self.omega)
+                F.append(f)
+                j = m * C + ch
+                p_tx[j], elig[j] = transmit_power(
+                    self.power, h2, cfg["gamma0"], cfg["n0"], cfg["bandwidth"], self.p_max, cfg["p_mw"]
+                )
+                p, ok = float(p_tx[j]), bool(elig[j])
+                if b is None or (ok and not b[2]) or (ok == b[2] and p < b[1]):
+                    b = (ch, p, ok)
+            assert b is not None
+            best[m] = b[0]
+        j_best = np.arange(M) * C + best
+        return {
+            "F": F,
+            "p_tx": p_tx,
+            "elig": elig,
+            "best": best,
+            "p_best": p_tx[j_best],
+            "p_hat": p_tx[j_best] / self.p_max,
+            "elig_any": elig[j_best],
+        }
+
+    def price_stage(
+        self,
+        st: list[_System],
+        pred: list[tuple[Array, Array]],
+        up: Mapping[str, Any],
+        betas: Array,
+        whittle: WhittleIndex | None,
+        dpp_z: Array,
+        dpp_zp: float,
+    ) -> dict[str, Any]:
+        """The rule's per-system score, each system on its best channel: eq. (22)'s weights from
+        G_l(c) (control_aware), the value of information (voi; dpp's weights), the Whittle index."""
+        cfg, M, D = self.cfg, self.m, self.d
+        out: dict[str, Any] = {"score": None, "gl": np.zeros(M), "gain_fallbacks": 0, "z_fallbacks": 0}
+        if self.scheduler == "whittle":
+            assert whittle is not None
+            out["score"] = whittle.index.copy()
+        if self.scheduler not in ("control_aware", "voi", "dpp"):
+            return out
+        value = np.zeros(M)
+        for m in range(M):
+            s, (x_hat, psi) = st[m], pred[m]
+            phi, singular = self.current_gain(s, m)
+            out["gain_fallbacks"] += int(singular)
+            j = m * self.c + int(up["best"][m])
+            F, p = up["F"][j], float(up["p_best"][m])
+            if self.scheduler == "control_aware":
+                try:
+                    Z = dlyap(self.A[m] - mm(self.B[m], phi), np.eye(D))
+                except NotSchurStableError:
+                    Z = np.eye(D)
+                    out["z_fallbacks"] += 1
+                V = self.mmse_cov(F, p)
+                ups, gam = upsilon_gamma(self.A[m], self.B[m], phi, Z, x_hat, psi, V, self.W[m], cfg["zeta"])
+                out["gl"][m] = g_l(ups, gam)
+            else:
+                V = self.mmse_cov(F, p)
+                value[m] = voi_value(
+                    self.A[m], self.B[m], phi, self.Q[m], self.Y[m], self.W[m], self.eta[m],
+                    x_hat, psi, V, cfg["voi_horizon"],
+                )  # fmt: skip
+        if self.scheduler == "control_aware":
+            out["score"] = ca_weights(np.array([s.queues for s in st]), betas, up["p_hat"])
+        elif self.scheduler == "voi":
+            out["score"] = value
+        else:
+            out["score"] = dpp_weights(dpp_z, dpp_zp, betas, up["p_hat"], value, cfg["v"])
+        return out
+
+    def assign(self, ranked: list[int], up: Mapping[str, Any]) -> list[tuple[int, int]]:
+        """The first ranked systems on distinct channels: each takes the free channel it can use
+        with least power (ties to the lowest index); a blind rule's pick with none takes the
+        lowest free channel (and fails), another rule's is passed over."""
+        C = self.c
+        free = [True] * C
+        out: list[tuple[int, int]] = []
+        for m in ranked:
+            if len(out) == C:
+                break
+            pick: int | None = None
+            for ch in range(C):
+                j = m * C + ch
+                if free[ch] and up["elig"][j] and (pick is None or up["p_tx"][j] < up["p_tx"][m * C + pick]):
+                    pick = ch
+            if pick is None and self.scheduler in ("round_robin", "random"):
+                pick = next((ch for ch in range(C) if free[ch]), None)
+            if pick is not None:
+                free[pick] = False
+                out.append((m, pick))
+        return out
+
+    def dpp_update(self, z: Array, zp: float, beta_now: Array, sent: Array, p_sent: Array) -> tuple[Array, float]:
+        """dpp.rs ``update``: the AoI queues and the power queue after the slot."""
+        cfg = self.cfg
+        new = np.array([max(z[m] + beta_now[m] - cfg["dpp_aoi_budget"], 0.0) for m in range(self.m)])
+        power = 0.0
+        for m in range(self.m):
+            if sent[m]:
+                power += float(p_sent[m])
+        return new, max(zp + power - cfg["dpp_power_budget"], 0.0)
+
     def initial_state(self, m: int) -> _System:
         """System m at the start of a run: x = x0, AoI 1, queues (B_max = K, 1, 1), empty windows."""
         cfg, D = self.cfg, self.d
@@ -482,8 +594,8 @@ class _Sim:
                 "x_used": np.full((K, M, D), np.nan),
                 "aoi": np.full((K, M), np.nan),
                 "power": np.full((K, M), np.nan),
-                "scheduled": np.full(K, -1, dtype=np.int64),
-                "success": np.zeros(K, dtype=bool),
+                "scheduled": np.full((K, self.c) if self.c > 1 else K, -1, dtype=np.int64),
+                "success": np.zeros((K, self.c) if self.c > 1 else K, dtype=bool),
             }
         z_fallbacks = gain_fallbacks = transmissions = successes = 0
         diverged: tuple[int, int] | None = None
@@ -498,8 +610,9 @@ class _Sim:
                 for m in range(M):
                     st[m].x = np.array(follow["x"][k, m], dtype=np.float64)
             warmup = k < self.warmup
-            chosen: int | None = None
-            rx: tuple[int, Array, Array] | None = None
+            rx: dict[int, tuple[Array, Array]] = {}
+            sent, p_sent = np.zeros(M, dtype=bool), np.zeros(M)
+            on_channel, ok_channel = np.full(self.c, -1, dtype=np.int64), np.zeros(self.c, dtype=bool)
             pred: list[tuple[Array, Array]] = [(st[m].x.copy(), np.zeros((D, D))) for m in range(M)]
             if not warmup:
                 # 1. Predictions for every controller, and their error by the age of the information.
@@ -508,95 +621,51 @@ class _Sim:
                     b = min(max(int(st[m].beta), 1), AGE_BINS) - 1
                     pred_err_sq[b] += float(np.sum((pred[m][0] - st[m].x) ** 2))
                     pred_err_n[b] += 1
-                # 2. Channels, powers and eligibility.
-                F, p_tx, elig = [], np.zeros(M), np.zeros(M, dtype=bool)
-                for m in range(M):
-                    f, h2 = channel_from_normals(self.channel, draws["channel"][k, m], self.omega)
-                    F.append(f)
-                    p_tx[m], elig[m] = transmit_power(
-                        self.power, h2, cfg["gamma0"], cfg["n0"], cfg["bandwidth"], self.p_max, cfg["p_mw"]
-                    )
-                p_hat = p_tx / self.p_max
+                # 2. Channels, powers and eligibility on each sub-channel.
+                up = self.channels_stage(k, draws)
                 betas = np.array([s.beta for s in st])
-                age_choice: int | None = None
-                for m in range(M):  # largest AoI among the eligible, ties to the lowest index
-                    if elig[m] and (age_choice is None or betas[m] > betas[age_choice]):
-                        age_choice = m
-                # 3. Scheduling.
-                new_queues = None
-                if self.scheduler == "round_robin":
-                    chosen = round_robin(k, M)
-                elif self.scheduler == "random":
-                    chosen = min(int(math.floor(draws["uniform"][k] * M)), M - 1)
-                elif self.scheduler == "max_age":
-                    chosen = age_choice
-                elif self.scheduler in ("voi", "dpp"):
-                    value = np.zeros(M)
+                # 3. Pricing: the bound G_l of eq. (21) or the values of information.
+                score = self.price_stage(st, pred, up, betas, whittle, dpp_z, dpp_zp)
+                gain_fallbacks += score["gain_fallbacks"]
+                z_fallbacks += score["z_fallbacks"]
+                # 4. Ranking and channel assignment.
+                uniforms = np.atleast_1d(draws["uniform"][k])
+                ranked = rank(self.scheduler, k, self.c, betas, up["p_hat"], up["elig_any"], score["score"], uniforms)
+                assigned = self.assign(ranked, up)
+                age = top_by(betas, up["elig_any"], min(self.c, M), lambda x, y: x > y)
+                ca_differs += int(sorted(age) != sorted(mm_ for mm_, _ in assigned))
+                # 5. Transmissions in system order and MMSE decoding (success iff eligible), AoI,
+                # and the scheduler's state.
+                for m_, ch in sorted(assigned):
+                    j = m_ * self.c + ch
+                    p = float(up["p_tx"][j])
+                    transmissions += 1
+                    sent[m_], p_sent[m_] = True, p / self.p_max
+                    on_channel[ch] = m_
+                    if not up["elig"][j]:
+                        continue
+                    successes += 1
+                    G, V = mmse(up["F"][j], self.S, p, self.nv)
+                    y = mm(math.sqrt(p) * up["F"][j], st[m_].x) + math.sqrt(self.nv) * draws["receiver"][k, m_]
+                    rx[m_] = (mm(G, y), V)
+                    ok_channel[ch] = True
+                for m in range(M):
+                    st[m].beta = 1.0 if m in rx else st[m].beta + 1.0
+                beta_now = np.array([s.beta for s in st])
+                if self.scheduler == "control_aware":
                     for m in range(M):
-                        s, (x_hat, psi) = st[m], pred[m]
-                        phi, singular = self.current_gain(s, m)
-                        gain_fallbacks += int(singular)
-                        V = self.mmse_cov(F[m], p_tx[m])
-                        value[m] = voi_value(
-                            self.A[m], self.B[m], phi, self.Q[m], self.Y[m], self.W[m], self.eta[m],
-                            x_hat, psi, V, cfg["voi_horizon"],
+                        st[m].queues = ca_queue_update(
+                            st[m].queues, beta_now[m], p_sent[m], 1.0 if m in rx else 0.0, score["gl"][m],
+                            cfg["v"], cfg["psi_beta"], cfg["psi_p"], b_max,
                         )  # fmt: skip
-                    if self.scheduler == "voi":
-                        chosen = argmax_eligible(value, elig)
-                    else:
-                        w = dpp_weights(dpp_z, dpp_zp, betas, p_hat, value, cfg["v"])
-                        chosen = least_negative(w, elig)
                 elif self.scheduler == "whittle":
                     assert whittle is not None
-                    chosen = argmax_eligible(whittle.index, elig)
-                else:  # control_aware, eq. (22)
-                    gl = np.zeros(M)
-                    for m in range(M):
-                        s, (x_hat, psi) = st[m], pred[m]
-                        phi, singular = self.current_gain(s, m)
-                        gain_fallbacks += int(singular)
-                        try:
-                            Z = dlyap(self.A[m] - mm(self.B[m], phi), np.eye(D))
-                        except NotSchurStableError:
-                            Z = np.eye(D)
-                            z_fallbacks += 1
-                        V = self.mmse_cov(F[m], p_tx[m])
-                        ups, gam = upsilon_gamma(self.A[m], self.B[m], phi, Z, x_hat, psi, V, self.W[m], cfg["zeta"])
-                        gl[m] = g_l(ups, gam)
-                    queues = np.array([s.queues for s in st])
-                    c, new_queues, _ = control_aware_step(
-                        queues, betas, p_hat, elig, gl, cfg["v"], cfg["psi_beta"], cfg["psi_p"], b_max
-                    )
-                    chosen = None if c < 0 else int(c)
-                ca_differs += int(chosen != age_choice)
-                # 4. Transmission and MMSE decoding: success iff the scheduled system is eligible.
-                if chosen is not None:
-                    transmissions += 1
-                    if elig[chosen]:
-                        successes += 1
-                        p = p_tx[chosen]
-                        G, V = mmse(F[chosen], self.S, p, self.nv)
-                        y = (
-                            mm(math.sqrt(p) * F[chosen], st[chosen].x)
-                            + math.sqrt(self.nv) * draws["receiver"][k, chosen]
-                        )
-                        rx = (chosen, mm(G, y), V)
-                # 5. AoI and virtual queues (the control-aware step above already applied eq. 22 with
-                # xi = a: a chosen system is eligible, so it succeeded).
-                for m in range(M):
-                    st[m].beta = 1.0 if rx is not None and rx[0] == m else st[m].beta + 1.0
-                    if new_queues is not None:
-                        st[m].queues = new_queues[m]
-                beta_now = np.array([s.beta for s in st])
-                if self.scheduler == "whittle":
                     whittle.update(beta_now)
                 elif self.scheduler == "dpp":
-                    dpp_z, dpp_zp = dpp_update(
-                        dpp_z, dpp_zp, beta_now, p_hat, chosen, cfg["dpp_aoi_budget"], cfg["dpp_power_budget"]
-                    )
+                    dpp_z, dpp_zp = self.dpp_update(dpp_z, dpp_zp, beta_now, sent, p_sent)
             if traj is not None:
-                traj["scheduled"][k] = -1 if chosen is None else chosen
-                traj["success"][k] = rx is not None
+                traj["scheduled"][k] = on_channel if self.c > 1 else on_channel[0]
+                traj["success"][k] = ok_channel if self.c > 1 else ok_channel[0]
             # 6. Control, costs, predictor updates, plant step.
             for m in range(M):
                 s = st[m]
@@ -604,7 +673,7 @@ class _Sim:
                 if warmup:  # fully observed: the exact state, without error
                     fresh = (s.x.copy(), np.zeros((D, D)))
                 else:
-                    fresh = (rx[1], rx[2]) if rx is not None and rx[0] == m else None
+                    fresh = rx.get(m)
                 if fresh is not None:
                     used, applied = fresh[0], True
                 elif self.predictor == "none":  # no fresh state and no predictor: u = 0
@@ -628,15 +697,14 @@ class _Sim:
                     s.stab += float(mm(mm(x, self.Q[m]), x))
                 s.ctrl += float(mm(mm(u, self.Y[m]), u))
                 s.aoi += s.beta
-                scheduled = chosen == m
-                if scheduled:
-                    s.pow += p_hat[m]
+                if sent[m]:
+                    s.pow += p_sent[m]
                 if traj is not None:
                     traj["x"][k, m] = x
                     traj["u"][k, m] = u
                     traj["x_used"][k, m] = own_used
                     traj["aoi"][k, m] = s.beta
-                    traj["power"][k, m] = p_hat[m] if scheduled else 0.0
+                    traj["power"][k, m] = p_sent[m]
                 if applied:
                     s.gains.append((used.copy(), u.copy()))
                 self.update_predictor(s, m, k, fresh, used, u, psi)
@@ -734,7 +802,7 @@ def simulate_config(cfg: Mapping[str, Any], follow: Mapping[int, Mapping[str, Ar
         else:
             rng = np.random.default_rng([int(cfg["seed"]), run_index])
             nr = _restart_draws(cfg["gpr_hyper"], cfg["gpr_restarts"], sim.d)
-            draws = _draw_run(rng, sim.horizon, sim.m, sim.d, sim.nh, sim.rows, sim.n, nr)
+            draws = _draw_run(rng, sim.horizon, sim.m, sim.d, sim.nh, sim.rows, sim.n, nr, sim.c)
         followed = None if follow is None else follow.get(run_index)
         outs.append(sim.run_one(r, draws, run_index in record, followed))
     raw: dict[str, Any] = {

@@ -1,9 +1,10 @@
 //! Control-aware drift-plus-penalty scheduler (eq. 20-22): per-system virtual queues Q_B (AoI),
 //! Q_P (power) and Q_C (stability, fed G_l(c) of eq. 21); the eligible system of smallest
-//! negative weight Q_P p_hat - Q_C - Q_B beta(k-1) transmits, or nobody.
+//! negative weight Q_P p_hat - Q_C - Q_B beta(k-1) transmits, or nobody (on C sub-channels, the
+//! C least negative).
 
 use super::{
-    ca_choose, ca_update, ca_weight, CaParams, Outcome, Queues, Schedule, SlotView,
+    ca_update, ca_weight, least_negative, want, CaParams, Outcome, Queues, Schedule, SlotView,
 };
 
 pub struct ControlAware {
@@ -28,21 +29,17 @@ impl Schedule for ControlAware {
         true
     }
 
-    fn choose(&mut self, view: &SlotView<'_>, _uniform: &mut dyn FnMut() -> f64) -> Option<usize> {
+    fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
         for (m, w) in self.weights.iter_mut().enumerate() {
             *w = ca_weight(&self.queues[m], view.p_hat[m], view.beta[m]);
         }
-        ca_choose(&self.weights, view.eligible)
+        least_negative(&self.weights, view.eligible, want(view), out);
     }
 
     fn update(&mut self, out: &Outcome<'_>) {
         for (m, q) in self.queues.iter_mut().enumerate() {
-            let ap = if out.chosen == Some(m) {
-                out.p_hat[m]
-            } else {
-                0.0
-            };
-            let xi = if out.success == Some(m) { 1.0 } else { 0.0 };
+            let ap = if out.sent[m] { out.p_sent[m] } else { 0.0 };
+            let xi = if out.received[m] { 1.0 } else { 0.0 };
             ca_update(q, &self.prm, out.beta[m], ap, xi, out.bound[m]);
         }
     }

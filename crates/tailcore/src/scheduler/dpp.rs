@@ -12,10 +12,11 @@
 //! makes beta_m(k) = 1 instead of beta_m(k-1) + 1, so the terms of drift + V penalty that depend
 //! on the decision are sum_m a_m w_m with
 //!   w_m = Z_P p_hat_m - Z_m beta_m(k-1) - V VoI_m,
-//! minimised by the eligible system of least weight if that weight is negative, else by silence.
+//! minimised by the eligible system of least weight if that weight is negative, else by silence
+//! (on C sub-channels, by the C least negative).
 //! Large V favours the control cost; small V the budgets, so V moves along a cost/AoI/power curve.
 
-use super::{Outcome, Schedule, SlotView};
+use super::{want, Outcome, Schedule, SlotView};
 
 pub struct Dpp {
     pub v: f64,
@@ -42,31 +43,26 @@ impl Dpp {
     }
 }
 
-/// Least weight among eligible systems if negative (ties to the lowest index).
-pub fn least_negative(weights: &[f64], eligible: &[bool]) -> Option<usize> {
-    super::ca_choose(weights, eligible)
-}
-
 impl Schedule for Dpp {
     fn pricing(&self) -> Option<usize> {
         Some(self.horizon)
     }
 
-    fn choose(&mut self, view: &SlotView<'_>, _uniform: &mut dyn FnMut() -> f64) -> Option<usize> {
+    fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
         let value = view.loops.map(|l| l.value.as_slice()).unwrap_or(&[]);
         for (m, w) in self.weights.iter_mut().enumerate() {
             let voi = value.get(m).copied().unwrap_or(0.0);
             *w = self.z_power * view.p_hat[m] - self.z_age[m] * view.beta[m] - self.v * voi;
         }
-        least_negative(&self.weights, view.eligible)
+        super::least_negative(&self.weights, view.eligible, want(view), out);
     }
 
     fn update(&mut self, out: &Outcome<'_>) {
         let mut power = 0.0;
         for (m, z) in self.z_age.iter_mut().enumerate() {
             *z = (*z + out.beta[m] - self.aoi_budget).max(0.0);
-            if out.chosen == Some(m) {
-                power += out.p_hat[m];
+            if out.sent[m] {
+                power += out.p_sent[m];
             }
         }
         self.z_power = (self.z_power + power - self.power_budget).max(0.0);

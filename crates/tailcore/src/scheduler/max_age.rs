@@ -1,11 +1,12 @@
-//! Max-age: the eligible system with the largest AoI (ties to the lowest index).
+//! Max-age: the eligible systems of largest AoI (ties to the lowest index), C of them on C
+//! sub-channels.
 
-use super::{max_age_choose, Schedule, SlotView};
+use super::{top_by, want, Schedule, SlotView};
 
 pub struct MaxAge;
 
 impl Schedule for MaxAge {
-    fn choose(&mut self, view: &SlotView<'_>, _uniform: &mut dyn FnMut() -> f64) -> Option<usize> {
-        max_age_choose(view.beta, view.eligible)
+    fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
+        top_by(view.beta, view.eligible, want(view), out, |a, b| a > b);
     }
 }

@@ -2,8 +2,9 @@
 //! max-age and random baselines, and the rules that price a reception: value of information
 //! (`voi`), the Whittle index of Gauss-Markov remote estimation (`whittle`) and drift-plus-penalty
 //! with the control cost as penalty (`dpp`). The pure per-slot rules are here; one file per
-//! scheduler wraps them behind one small interface: `choose(slot view) -> Option<m>` and
-//! `update(outcome)`.
+//! scheduler wraps them behind one small interface: `choose(slot view, out)`, which ranks the
+//! systems to transmit, and `update(outcome)`. The uplink has C orthogonal sub-channels; the
+//! simulator's assignment stage gives the ranked systems their channels (slot.rs).
 
 pub mod control_aware;
 pub mod dpp;
@@ -35,11 +36,13 @@ pub struct Loops {
 /// What a scheduler sees before choosing in slot `k`.
 pub struct SlotView<'a> {
     pub k: usize,
+    /// Orthogonal sub-channels C: at most C systems transmit in the slot.
+    pub channels: usize,
     /// AoI of every system before this slot, beta(k-1).
     pub beta: &'a [f64],
-    /// Normalized power each system would transmit with.
+    /// Normalized power each system would transmit with (on its best channel when C > 1).
     pub p_hat: &'a [f64],
-    /// Whether each system can reach gamma_0 under its power policy (the CSI).
+    /// Whether each system can reach gamma_0 under its power policy (on some channel) (the CSI).
     pub eligible: &'a [bool],
     /// G_l(c_m) of every system, eq. (21); filled only for schedulers whose `needs_bound` is true.
     pub bound: &'a [f64],
@@ -49,9 +52,11 @@ pub struct SlotView<'a> {
 
 /// What happened in the slot.
 pub struct Outcome<'a> {
-    pub chosen: Option<usize>,
-    /// The system whose transmission succeeded.
-    pub success: Option<usize>,
+    /// Whether each system transmitted, and the normalized power it used (0 if silent).
+    pub sent: &'a [bool],
+    pub p_sent: &'a [f64],
+    /// Whether each system's transmission was received.
+    pub received: &'a [bool],
     /// AoI of every system after this slot, beta(k).
     pub beta: &'a [f64],
     pub p_hat: &'a [f64],
@@ -68,9 +73,56 @@ pub trait Schedule {
     fn pricing(&self) -> Option<usize> {
         None
     }
-    /// At most one system to transmit; `uniform` draws the slot's uniform if needed.
-    fn choose(&mut self, view: &SlotView<'_>, uniform: &mut dyn FnMut() -> f64) -> Option<usize>;
+    /// Whether the rule ignores the channel state: its picks transmit even where they cannot
+    /// reach gamma_0 (and fail), rather than being passed over.
+    fn blind(&self) -> bool {
+        false
+    }
+    /// The systems to transmit, best first, pushed to `out` (empty on entry): a blind rule gives
+    /// at most C; any other gives eligible candidates (at most `want(view)`), of which the
+    /// uplink serves the first that have a free channel they can use. `uniform` draws the
+    /// slot's next uniform.
+    fn choose(
+        &mut self,
+        view: &SlotView<'_>,
+        uniform: &mut dyn FnMut() -> f64,
+        out: &mut Vec<usize>,
+    );
     fn update(&mut self, _outcome: &Outcome<'_>) {}
+}
+
+/// How many candidates a channel-aware rule ranks: one on a single channel (an eligible system
+/// can always use it), every system on C > 1 (a candidate may find its channels taken).
+#[inline]
+pub fn want(view: &SlotView<'_>) -> usize {
+    if view.channels == 1 {
+        1
+    } else {
+        view.beta.len()
+    }
+}
+
+/// Up to `count` eligible systems in order of `better` (ties to the lowest index), by repeated
+/// selection: with `count` = 1, the first eligible system no other beats.
+pub fn top_by(
+    score: &[f64],
+    eligible: &[bool],
+    count: usize,
+    out: &mut Vec<usize>,
+    better: impl Fn(f64, f64) -> bool,
+) {
+    for _ in 0..count {
+        let mut best: Option<(usize, f64)> = None;
+        for (m, (&s, &ok)) in score.iter().zip(eligible).enumerate() {
+            if ok && !out.contains(&m) && best.is_none_or(|(_, bs)| better(s, bs)) {
+                best = Some((m, s));
+            }
+        }
+        match best {
+            Some((m, _)) => out.push(m),
+            None => break,
+        }
+    }
 }
 
 /// The schedulers, dispatched statically.
@@ -105,12 +157,17 @@ impl Scheduler {
         self.inner().pricing()
     }
 
+    pub fn blind(&mut self) -> bool {
+        self.inner().blind()
+    }
+
     pub fn choose(
         &mut self,
         view: &SlotView<'_>,
         uniform: &mut dyn FnMut() -> f64,
-    ) -> Option<usize> {
-        self.inner().choose(view, uniform)
+        out: &mut Vec<usize>,
+    ) {
+        self.inner().choose(view, uniform, out)
     }
 
     pub fn update(&mut self, outcome: &Outcome<'_>) {
@@ -168,6 +225,15 @@ pub fn ca_choose(weights: &[f64], eligible: &[bool]) -> Option<usize> {
         }
     }
     best.filter(|&(_, w)| w < 0.0).map(|(m, _)| m)
+}
+
+/// Up to `count` eligible systems of least negative weight, least first (ties to the lowest
+/// index): with `count` = 1, `ca_choose`.
+pub fn least_negative(weights: &[f64], eligible: &[bool], count: usize, out: &mut Vec<usize>) {
+    top_by(weights, eligible, count, out, |a, b| a < b);
+    while out.last().is_some_and(|&m| !(weights[m] < 0.0)) {
+        out.pop();
+    }
 }
 
 /// Largest AoI among eligible systems (ties to the lowest index).

@@ -1,12 +1,28 @@
-//! Uniformly random system each slot, blind to the channel.
+//! Uniformly random systems each slot, blind to the channel: min(C, M) distinct ones, the i-th
+//! drawn uniformly from those not yet drawn (in index order) with the slot's i-th uniform.
 
 use super::{Schedule, SlotView};
 
 pub struct RandomScheduler;
 
 impl Schedule for RandomScheduler {
-    fn choose(&mut self, view: &SlotView<'_>, uniform: &mut dyn FnMut() -> f64) -> Option<usize> {
+    fn blind(&self) -> bool {
+        true
+    }
+
+    fn choose(
+        &mut self,
+        view: &SlotView<'_>,
+        uniform: &mut dyn FnMut() -> f64,
+        out: &mut Vec<usize>,
+    ) {
         let m = view.beta.len();
-        Some(((uniform() * m as f64) as usize).min(m - 1))
+        for i in 0..view.channels.min(m) {
+            let left = m - i;
+            let j = ((uniform() * left as f64) as usize).min(left - 1);
+            // The j-th system (0-based) not drawn yet.
+            let pick = (0..m).filter(|s| !out.contains(s)).nth(j).unwrap_or(0);
+            out.push(pick);
+        }
     }
 }

@@ -18,11 +18,12 @@
 //! over the Gaussian marginals (closed form below; off-diagonal weights and the joint indicator
 //! are dropped).
 
-use super::{Schedule, SlotView};
+use super::{top_by, want, Schedule, SlotView};
 use nalgebra::{SMatrix, SVector};
 
 /// The VoI rule: the eligible system of largest `SlotView::loops.value` transmits (ties to the
-/// lowest index); a slot is never left idle while someone is eligible (transmitting is free).
+/// lowest index; C of them on C sub-channels); a slot is never left idle while someone is
+/// eligible (transmitting is free).
 pub struct Voi {
     pub horizon: usize,
 }
@@ -32,21 +33,15 @@ impl Schedule for Voi {
         Some(self.horizon)
     }
 
-    fn choose(&mut self, view: &SlotView<'_>, _uniform: &mut dyn FnMut() -> f64) -> Option<usize> {
+    fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
         let value = view.loops.map(|l| l.value.as_slice()).unwrap_or(&[]);
-        argmax_eligible(value, view.eligible)
+        top_largest(value, view.eligible, want(view), out);
     }
 }
 
-/// Index of the largest score among eligible systems (ties to the lowest index; NaN never wins).
-pub fn argmax_eligible(score: &[f64], eligible: &[bool]) -> Option<usize> {
-    let mut best: Option<(usize, f64)> = None;
-    for (m, (&s, &ok)) in score.iter().zip(eligible).enumerate() {
-        if ok && (best.is_none() || best.is_some_and(|(_, bs)| s > bs || bs.is_nan())) {
-            best = Some((m, s));
-        }
-    }
-    best.map(|(m, _)| m)
+/// Up to `count` eligible systems of largest score (ties to the lowest index; a NaN never wins).
+pub fn top_largest(score: &[f64], eligible: &[bool], count: usize, out: &mut Vec<usize>) {
+    top_by(score, eligible, count, out, |s, bs| s > bs || bs.is_nan());
 }
 
 /// Per-system constants of the look-ahead: A^h and N_h for h = 1..H.
@@ -60,7 +55,10 @@ impl<const D: usize> Lookahead<D> {
     pub fn new(a: &SMatrix<f64, D, D>, w: &SMatrix<f64, D, D>, horizon: usize) -> Self {
         let mut a_pow = Vec::with_capacity(horizon);
         let mut noise = Vec::with_capacity(horizon);
-        let (mut p, mut n) = (SMatrix::<f64, D, D>::identity(), SMatrix::<f64, D, D>::zeros());
+        let (mut p, mut n) = (
+            SMatrix::<f64, D, D>::identity(),
+            SMatrix::<f64, D, D>::zeros(),
+        );
         for _ in 0..horizon {
             // N_{h+1} = A N_h A^T + W, A^{h+1} = A A^h.
             n = a * n * a.transpose() + w;
@@ -90,7 +88,8 @@ pub fn tail_second_moment(mu: f64, s2: f64, eta: f64) -> f64 {
     let a = (eta - mu) / s;
     let b = (-eta - mu) / s;
     let m2 = mu * mu + s2;
-    m2 * (normal_sf(a) + normal_sf(-b)) + s * (normal_pdf(a) * (mu + eta) - normal_pdf(b) * (mu - eta))
+    m2 * (normal_sf(a) + normal_sf(-b))
+        + s * (normal_pdf(a) * (mu + eta) - normal_pdf(b) * (mu - eta))
 }
 
 const INV_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
@@ -170,7 +169,8 @@ pub fn value<const D: usize, const N: usize>(
             val += (wts.q * (s_no - s_rx)).trace();
         } else {
             let mu = p * x_hat;
-            val += stage(wts.q, wts.eta, &mu, &(s_no + nh)) - stage(wts.q, wts.eta, &mu, &(s_rx + nh));
+            val +=
+                stage(wts.q, wts.eta, &mu, &(s_no + nh)) - stage(wts.q, wts.eta, &mu, &(s_rx + nh));
         }
     }
     val
@@ -211,9 +211,22 @@ mod tests {
         let q = SMatrix::<f64, 1, 1>::new(1.0);
         let y = SMatrix::<f64, 1, 1>::new(0.0);
         let look = Lookahead::new(&a, &w, 1);
-        let wts = Weights { q: &q, y: &y, eta: &[0.0] };
+        let wts = Weights {
+            q: &q,
+            y: &y,
+            eta: &[0.0],
+        };
         let x = SVector::<f64, 1>::new(0.7);
-        let val = value(&look, &a, &b, &phi, &wts, &x, &SMatrix::new(2.0), &SMatrix::new(0.4));
+        let val = value(
+            &look,
+            &a,
+            &b,
+            &phi,
+            &wts,
+            &x,
+            &SMatrix::new(2.0),
+            &SMatrix::new(0.4),
+        );
         assert!((val - 3.75 * 1.6).abs() < 1e-12);
     }
 }

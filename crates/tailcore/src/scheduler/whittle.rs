@@ -9,14 +9,14 @@
 //! (Ornee and Sun, arXiv 2305.04809, derive the same structure for Gauss-Markov processes over
 //! parallel channels.) Here the channel is reliable given the CSI: an eligible system that
 //! transmits is received. Each slot the eligible system of largest index transmits (ties to the
-//! lowest index). W(h+1) - W(h) = (h+1)(f(h+2) - f(h+1)) >= 0, so on identical loops the index
+//! lowest index; the C largest on C sub-channels). W(h+1) - W(h) = (h+1)(f(h+2) - f(h+1)) >= 0, so on identical loops the index
 //! orders systems by age: the rule is max-age; loops that are more unstable, noisier or weigh
 //! more in the cost come first on a heterogeneous fleet.
 //!
 //! The index is carried incrementally per system (E_h, f(h+1) and sum_{j<=h} f(j)), reset on each
 //! reception, so a slot costs O(M D^3) whatever the age.
 
-use super::{Outcome, Schedule, SlotView};
+use super::{want, Outcome, Schedule, SlotView};
 
 /// Per-system constants and the running terms of the index.
 pub struct Whittle {
@@ -115,8 +115,8 @@ fn trace_prod(q: &[f64], e: &[f64], d: usize) -> f64 {
 }
 
 impl Schedule for Whittle {
-    fn choose(&mut self, view: &SlotView<'_>, _uniform: &mut dyn FnMut() -> f64) -> Option<usize> {
-        super::voi::argmax_eligible(&self.index, view.eligible)
+    fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
+        super::voi::top_largest(&self.index, view.eligible, want(view), out);
     }
 
     fn update(&mut self, out: &Outcome<'_>) {

@@ -1,0 +1,832 @@
+//! One run of the WNCS slot loop, as a short sequence of stages over a run state (the staged
+//! step of rapier's pipeline; ../STYLE.md). Per slot k after the warm-up:
+//!
+//! 1. `predict`: every controller's prediction (x_hat, Psi) of its state;
+//! 2. `channels`: each system's fading on each of the C sub-channels, its power and eligibility;
+//! 3. `price`: G_l(c) (eq. 21) and the loops' values, only for the schedulers that use them;
+//! 4. `schedule`: the scheduler ranks systems; `assign` gives the first ones distinct channels;
+//! 5. `receive`: each transmission is decoded by the MMSE receiver (success iff eligible), the
+//!    AoI updated and the scheduler told the outcome;
+//! 6. `control`: each controller acts on what it has, costs accrue, predictors learn, plants step.
+//!
+//! Draws are consumed in this order, system by system, so a run depends on (seed, run index)
+//! only; with C = 1 every stage does what the single-channel loop did, bit for bit.
+
+use crate::channel::{channel_from_normals, mmse_cov_info, transmit_power};
+use crate::draws::{Draws, Source};
+use crate::lyapunov::{dlyap_fixed, g_l, upsilon_gamma};
+use crate::observation;
+use crate::predictor::gpr::{GprPredictor, GprTarget};
+use crate::predictor::residual::ResidualGpr;
+use crate::predictor::{
+    arima::{predict_batch, ArimaPredictor, BatchScratch},
+    kalman::KalmanPredictor,
+    none::NoPrediction,
+    Context, Observation, Predictor, Scratch,
+};
+use crate::rng::Rng;
+use crate::scheduler::{
+    control_aware::ControlAware,
+    dpp::Dpp,
+    max_age::MaxAge,
+    random::RandomScheduler,
+    round_robin::RoundRobin,
+    top_by,
+    voi::{value as voi_value, Voi, Weights},
+    whittle::Whittle,
+    CaParams, Loops, Outcome, Scheduler, SlotView,
+};
+use crate::sim::{
+    current_gain, stage_cost, step_plant, PredictorKind, Prepared, RunOutput, SchedulerKind,
+    SimConfig, SystemSpec, Trajectory, AGE_BINS,
+};
+use nalgebra::{SMatrix, SVector};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Slots between two looks at the cancellation flag.
+const CANCEL_CHECK_SLOTS: usize = 16;
+
+/// One plant and its controller during a run.
+struct SysState<const D: usize, const N: usize> {
+    x: SVector<f64, D>,
+    last_rx: SVector<f64, D>,
+    beta: f64,
+    predictor: Predictor<D, N>,
+    /// (used state, applied action) pairs of the online gain fit, eq. (12).
+    gains: VecDeque<(SVector<f64, D>, SVector<f64, N>)>,
+    stab: f64,
+    ctrl: f64,
+    aoi: f64,
+    pow: f64,
+}
+
+impl<const D: usize, const N: usize> SysState<D, N> {
+    pub(crate) fn gains(&self) -> &VecDeque<(SVector<f64, D>, SVector<f64, N>)> {
+        &self.gains
+    }
+}
+
+fn new_predictor<const D: usize, const N: usize>(
+    cfg: &SimConfig,
+    x0: SVector<f64, D>,
+) -> Predictor<D, N> {
+    match cfg.predictor {
+        PredictorKind::None => Predictor::None(NoPrediction),
+        PredictorKind::Arima => {
+            Predictor::Arima(ArimaPredictor::new(cfg.arima_order, cfg.arima_window))
+        }
+        PredictorKind::Gpr if cfg.gpr.target == GprTarget::Residual => Predictor::Residual(
+            ResidualGpr::new(cfg.gpr.kernel, cfg.gpr.hyper, cfg.gpr.window, x0),
+        ),
+        PredictorKind::Gpr => Predictor::Gpr(GprPredictor::new(cfg.gpr)),
+        PredictorKind::Kalman => Predictor::Kalman(KalmanPredictor::new(x0)),
+    }
+}
+
+/// The look-ahead of the schedulers that price a reception.
+pub(crate) fn pricing_horizon(cfg: &SimConfig) -> Option<usize> {
+    matches!(cfg.scheduler, SchedulerKind::Voi | SchedulerKind::Dpp).then_some(cfg.voi_horizon)
+}
+
+fn new_scheduler(cfg: &SimConfig) -> Scheduler {
+    let flat = |f: fn(&SystemSpec) -> &Vec<f64>| -> Vec<f64> {
+        cfg.systems
+            .iter()
+            .flat_map(|s| f(s).iter().copied())
+            .collect()
+    };
+    match cfg.scheduler {
+        SchedulerKind::RoundRobin => Scheduler::RoundRobin(RoundRobin),
+        SchedulerKind::MaxAge => Scheduler::MaxAge(MaxAge),
+        SchedulerKind::Random => Scheduler::Random(RandomScheduler),
+        SchedulerKind::ControlAware => Scheduler::ControlAware(ControlAware::new(
+            CaParams {
+                v: cfg.v,
+                psi_beta: cfg.psi_beta,
+                psi_p: cfg.psi_p,
+                b_max: cfg.horizon as f64,
+            },
+            cfg.systems.len(),
+        )),
+        SchedulerKind::Voi => Scheduler::Voi(Voi {
+            horizon: cfg.voi_horizon,
+        }),
+        SchedulerKind::Whittle => Scheduler::Whittle(Whittle::new(
+            cfg.d,
+            flat(|s| &s.a),
+            flat(|s| &s.w),
+            flat(|s| &s.q),
+        )),
+        SchedulerKind::Dpp => Scheduler::Dpp(Dpp::new(
+            cfg.v,
+            cfg.voi_horizon,
+            cfg.dpp_aoi_budget,
+            cfg.dpp_power_budget,
+            cfg.systems.len(),
+        )),
+    }
+}
+
+/// Per-slot buffers of the uplink: C sub-channels per system, row-major over (system, channel).
+struct Uplink<const D: usize> {
+    c: usize,
+    rows: usize,
+    nv: f64,
+    zbuf: Vec<f64>,
+    /// F of each (system, channel), rows x D.
+    fs: Vec<f64>,
+    ftf: Vec<SMatrix<f64, D, D>>,
+    p_tx: Vec<f64>,
+    elig: Vec<bool>,
+    /// Per system, its best channel: the eligible one of least power (ties to the lowest
+    /// index), else the one of least power; with its power, p/P_max and eligibility.
+    best: Vec<usize>,
+    p_best: Vec<f64>,
+    p_hat: Vec<f64>,
+    elig_any: Vec<bool>,
+    rxbuf: Vec<f64>,
+}
+
+/// The slot's schedule: the ranked candidates, the (system, channel) pairs that transmit, and
+/// per system what it sent and whether it was received.
+struct Schedule<const D: usize> {
+    ranked: Vec<usize>,
+    age_ranked: Vec<usize>,
+    assigned: Vec<(usize, usize)>,
+    free: Vec<bool>,
+    sent: Vec<bool>,
+    p_sent: Vec<f64>,
+    rx: Vec<Option<(SVector<f64, D>, SMatrix<f64, D, D>)>>,
+    received: Vec<bool>,
+    /// Per channel: the system on it (-1: none) and whether it was received.
+    on_channel: Vec<i64>,
+    ok_channel: Vec<bool>,
+}
+
+#[derive(Default)]
+struct Counters {
+    z_fallbacks: u64,
+    gain_fallbacks: u64,
+    transmissions: u64,
+    successes: u64,
+    differs: u64,
+}
+
+/// Everything one run carries from slot to slot.
+struct RunState<'c, const D: usize, const N: usize> {
+    cfg: &'c SimConfig,
+    prep: &'c Prepared<D, N>,
+    draws: Draws<'c>,
+    scheduler: Scheduler,
+    blind: bool,
+    priced: bool,
+    needs_bound: bool,
+    st: Vec<SysState<D, N>>,
+    traj: Option<Trajectory>,
+    up: Uplink<D>,
+    sch: Schedule<D>,
+    x_hat: Vec<SVector<f64, D>>,
+    psi: Vec<SMatrix<f64, D, D>>,
+    gl: Vec<f64>,
+    betas: Vec<f64>,
+    loops: Loops,
+    n: Counters,
+    pred_err_sq: Vec<f64>,
+    pred_err_n: Vec<u64>,
+    // Scratch of the predictors and the policies.
+    scratch: Scratch,
+    arima_batch: bool,
+    arima_scratch: BatchScratch,
+    last_rx_buf: Vec<SVector<f64, D>>,
+    pred_out: Vec<(SVector<f64, D>, SMatrix<f64, D, D>)>,
+    wz: [f64; D],
+    ubuf: [f64; N],
+    pz: [f64; N],
+    mlp_buf: (Vec<f64>, Vec<f64>),
+    obs_buf: Vec<f64>,
+}
+
+pub(crate) fn run_one<const D: usize, const N: usize>(
+    cfg: &SimConfig,
+    prep: &Prepared<D, N>,
+    r: usize,
+    cancel: &AtomicBool,
+) -> RunOutput {
+    let mut run = RunState::new(cfg, prep, r);
+    let mut diverged = None;
+    for k in 0..cfg.horizon {
+        // The result is discarded when cancelled: stop this run at once.
+        if k % CANCEL_CHECK_SLOTS == 0 && cancel.load(Ordering::Relaxed) {
+            break;
+        }
+        if let Some(at) = run.slot(k) {
+            diverged = Some(at);
+            break;
+        }
+    }
+    run.finish(diverged)
+}
+
+impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
+    fn new(cfg: &'c SimConfig, prep: &'c Prepared<D, N>, r: usize) -> Self {
+        let mm = cfg.systems.len();
+        let kk = cfg.horizon;
+        let c = cfg.channels;
+        let run_index = cfg.run_offset + r as u64;
+        let draws = Draws::new(
+            Rng::for_run(cfg.seed, run_index),
+            cfg.injected.as_ref().map(|i| (i, r)),
+            mm,
+            kk,
+            c,
+        );
+        let traj = cfg
+            .trajectory_runs
+            .contains(&run_index)
+            .then(|| Trajectory {
+                x: Vec::with_capacity(kk * mm * D),
+                u: Vec::with_capacity(kk * mm * N),
+                x_used: Vec::with_capacity(kk * mm * D),
+                aoi: Vec::with_capacity(kk * mm),
+                power: Vec::with_capacity(kk * mm),
+                scheduled: Vec::with_capacity(kk * c),
+                success: Vec::with_capacity(kk * c),
+            });
+        let mut scheduler = new_scheduler(cfg);
+        let priced = scheduler.pricing().is_some();
+        let loops = if priced {
+            Loops {
+                d: D,
+                n: N,
+                x_hat: vec![0.0; mm * D],
+                psi: vec![0.0; mm * D * D],
+                v: vec![0.0; mm * D * D],
+                gain: vec![0.0; mm * N * D],
+                q: cfg
+                    .systems
+                    .iter()
+                    .flat_map(|s| s.q.iter().copied())
+                    .collect(),
+                y: cfg
+                    .systems
+                    .iter()
+                    .flat_map(|s| s.y.iter().copied())
+                    .collect(),
+                value: vec![0.0; mm],
+            }
+        } else {
+            Loops::default()
+        };
+        let st: Vec<SysState<D, N>> = cfg
+            .systems
+            .iter()
+            .map(|s| {
+                let x0 = SVector::<f64, D>::from_column_slice(&s.x0);
+                SysState {
+                    x: x0,
+                    last_rx: x0,
+                    beta: 1.0,
+                    predictor: new_predictor(cfg, x0),
+                    gains: VecDeque::new(),
+                    stab: 0.0,
+                    ctrl: 0.0,
+                    aoi: 0.0,
+                    pow: 0.0,
+                }
+            })
+            .collect();
+        let arima_batch = st
+            .iter()
+            .all(|s| matches!(&s.predictor, Predictor::Arima(p) if p.batches()));
+        let rows = cfg.channel.rows(D);
+        RunState {
+            cfg,
+            prep,
+            draws,
+            blind: scheduler.blind(),
+            needs_bound: scheduler.needs_bound(),
+            scheduler,
+            priced,
+            st,
+            traj,
+            up: Uplink {
+                c,
+                rows,
+                nv: cfg.channel.noise_var(cfg.n0),
+                zbuf: vec![0.0; c * cfg.channel.normals_per_draw(D)],
+                fs: vec![0.0; mm * c * rows * D],
+                ftf: vec![SMatrix::zeros(); mm * c],
+                p_tx: vec![0.0; mm * c],
+                elig: vec![false; mm * c],
+                best: vec![0; mm],
+                p_best: vec![0.0; mm],
+                p_hat: vec![0.0; mm],
+                elig_any: vec![false; mm],
+                rxbuf: vec![0.0; rows],
+            },
+            sch: Schedule {
+                ranked: Vec::with_capacity(mm),
+                age_ranked: Vec::with_capacity(mm),
+                assigned: Vec::with_capacity(c),
+                free: vec![true; c],
+                sent: vec![false; mm],
+                p_sent: vec![0.0; mm],
+                rx: vec![None; mm],
+                received: vec![false; mm],
+                on_channel: vec![-1; c],
+                ok_channel: vec![false; c],
+            },
+            x_hat: vec![SVector::zeros(); mm],
+            psi: vec![SMatrix::zeros(); mm],
+            gl: vec![0.0; mm],
+            betas: vec![0.0; mm],
+            loops,
+            n: Counters::default(),
+            pred_err_sq: vec![0.0; AGE_BINS],
+            pred_err_n: vec![0; AGE_BINS],
+            scratch: Scratch::default(),
+            arima_batch,
+            arima_scratch: BatchScratch::default(),
+            last_rx_buf: vec![SVector::zeros(); mm],
+            pred_out: vec![(SVector::zeros(), SMatrix::zeros()); mm],
+            wz: [0.0; D],
+            ubuf: [0.0; N],
+            pz: [0.0; N],
+            mlp_buf: (Vec::new(), Vec::new()),
+            obs_buf: Vec::with_capacity(D + 2),
+        }
+    }
+
+    /// One slot; returns (slot, system) if a plant left the divergence bound.
+    fn slot(&mut self, k: usize) -> Option<(usize, usize)> {
+        let warmup = k < self.cfg.warmup_slots;
+        self.sch.clear();
+        if !warmup {
+            self.predict(k);
+            self.channels(k);
+            self.price();
+            self.schedule(k);
+            self.receive(k);
+        }
+        if let Some(t) = self.traj.as_mut() {
+            t.scheduled.extend_from_slice(&self.sch.on_channel);
+            t.success.extend_from_slice(&self.sch.ok_channel);
+        }
+        self.control(k, warmup)
+    }
+
+    /// Stage 1: predictions for every controller (what it knows before this slot's reception),
+    /// and their error by the age of the information. ARIMA's M x D fits are independent and run
+    /// lane-parallel (same numbers).
+    fn predict(&mut self, k: usize) {
+        let mm = self.st.len();
+        if self.arima_batch {
+            for (buf, s) in self.last_rx_buf.iter_mut().zip(&self.st) {
+                *buf = s.last_rx;
+            }
+            let mut preds: Vec<&mut ArimaPredictor<D>> = self
+                .st
+                .iter_mut()
+                .filter_map(|s| match &mut s.predictor {
+                    Predictor::Arima(p) => Some(p),
+                    _ => None,
+                })
+                .collect();
+            predict_batch(
+                &mut preds,
+                &self.last_rx_buf,
+                &self.prep.w,
+                &mut self.arima_scratch,
+                &mut self.pred_out,
+            );
+            for m in 0..mm {
+                (self.x_hat[m], self.psi[m]) = self.pred_out[m];
+            }
+        }
+        for m in 0..mm {
+            let s = &mut self.st[m];
+            if !self.arima_batch {
+                let mut ctx = Context {
+                    model: self.prep.model(m),
+                    m,
+                    last_rx: s.last_rx,
+                    draws: &mut self.draws,
+                    scratch: &mut self.scratch,
+                };
+                (self.x_hat[m], self.psi[m]) = s.predictor.predict(k, &mut ctx);
+            }
+            let bin = (s.beta as usize).clamp(1, AGE_BINS) - 1;
+            self.pred_err_sq[bin] += (self.x_hat[m] - s.x).norm_squared();
+            self.pred_err_n[bin] += 1;
+        }
+    }
+
+    /// Stage 2: every system's fading on each sub-channel, its power and eligibility there, and
+    /// its best channel.
+    fn channels(&mut self, k: usize) {
+        let cfg = self.cfg;
+        let up = &mut self.up;
+        let (c, rows) = (up.c, up.rows);
+        let nh = up.zbuf.len() / c;
+        for m in 0..self.st.len() {
+            self.draws.fill(Source::Channel, k, m, &mut up.zbuf);
+            let mut best: Option<(usize, f64, bool)> = None;
+            for ch in 0..c {
+                let j = m * c + ch;
+                let f = &mut up.fs[j * rows * D..(j + 1) * rows * D];
+                let h2 = channel_from_normals(
+                    cfg.channel,
+                    D,
+                    &up.zbuf[ch * nh..(ch + 1) * nh],
+                    &cfg.omega_obs,
+                    f,
+                );
+                let mut g = SMatrix::<f64, D, D>::zeros();
+                for row in 0..rows {
+                    for i in 0..D {
+                        for jj in 0..D {
+                            g[(i, jj)] += f[row * D + i] * f[row * D + jj];
+                        }
+                    }
+                }
+                up.ftf[j] = g;
+                let (p, ok) = transmit_power(
+                    cfg.power,
+                    h2,
+                    cfg.gamma0,
+                    cfg.n0,
+                    cfg.bandwidth,
+                    cfg.p_max_mw,
+                );
+                up.p_tx[j] = p;
+                up.elig[j] = ok;
+                let better = match best {
+                    None => true,
+                    Some((_, bp, bok)) => (ok && !bok) || (ok == bok && p < bp),
+                };
+                if better {
+                    best = Some((ch, p, ok));
+                }
+            }
+            let (ch, p, ok) = best.unwrap_or((0, 0.0, false));
+            up.best[m] = ch;
+            up.p_best[m] = p;
+            up.p_hat[m] = p / cfg.p_max_mw;
+            up.elig_any[m] = ok;
+            self.betas[m] = self.st[m].beta;
+        }
+    }
+
+    /// The covariance V the MMSE receiver leaves for system m on channel j = m C + ch at power p
+    /// (V = S when nothing is sent).
+    fn v_rx(&self, j: usize, p: f64) -> SMatrix<f64, D, D> {
+        mmse_cov_info(&self.prep.s_inv, &self.up.ftf[j], p, self.up.nv).unwrap_or(self.prep.s_prior)
+    }
+
+    /// Stage 3: what the pricing schedulers see, each system on its best channel: the stability
+    /// bound G_l(c) of eq. (21), and the loops' predictions, gains and values (voi.rs).
+    fn price(&mut self) {
+        let (cfg, prep) = (self.cfg, self.prep);
+        if !(self.needs_bound || self.priced) {
+            return;
+        }
+        for m in 0..self.st.len() {
+            let phi = current_gain(
+                prep,
+                self.st[m].gains(),
+                m,
+                cfg.gain_window,
+                &mut self.n.gain_fallbacks,
+            );
+            let j = m * self.up.c + self.up.best[m];
+            let p = self.up.p_best[m];
+            if self.needs_bound {
+                let ac = prep.a[m] - prep.b[m] * phi;
+                let z = match dlyap_fixed(&ac, &SMatrix::<f64, D, D>::identity()) {
+                    Some(z) => z,
+                    None => {
+                        self.n.z_fallbacks += 1;
+                        SMatrix::identity()
+                    }
+                };
+                let v = self.v_rx(j, p);
+                let (ups, gam) = upsilon_gamma(
+                    &prep.a[m],
+                    &prep.b[m],
+                    &phi,
+                    &z,
+                    &self.x_hat[m],
+                    &self.psi[m],
+                    &v,
+                    &prep.w[m],
+                    cfg.zeta,
+                );
+                self.gl[m] = g_l(ups, gam);
+            }
+            if self.priced {
+                let v = if p > 0.0 {
+                    self.v_rx(j, p)
+                } else {
+                    prep.s_prior
+                };
+                let wts = Weights {
+                    q: &prep.q[m],
+                    y: &prep.y[m],
+                    eta: &cfg.systems[m].eta,
+                };
+                let l = &mut self.loops;
+                l.value[m] = voi_value(
+                    &prep.lookahead[m],
+                    &prep.a[m],
+                    &prep.b[m],
+                    &phi,
+                    &wts,
+                    &self.x_hat[m],
+                    &self.psi[m],
+                    &v,
+                );
+                l.x_hat[m * D..(m + 1) * D].copy_from_slice(self.x_hat[m].as_slice());
+                for i in 0..D {
+                    for jj in 0..D {
+                        l.psi[(m * D + i) * D + jj] = self.psi[m][(i, jj)];
+                        l.v[(m * D + i) * D + jj] = v[(i, jj)];
+                    }
+                }
+                for i in 0..N {
+                    for jj in 0..D {
+                        l.gain[(m * N + i) * D + jj] = phi[(i, jj)];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Stage 4: the scheduler ranks systems, and the assignment gives each of the first a free
+    /// channel: the free one it can use with least power; a blind rule's pick with none takes the
+    /// lowest free channel (and fails), another rule's is passed over.
+    fn schedule(&mut self, k: usize) {
+        let view = SlotView {
+            k,
+            channels: self.up.c,
+            beta: &self.betas,
+            p_hat: &self.up.p_hat,
+            eligible: &self.up.elig_any,
+            bound: &self.gl,
+            loops: self.priced.then_some(&self.loops),
+        };
+        let draws = &mut self.draws;
+        let mut i = 0;
+        self.scheduler.choose(
+            &view,
+            &mut || {
+                i += 1;
+                draws.uniform(k, i - 1)
+            },
+            &mut self.sch.ranked,
+        );
+        let (up, sch) = (&self.up, &mut self.sch);
+        for &m in &sch.ranked {
+            if sch.assigned.len() == up.c {
+                break;
+            }
+            let mut pick: Option<usize> = None;
+            for ch in 0..up.c {
+                let j = m * up.c + ch;
+                if sch.free[ch]
+                    && up.elig[j]
+                    && pick.is_none_or(|b| up.p_tx[j] < up.p_tx[m * up.c + b])
+                {
+                    pick = Some(ch);
+                }
+            }
+            if pick.is_none() && self.blind {
+                pick = sch.free.iter().position(|&f| f);
+            }
+            if let Some(ch) = pick {
+                sch.free[ch] = false;
+                sch.assigned.push((m, ch));
+            }
+        }
+        // The same slot under max-age: does this rule send another set of systems?
+        top_by(
+            &self.betas,
+            &up.elig_any,
+            up.c.min(self.betas.len()),
+            &mut sch.age_ranked,
+            |a, b| a > b,
+        );
+        let same = sch.assigned.len() == sch.age_ranked.len()
+            && sch.assigned.iter().all(|(m, _)| sch.age_ranked.contains(m));
+        if !same {
+            self.n.differs += 1;
+        }
+    }
+
+    /// Stage 5: transmissions in system order, MMSE decoding, AoI, and the scheduler's update.
+    fn receive(&mut self, k: usize) {
+        let (up, sch, prep) = (&mut self.up, &mut self.sch, self.prep);
+        sch.assigned.sort_unstable();
+        for &(m, ch) in &sch.assigned {
+            let j = m * up.c + ch;
+            let p = up.p_tx[j];
+            self.n.transmissions += 1;
+            sch.sent[m] = true;
+            sch.p_sent[m] = p / self.cfg.p_max_mw;
+            sch.on_channel[ch] = m as i64;
+            if !up.elig[j] {
+                continue;
+            }
+            self.n.successes += 1;
+            let v = mmse_cov_info(&prep.s_inv, &up.ftf[j], p, up.nv).unwrap_or(prep.s_prior);
+            self.draws.fill(Source::Receiver, k, m, &mut up.rxbuf);
+            let f = &up.fs[j * up.rows * D..(j + 1) * up.rows * D];
+            let x = self.st[m].x;
+            // F^T y with y = sqrt(p) F x + n.
+            let mut fty = SVector::<f64, D>::zeros();
+            for row in 0..up.rows {
+                let mut yr = up.rxbuf[row] * up.nv.sqrt();
+                for jj in 0..D {
+                    yr += p.sqrt() * f[row * D + jj] * x[jj];
+                }
+                for i in 0..D {
+                    fty[i] += f[row * D + i] * yr;
+                }
+            }
+            sch.rx[m] = Some((v * fty * (p.sqrt() / up.nv), v));
+            sch.received[m] = true;
+            sch.ok_channel[ch] = true;
+        }
+        for (m, s) in self.st.iter_mut().enumerate() {
+            s.beta = if sch.received[m] { 1.0 } else { s.beta + 1.0 };
+            self.betas[m] = s.beta;
+        }
+        self.scheduler.update(&Outcome {
+            sent: &sch.sent,
+            p_sent: &sch.p_sent,
+            received: &sch.received,
+            beta: &self.betas,
+            p_hat: &up.p_hat,
+            bound: &self.gl,
+        });
+    }
+
+    /// Stage 6: control, costs, predictor updates, plant step.
+    fn control(&mut self, k: usize, warmup: bool) -> Option<(usize, usize)> {
+        let (cfg, prep) = (self.cfg, self.prep);
+        for m in 0..self.st.len() {
+            let spec = &cfg.systems[m];
+            let s = &mut self.st[m];
+            let fresh = if warmup {
+                // Fully observed: the exact state, known without error.
+                Some((s.x, SMatrix::<f64, D, D>::zeros()))
+            } else {
+                self.sch.rx[m]
+            };
+            let policy = &cfg.policies[spec.policy];
+            let (used, applied) = match &fresh {
+                Some((xt, _)) => (*xt, true),
+                None if s.predictor.acts_without_reception() => (self.x_hat[m], true),
+                None => (s.last_rx, false),
+            };
+            let mut u = SVector::<f64, N>::zeros();
+            if applied {
+                if policy.is_stochastic() {
+                    self.draws.fill(Source::Policy, k, m, &mut self.pz);
+                }
+                let cov_trace = match &fresh {
+                    Some((_, v)) => v.trace(),
+                    None => self.psi[m].trace(),
+                };
+                observation::fill(
+                    policy.input(),
+                    used.as_slice(),
+                    s.beta,
+                    cov_trace,
+                    &mut self.obs_buf,
+                );
+                policy.sample(
+                    &self.obs_buf,
+                    &self.pz,
+                    cfg.u_min,
+                    cfg.u_max,
+                    &mut self.ubuf,
+                    &mut self.mlp_buf,
+                );
+                u = SVector::<f64, N>::from_column_slice(&self.ubuf) * cfg.action_scale;
+            }
+            let x = s.x;
+            let (stab, ctrl) = stage_cost(&x, &u, &prep.q[m], &prep.y[m], &spec.eta, spec.tail);
+            s.stab += stab;
+            s.ctrl += ctrl;
+            s.aoi += s.beta;
+            let p_sent = self.sch.p_sent[m];
+            if self.sch.sent[m] {
+                s.pow += p_sent;
+            }
+            if let Some(t) = self.traj.as_mut() {
+                t.x.extend_from_slice(x.as_slice());
+                t.u.extend_from_slice(u.as_slice());
+                t.x_used.extend_from_slice(used.as_slice());
+                t.aoi.push(s.beta);
+                t.power.push(p_sent);
+            }
+            if applied {
+                if s.gains.len() == cfg.gain_window {
+                    s.gains.pop_front();
+                }
+                s.gains.push_back((used, u));
+            }
+            if let Some((xt, _)) = fresh {
+                s.last_rx = xt;
+            }
+            let obs = Observation {
+                k,
+                fresh,
+                used,
+                u,
+                psi: if warmup {
+                    SMatrix::zeros()
+                } else {
+                    self.psi[m]
+                },
+            };
+            s.predictor.observe(&obs, &prep.model(m));
+            // Plant step.
+            for zi in self.wz.iter_mut() {
+                *zi = 0.0;
+            }
+            self.draws.fill(Source::Plant, k, m, &mut self.wz);
+            let w = prep.wl[m] * SVector::<f64, D>::from_column_slice(&self.wz);
+            s.x = step_plant(spec.plant, &prep.a[m], &prep.b[m], &x, &u, &w);
+            if s.x
+                .iter()
+                .any(|v| !v.is_finite() || v.abs() > cfg.divergence_bound)
+            {
+                return Some((k, m));
+            }
+        }
+        None
+    }
+
+    /// The run's time averages (NaN when it diverged) and counters.
+    fn finish(mut self, diverged: Option<(usize, usize)>) -> RunOutput {
+        let (mm, c) = (self.st.len(), self.up.c);
+        if let (Some((kd, _)), Some(t)) = (diverged, self.traj.as_mut()) {
+            // Keep whole slots only: the diverged slot was recorded for some systems.
+            t.x.truncate(kd * mm * D);
+            t.u.truncate(kd * mm * N);
+            t.x_used.truncate(kd * mm * D);
+            t.aoi.truncate(kd * mm);
+            t.power.truncate(kd * mm);
+            t.scheduled.truncate(kd * c);
+            t.success.truncate(kd * c);
+        }
+        let cfg = self.cfg;
+        let nan = || vec![f64::NAN; mm];
+        let mut out = RunOutput {
+            stability: nan(),
+            control: nan(),
+            aoi: nan(),
+            power: nan(),
+            comm: nan(),
+            diverged_slot: diverged.map_or(-1, |(k, _)| k as i64),
+            diverged_system: diverged.map_or(-1, |(_, m)| m as i64),
+            z_fallbacks: self.n.z_fallbacks,
+            gain_fallbacks: self.n.gain_fallbacks,
+            transmissions: self.n.transmissions,
+            successes: self.n.successes,
+            ca_differs: self.n.differs,
+            pred_err_sq: self.pred_err_sq,
+            pred_err_n: self.pred_err_n,
+            trajectory: self.traj,
+        };
+        if diverged.is_none() {
+            let kf = cfg.horizon as f64;
+            for (m, s) in self.st.iter().enumerate() {
+                out.stability[m] = s.stab / kf;
+                out.control[m] = s.ctrl / kf;
+                out.aoi[m] = s.aoi / kf;
+                out.power[m] = s.pow / kf;
+                out.comm[m] =
+                    cfg.psi_beta * (1.0 + out.aoi[m]).ln() + cfg.psi_p * (1.0 + out.power[m]).ln();
+            }
+        }
+        out
+    }
+}
+
+impl<const D: usize> Schedule<D> {
+    fn clear(&mut self) {
+        self.ranked.clear();
+        self.age_ranked.clear();
+        self.assigned.clear();
+        self.free.iter_mut().for_each(|f| *f = true);
+        self.sent.iter_mut().for_each(|f| *f = false);
+        self.p_sent.iter_mut().for_each(|p| *p = 0.0);
+        self.rx.iter_mut().for_each(|r| *r = None);
+        self.received.iter_mut().for_each(|f| *f = false);
+        self.on_channel.iter_mut().for_each(|c| *c = -1);
+        self.ok_channel.iter_mut().for_each(|f| *f = false);
+    }
+}
