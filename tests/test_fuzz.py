@@ -233,6 +233,10 @@ def kernel_call(draw: st.DrawFn) -> tuple[str, Callable[[], Any]]:
         eligible = Slot(st.lists(st.booleans(), min_size=m, max_size=m), HOSTILE)
         slots = [A((m, 3), POS), A((m,), POS), A((m,), UNIT), eligible, A((m,), UNIT), S(POS), S(POS), S(POS)]
         slots.append(S(st.floats(1.0, 1e3)))
+    elif name == "voi_value":
+        horizon = Slot(st.integers(1, 20), st.one_of(st.integers(-(2**70), 2**70), HOSTILE))
+        slots = [A((d, d)), A((d, n)), A((n, d)), COV(d), COV(n), COV(d), A((d,), UNIT), A((d,))]
+        slots += [COV(d), COV(d), horizon]
     else:  # pragma: no cover - a kernel added without a strategy
         raise AssertionError(f"no strategy for kernels.{name}")
     nbad = min(len(slots), draw(st.sampled_from([0, 0, 1, 1, 2])))
@@ -279,6 +283,10 @@ def good_field(name: str, default: Any) -> st.SearchStrategy[Any]:
         return st.tuples(st.floats(1e-4, 1.0), st.floats(1.0, 1e4))
     if name in ("p_dbm", "p_max_dbm", "gamma0_db"):
         return st.floats(-20.0, 40.0)
+    if name == "channels":
+        return st.integers(1, 4)
+    if default is None:  # an optional number (dpp_aoi_budget)
+        return st.one_of(st.none(), st.floats(0.5, 30.0), st.integers(1, 30))
     if isinstance(default, int):
         return st.integers(max(0, default - 3), default + 3)
     return st.one_of(st.just(default), st.floats(0.5, 2.0).map(lambda f: default * f), st.integers(1, 3))

@@ -540,6 +540,132 @@ fn bench_policy(c: &mut Criterion) {
     g.finish();
 }
 
+/// The paper's fleet of M linearized mountain cars (Q = I, Y = 1, eta = 0.1, W = 0.01 I, x0 =
+/// [-1.5, 0]) under the LQR policy, fixed power 28.2 dBm of P_max 30 dBm on the complex channel,
+/// one run of `horizon` slots on one thread.
+fn slot_config(
+    m: usize,
+    horizon: usize,
+    scheduler: tailcore::sim::SchedulerKind,
+    predictor: tailcore::sim::PredictorKind,
+    channels: usize,
+) -> tailcore::sim::SimConfig {
+    use tailcore::gpr::{Kernel, RefitBounds};
+    use tailcore::predictor::gpr::{GprData, GprOptions, GprTarget};
+    use tailcore::sim::{PlantKind, SimConfig, SystemSpec, TailKind};
+    let k = mountain_car_lqr();
+    let w = vec![0.01, 0.0, 0.0, 0.01];
+    let system = SystemSpec {
+        plant: PlantKind::MountainCar {
+            alpha: 0.0025,
+            b: 3.0,
+        },
+        a: vec![1.0075, 1.0, 0.0075, 1.0],
+        b: vec![1.0, 1.0],
+        w: w.clone(),
+        w_factor: vec![0.1, 0.0, 0.0, 0.1],
+        q: vec![1.0, 0.0, 0.0, 1.0],
+        y: vec![1.0],
+        eta: vec![0.1, 0.1],
+        tail: TailKind::Any,
+        x0: vec![-1.5, 0.0],
+        policy: 0,
+    };
+    SimConfig {
+        d: D,
+        n: 1,
+        systems: vec![system; m],
+        policies: vec![Policy::Linear {
+            k: vec![k[(0, 0)], k[(0, 1)]],
+        }],
+        channel: ChannelKind::Complex,
+        channels,
+        power: channel::PowerPolicy::Fixed {
+            p_mw: 10f64.powf(2.82),
+        },
+        p_max_mw: 1000.0,
+        n0: 1.0,
+        bandwidth: 1.0,
+        gamma0: 100.0,
+        omega_obs: vec![1.0, 0.0, 0.0, 1.0],
+        s_prior: vec![1.0, 0.0, 0.0, 1.0],
+        scheduler,
+        predictor,
+        gpr: GprOptions {
+            kernel: Kernel::Periodic,
+            hyper: HP,
+            data: GprData::Receptions,
+            window: 10,
+            lag: 0,
+            refit: false,
+            restarts: 0,
+            bounds: RefitBounds {
+                amp: (1e-5, 1e5),
+                l: (1e-2, 1e2),
+            },
+            target: GprTarget::State,
+        },
+        arima_order: ArimaOrder { p: 1, d: 0, q: 1 },
+        arima_window: 50,
+        gain_window: 20,
+        v: 1000.0,
+        voi_horizon: 5,
+        dpp_aoi_budget: m as f64,
+        dpp_power_budget: 0.5,
+        psi_beta: 1.0,
+        psi_p: 1.0,
+        zeta: 0.1,
+        u_min: -10.0,
+        u_max: 10.0,
+        action_scale: 1.0,
+        warmup_slots: 0,
+        divergence_bound: 1e6,
+        horizon,
+        runs: 1,
+        run_offset: 0,
+        seed: 7,
+        threads: 1,
+        trajectory_runs: vec![],
+        injected: None,
+    }
+}
+
+/// Whole horizons (1000 slots, one run, one thread) of the simulator per scheduler, with the
+/// Kalman predictor at M = 21 and 6, and C = 1 against C = 2: the time of a slot is the horizon's
+/// time / 1000, of a plant-slot that / M.
+fn bench_slot_loop(c: &mut Criterion) {
+    use tailcore::sim::{simulate, PredictorKind, SchedulerKind};
+    let mut g = c.benchmark_group("slot_loop");
+    g.sample_size(15);
+    let schedulers = [
+        ("max_age", SchedulerKind::MaxAge),
+        ("round_robin", SchedulerKind::RoundRobin),
+        ("voi", SchedulerKind::Voi),
+        ("dpp", SchedulerKind::Dpp),
+        ("whittle", SchedulerKind::Whittle),
+        ("control_aware", SchedulerKind::ControlAware),
+    ];
+    for m in [21usize, 6] {
+        for (name, kind) in schedulers {
+            let cfg = slot_config(m, 1000, kind, PredictorKind::Kalman, 1);
+            g.bench_function(format!("{name}_kalman_m{m}_c1_k1000"), |b| {
+                b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+            });
+        }
+    }
+    for (name, kind) in [
+        ("max_age", SchedulerKind::MaxAge),
+        ("round_robin", SchedulerKind::RoundRobin),
+        ("voi", SchedulerKind::Voi),
+    ] {
+        let cfg = slot_config(21, 1000, kind, PredictorKind::Kalman, 2);
+        g.bench_function(format!("{name}_kalman_m21_c2_k1000"), |b| {
+            b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+        });
+    }
+    g.finish();
+}
+
 fn bench_rng(c: &mut Criterion) {
     let mut g = c.benchmark_group("rng");
     g.bench_function("normal", |b| {
@@ -554,6 +680,6 @@ criterion_group! {
     name = benches;
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
-        bench_policy, bench_rng
+        bench_policy, bench_rng, bench_slot_loop
 }
 criterion_main!(benches);
