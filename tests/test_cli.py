@@ -15,7 +15,7 @@ import pytest
 import tailwncs
 from tailwncs import Method, Scenario
 from tailwncs.cli import main
-from tailwncs.sim import METRICS
+from tailwncs.sim import METRICS, SCHEDULERS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -205,7 +205,7 @@ def test_reproduce_outputs(reproduced: Path) -> None:
     for sub in SETTING_DIRS:
         rows = _read_summary(out / sub / "summary.csv")
         assert set(SUMMARY_COLUMNS) <= set(rows[0])
-        beyond = {"paper": {"Full+", "V1+K", "V1+A"}, "authors": {"Full+", "V1+K"}}.get(sub, set())
+        beyond = {"paper": {"Full+", "V1+K", "V1+A", "CoDesign"}, "authors": {"Full+", "V1+K"}}.get(sub, set())
         methods = {"V1", "V2", "V3", "V4", "Full"} | beyond
         assert len(rows) == len(methods) * len(expected_m[sub])  # variants (and beyond-the-paper presets) x M
         assert {r["method"] for r in rows} == methods
@@ -219,7 +219,7 @@ def test_reproduce_outputs(reproduced: Path) -> None:
         assert all(pq.read_table(p).num_rows == 2 for p in parts)
     combined = _read_summary(out / "summary.csv")
     assert {r["setting"] for r in combined} == set(SETTING_DIRS)
-    assert len(combined) == 8 * 7 + 7 * 2 + 5 * 7
+    assert len(combined) == 9 * 7 + 7 * 2 + 5 * 7
     assert any(math.isfinite(float(r["total_cost"])) for r in combined)
     for name in FIGURES:
         data = (out / name).read_bytes()
@@ -232,6 +232,13 @@ def test_reproduce_outputs(reproduced: Path) -> None:
         assert name in report
     abl = _read_summary(out / "ablation" / "ablation.csv")
     assert len(abl) == 2 * 2 * 12  # (paper, authors) x M in (6, 21) x (base + 11 factors)
+    board = _read_summary(out / "leaderboard" / "leaderboard.csv")
+    # (mountain car, fleet) x M in (6, 21) x C in (1, 2) x 7 schedulers x 3 predictors x 2 policies
+    assert len(board) == 2 * 2 * 2 * 7 * 3 * 2
+    assert {r["scheduler"] for r in board} == set(SCHEDULERS)
+    assert all(0.0 <= float(r["differs_from_max_age"]) <= 1.0 for r in board)
+    assert "## Scheduler leaderboard" in report and "fig_codesign_total_cost.png" in report
+    assert "CoDesign's one-factor ablation" in report
 
 
 def test_reproduce_resumes(reproduced: Path) -> None:
@@ -247,14 +254,14 @@ def test_reproduce_resumes(reproduced: Path) -> None:
     assert main([*REPRODUCE, "--out", str(out)]) == 0
     assert lost.exists()
     assert {p: p.stat().st_mtime_ns for p in cells if p != lost} == {p: t for p, t in mtimes.items() if p != lost}
-    assert len(_read_summary(out / "paper" / "summary.csv")) == 56  # 8 methods x 7 M
+    assert len(_read_summary(out / "paper" / "summary.csv")) == 63  # 9 methods x 7 M
 
     # a changed input is not reused: another horizon simulates new cells, the old ones are set aside
     # (kept in _superseded/, which Parquet readers of the store skip)
     assert main(["reproduce", "--quick", "--runs", "2", "--horizon", "61", "--out", str(out)]) == 0
-    assert len(list((out / "paper").glob("store*/part-*.parquet"))) == 56
-    assert len(list((out / "paper").glob("store*/_superseded/part-*.parquet"))) == 56
-    assert len(_read_summary(out / "paper" / "summary.csv")) == 56
+    assert len(list((out / "paper").glob("store*/part-*.parquet"))) == 63
+    assert len(list((out / "paper").glob("store*/_superseded/part-*.parquet"))) == 63
+    assert len(_read_summary(out / "paper" / "summary.csv")) == 63
 
 
 def test_ablate_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -301,7 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate a method on a scenario and print the summary")
     s.add_argument("--method", default="Full", help="V1, V2, V3, V4 or Full (default Full)")
-    s.add_argument("--scheduler", choices=["round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp"])
+    s.add_argument(
+        "--scheduler", choices=["round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp"]
+    )
     s.add_argument("--predictor", choices=["none", "arima", "gpr", "kalman"])
     s.add_argument("--policy", help="tail, classic, lqr, zero or a policy .json file")
     s.add_argument("--systems", type=int, default=6)

@@ -249,8 +249,10 @@ class Scenario(BaseModel):
     S: Matrix | None = None
     v: Annotated[Real, Field(gt=0, allow_inf_nan=False)] = 1000.0
     zeta: Annotated[Real, Field(gt=0, le=1)] = 0.1
-    #: Look-ahead H (slots) of the value of information priced by the ``voi`` and ``dpp`` schedulers.
-    voi_horizon: Annotated[Int, Field(ge=1, le=1000)] = 5
+    #: Look-ahead H (slots) of the value of information priced by the ``voi`` and ``dpp``
+    #: schedulers (20: chosen on seed 1 with CoDesign; shorter look-aheads starve the steep loops
+    #: of a heterogeneous fleet at M = 21, docs/model.md decision 21).
+    voi_horizon: Annotated[Int, Field(ge=1, le=1000)] = 20
     #: ``dpp``'s time-average AoI budget per system (None: M, the number of systems) and its
     #: time-average power budget: the normalized power p/P_max summed over the systems that
     #: transmit, per slot (0.5: half of the uplink's full-power slots; 1 per channel never binds).

@@ -78,6 +78,10 @@ EXTRA_METHODS: dict[str, Method] = {
     "Full+": Method("control_aware", "gpr_residual", "tail", "Full+"),
     "V1+K": Method("round_robin", "kalman", "tail", "V1+K"),
     "V1+A": Method("round_robin", "kalman", "aware", "V1+A"),
+    # Issue 19's co-design: the value-of-information scheduler (look-ahead `voi_horizon`, 20 by
+    # default) with the model predictor and the age-aware policy; chosen on seed 1 among every
+    # scheduler x {kalman, gpr_residual} x {tail, aware} on the mountain car and the fleet.
+    "CoDesign": Method("voi", "kalman", "aware", "CoDesign"),
 }
 METHODS.update(EXTRA_METHODS)
 

@@ -38,8 +38,8 @@ QUICK_AUTHORS_M = (6, 21)
 VARIANTS = ("V1", "V2", "V3", "V4", "Full")
 # Beyond the paper: action-aware prediction (Full+), the model predictor with round robin (V1+K)
 # and, in the paper setting whose plant and channel it was trained on, the age-aware policy (V1+A).
-BEYOND = ("Full+", "V1+K", "V1+A")
-PAPER_ONLY = ("V1+A",)
+BEYOND = ("Full+", "V1+K", "V1+A", "CoDesign")
+PAPER_ONLY = ("V1+A", "CoDesign")
 # The residual GP of Full+ keeps the paper's GPR (periodic kernel, fixed ML hyperparameters, the
 # last receptions) in both settings: the authors' per-slot series refit models states, not residuals.
 RESIDUAL_GPR = ("gpr_kernel", "gpr_hyper", "gpr_h", "gpr_l", "gpr_s", "gpr_noise", "gpr_data", "gpr_window", "gpr_lag")
@@ -184,13 +184,43 @@ def reproduce(
         executor=executor,
         address=address,
     )
+    from .leaderboard import codesign_ablation, leaderboard
+
+    lb_runs = min(runs, 4 if quick else 20)
+    lb_rows = leaderboard(out / "leaderboard", runs=lb_runs, horizon=horizon, seed=seed)
+    lb_ablation = codesign_ablation(runs=lb_runs, horizon=horizon, seed=seed)
     figs = _figures(out, {}, logs, "")
     figs.update(figs_pred)
+    figs.update(_fig_codesign(out, rows["paper"]))
     for name, setting_rows in rows.items():
         figs.update(_figures(out, setting_rows, {}, name))
     runs_by = {name: plan[name][1] for name in plan}
-    report = _report(out, rows, logs, figs, runs_by, horizon, quick, retrain, time.time() - t0, table, v_rows)
+    board = (lb_rows, lb_ablation, lb_runs)
+    report = _report(out, rows, logs, figs, runs_by, horizon, quick, retrain, time.time() - t0, table, v_rows, board)
     return report
+
+
+def _fig_codesign(out: Path, rows: dict) -> dict[str, str]:
+    """Total cost against M for V1, Full, Full+ and CoDesign in the paper setting."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    for v, marker in zip(("V1", "Full", "Full+", "CoDesign"), "osD*", strict=True):
+        ms, mean, ci = _series(rows, v, "total_cost")
+        keep = np.isfinite(mean)
+        if keep.any():
+            ax.errorbar(np.array(ms)[keep], mean[keep], yerr=ci[keep], marker=marker, capsize=3, label=v)
+    ax.set_xlabel("number of control systems M")
+    ax.set_ylabel("total cost per system (mean, 95% CI)")
+    ax.set_yscale("log")
+    ax.set_xticks(GRID_M)
+    ax.set_title("CoDesign against the paper's variants\n" + SETTING_TITLE["paper"], fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(out / "fig_codesign_total_cost.png", dpi=150)
+    plt.close(fig)
+    return {"fig_codesign": "fig_codesign_total_cost.png"}
 
 
 V_GRID = (1.0, 10.0, 100.0, 1e3, 1e4, 1e5)
@@ -460,6 +490,7 @@ def _report(
     secs: float,
     ablation: list[dict[str, Any]],
     v_rows: list[dict[str, Any]] | None = None,
+    board: tuple[list[dict[str, Any]], list[dict[str, Any]], int] | None = None,
 ) -> Path:
     from .ablate import deciding_factors, report_section
 
@@ -629,6 +660,11 @@ def _report(
         "predictions; `none` acts only on receptions), so the error also measures how far that loop lets the "
         "states wander: " + _prediction_sentence(out),
     ]
+    if board is not None:
+        from .leaderboard import leaderboard_section
+
+        lines += ["", *_codesign_lines(rows_by["paper"]), ""]
+        lines += leaderboard_section(*board)
     lines += ["", "## Appendix: the linearized plant (eq. 31)", ""]
     lin = rows_by["linearized"]
     n_div = sum(int(r.get("diverged_runs", 0)) for r in lin.values())
@@ -647,6 +683,44 @@ def _report(
         if p.exists() and p.parent != out:
             shutil.copy(p, out / p.name)
     return path
+
+
+def _codesign_lines(rows: dict) -> list[str]:
+    """CoDesign against V1 at every M of the paper setting, and against the paper's margins."""
+    lines = [
+        "## CoDesign: schedulers that price information (issue 19)",
+        "",
+        "CoDesign = the value-of-information scheduler (`voi`, look-ahead 20 slots) + the model predictor "
+        "(`kalman`) + the age-aware policy (`tail_age`), fixed once for every M and C (chosen on seed 1). "
+        "Total cost per system (95% CI) in the paper setting:",
+        "",
+        "![CoDesign](fig_codesign_total_cost.png)",
+        "",
+        "| M | V1 | V1+A | CoDesign | CoDesign / V1 | CoDesign / V1+A |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m in sorted({mm for (_, mm) in rows}):
+        r = {v: rows.get((v, m)) for v in ("V1", "V1+A", "CoDesign")}
+        if any(x is None for x in r.values()):
+            continue
+        t = {v: float(x["total_cost"]) for v, x in r.items()}
+        c = {v: float(x["total_cost_ci95"]) for v, x in r.items()}
+        lines.append(
+            f"| {m} | "
+            + " | ".join(f"{_fmt(t[v])} ({_fmt(c[v])})" for v in r)
+            + f" | {_fmt(t['CoDesign'] / t['V1'])} | {_fmt(t['CoDesign'] / t['V1+A'])} |"
+        )
+    red = {m: 1 - rows[("CoDesign", m)]["total_cost"] / rows[("V1", m)]["total_cost"] for m in (6, 21)
+           if ("CoDesign", m) in rows and ("V1", m) in rows}  # fmt: skip
+    if red:
+        lines += [
+            "",
+            "The paper claims Full cuts V1's total cost by 15% at M = 6 and 22% at M = 21; CoDesign cuts it by "
+            + " and ".join(f"{_pct(red[m])} at M = {m}" for m in sorted(red))
+            + ". CoDesign / V1+A isolates its scheduler (V1+A has the same predictor and policy with round robin); "
+            "the leaderboard's one-factor ablation does the same on the heterogeneous fleet.",
+        ]
+    return lines
 
 
 def _prediction_sentence(out: Path) -> str:

@@ -8,11 +8,11 @@ control cost as penalty (``dpp_weights`` / ``dpp_update``).
 
 from __future__ import annotations
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 import math
 from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .._convert import boolean_array, integer, scalar
 from ._linalg import mm, trace
@@ -22,13 +22,16 @@ Array = NDArray[np.float64]
 
 __all__ = [
     "WhittleIndex",
-    "argmax_eligible",
+    "ca_queue_update",
+    "ca_weights",
     "control_aware_step",
     "dpp_update",
     "dpp_weights",
     "erfc",
+    "rank",
     "round_robin",
     "tail_second_moment",
+    "top_by",
     "voi_value",
 ]
 
@@ -117,7 +120,15 @@ def control_aware_step(
 
 
 def ca_queue_update(
-    q: ArrayLike, beta_now: float, a_p_hat: float, xi: float, gl: float, v: float, psi_beta: float, psi_p: float, b_max: float
+    q: ArrayLike,
+    beta_now: float,
+    a_p_hat: float,
+    xi: float,
+    gl: float,
+    v: float,
+    psi_beta: float,
+    psi_p: float,
+    b_max: float,
 ) -> Array:
     """One system's queues after a slot (eq. 22): ``Q_B <- max(Q_B - gamma_B, 0) + beta(k)``,
     ``Q_P <- max(Q_P - gamma_P, 0) + a p_hat``, ``Q_C <- max(Q_C - xi, 0) + G_l(c)``."""
@@ -125,7 +136,11 @@ def ca_queue_update(
     gamma_b = _aux(v * psi_beta, qb, 1.0, b_max)
     gamma_p = _aux(v * psi_p, qp, 0.0, 1.0)
     return np.array(
-        [max(qb - gamma_b, 0.0) + float(beta_now), max(qp - gamma_p, 0.0) + float(a_p_hat), max(qc - xi, 0.0) + float(gl)]
+        [
+            max(qb - gamma_b, 0.0) + float(beta_now),
+            max(qp - gamma_p, 0.0) + float(a_p_hat),
+            max(qc - xi, 0.0) + float(gl),
+        ]
     )
 
 
@@ -189,15 +204,6 @@ def rank(
 
 
 # -- value of information (voi.rs) -------------------------------------------------------------
-
-
-def argmax_eligible(score: ArrayLike, eligible: ArrayLike) -> int | None:
-    """The eligible system of largest score (ties to the lowest index; a NaN never wins)."""
-    best: int | None = None
-    for m, (v, ok) in enumerate(zip(np.asarray(score, dtype=np.float64), np.asarray(eligible, dtype=bool))):
-        if ok and (best is None or v > score[best] or math.isnan(score[best])):
-            best = m
-    return best
 
 
 def erfc(x: float) -> float:
@@ -379,28 +385,18 @@ def dpp_update(
     z_age: ArrayLike,
     z_power: float,
     beta_now: ArrayLike,
-    p_hat: ArrayLike,
-    chosen: int | None,
+    sent: ArrayLike,
+    p_sent: ArrayLike,
     aoi_budget: float,
     power_budget: float,
 ) -> tuple[Array, float]:
-    """``Z_m <- max(Z_m + beta_m(k) - A_bar, 0)``, ``Z_P <- max(Z_P + sum_m a_m p_hat_m - P_bar, 0)``."""
-    z, b, ph = (np.asarray(x, dtype=np.float64) for x in (z_age, beta_now, p_hat))
+    """``Z_m <- max(Z_m + beta_m(k) - A_bar, 0)``, ``Z_P <- max(Z_P + sum_m a_m p_hat_m - P_bar, 0)``
+    (dpp.rs ``update``), with ``sent`` the systems that transmitted and ``p_sent`` their power."""
+    z, b, ps = (np.asarray(x, dtype=np.float64) for x in (z_age, beta_now, p_sent))
+    a = np.asarray(sent, dtype=bool)
     new = np.array([max(z[m] + b[m] - aoi_budget, 0.0) for m in range(z.size)])
     power = 0.0
-    if chosen is not None:
-        power += float(ph[chosen])
+    for m in range(z.size):
+        if a[m]:
+            power += float(ps[m])
     return new, max(z_power + power - power_budget, 0.0)
-
-
-def least_negative(weights: ArrayLike, eligible: ArrayLike) -> int | None:
-    """The eligible system of least weight if that weight is negative (ties to the lowest index)."""
-    w = np.asarray(weights, dtype=np.float64)
-    el = np.asarray(eligible, dtype=bool)
-    best: int | None = None
-    for m in range(w.size):
-        if el[m] and (best is None or w[m] < w[best]):
-            best = m
-    if best is not None and not w[best] < 0.0:
-        return None
-    return best

@@ -44,7 +44,16 @@ from .gpr import _fit_ml, posterior
 from .lyapunov import dlyap, fit_gain, g_l, upsilon_gamma
 from .observation import policy_input
 from .policy import is_stochastic, offline_gain, sample_action
-from .scheduler import WhittleIndex, ca_queue_update, ca_weights, dpp_weights, rank, top_by, voi_value
+from .scheduler import (
+    WhittleIndex,
+    ca_queue_update,
+    ca_weights,
+    dpp_update,
+    dpp_weights,
+    rank,
+    top_by,
+    voi_value,
+)
 
 Array = NDArray[np.float64]
 
@@ -543,16 +552,6 @@ class _Sim:
                 out.append((m, pick))
         return out
 
-    def dpp_update(self, z: Array, zp: float, beta_now: Array, sent: Array, p_sent: Array) -> tuple[Array, float]:
-        """dpp.rs ``update``: the AoI queues and the power queue after the slot."""
-        cfg = self.cfg
-        new = np.array([max(z[m] + beta_now[m] - cfg["dpp_aoi_budget"], 0.0) for m in range(self.m)])
-        power = 0.0
-        for m in range(self.m):
-            if sent[m]:
-                power += float(p_sent[m])
-        return new, max(zp + power - cfg["dpp_power_budget"], 0.0)
-
     def initial_state(self, m: int) -> _System:
         """System m at the start of a run: x = x0, AoI 1, queues (B_max = K, 1, 1), empty windows."""
         cfg, D = self.cfg, self.d
@@ -662,7 +661,9 @@ class _Sim:
                     assert whittle is not None
                     whittle.update(beta_now)
                 elif self.scheduler == "dpp":
-                    dpp_z, dpp_zp = self.dpp_update(dpp_z, dpp_zp, beta_now, sent, p_sent)
+                    dpp_z, dpp_zp = dpp_update(
+                        dpp_z, dpp_zp, beta_now, sent, p_sent, cfg["dpp_aoi_budget"], cfg["dpp_power_budget"]
+                    )
             if traj is not None:
                 traj["scheduled"][k] = on_channel if self.c > 1 else on_channel[0]
                 traj["success"][k] = ok_channel if self.c > 1 else ok_channel[0]
