@@ -87,6 +87,9 @@ def control_aware_step(
     psi_p: float,
     b_max: float,
 ) -> tuple[int, F64, F64]: ...
+def voi_value(
+    a: F64, b: F64, phi: F64, q: F64, y: F64, w: F64, eta: F64, x_hat: F64, psi: F64, v: F64, horizon: int
+) -> float: ...
 def simulate(config: dict[str, Any]) -> dict[str, Any]: ...
 def env_step(
     plant: str,

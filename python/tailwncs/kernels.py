@@ -375,7 +375,7 @@ def voi_value(
     x_hat: ArrayLike,
     Psi: ArrayLike,
     V: ArrayLike,
-    horizon: int = 5,
+    horizon: int = 20,
 ) -> float:
     """Value of information of one loop over ``horizon`` slots (docs/model.md, decision 21): the
     expected reduction of the stage cost of the next H slots if the controller receives its state

@@ -21,7 +21,7 @@ from .gpr import gpr_fit_ml, gpr_log_marginal_likelihood, gpr_log_marginal_likel
 from .lyapunov import dare, dlyap, fit_gain, g_l, lqr_gain, upsilon_gamma
 from .policy import offline_gain as offline_gain  # re-exported, not a kernel (see below)
 from .policy import policy_action as policy_action
-from .scheduler import control_aware_step, round_robin
+from .scheduler import control_aware_step, round_robin, voi_value
 
 __all__ = [
     "arima_fit",
@@ -46,6 +46,7 @@ __all__ = [
     "snr",
     "transmit_power",
     "upsilon_gamma",
+    "voi_value",
 ]
 
 

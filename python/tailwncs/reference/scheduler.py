@@ -264,15 +264,15 @@ def tail_second_moment(mu: float, s2: float, eta: float) -> float:
 def voi_value(
     A: ArrayLike,
     B: ArrayLike,
-    phi: ArrayLike,
+    Phi: ArrayLike,
     Q: ArrayLike,
     Y: ArrayLike,
     W: ArrayLike,
     eta: ArrayLike,
     x_hat: ArrayLike,
-    psi: ArrayLike,
+    Psi: ArrayLike,
     V: ArrayLike,
-    horizon: int,
+    horizon: int = 20,
 ) -> float:
     """Value of information of one system over ``horizon`` = H slots (docs/model.md, decision 21).
 
@@ -281,9 +281,9 @@ def voi_value(
     - sum_{h=0..H-1} tr(Phi^T Y Phi Acl^h D Acl^h^T)``, where ``c(mu, S) = mu^T Q mu + tr(Q S)`` for the
     quadratic cost (every eta = 0; then the mean terms cancel) and ``sum_d Q_dd E[x_d^2 1{|x_d| > eta_d}]``
     (``tail_second_moment`` of the marginals) for the tail cost."""
-    A, B, phi = (np.asarray(v, dtype=np.float64) for v in (A, B, phi))
+    A, B, phi = (np.asarray(v, dtype=np.float64) for v in (A, B, Phi))
     Q, Y, W = (np.asarray(v, dtype=np.float64) for v in (Q, Y, W))
-    x_hat, psi, V = (np.asarray(v, dtype=np.float64) for v in (x_hat, psi, V))
+    x_hat, psi, V = (np.asarray(v, dtype=np.float64) for v in (x_hat, Psi, V))
     eta = np.asarray(eta, dtype=np.float64)
     H = integer(horizon, "voi_horizon", maximum=1000)
     if H < 1:
