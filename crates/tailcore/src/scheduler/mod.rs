@@ -111,15 +111,25 @@ pub fn top_by(
     out: &mut Vec<usize>,
     better: impl Fn(f64, f64) -> bool,
 ) {
+    // Systems already ranked (or `out`'s entries on entry) are passed over: O(M) per pick.
+    let mut taken = vec![false; score.len()];
+    for &m in out.iter() {
+        if let Some(t) = taken.get_mut(m) {
+            *t = true;
+        }
+    }
     for _ in 0..count {
         let mut best: Option<(usize, f64)> = None;
         for (m, (&s, &ok)) in score.iter().zip(eligible).enumerate() {
-            if ok && !out.contains(&m) && best.is_none_or(|(_, bs)| better(s, bs)) {
+            if ok && !taken[m] && best.is_none_or(|(_, bs)| better(s, bs)) {
                 best = Some((m, s));
             }
         }
         match best {
-            Some((m, _)) => out.push(m),
+            Some((m, _)) => {
+                taken[m] = true;
+                out.push(m);
+            }
             None => break,
         }
     }
@@ -231,7 +241,10 @@ pub fn ca_choose(weights: &[f64], eligible: &[bool]) -> Option<usize> {
 /// index): with `count` = 1, `ca_choose`.
 pub fn least_negative(weights: &[f64], eligible: &[bool], count: usize, out: &mut Vec<usize>) {
     top_by(weights, eligible, count, out, |a, b| a < b);
-    while out.last().is_some_and(|&m| !(weights[m] < 0.0)) {
+    while out
+        .last()
+        .is_some_and(|&m| weights[m] >= 0.0 || weights[m].is_nan())
+    {
         out.pop();
     }
 }

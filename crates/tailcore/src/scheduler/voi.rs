@@ -224,8 +224,8 @@ mod tests {
             &phi,
             &wts,
             &x,
-            &SMatrix::new(2.0),
-            &SMatrix::new(0.4),
+            &SMatrix::<f64, 1, 1>::new(2.0),
+            &SMatrix::<f64, 1, 1>::new(0.4),
         );
         assert!((val - 3.75 * 1.6).abs() < 1e-12);
     }
