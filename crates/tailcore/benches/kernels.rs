@@ -630,6 +630,15 @@ fn slot_config(
     }
 }
 
+/// A benchmark that times a run stopped early by divergence would not time a whole horizon.
+fn whole_horizon(cfg: &tailcore::sim::SimConfig) {
+    let out = tailcore::sim::simulate(cfg).expect("simulate");
+    assert!(
+        out.iter().all(|o| o.diverged_slot < 0),
+        "a benchmarked run diverged: it would not time a whole horizon"
+    );
+}
+
 /// Whole horizons (1000 slots, one run, one thread) of the simulator per scheduler, with the
 /// Kalman predictor at M = 21 and 6, and C = 1 against C = 2: the time of a slot is the horizon's
 /// time / 1000, of a plant-slot that / M.
@@ -648,6 +657,7 @@ fn bench_slot_loop(c: &mut Criterion) {
     for m in [21usize, 6] {
         for (name, kind) in schedulers {
             let cfg = slot_config(m, 1000, kind, PredictorKind::Kalman, 1);
+            whole_horizon(&cfg);
             g.bench_function(format!("{name}_kalman_m{m}_c1_k1000"), |b| {
                 b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
             });
@@ -659,6 +669,7 @@ fn bench_slot_loop(c: &mut Criterion) {
         ("voi", SchedulerKind::Voi),
     ] {
         let cfg = slot_config(21, 1000, kind, PredictorKind::Kalman, 2);
+        whole_horizon(&cfg);
         g.bench_function(format!("{name}_kalman_m21_c2_k1000"), |b| {
             b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
         });

@@ -61,12 +61,6 @@ struct SysState<const D: usize, const N: usize> {
     pow: f64,
 }
 
-impl<const D: usize, const N: usize> SysState<D, N> {
-    pub(crate) fn gains(&self) -> &VecDeque<(SVector<f64, D>, SVector<f64, N>)> {
-        &self.gains
-    }
-}
-
 fn new_predictor<const D: usize, const N: usize>(
     cfg: &SimConfig,
     x0: SVector<f64, D>,
@@ -494,7 +488,7 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
         for m in 0..self.st.len() {
             let phi = current_gain(
                 prep,
-                self.st[m].gains(),
+                &self.st[m].gains,
                 m,
                 cfg.gain_window,
                 &mut self.n.gain_fallbacks,

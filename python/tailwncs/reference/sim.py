@@ -506,18 +506,16 @@ class _Sim:
             phi, singular = self.current_gain(s, m)
             out["gain_fallbacks"] += int(singular)
             j = m * self.c + int(up["best"][m])
-            F, p = up["F"][j], float(up["p_best"][m])
+            V = self.mmse_cov(up["F"][j], float(up["p_best"][m]))
             if self.scheduler == "control_aware":
                 try:
                     Z = dlyap(self.A[m] - mm(self.B[m], phi), np.eye(D))
                 except NotSchurStableError:
                     Z = np.eye(D)
                     out["z_fallbacks"] += 1
-                V = self.mmse_cov(F, p)
                 ups, gam = upsilon_gamma(self.A[m], self.B[m], phi, Z, x_hat, psi, V, self.W[m], cfg["zeta"])
                 out["gl"][m] = g_l(ups, gam)
             else:
-                V = self.mmse_cov(F, p)
                 value[m] = voi_value(
                     self.A[m], self.B[m], phi, self.Q[m], self.Y[m], self.W[m], self.eta[m],
                     x_hat, psi, V, cfg["voi_horizon"],
