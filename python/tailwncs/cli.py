@@ -212,6 +212,45 @@ def _train(args: argparse.Namespace, command: str | None = None) -> int:
     return 0
 
 
+def _train_scheduler(args: argparse.Namespace, command: str | None = None) -> int:
+    cmd = command or "tailwncs " + " ".join(shlex.quote(a) for a in getattr(args, "argv", sys.argv[1:]))
+    for option, value in (("--n-envs", args.n_envs), ("--horizon", args.horizon), ("--steps", args.steps)):
+        _check_int(option, value, 1)
+    _check_int("--seed", args.seed, 0)
+    try:
+        ms = tuple(int(v) for v in args.num_systems.split(",") if v.strip())
+        hidden = tuple(int(h) for h in args.hidden.split(",") if h.strip())
+    except ValueError:
+        ms = hidden = ()
+    if not ms or min(ms) < 1:
+        raise InvalidInputError(
+            f"invalid `--num-systems`: expected comma-separated system counts >= 1, got {args.num_systems!r}"
+        )
+    if not hidden or min(hidden) < 1:
+        raise InvalidInputError(f"invalid `--hidden`: expected comma-separated layer widths >= 1, got {args.hidden!r}")
+    _require(("gymnasium", "torch", "stable_baselines3"), "`train-scheduler`")
+    out = _writable_dir(args.out, "--out")
+    from .rl.train_scheduler import plot_learning_curve, train_scheduler
+
+    r = train_scheduler(
+        num_systems=ms,
+        n_envs=args.n_envs,
+        horizon=args.horizon,
+        total_steps=args.steps,
+        seed=args.seed,
+        out=out,
+        name=args.name,
+        predictor=args.predictor,
+        policy=args.policy,
+        hidden=hidden,
+        progress=not args.no_progress,
+        command=cmd,
+    )
+    fig = plot_learning_curve(r.log_path, out / f"{args.name}_curve.png")
+    print(f"wrote {r.weights_path}, {r.log_path} and {fig}; final mean return {r.returns[-1]:.4g}")
+    return 0
+
+
 def _experiment_args(args: argparse.Namespace) -> dict:
     """The options reproduce and ablate share, checked (the output directory is created and
     checked for writability, a missing extra reported) before any work starts."""
@@ -302,7 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="simulate a method on a scenario and print the summary")
     s.add_argument("--method", default="Full", help="V1, V2, V3, V4 or Full (default Full)")
     s.add_argument(
-        "--scheduler", choices=["round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp"]
+        "--scheduler",
+        choices=["round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp", "learned"],
     )
     s.add_argument("--predictor", choices=["none", "arima", "gpr", "kalman"])
     s.add_argument("--policy", help="tail, classic, lqr, zero or a policy .json file")
@@ -370,6 +410,27 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="policies")
     t.set_defaults(func=_train)
+
+    ts = sub.add_parser(
+        "train-scheduler",
+        help="train a learned uplink scheduler with PPO in the Rust-stepped SchedulingVecEnv (needs tailwncs[rl])",
+    )
+    ts.add_argument(
+        "--num-systems",
+        default="3,6,9,12,15,18,21",
+        help="comma-separated M of the environments, dealt to them in turn (default 3,6,...,21)",
+    )
+    ts.add_argument("--n-envs", type=int, default=28)
+    ts.add_argument("--horizon", type=int, default=200, help="slots per episode (default 200)")
+    ts.add_argument("--steps", type=int, default=1_000_000, help="environment steps in all (default 1e6)")
+    ts.add_argument("--predictor", choices=["none", "kalman", "gpr_residual"], default="kalman")
+    ts.add_argument("--policy", default="aware", help="every controller's policy (default aware, the V1+A one)")
+    ts.add_argument("--hidden", default="32,32", help="hidden widths of the scorer (default 32,32)")
+    ts.add_argument("--name", default="scheduler")
+    ts.add_argument("--seed", type=int, default=0)
+    ts.add_argument("--out", default="policies")
+    ts.add_argument("--no-progress", action="store_true")
+    ts.set_defaults(func=_train_scheduler)
 
     r = sub.add_parser("reproduce", help="the paper's experiments: figures, summary.csv, report.md")
     r.add_argument("--quick", action="store_true", help="fewer runs, about a minute")

@@ -5,9 +5,11 @@ The Python side only assembles the scenario into arrays (once), and summarizes t
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,10 +17,18 @@ import numpy as np
 from . import _tailcore
 from ._convert import describe, f64
 from .errors import InvalidInputError, UnknownComponentError
-from .policy import NAMED_POLICIES, PolicySpec, from_dict, load_policy_shared, lqr_policy, zero_policy
+from .policy import (
+    NAMED_POLICIES,
+    PolicySpec,
+    from_dict,
+    load_policy_shared,
+    lqr_policy,
+    shipped_policy_path,
+    zero_policy,
+)
 from .scenario import Scenario
 
-SCHEDULERS = ("round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp")
+SCHEDULERS = ("round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp", "learned")
 PREDICTORS = ("none", "arima", "gpr", "gpr_residual", "kalman")
 METRICS = ("total_cost", "comm_cost", "stability_cost", "control_cost", "aoi", "power")
 
@@ -27,13 +37,17 @@ METRICS = ("total_cost", "comm_cost", "stability_cost", "control_cost", "aoi", "
 class Method:
     """A combination of scheduler, predictor and policy (a Table I variant or any other)."""
 
-    scheduler: str
+    #: A scheduler name, or ``{"kind": "learned", "path": ...}`` (a scorer JSON of
+    #: ``tailwncs train-scheduler``; "learned" alone is the shipped one).
+    scheduler: str | Mapping[str, Any]
     predictor: str
     policy: str | PolicySpec
     name: str = ""
 
     def __post_init__(self) -> None:
-        for key in ("scheduler", "predictor", "name"):
+        if isinstance(self.scheduler, Mapping):
+            learned_scheduler_net(self.scheduler)  # validates the dict and the file
+        for key in ("predictor", "name") if isinstance(self.scheduler, Mapping) else ("scheduler", "predictor", "name"):
             if not isinstance(getattr(self, key), str):
                 raise InvalidInputError(f"invalid `{key}`: expected a str, got {describe(getattr(self, key))}")
         if not isinstance(self.policy, (str, Mapping)):
@@ -41,7 +55,7 @@ class Method:
                 f"invalid `policy`: expected a policy name, a policy .json path or a policy dict, "
                 f"got {describe(self.policy)}"
             )
-        if self.scheduler not in SCHEDULERS:
+        if isinstance(self.scheduler, str) and self.scheduler not in SCHEDULERS:
             raise UnknownComponentError(
                 f"invalid `scheduler`: expected one of {', '.join(SCHEDULERS)}, got {self.scheduler!r}"
             )
@@ -60,7 +74,12 @@ class Method:
         if self.name:
             return self.name
         pol = self.policy if isinstance(self.policy, str) else self.policy.get("kind", "custom")
-        return f"{self.scheduler}+{self.predictor}+{pol}"
+        return f"{self.scheduler_kind}+{self.predictor}+{pol}"
+
+    @property
+    def scheduler_kind(self) -> str:
+        """The scheduler's name (``learned`` for a scorer dict)."""
+        return self.scheduler if isinstance(self.scheduler, str) else "learned"
 
 
 # Table I of the paper.
@@ -112,6 +131,59 @@ def resolve_method(method: str | Method | dict[str, Any]) -> Method:
     raise UnknownComponentError(
         f"invalid `method`: expected one of {', '.join(METHODS)} or a Method, got {describe(method)}"
     )
+
+
+#: The shipped learned scheduler (``tailwncs train-scheduler``).
+SHIPPED_SCHEDULER = "scheduler"
+
+
+def learned_scheduler_net(scheduler: str | Mapping[str, Any]) -> dict[str, Any]:
+    """The scorer network of a ``learned`` scheduler: the shipped one for ``"learned"``, else
+    ``{"kind": "learned", "path": <scorer .json>}`` or ``{"kind": "learned", "net": <scorer dict>}``."""
+    if isinstance(scheduler, str):
+        if scheduler != "learned":
+            raise InvalidInputError(f"invalid `scheduler`: {scheduler!r} has no scorer network")
+        spec: Any = {"path": str(shipped_policy_path(SHIPPED_SCHEDULER))}
+    else:
+        spec = dict(scheduler)
+        if spec.get("kind") != "learned" or len([k for k in ("path", "net") if k in spec]) != 1:
+            raise InvalidInputError(
+                "invalid `scheduler`: expected a name or a dict {'kind': 'learned', 'path': <scorer .json>} "
+                f"(or 'net': <scorer dict>), got {describe(scheduler)}"
+            )
+    if "net" in spec:
+        net = spec["net"]
+    else:
+        path = Path(spec["path"])
+        try:
+            net = json.loads(path.read_text())
+        except OSError as exc:
+            raise InvalidInputError(
+                f"invalid `scheduler.path`: cannot read scorer file {str(path)!r} ({exc.strerror or exc})"
+            ) from None
+        except json.JSONDecodeError as exc:
+            raise InvalidInputError(f"invalid `scheduler.path`: {str(path)!r} is not JSON ({exc})") from None
+    if not isinstance(net, Mapping) or net.get("kind") != "scorer" or not isinstance(net.get("layers"), list):
+        raise InvalidInputError(
+            f"invalid `scheduler`: expected a scorer network {{'kind': 'scorer', 'layers': [...], ...}}, "
+            f"got {describe(net)}"
+        )
+    out = {
+        "kind": "scorer",
+        "activation": str(net.get("activation", "tanh")),
+        "nobody": float(net.get("nobody", 0.0)),
+        "layers": [],
+    }
+    for i, layer in enumerate(net["layers"]):
+        try:
+            w = np.asarray(layer["weight"], dtype=np.float64)
+            b = np.asarray(layer["bias"], dtype=np.float64)
+        except (KeyError, TypeError, ValueError):
+            raise InvalidInputError(
+                f"invalid `scheduler.layers[{i}]`: expected {{'weight': (out, in), 'bias': (out,)}}"
+            ) from None
+        out["layers"].append({"weight": np.atleast_2d(w), "bias": np.atleast_1d(b)})
+    return out
 
 
 def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[PolicySpec], list[int]]:
@@ -205,7 +277,8 @@ def build_config(
         "gamma0": 10 ** (scenario.gamma0_db / 10),
         "omega": np.asarray(scenario.omega, dtype=float) if scenario.omega is not None else np.eye(d),
         "S": np.asarray(scenario.S, dtype=float) if scenario.S is not None else np.eye(d),
-        "scheduler": meth.scheduler,
+        "scheduler": meth.scheduler_kind,
+        "scheduler_net": learned_scheduler_net(meth.scheduler) if meth.scheduler_kind == "learned" else None,
         "predictor": "gpr" if meth.predictor == "gpr_residual" else meth.predictor,
         "gpr_target": "residual" if meth.predictor == "gpr_residual" else scenario.gpr_target,
         "gpr_h": scenario.gpr_h,

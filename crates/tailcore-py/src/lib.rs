@@ -10,6 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyType;
 use tailcore::{arima, channel, gpr, lyapunov, scheduler, Error};
 
+mod sched_env;
 mod sim;
 
 /// Maps a core error onto its Python class, defined in `tailwncs.errors`.
@@ -1232,6 +1233,7 @@ fn _tailcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(voi_value, m)?)?;
     m.add_function(wrap_pyfunction!(simd_paths, m)?)?;
     sim::register(m)?;
+    sched_env::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -9,6 +9,7 @@ use tailcore::arima::ArimaOrder;
 use tailcore::gpr::{GprHyper, Kernel, RefitBounds};
 use tailcore::policy::{Activation, Layer, Mlp, Policy, PolicyInput};
 use tailcore::predictor::gpr::{GprData, GprOptions, GprTarget};
+use tailcore::scheduler::learned::Scorer;
 use tailcore::sim::{
     self, Injected, PlantKind, PredictorKind, SchedulerKind, SimConfig, SystemSpec, TailKind,
 };
@@ -221,7 +222,70 @@ fn gpr_options(c: &Bound<'_, PyDict>) -> PyResult<GprOptions> {
     })
 }
 
-fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
+/// MLP layers `[{"weight": (out, in), "bias": (out,)}, ...]` of a policy or scorer dict.
+fn layers(py: Python<'_>, p: &Bound<'_, PyDict>, name: &str) -> PyResult<Vec<Layer>> {
+    let layers_obj = item(p, "layers")?;
+    let layers_list = layers_obj.cast::<PyList>().map_err(PyErr::from)?;
+    let mut layers = Vec::new();
+    for l in layers_list.iter() {
+        let ld = l.cast::<PyDict>().map_err(PyErr::from)?;
+        let (w, ws) = array(ld, "weight")?;
+        let (b, _) = array(ld, "bias")?;
+        if ws.len() != 2 {
+            return Err(to_pyerr(
+                py,
+                Error::invalid(
+                    &format!("{name}.layers.weight"),
+                    "a 2-D (out, in) array",
+                    format!("shape {ws:?}"),
+                ),
+            ));
+        }
+        layers.push(Layer::new(w, b, ws[1], ws[0]));
+    }
+    Ok(layers)
+}
+
+fn activation(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Activation> {
+    let act: String = get(p, "activation")?;
+    match act.as_str() {
+        "tanh" => Ok(Activation::Tanh),
+        "relu" => Ok(Activation::Relu),
+        "identity" => Ok(Activation::Identity),
+        other => Err(to_pyerr(
+            py,
+            Error::unknown(
+                "activation",
+                "one of 'tanh', 'relu', 'identity'",
+                format!("{other:?}"),
+            ),
+        )),
+    }
+}
+
+/// The `learned` scheduler's network: `{"kind": "scorer", "layers", "activation", "nobody"}`.
+fn scorer(py: Python<'_>, obj: &Bound<'_, PyAny>) -> PyResult<Scorer> {
+    let p = obj.cast::<PyDict>().map_err(|_| {
+        to_pyerr(
+            py,
+            Error::invalid("scheduler_net", "a scorer dict", "another object"),
+        )
+    })?;
+    let kind: String = get(p, "kind")?;
+    if kind != "scorer" {
+        return Err(to_pyerr(
+            py,
+            Error::unknown("scheduler_net.kind", "'scorer'", format!("{kind:?}")),
+        ));
+    }
+    Ok(Scorer {
+        layers: layers(py, p, "scheduler_net")?,
+        activation: activation(py, p)?,
+        nobody: get(p, "nobody")?,
+    })
+}
+
+pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
     let d: usize = get(c, "d")?;
     let n: usize = get(c, "n")?;
     let m = array(c, "A")?.1.first().copied().unwrap_or(0);
@@ -298,12 +362,13 @@ fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
         "voi" => SchedulerKind::Voi,
         "whittle" => SchedulerKind::Whittle,
         "dpp" => SchedulerKind::Dpp,
+        "learned" => SchedulerKind::Learned,
         other => {
             return Err(to_pyerr(
                 py,
                 Error::unknown(
                     "scheduler",
-                    "one of 'round_robin', 'control_aware', 'max_age', 'random', 'voi', 'whittle', 'dpp'",
+                    "one of 'round_robin', 'control_aware', 'max_age', 'random', 'voi', 'whittle', 'dpp', 'learned'",
                     format!("{other:?}"),
                 ),
             ))
@@ -354,6 +419,10 @@ fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
         gamma0: get(c, "gamma0")?,
         omega_obs: array(c, "omega")?.0,
         s_prior: array(c, "S")?.0,
+        scorer: match scheduler {
+            SchedulerKind::Learned => Some(scorer(py, &item(c, "scheduler_net")?)?),
+            _ => None,
+        },
         scheduler,
         predictor,
         gpr: gpr_options(c)?,

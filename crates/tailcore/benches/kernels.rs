@@ -590,6 +590,7 @@ fn slot_config(
         omega_obs: vec![1.0, 0.0, 0.0, 1.0],
         s_prior: vec![1.0, 0.0, 0.0, 1.0],
         scheduler,
+        scorer: None,
         predictor,
         gpr: GprOptions {
             kernel: Kernel::Periodic,

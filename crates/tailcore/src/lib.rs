@@ -37,6 +37,7 @@ pub mod observation;
 pub mod policy;
 pub mod predictor;
 pub mod rng;
+pub mod sched_env;
 pub mod scheduler;
 pub mod sim;
 pub mod simd;

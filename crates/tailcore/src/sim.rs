@@ -54,6 +54,10 @@ pub enum SchedulerKind {
     Voi,
     Whittle,
     Dpp,
+    /// The scorer network of `SimConfig::scorer` (scheduler/learned.rs).
+    Learned,
+    /// Rankings written by the scheduling environment (sched_env.rs), never by `simulate`.
+    External,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -109,6 +113,8 @@ pub struct SimConfig {
     /// Prior covariance S of the MMSE receiver, D x D.
     pub s_prior: Vec<f64>,
     pub scheduler: SchedulerKind,
+    /// The network of the `Learned` scheduler.
+    pub scorer: Option<crate::scheduler::learned::Scorer>,
     pub predictor: PredictorKind,
     pub gpr: GprOptions,
     pub arima_order: ArimaOrder,
@@ -322,6 +328,18 @@ impl SimConfig {
                 format!("{}", self.channels),
             ));
         }
+        if self.scheduler == SchedulerKind::Learned {
+            match &self.scorer {
+                Some(net) => net.validate()?,
+                None => {
+                    return Err(invalid(
+                        "scheduler",
+                        "a scorer network with the `learned` scheduler",
+                        "none",
+                    ))
+                }
+            }
+        }
         if !(1..=VOI_HORIZON_LIMIT).contains(&self.voi_horizon) {
             return Err(invalid(
                 "voi_horizon",
@@ -464,6 +482,13 @@ pub fn simulate(cfg: &SimConfig) -> Result<Vec<RunOutput>> {
 /// returning `Error::Cancelled` (the bindings set it on Ctrl-C).
 pub fn simulate_cancellable(cfg: &SimConfig, cancel: &AtomicBool) -> Result<Vec<RunOutput>> {
     cfg.validate()?;
+    if cfg.scheduler == SchedulerKind::External {
+        return Err(invalid(
+            "scheduler",
+            "a scheduler of the core (external decisions are the scheduling environment's)",
+            "external",
+        ));
+    }
     macro_rules! dispatch {
         ($(($d:literal, $n:literal)),*) => {
             match (cfg.d, cfg.n) {
@@ -513,49 +538,60 @@ fn mat<const R: usize, const C: usize>(v: &[f64]) -> SMatrix<f64, R, C> {
     SMatrix::<f64, R, C>::from_row_slice(v)
 }
 
+impl<const D: usize, const N: usize> Prepared<D, N> {
+    /// The per-system matrices, the receiver's prior and the look-aheads of a validated config.
+    pub(crate) fn new(cfg: &SimConfig) -> Result<Self> {
+        let s_prior = mat::<D, D>(&cfg.s_prior);
+        crate::channel::check_symmetric("S", &s_prior)?;
+        let s_inv = Cholesky::new(s_prior)
+            .ok_or_else(|| Error::NotPositiveDefinite { param: "S".into() })?
+            .inverse();
+        let gains: Vec<SMatrix<f64, N, D>> = cfg
+            .policies
+            .iter()
+            .map(|p| mat::<N, D>(&p.offline_gain(D, N, cfg.u_min, cfg.u_max)) * cfg.action_scale)
+            .collect();
+        Ok(Prepared::<D, N> {
+            a: cfg.systems.iter().map(|s| mat(&s.a)).collect(),
+            b: cfg.systems.iter().map(|s| mat(&s.b)).collect(),
+            w: cfg.systems.iter().map(|s| mat(&s.w)).collect(),
+            wl: cfg.systems.iter().map(|s| mat(&s.w_factor)).collect(),
+            q: cfg.systems.iter().map(|s| mat(&s.q)).collect(),
+            y: cfg.systems.iter().map(|s| mat(&s.y)).collect(),
+            offline_gain: cfg.systems.iter().map(|s| gains[s.policy]).collect(),
+            s_inv,
+            s_prior,
+            lookahead: match crate::slot::pricing_horizon(cfg) {
+                Some(h) => cfg
+                    .systems
+                    .iter()
+                    .map(|s| Lookahead::new(&mat(&s.a), &mat(&s.w), h))
+                    .collect(),
+                None => Vec::new(),
+            },
+        })
+    }
+}
+
 fn run_all<const D: usize, const N: usize>(
     cfg: &SimConfig,
     cancel: &AtomicBool,
 ) -> Result<Vec<RunOutput>> {
-    let s_prior = mat::<D, D>(&cfg.s_prior);
-    crate::channel::check_symmetric("S", &s_prior)?;
-    let s_inv = Cholesky::new(s_prior)
-        .ok_or_else(|| Error::NotPositiveDefinite { param: "S".into() })?
-        .inverse();
-    let gains: Vec<SMatrix<f64, N, D>> = cfg
-        .policies
-        .iter()
-        .map(|p| mat::<N, D>(&p.offline_gain(D, N, cfg.u_min, cfg.u_max)) * cfg.action_scale)
-        .collect();
-    let prep = Prepared::<D, N> {
-        a: cfg.systems.iter().map(|s| mat(&s.a)).collect(),
-        b: cfg.systems.iter().map(|s| mat(&s.b)).collect(),
-        w: cfg.systems.iter().map(|s| mat(&s.w)).collect(),
-        wl: cfg.systems.iter().map(|s| mat(&s.w_factor)).collect(),
-        q: cfg.systems.iter().map(|s| mat(&s.q)).collect(),
-        y: cfg.systems.iter().map(|s| mat(&s.y)).collect(),
-        offline_gain: cfg.systems.iter().map(|s| gains[s.policy]).collect(),
-        s_inv,
-        s_prior,
-        lookahead: match crate::slot::pricing_horizon(cfg) {
-            Some(h) => cfg
-                .systems
-                .iter()
-                .map(|s| Lookahead::new(&mat(&s.a), &mat(&s.w), h))
-                .collect(),
-            None => Vec::new(),
-        },
-    };
+    let prep = Prepared::<D, N>::new(cfg)?;
     let work = || -> Vec<RunOutput> {
         (0..cfg.runs)
             .into_par_iter()
-            .map(|r| crate::slot::run_one::<D, N>(cfg, &prep, r, cancel))
+            .map(|r| {
+                crate::slot::run_one::<D, N>(crate::slot::Borrowed { cfg, prep: &prep }, r, cancel)
+            })
             .collect()
     };
     let outs = if cfg.threads == 1 || cfg.runs <= 1 {
         // No pool to build (it costs more than a short simulation): the runs one after another.
         (0..cfg.runs)
-            .map(|r| crate::slot::run_one::<D, N>(cfg, &prep, r, cancel))
+            .map(|r| {
+                crate::slot::run_one::<D, N>(crate::slot::Borrowed { cfg, prep: &prep }, r, cancel)
+            })
             .collect()
     } else if cfg.threads == 0 {
         work()

@@ -28,6 +28,8 @@ use crate::rng::Rng;
 use crate::scheduler::{
     control_aware::ControlAware,
     dpp::Dpp,
+    external::External,
+    learned::Learned,
     max_age::MaxAge,
     random::RandomScheduler,
     round_robin::RoundRobin,
@@ -37,12 +39,44 @@ use crate::scheduler::{
     CaParams, Loops, Outcome, Scheduler, SlotView,
 };
 use crate::sim::{
-    current_gain, stage_cost, step_plant, PredictorKind, Prepared, RunOutput, SchedulerKind,
-    SimConfig, SystemSpec, Trajectory, AGE_BINS,
+    current_gain, stage_cost, step_plant, Injected, PredictorKind, Prepared, RunOutput,
+    SchedulerKind, SimConfig, SystemSpec, Trajectory, AGE_BINS,
 };
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// What a run reads and never writes: its config and what was prepared from it, borrowed by a
+/// whole-horizon call, shared by an environment stepped from outside (sched_env.rs).
+pub(crate) trait Shared<const D: usize, const N: usize>: Clone {
+    fn cfg(&self) -> &SimConfig;
+    fn prep(&self) -> &Prepared<D, N>;
+}
+
+#[derive(Clone, Copy)]
+pub(crate) struct Borrowed<'c, const D: usize, const N: usize> {
+    pub(crate) cfg: &'c SimConfig,
+    pub(crate) prep: &'c Prepared<D, N>,
+}
+
+impl<const D: usize, const N: usize> Shared<D, N> for Borrowed<'_, D, N> {
+    fn cfg(&self) -> &SimConfig {
+        self.cfg
+    }
+    fn prep(&self) -> &Prepared<D, N> {
+        self.prep
+    }
+}
+
+impl<const D: usize, const N: usize> Shared<D, N> for Arc<(SimConfig, Prepared<D, N>)> {
+    fn cfg(&self) -> &SimConfig {
+        &self.0
+    }
+    fn prep(&self) -> &Prepared<D, N> {
+        &self.1
+    }
+}
 
 /// Slots between two looks at the cancellation flag.
 const CANCEL_CHECK_SLOTS: usize = 16;
@@ -80,10 +114,14 @@ fn new_predictor<const D: usize, const N: usize>(
 
 /// The look-ahead of the schedulers that price a reception.
 pub(crate) fn pricing_horizon(cfg: &SimConfig) -> Option<usize> {
-    matches!(cfg.scheduler, SchedulerKind::Voi | SchedulerKind::Dpp).then_some(cfg.voi_horizon)
+    matches!(
+        cfg.scheduler,
+        SchedulerKind::Voi | SchedulerKind::Dpp | SchedulerKind::Learned | SchedulerKind::External
+    )
+    .then_some(cfg.voi_horizon)
 }
 
-fn new_scheduler(cfg: &SimConfig) -> Scheduler {
+pub(crate) fn new_scheduler(cfg: &SimConfig) -> Scheduler {
     let flat = |f: fn(&SystemSpec) -> &Vec<f64>| -> Vec<f64> {
         cfg.systems
             .iter()
@@ -119,6 +157,15 @@ fn new_scheduler(cfg: &SimConfig) -> Scheduler {
             cfg.dpp_power_budget,
             cfg.systems.len(),
         )),
+        SchedulerKind::Learned => Scheduler::Learned(Box::new(Learned::new(
+            cfg.scorer
+                .clone()
+                .expect("validated: a scorer with `learned`"),
+            cfg.voi_horizon,
+        ))),
+        SchedulerKind::External => Scheduler::External(External {
+            horizon: cfg.voi_horizon,
+        }),
     }
 }
 
@@ -168,10 +215,9 @@ struct Counters {
 }
 
 /// Everything one run carries from slot to slot.
-struct RunState<'c, const D: usize, const N: usize> {
-    cfg: &'c SimConfig,
-    prep: &'c Prepared<D, N>,
-    draws: Draws<'c>,
+pub(crate) struct RunState<'d, const D: usize, const N: usize, S: Shared<D, N>> {
+    ctx: S,
+    draws: Draws<'d>,
     scheduler: Scheduler,
     blind: bool,
     priced: bool,
@@ -185,6 +231,7 @@ struct RunState<'c, const D: usize, const N: usize> {
     gl: Vec<f64>,
     betas: Vec<f64>,
     loops: Loops,
+    last_cost: Vec<(f64, f64)>,
     n: Counters,
     pred_err_sq: Vec<f64>,
     pred_err_n: Vec<u64>,
@@ -202,12 +249,12 @@ struct RunState<'c, const D: usize, const N: usize> {
 }
 
 pub(crate) fn run_one<const D: usize, const N: usize>(
-    cfg: &SimConfig,
-    prep: &Prepared<D, N>,
+    ctx: Borrowed<'_, D, N>,
     r: usize,
     cancel: &AtomicBool,
 ) -> RunOutput {
-    let mut run = RunState::new(cfg, prep, r);
+    let cfg = ctx.cfg;
+    let mut run = RunState::new(ctx, cfg.injected.as_ref(), r, new_scheduler(cfg));
     let mut diverged = None;
     for k in 0..cfg.horizon {
         // The result is discarded when cancelled: stop this run at once.
@@ -222,15 +269,24 @@ pub(crate) fn run_one<const D: usize, const N: usize>(
     run.finish(diverged)
 }
 
-impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
-    fn new(cfg: &'c SimConfig, prep: &'c Prepared<D, N>, r: usize) -> Self {
+impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> {
+    /// Run r (within the call, global index run_offset + r) of `ctx`'s config, its draws from
+    /// `injected` (run r of it) when given, else from the run's own stream.
+    pub(crate) fn new(
+        ctx: S,
+        injected: Option<&'d Injected>,
+        r: usize,
+        mut scheduler: Scheduler,
+    ) -> Self {
+        let shared = ctx.clone();
+        let cfg = shared.cfg();
         let mm = cfg.systems.len();
         let kk = cfg.horizon;
         let c = cfg.channels;
         let run_index = cfg.run_offset + r as u64;
         let draws = Draws::new(
             Rng::for_run(cfg.seed, run_index),
-            cfg.injected.as_ref().map(|i| (i, r)),
+            injected.map(|i| (i, r)),
             mm,
             kk,
             c,
@@ -247,7 +303,6 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
                 scheduled: Vec::with_capacity(kk * c),
                 success: Vec::with_capacity(kk * c),
             });
-        let mut scheduler = new_scheduler(cfg);
         let priced = scheduler.pricing().is_some();
         let loops = if priced {
             Loops {
@@ -295,8 +350,7 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
             .all(|s| matches!(&s.predictor, Predictor::Arima(p) if p.batches()));
         let rows = cfg.channel.rows(D);
         RunState {
-            cfg,
-            prep,
+            ctx,
             draws,
             blind: scheduler.blind(),
             needs_bound: scheduler.needs_bound(),
@@ -336,6 +390,7 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
             gl: vec![0.0; mm],
             betas: vec![0.0; mm],
             loops,
+            last_cost: vec![(0.0, 0.0); mm],
             n: Counters::default(),
             pred_err_sq: vec![0.0; AGE_BINS],
             pred_err_n: vec![0; AGE_BINS],
@@ -354,13 +409,78 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
 
     /// One slot; returns (slot, system) if a plant left the divergence bound.
     fn slot(&mut self, k: usize) -> Option<(usize, usize)> {
-        let warmup = k < self.cfg.warmup_slots;
+        if self.observe(k) {
+            self.rank(k);
+        }
+        self.act(k)
+    }
+
+    /// Stages 1-3 of slot k: what the base station knows before deciding. False in the warm-up,
+    /// where nobody transmits.
+    pub(crate) fn observe(&mut self, k: usize) -> bool {
         self.sch.clear();
+        if k < self.ctx.cfg().warmup_slots {
+            return false;
+        }
+        self.predict(k);
+        self.channels(k);
+        self.price();
+        true
+    }
+
+    /// What the scheduler sees at slot k (after `observe`).
+    pub(crate) fn view(&self, k: usize) -> SlotView<'_> {
+        SlotView {
+            k,
+            channels: self.up.c,
+            beta: &self.betas,
+            p_hat: &self.up.p_hat,
+            eligible: &self.up.elig_any,
+            bound: &self.gl,
+            loops: self.priced.then_some(&self.loops),
+        }
+    }
+
+    /// Stage 4a: the scheduler's ranking.
+    fn rank(&mut self, k: usize) {
+        let view = SlotView {
+            k,
+            channels: self.up.c,
+            beta: &self.betas,
+            p_hat: &self.up.p_hat,
+            eligible: &self.up.elig_any,
+            bound: &self.gl,
+            loops: self.priced.then_some(&self.loops),
+        };
+        let draws = &mut self.draws;
+        let mut i = 0;
+        self.scheduler.choose(
+            &view,
+            &mut || {
+                i += 1;
+                draws.uniform(k, i - 1)
+            },
+            &mut self.sch.ranked,
+        );
+    }
+
+    /// The ranking of slot k written from outside (the scheduling environment): systems below M,
+    /// each once, best first.
+    pub(crate) fn set_ranking(&mut self, ranked: impl Iterator<Item = usize>) {
+        let mm = self.st.len();
+        self.sch.ranked.clear();
+        for m in ranked {
+            if m < mm && !self.sch.ranked.contains(&m) {
+                self.sch.ranked.push(m);
+            }
+        }
+    }
+
+    /// Stages 4b-6 of slot k (after `observe` and a ranking): assignment, reception, control.
+    pub(crate) fn act(&mut self, k: usize) -> Option<(usize, usize)> {
+        let warmup = k < self.ctx.cfg().warmup_slots;
         if !warmup {
-            self.predict(k);
-            self.channels(k);
-            self.price();
-            self.schedule(k);
+            self.assign();
             self.receive(k);
         }
         if let Some(t) = self.traj.as_mut() {
@@ -368,6 +488,17 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
             t.success.extend_from_slice(&self.sch.ok_channel);
         }
         self.control(k, warmup)
+    }
+
+    /// Systems, and the slot's (stability, control) cost of each (0 for the systems a diverging
+    /// slot did not reach).
+    pub(crate) fn last_costs(&self) -> &[(f64, f64)] {
+        &self.last_cost
+    }
+
+    /// Per channel: the system on it (-1: none) and whether it was received.
+    pub(crate) fn channel_use(&self) -> (&[i64], &[bool]) {
+        (&self.sch.on_channel, &self.sch.ok_channel)
     }
 
     /// Stage 1: predictions for every controller (what it knows before this slot's reception),
@@ -390,7 +521,7 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
             predict_batch(
                 &mut preds,
                 &self.last_rx_buf,
-                &self.prep.w,
+                &self.ctx.prep().w,
                 &mut self.arima_scratch,
                 &mut self.pred_out,
             );
@@ -402,7 +533,7 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
             let s = &mut self.st[m];
             if !self.arima_batch {
                 let mut ctx = Context {
-                    model: self.prep.model(m),
+                    model: self.ctx.prep().model(m),
                     m,
                     last_rx: s.last_rx,
                     draws: &mut self.draws,
@@ -419,7 +550,8 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
     /// Stage 2: every system's fading on each sub-channel, its power and eligibility there, and
     /// its best channel.
     fn channels(&mut self, k: usize) {
-        let cfg = self.cfg;
+        let ctx = self.ctx.clone();
+        let cfg = ctx.cfg();
         let up = &mut self.up;
         let (c, rows) = (up.c, up.rows);
         let nh = up.zbuf.len() / c;
@@ -475,13 +607,15 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
     /// The covariance V the MMSE receiver leaves for system m on channel j = m C + ch at power p
     /// (V = S when nothing is sent).
     fn v_rx(&self, j: usize, p: f64) -> SMatrix<f64, D, D> {
-        mmse_cov_info(&self.prep.s_inv, &self.up.ftf[j], p, self.up.nv).unwrap_or(self.prep.s_prior)
+        let prep = self.ctx.prep();
+        mmse_cov_info(&prep.s_inv, &self.up.ftf[j], p, self.up.nv).unwrap_or(prep.s_prior)
     }
 
     /// Stage 3: what the pricing schedulers see, each system on its best channel: the stability
     /// bound G_l(c) of eq. (21), and the loops' predictions, gains and values (voi.rs).
     fn price(&mut self) {
-        let (cfg, prep) = (self.cfg, self.prep);
+        let ctx = self.ctx.clone();
+        let (cfg, prep) = (ctx.cfg(), ctx.prep());
         if !(self.needs_bound || self.priced) {
             return;
         }
@@ -556,29 +690,10 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
         }
     }
 
-    /// Stage 4: the scheduler ranks systems, and the assignment gives each of the first a free
-    /// channel: the free one it can use with least power; a blind rule's pick with none takes the
-    /// lowest free channel (and fails), another rule's is passed over.
-    fn schedule(&mut self, k: usize) {
-        let view = SlotView {
-            k,
-            channels: self.up.c,
-            beta: &self.betas,
-            p_hat: &self.up.p_hat,
-            eligible: &self.up.elig_any,
-            bound: &self.gl,
-            loops: self.priced.then_some(&self.loops),
-        };
-        let draws = &mut self.draws;
-        let mut i = 0;
-        self.scheduler.choose(
-            &view,
-            &mut || {
-                i += 1;
-                draws.uniform(k, i - 1)
-            },
-            &mut self.sch.ranked,
-        );
+    /// Stage 4b: the assignment gives each of the first ranked systems a free channel: the free
+    /// one it can use with least power; a blind rule's pick with none takes the lowest free
+    /// channel (and fails), another rule's is passed over.
+    fn assign(&mut self) {
         let (up, sch) = (&self.up, &mut self.sch);
         for &m in &sch.ranked {
             if sch.assigned.len() == up.c {
@@ -619,14 +734,15 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
 
     /// Stage 5: transmissions in system order, MMSE decoding, AoI, and the scheduler's update.
     fn receive(&mut self, k: usize) {
-        let (up, sch, prep) = (&mut self.up, &mut self.sch, self.prep);
+        let ctx = self.ctx.clone();
+        let (up, sch, prep) = (&mut self.up, &mut self.sch, ctx.prep());
         sch.assigned.sort_unstable();
         for &(m, ch) in &sch.assigned {
             let j = m * up.c + ch;
             let p = up.p_tx[j];
             self.n.transmissions += 1;
             sch.sent[m] = true;
-            sch.p_sent[m] = p / self.cfg.p_max_mw;
+            sch.p_sent[m] = p / ctx.cfg().p_max_mw;
             sch.on_channel[ch] = m as i64;
             if !up.elig[j] {
                 continue;
@@ -667,7 +783,9 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
 
     /// Stage 6: control, costs, predictor updates, plant step.
     fn control(&mut self, k: usize, warmup: bool) -> Option<(usize, usize)> {
-        let (cfg, prep) = (self.cfg, self.prep);
+        self.last_cost.iter_mut().for_each(|c| *c = (0.0, 0.0));
+        let ctx = self.ctx.clone();
+        let (cfg, prep) = (ctx.cfg(), ctx.prep());
         for m in 0..self.st.len() {
             let spec = &cfg.systems[m];
             let s = &mut self.st[m];
@@ -711,6 +829,7 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
             }
             let x = s.x;
             let (stab, ctrl) = stage_cost(&x, &u, &prep.q[m], &prep.y[m], &spec.eta, spec.tail);
+            self.last_cost[m] = (stab, ctrl);
             s.stab += stab;
             s.ctrl += ctrl;
             s.aoi += s.beta;
@@ -776,7 +895,8 @@ impl<'c, const D: usize, const N: usize> RunState<'c, D, N> {
             t.scheduled.truncate(kd * c);
             t.success.truncate(kd * c);
         }
-        let cfg = self.cfg;
+        let ctx = self.ctx.clone();
+        let cfg = ctx.cfg();
         let nan = || vec![f64::NAN; mm];
         let mut out = RunOutput {
             stability: nan(),

@@ -9,7 +9,8 @@ control cost as penalty (``dpp_weights`` / ``dpp_update``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -30,6 +31,8 @@ __all__ = [
     "erfc",
     "rank",
     "round_robin",
+    "scheduler_features",
+    "scorer_scores",
     "tail_second_moment",
     "top_by",
     "voi_value",
@@ -176,11 +179,15 @@ def rank(
     eligible: Array,
     score: Array | None,
     uniforms: Array,
+    *,
+    nobody: float = -math.inf,
 ) -> list[int]:
     """The scheduler's ranked systems (scheduler/*.rs ``choose``): blind rules (round robin,
     random) give min(C, M) systems; the others eligible candidates, one on a single channel and
     all of them on C > 1. ``score`` is the rule's per-system score: the VoI (voi), the Whittle
-    index (whittle), the dpp or eq. (22) weight (dpp, control_aware)."""
+    index (whittle), the dpp or eq. (22) weight (dpp, control_aware), the scorer network's output
+    (learned: only the eligible systems scoring strictly above ``nobody``, best first; a NaN score
+    is never ranked; issue 20 spec, "Scorer network")."""
     m = beta.size
     want = 1 if channels == 1 else m
     if scheduler == "round_robin":
@@ -197,9 +204,138 @@ def rank(
     assert score is not None
     if scheduler in ("voi", "whittle"):
         return top_by(score, eligible, want, lambda a, b: a > b or math.isnan(b))
+    if scheduler == "learned":
+        sc = np.asarray(score, dtype=np.float64)
+        above = [bool(e) and float(v) > nobody for e, v in zip(np.asarray(eligible, dtype=bool), sc, strict=True)]
+        return top_by(sc, above, want, lambda a, b: a > b)
     out = top_by(score, eligible, want, lambda a, b: a < b)  # least negative weight
     while out and not score[out[-1]] < 0.0:
         out.pop()
+    return out
+
+
+# -- the learned scheduler (issue 20 spec: "Features", "Scorer network") ---------------------------
+
+#: Features per system of the learned scheduler.
+NUM_FEATURES = 6
+
+
+def scheduler_features(
+    beta: ArrayLike,
+    elig_any: ArrayLike,
+    p_hat: ArrayLike,
+    Q: ArrayLike,
+    x_hat: ArrayLike,
+    psi: ArrayLike,
+    value: ArrayLike,
+) -> Array:
+    """The learned scheduler's (M, 6) features of slot k (issue 20 spec, "Features"), each system
+    on its best channel, from what the pricing stage computes for the ``voi`` scheduler:
+    ``f0 = ln(1 + beta_m)`` (AoI before the slot, beta_m(k-1)), ``f1`` = 1 if eligible on some
+    channel else 0, ``f2 = p_hat_m = p_best / P_max``, ``f3 = ln(1 + tr(Q_m Psi_m))`` (Psi_m the
+    prediction covariance), ``f4 = ln(1 + x_hat^T Q_m x_hat)`` (x_hat the prediction),
+    ``f5 = asinh(VoI_m)`` (``voi_value``). The trace and the quadratic form are summed in row-major
+    order and clipped below at 0 (a round-off negative value), as ``scheduler/learned.rs``.
+
+    Shapes: ``beta``, ``elig_any``, ``p_hat``, ``value`` (M,); ``Q``, ``psi`` (M, D, D); ``x_hat`` (M, D).
+    """
+    b = array_nd(beta, "beta", 1)
+    m = b.size
+    el = boolean_array(elig_any, "elig_any").ravel()
+    if el.size != m:
+        raise invalid("elig_any", f"{m} entries", el.size)
+    ph, val = array_nd(p_hat, "p_hat", 1), array_nd(value, "value", 1)
+    for name, a in (("p_hat", ph), ("value", val)):
+        if a.shape != (m,):
+            raise invalid(name, f"shape ({m},)", f"shape {a.shape}")
+    q, x, ps = array_nd(Q, "Q", 3), array_nd(x_hat, "x_hat", 2), array_nd(psi, "psi", 3)
+    d = x.shape[1] if x.shape[0] == m else -1
+    for name, a, shape in (("Q", q, (m, d, d)), ("x_hat", x, (m, d)), ("psi", ps, (m, d, d))):
+        if a.shape != shape or d < 1:
+            raise invalid(name, f"shape {shape}", f"shape {a.shape}")
+    out = np.empty((m, NUM_FEATURES))
+    for i in range(m):
+        # tr(Q Psi) and x^T Q x summed in row-major order, as scheduler/learned.rs; a round-off
+        # negative sum is taken as 0.
+        tr = quad = 0.0
+        for r in range(d):
+            for c in range(d):
+                tr += float(q[i, r, c]) * float(ps[i, c, r])
+                quad += float(x[i, r]) * float(q[i, r, c]) * float(x[i, c])
+        out[i] = (
+            math.log1p(float(b[i])),
+            1.0 if el[i] else 0.0,
+            float(ph[i]),
+            math.log1p(tr if tr > 0.0 else 0.0),  # NaN to 0 too, as f64::max
+            math.log1p(quad if quad > 0.0 else 0.0),
+            math.asinh(float(val[i])),
+        )
+    return out
+
+
+def _scorer_layers(net: Mapping[str, Any]) -> tuple[list[tuple[Array, Array]], str]:
+    """The scorer dict's layers as (W (out, in), b (out,)) pairs, checked, and its activation."""
+    if not isinstance(net, Mapping):
+        raise invalid("scheduler_net", "a scorer dict", type(net).__name__)
+    if net.get("kind", "scorer") != "scorer":
+        raise invalid("scheduler_net.kind", '"scorer"', repr(net.get("kind")))
+    feats = integer(net.get("features", NUM_FEATURES), "scheduler_net.features")
+    if feats != NUM_FEATURES:
+        raise invalid("scheduler_net.features", str(NUM_FEATURES), feats)
+    act = net.get("activation", "tanh")
+    if act not in ("tanh", "relu"):
+        raise invalid("scheduler_net.activation", "one of 'tanh', 'relu'", repr(act))
+    raw = net.get("layers")
+    if not isinstance(raw, (list, tuple)) or not raw:
+        raise invalid("scheduler_net.layers", "a non-empty list of {weight, bias} layers", repr(raw))
+    layers: list[tuple[Array, Array]] = []
+    width = NUM_FEATURES
+    for i, layer in enumerate(raw):
+        if isinstance(layer, Mapping):
+            w_raw, b_raw = layer.get("weight"), layer.get("bias")
+        else:
+            w_raw, b_raw = layer
+        w = array_nd(w_raw, f"scheduler_net.layers[{i}].weight", 2)
+        bias = array_nd(b_raw, f"scheduler_net.layers[{i}].bias", 1)
+        if w.shape[1] != width or w.shape[0] < 1 or bias.shape != (w.shape[0],):
+            raise invalid(
+                f"scheduler_net.layers[{i}]",
+                f"weight (out, {width}) and bias (out,)",
+                f"weight {w.shape}, bias {bias.shape}",
+            )
+        check_finite(f"scheduler_net.layers[{i}].weight", w)
+        check_finite(f"scheduler_net.layers[{i}].bias", bias)
+        layers.append((w, bias))
+        width = w.shape[0]
+    if width != 1:
+        raise invalid("scheduler_net.layers", "a last layer of 1 output", f"{width} outputs")
+    return layers, str(act)
+
+
+def scorer_scores(net: Mapping[str, Any], feats: ArrayLike) -> Array:
+    """The scorer network's score per system (issue 20 spec, "Scorer network"): an MLP on each
+    row of the (M, 6) ``feats``, hidden layers ``a <- act(b + W a)`` (tanh, or relu with NaN to 0
+    as Rust's ``f64::max``), a linear last layer of one output. Each layer is accumulated as the
+    Rust core does, ``b + sum_j W[:, j] a_j`` in the order j = 0, 1, ..."""
+    layers, act = _scorer_layers(net)
+    f = array_nd(feats, "features", 2)
+    if f.shape[1] != NUM_FEATURES:
+        raise invalid("features", f"shape (M, {NUM_FEATURES})", f"shape {f.shape}")
+    out = np.empty(f.shape[0])
+    last = len(layers) - 1
+    for m in range(f.shape[0]):
+        a = f[m].copy()
+        for li, (w, bias) in enumerate(layers):
+            acc = bias.copy()
+            for j in range(a.size):
+                acc += w[:, j] * a[j]
+            if li < last:
+                if act == "tanh":
+                    acc = np.array([math.tanh(v) for v in acc])
+                else:
+                    acc = np.array([v if v > 0.0 else 0.0 for v in acc])
+            a = acc
+        out[m] = a[0]
     return out
 
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,6 +51,8 @@ from .scheduler import (
     dpp_update,
     dpp_weights,
     rank,
+    scheduler_features,
+    scorer_scores,
     top_by,
     voi_value,
 )
@@ -315,6 +317,20 @@ class _Sim:
         self.gpr_lo = np.log([cfg["gpr_amp_bounds"][0], cfg["gpr_l_bounds"][0]])
         self.gpr_hi = np.log([cfg["gpr_amp_bounds"][1], cfg["gpr_l_bounds"][1]])
         self.bound = float(cfg["divergence_bound"])
+        # The learned scheduler's scorer (issue 20 spec, "Scorer network") and its threshold.
+        self.scheduler_net = cfg.get("scheduler_net")
+        self.nobody = -math.inf
+        if self.scheduler == "learned":
+            if not isinstance(self.scheduler_net, Mapping):
+                raise InvalidInputError(
+                    f"invalid `scheduler_net`: expected a scorer dict for the learned scheduler, got "
+                    f"{type(self.scheduler_net).__name__}"
+                )
+            self.nobody = float(self.scheduler_net.get("nobody", -math.inf))
+        # Set by ``_run(..., external=True)`` after each slot's control stage: the slot's stage
+        # costs (stability, control) per system and what happened on the uplink.
+        self.last_slot_costs: tuple[Array, Array] | None = None
+        self.last_slot: dict[str, Any] | None = None
 
     # -- step 1: prediction ------------------------------------------------------------------
 
@@ -492,13 +508,15 @@ class _Sim:
         dpp_zp: float,
     ) -> dict[str, Any]:
         """The rule's per-system score, each system on its best channel: eq. (22)'s weights from
-        G_l(c) (control_aware), the value of information (voi; dpp's weights), the Whittle index."""
+        G_l(c) (control_aware), the value of information (voi; dpp's weights), the Whittle index,
+        the scorer network's output on the features of the issue 20 spec (learned; ``features``
+        (M, 6) also for the externally driven ``external``, whose score is None)."""
         cfg, M, D = self.cfg, self.m, self.d
         out: dict[str, Any] = {"score": None, "gl": np.zeros(M), "gain_fallbacks": 0, "z_fallbacks": 0}
         if self.scheduler == "whittle":
             assert whittle is not None
             out["score"] = whittle.index.copy()
-        if self.scheduler not in ("control_aware", "voi", "dpp"):
+        if self.scheduler not in ("control_aware", "voi", "dpp", "learned", "external"):
             return out
         value = np.zeros(M)
         for m in range(M):
@@ -524,6 +542,12 @@ class _Sim:
             out["score"] = ca_weights(np.array([s.queues for s in st]), betas, up["p_hat"])
         elif self.scheduler == "voi":
             out["score"] = value
+        elif self.scheduler in ("learned", "external"):
+            x_hats = np.array([x_hat for x_hat, _ in pred])
+            psis = np.array([psi for _, psi in pred])
+            out["features"] = scheduler_features(betas, up["elig_any"], up["p_hat"], self.Q, x_hats, psis, value)
+            if self.scheduler == "learned":
+                out["score"] = scorer_scores(self.scheduler_net, out["features"])
         else:
             out["score"] = dpp_weights(dpp_z, dpp_zp, betas, up["p_hat"], value, cfg["v"])
         return out
@@ -579,6 +603,35 @@ class _Sim:
         """One run. ``follow``: a trajectory (of another simulation of the same config and draws)
         whose plant states and used states replace the run's own at every slot, after the run's own
         used state was recorded; see :func:`simulate_config`."""
+        gen = self._run(r, draws, record, follow)
+        try:
+            next(gen)
+        except StopIteration as done:
+            return done.value
+        raise AssertionError("the simulator asked for a decision without an external scheduler")
+
+    def _run(
+        self,
+        r: int,
+        draws: Mapping[str, Array],
+        record: bool,
+        follow: Mapping[str, Array] | None = None,
+        external: bool = False,
+    ) -> Generator[dict[str, Any], list[int], dict[str, Any]]:
+        """``run_one`` as a generator; returns (``StopIteration.value``) the run's output dict.
+
+        With ``external`` the scheduler's decision is taken from outside (the scheduling env of
+        issue 20): at every slot after the warm-up it yields the view ``{"k", "features" (M, 6),
+        "beta", "elig_any", "p_hat", "M", "C"}`` and is sent the ranked systems (distinct indices
+        < M, best first), which get channels by ``assign`` with a non-blind rule. After each slot's
+        control stage it sets ``last_slot_costs`` (the slot's stability and control stage costs per
+        system, 0 for systems after a divergence) and ``last_slot`` (``scheduled``, ``success`` per
+        channel and ``diverged``: (slot, system) or None). Without ``external`` it never yields."""
+        if external and self.scheduler not in ("learned", "external"):
+            raise InvalidInputError(
+                f"invalid `scheduler`: expected 'external' or 'learned' for an externally driven run, "
+                f"got {self.scheduler!r}"
+            )
         cfg = self.cfg
         M, D, N, K = self.m, self.d, self.n, self.horizon
         b_max = float(K)
@@ -627,7 +680,19 @@ class _Sim:
                 z_fallbacks += score["z_fallbacks"]
                 # 4. Ranking and channel assignment.
                 uniforms = np.atleast_1d(draws["uniform"][k])
-                ranked = rank(self.scheduler, k, self.c, betas, up["p_hat"], up["elig_any"], score["score"], uniforms)
+                if external:
+                    view = {
+                        "k": k, "features": score["features"], "beta": betas, "elig_any": up["elig_any"],
+                        "p_hat": up["p_hat"], "M": M, "C": self.c,
+                    }  # fmt: skip
+                    ranked = [int(v) for v in (yield view)]
+                    if len(set(ranked)) != len(ranked) or any(not 0 <= v < M for v in ranked):
+                        raise InvalidInputError(f"invalid ranking: expected distinct systems < {M}, got {ranked}")
+                else:
+                    ranked = rank(
+                        self.scheduler, k, self.c, betas, up["p_hat"], up["elig_any"], score["score"], uniforms,
+                        nobody=self.nobody,
+                    )  # fmt: skip
                 assigned = self.assign(ranked, up)
                 age = top_by(betas, up["elig_any"], min(self.c, M), lambda x, y: x > y)
                 ca_differs += int(sorted(age) != sorted(mm_ for mm_, _ in assigned))
@@ -666,6 +731,8 @@ class _Sim:
                 traj["scheduled"][k] = on_channel if self.c > 1 else on_channel[0]
                 traj["success"][k] = ok_channel if self.c > 1 else ok_channel[0]
             # 6. Control, costs, predictor updates, plant step.
+            if external:
+                slot_stab, slot_ctrl = np.zeros(M), np.zeros(M)
             for m in range(M):
                 s = st[m]
                 x_hat, psi = pred[m]
@@ -693,8 +760,14 @@ class _Sim:
                     u = np.zeros(N)
                 x = s.x
                 if _tail_indicator(self.tail[m], x, self.eta[m]):
-                    s.stab += float(mm(mm(x, self.Q[m]), x))
-                s.ctrl += float(mm(mm(u, self.Y[m]), u))
+                    stab = float(mm(mm(x, self.Q[m]), x))
+                    s.stab += stab
+                    if external:
+                        slot_stab[m] = stab
+                ctrl = float(mm(mm(u, self.Y[m]), u))
+                s.ctrl += ctrl
+                if external:
+                    slot_ctrl[m] = ctrl
                 s.aoi += s.beta
                 if sent[m]:
                     s.pow += p_sent[m]
@@ -718,6 +791,9 @@ class _Sim:
                 if not np.all(np.isfinite(s.x)) or np.any(np.abs(s.x) > self.bound):
                     diverged = (k, m)
                     break
+            if external:
+                self.last_slot_costs = (slot_stab, slot_ctrl)
+                self.last_slot = {"scheduled": on_channel.copy(), "success": ok_channel.copy(), "diverged": diverged}
             if diverged is not None:
                 break
 

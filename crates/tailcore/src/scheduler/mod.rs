@@ -1,13 +1,16 @@
 //! Uplink schedulers: round robin and the control-aware drift-plus-penalty rule (eq. 22), the
 //! max-age and random baselines, and the rules that price a reception: value of information
 //! (`voi`), the Whittle index of Gauss-Markov remote estimation (`whittle`) and drift-plus-penalty
-//! with the control cost as penalty (`dpp`). The pure per-slot rules are here; one file per
+//! with the control cost as penalty (`dpp`); a learned scorer (`learned`), and decisions
+//! written from outside (`external`, the scheduling environment). The pure per-slot rules are here; one file per
 //! scheduler wraps them behind one small interface: `choose(slot view, out)`, which ranks the
 //! systems to transmit, and `update(outcome)`. The uplink has C orthogonal sub-channels; the
 //! simulator's assignment stage gives the ranked systems their channels (slot.rs).
 
 pub mod control_aware;
 pub mod dpp;
+pub mod external;
+pub mod learned;
 pub mod max_age;
 pub mod random;
 pub mod round_robin;
@@ -144,6 +147,8 @@ pub enum Scheduler {
     Voi(voi::Voi),
     Whittle(whittle::Whittle),
     Dpp(dpp::Dpp),
+    Learned(Box<learned::Learned>),
+    External(external::External),
 }
 
 impl Scheduler {
@@ -156,6 +161,8 @@ impl Scheduler {
             Scheduler::Voi(s) => s,
             Scheduler::Whittle(s) => s,
             Scheduler::Dpp(s) => s,
+            Scheduler::Learned(s) => s.as_mut(),
+            Scheduler::External(s) => s,
         }
     }
 

@@ -1,0 +1,175 @@
+//! A learned scheduler (issue 20): one small network scores every system from its own features,
+//! with shared weights (so the rule is permutation-equivariant and works for any M), against a
+//! learned "nobody" score; the eligible systems that beat it transmit, best first. Trained with
+//! PPO in the scheduling environment (sched_env.rs; `tailwncs.rl.scheduling`), where the policy
+//! is the softmax over [scores, nobody], and evaluated here as its greedy choice.
+//!
+//! The features of system m at slot k (docs/model.md, "Learned scheduling"), each on its best
+//! channel: ln(1 + beta), eligibility, p_hat, ln(1 + tr(Q Psi)), ln(1 + x_hat^T Q x_hat) and
+//! asinh(VoI) with the value of information of voi.rs over the config's look-ahead.
+
+use super::{top_by, want, Loops, Schedule, SlotView};
+use crate::error::{check_finite, Error, Result};
+use crate::policy::{tanh, Activation, Layer};
+
+/// Features per system.
+pub const FEATURES: usize = 6;
+
+/// The features of every system into `out` (M x FEATURES, row-major), from the slot's view; the
+/// view's `loops` must be filled (the scheduler prices).
+pub fn features(view: &SlotView<'_>, out: &mut [f64]) {
+    let loops = view.loops.expect("features need the pricing stage");
+    for (m, row) in out.chunks_exact_mut(FEATURES).enumerate() {
+        row.copy_from_slice(&system_features(view, loops, m));
+    }
+}
+
+/// System m's features (see the module's docs).
+pub fn system_features(view: &SlotView<'_>, loops: &Loops, m: usize) -> [f64; FEATURES] {
+    let d = loops.d;
+    let x = &loops.x_hat[m * d..(m + 1) * d];
+    let psi = &loops.psi[m * d * d..(m + 1) * d * d];
+    let q = &loops.q[m * d * d..(m + 1) * d * d];
+    // tr(Q Psi) and x^T Q x, summed in row-major order.
+    let mut tr = 0.0;
+    let mut quad = 0.0;
+    for i in 0..d {
+        for j in 0..d {
+            tr += q[i * d + j] * psi[j * d + i];
+            quad += x[i] * q[i * d + j] * x[j];
+        }
+    }
+    [
+        view.beta[m].ln_1p(),
+        if view.eligible[m] { 1.0 } else { 0.0 },
+        view.p_hat[m],
+        tr.max(0.0).ln_1p(),
+        quad.max(0.0).ln_1p(),
+        loops.value[m].asinh(),
+    ]
+}
+
+/// The scoring network: hidden layers with `activation`, a linear output layer of one unit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scorer {
+    pub layers: Vec<Layer>,
+    pub activation: Activation,
+    pub nobody: f64,
+}
+
+impl Scorer {
+    pub fn validate(&self) -> Result<()> {
+        if self.layers.is_empty() {
+            return Err(Error::invalid(
+                "scorer.layers",
+                "at least one layer",
+                "none",
+            ));
+        }
+        let mut width = FEATURES;
+        for (i, l) in self.layers.iter().enumerate() {
+            let name = format!("scorer.layers[{i}]");
+            if l.n_in != width
+                || l.n_out == 0
+                || l.weight.len() != l.n_in * l.n_out
+                || l.bias.len() != l.n_out
+            {
+                return Err(Error::invalid(
+                    &name,
+                    format!("weight (out, {width}) and bias (out)"),
+                    format!(
+                        "weight of {} values for ({}, {}), bias of {}",
+                        l.weight.len(),
+                        l.n_out,
+                        l.n_in,
+                        l.bias.len()
+                    ),
+                ));
+            }
+            check_finite(&name, l.weight.iter().chain(&l.bias))?;
+            width = l.n_out;
+        }
+        if width != 1 {
+            return Err(Error::invalid(
+                "scorer.layers",
+                "a last layer of 1 output (the score)",
+                format!("{width} outputs"),
+            ));
+        }
+        check_finite("scorer.nobody", [self.nobody].iter())
+    }
+
+    /// The score of one system: each unit is bias + w_0 a_0 + w_1 a_1 + ... in that order
+    /// (the numpy reference sums the same way).
+    pub fn score(&self, f: &[f64], buf: &mut (Vec<f64>, Vec<f64>)) -> f64 {
+        let (a, b) = buf;
+        a.clear();
+        a.extend_from_slice(f);
+        let last = self.layers.len() - 1;
+        for (i, l) in self.layers.iter().enumerate() {
+            b.clear();
+            for (o, &bias) in l.bias.iter().enumerate() {
+                let w = &l.weight[o * l.n_in..(o + 1) * l.n_in];
+                let mut acc = bias;
+                for (wj, aj) in w.iter().zip(a.iter()) {
+                    acc += wj * aj;
+                }
+                b.push(if i < last {
+                    match self.activation {
+                        Activation::Tanh => tanh(acc),
+                        Activation::Relu => acc.max(0.0),
+                        Activation::Identity => acc,
+                    }
+                } else {
+                    acc
+                });
+            }
+            std::mem::swap(a, b);
+        }
+        a[0]
+    }
+}
+
+/// The learned rule: the eligible systems whose score beats `nobody`, best first (ties to the
+/// lowest index; a NaN score never transmits).
+pub struct Learned {
+    pub net: Scorer,
+    pub horizon: usize,
+    feats: Vec<f64>,
+    scores: Vec<f64>,
+    ok: Vec<bool>,
+    buf: (Vec<f64>, Vec<f64>),
+}
+
+impl Learned {
+    pub fn new(net: Scorer, horizon: usize) -> Self {
+        Learned {
+            net,
+            horizon,
+            feats: Vec::new(),
+            scores: Vec::new(),
+            ok: Vec::new(),
+            buf: (Vec::new(), Vec::new()),
+        }
+    }
+}
+
+impl Schedule for Learned {
+    fn pricing(&self) -> Option<usize> {
+        Some(self.horizon)
+    }
+
+    fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
+        let m = view.beta.len();
+        self.feats.resize(m * FEATURES, 0.0);
+        features(view, &mut self.feats);
+        self.scores.clear();
+        self.ok.clear();
+        for (i, f) in self.feats.chunks_exact(FEATURES).enumerate() {
+            let s = self.net.score(f, &mut self.buf);
+            self.scores.push(s);
+            self.ok.push(view.eligible[i] && s > self.net.nobody);
+        }
+        top_by(&self.scores, &self.ok, want(view), out, |s, bs| s > bs);
+    }
+}

@@ -1,0 +1,173 @@
+"""The scheduling environment stepped in the Rust core (issue 20): the gymnasium and SB3 contracts,
+and exactly the simulator's runs when fed the decisions of a scheduler (built-in, learned, or
+written in Python), bit for bit."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import tailwncs
+from tailwncs import Method, Scenario, simulate
+from tailwncs.errors import InvalidInputError
+from tailwncs.rl.scheduler_policy import scorer_decisions
+from tailwncs.rl.scheduling import ROW, SchedulingEnv, observed_age, rollout
+
+pytest.importorskip("stable_baselines3")
+from tailwncs.rl.scheduling import SchedulingVecEnv  # noqa: E402
+
+K = 60
+
+
+def _net(seed: int, hidden: int = 8, nobody: float = -0.5) -> dict:
+    rng = np.random.default_rng(seed)
+    return {
+        "kind": "scorer",
+        "activation": "tanh",
+        "layers": [
+            {"weight": rng.normal(size=(hidden, 6)).tolist(), "bias": rng.normal(size=hidden).tolist()},
+            {"weight": rng.normal(size=(1, hidden)).tolist(), "bias": [0.0]},
+        ],
+        "nobody": nobody,
+    }
+
+
+def _full_max_age(obs: np.ndarray) -> np.ndarray:
+    """max_age.rs on the batched observations: eligible systems oldest first, then 'nobody'."""
+    age = observed_age(obs)
+    ok = (obs[..., 1] > 0.5) & (obs[..., 6] > 0.5)
+    order = np.argsort(np.where(ok, -age, np.inf), axis=1, kind="stable")
+    return np.where(np.take_along_axis(ok, order, axis=1), order, obs.shape[1])
+
+
+def test_gymnasium_and_sb3_checkers() -> None:
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the observation Box is unbounded
+        check_env(SchedulingEnv(num_systems=4, horizon=30), skip_render_check=True)
+        check_env(SchedulingEnv(Scenario.paper(5, channels=2), horizon=30), skip_render_check=True)
+        sb3_check_env(SchedulingEnv(num_systems=4, horizon=30))
+
+
+def test_vec_env_contract() -> None:
+    env = SchedulingVecEnv(n_envs=3, seed=1, num_systems=(3, 5), horizon=12)
+    assert env.num_envs == 3 and env.systems == [3, 5, 3] and env.max_systems == 5
+    obs = env.reset()
+    assert obs.shape == (3, 5, ROW) and obs.dtype == np.float32
+    assert np.all(obs[[0, 2], 3:] == 0.0) and np.all(obs[:, :3, 6] == 1.0)
+    for k in range(12):
+        obs, rew, dones, infos = env.step(np.full(3, 5))  # nobody transmits
+        assert rew.shape == (3,) and rew.dtype == np.float32 and np.all(rew <= 0.0)
+        assert np.all(infos[1]["scheduled"] == -1) and infos[0]["stability_cost"].shape == (3,)
+        assert np.all(dones == (k == 11))
+    assert all(i["TimeLimit.truncated"] and i["terminal_observation"].shape == (5, ROW) for i in infos)
+    assert len(env.episode_returns) == 3 and env.episode_lengths == [12, 12, 12]
+    with pytest.raises(InvalidInputError, match="actions"):
+        env.step(np.full(3, 6))
+    with pytest.raises(InvalidInputError, match="actions"):
+        env.step(np.full(3, 0.5))
+
+
+def test_ppo_runs_on_the_vec_env() -> None:
+    from stable_baselines3 import PPO
+
+    from tailwncs.rl.scheduler_policy import ScorerPolicy
+
+    env = SchedulingVecEnv(n_envs=2, seed=0, num_systems=(3, 4), horizon=20)
+    model = PPO(ScorerPolicy, env, n_steps=20, batch_size=20, n_epochs=1, seed=0, device="cpu")
+    model.learn(80)
+    assert len(env.episode_returns) >= 4
+
+
+@pytest.mark.parametrize("scheduler", ["voi", "round_robin", "whittle", "control_aware"])
+def test_decisions_injected_reproduce_simulate(scheduler: str) -> None:
+    sc = Scenario.paper(4)
+    res = simulate(sc, Method(scheduler, "kalman", "aware"), runs=3, horizon=K, seed=3, trajectories=True)
+    env = SchedulingVecEnv(n_envs=3, seed=3, scenario=sc, horizon=K)
+    k = [0]
+
+    def replay(obs: np.ndarray) -> np.ndarray:
+        a = np.array([res.trajectories[r]["scheduled"][k[0]] for r in range(3)])
+        k[0] += 1
+        return np.where(a < 0, env.max_systems, a)
+
+    out = rollout(env, replay)
+    for r in range(3):
+        assert np.array_equal(out["scheduled"][r, :, 0], res.trajectories[r]["scheduled"])
+    assert np.array_equal(out["stability_cost"], res.stability_cost)
+    assert np.array_equal(out["control_cost"], res.control_cost)
+
+
+def test_python_max_age_on_two_channels_is_the_builtin() -> None:
+    sc = Scenario.paper(5, channels=2)
+    res = simulate(sc, Method("max_age", "kalman", "aware"), runs=2, horizon=K, seed=11, trajectories=True)
+    out = rollout(SchedulingVecEnv(n_envs=2, seed=11, scenario=sc, horizon=K), _full_max_age)
+    for r in range(2):
+        assert np.array_equal(out["scheduled"][r], res.trajectories[r]["scheduled"])
+    assert np.array_equal(out["stability_cost"], res.stability_cost)
+    assert np.array_equal(out["control_cost"], res.control_cost)
+
+
+def test_learned_scheduler_in_simulate_is_its_greedy_policy_in_the_env() -> None:
+    net = _net(4)
+    sc = Scenario.paper(5)
+    res = simulate(sc, Method({"kind": "learned", "net": net}, "kalman", "aware"), runs=2, horizon=K, seed=5,
+                   trajectories=True)  # fmt: skip
+    env = SchedulingVecEnv(n_envs=2, seed=5, scenario=sc, horizon=K)
+    out = rollout(env, lambda obs: scorer_decisions(net, obs))
+    for r in range(2):
+        assert np.array_equal(out["scheduled"][r, :, 0], res.trajectories[r]["scheduled"])
+    assert np.array_equal(out["stability_cost"], res.stability_cost)
+    # The net transmits in some slots and leaves others idle.
+    sent = res.trajectories[0]["scheduled"] >= 0
+    assert 0 < sent.sum() < K
+
+
+def test_learned_scheduler_against_the_reference() -> None:
+    from tailwncs.reference.sim import make_injected
+
+    sc = Scenario.paper(4, channels=2)
+    meth = Method({"kind": "learned", "net": _net(9, nobody=-2.0)}, "kalman", "aware")
+    inj = make_injected(sc, 2, K, 2)
+    core = simulate(sc, meth, runs=2, horizon=K, seed=2, injected=inj, trajectories=True)
+    ref = tailwncs.reference.simulate(sc, meth, runs=2, horizon=K, seed=2, injected=inj, trajectories=True)
+    for r in range(2):
+        assert np.array_equal(core.trajectories[r]["scheduled"], ref.trajectories[r]["scheduled"])
+    # The same decisions on the same draws: the costs agree to the round-off of the MMSE solves
+    # and the look-ahead sums (a few ulps per slot, amplified by at most the loop's gain over K).
+    np.testing.assert_allclose(core.stability_cost, ref.stability_cost, rtol=1e-9)
+    np.testing.assert_allclose(core.control_cost, ref.control_cost, rtol=1e-9)
+
+
+def test_learned_scheduler_errors() -> None:
+    with pytest.raises(InvalidInputError, match="scheduler"):
+        Method({"kind": "learned"}, "kalman", "aware")
+    with pytest.raises(InvalidInputError, match="scheduler.path"):
+        Method({"kind": "learned", "path": "/nonexistent/scorer.json"}, "kalman", "aware")
+    bad = _net(1)
+    bad["layers"][1]["weight"] = [[1.0, 2.0]]
+    with pytest.raises(InvalidInputError, match="scorer.layers"):
+        simulate(Scenario.paper(3), Method({"kind": "learned", "net": bad}, "kalman", "aware"), runs=1, horizon=5)
+
+
+def test_single_env_follows_the_vec_env() -> None:
+    single = SchedulingEnv(num_systems=4, horizon=K, seed=8)
+    vec = SchedulingVecEnv(n_envs=1, seed=8, num_systems=4, horizon=K)
+    o1, _ = single.reset()
+    o2 = vec.reset()
+    assert np.array_equal(o1, o2[0])
+    for k in range(2 * K):
+        a = int(k % 5)
+        s = single.step(a)
+        v = vec.step(np.array([a]))
+        assert s[1] == v[1][0]
+        if s[2] or s[3]:
+            assert np.array_equal(s[0], v[3][0]["terminal_observation"])
+            o1, _ = single.reset()
+            assert np.array_equal(o1, v[0][0])
+        else:
+            assert np.array_equal(s[0], v[0][0])
