@@ -6,10 +6,14 @@ observations: every environment ranks its eligible systems by age of information
 that the port makes the built-in scheduler's decisions (the same systems on the same channels in
 every slot) and gives its costs, then tries a variant: max-age weighted by the predicted cost.
 
-Run: ``python examples/python_scheduler.py``
+Run: ``python examples/python_scheduler.py --systems 6 --channels 2`` (no torch needed).
 """
 
 from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
 
 import numpy as np
 
@@ -36,22 +40,46 @@ def costly_age(obs: np.ndarray) -> np.ndarray:
     return np.where(np.take_along_axis(ok, order, axis=1), order, obs.shape[1])
 
 
-def main(num_systems: int = 6, channels: int = 2, runs: int = 4, horizon: int = 300, seed: int = 7) -> None:
-    scenario = Scenario.paper(num_systems, channels=channels)
+def main(argv: list[str] | None = None) -> dict[str, float]:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--systems", type=int, default=6, help="M (default 6)")
+    p.add_argument("--channels", type=int, default=2, help="sub-channels C (default 2)")
+    p.add_argument("--runs", type=int, default=4)
+    p.add_argument("--horizon", type=int, default=300, help="slots per run")
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--out", type=Path, default=Path("out/examples"), help="output directory (default out/examples)")
+    args = p.parse_args(argv)
+    scenario = Scenario.paper(args.systems, channels=args.channels)
+    runs, horizon = args.runs, args.horizon
     builtin = simulate(
-        scenario, Method("max_age", "kalman", "aware"), runs=runs, horizon=horizon, seed=seed, trajectories=True
+        scenario, Method("max_age", "kalman", "aware"), runs=runs, horizon=horizon, seed=args.seed, trajectories=True
     )
-    env = SchedulingVecEnv(n_envs=runs, seed=seed, scenario=scenario, horizon=horizon)
-    ported = rollout(env, max_age, episodes=1)
+    env = SchedulingVecEnv(n_envs=runs, seed=args.seed, scenario=scenario, horizon=horizon)
+    ported = rollout(env, max_age)
     for r in range(runs):
         sched = builtin.trajectories[r]["scheduled"].reshape(horizon, -1)
-        assert np.array_equal(ported["scheduled"][r], sched), f"run {r}: the port decided differently"
+        if not np.array_equal(ported["scheduled"][r], sched):
+            raise SystemExit(f"run {r}: the Python port decided differently from the built-in max-age")
     assert np.array_equal(ported["stability_cost"], builtin.stability_cost)
     assert np.array_equal(ported["control_cost"], builtin.control_cost)
-    print(f"max-age in Python = built-in max-age on {runs} runs x {horizon} slots (M = {num_systems}, C = {channels})")
-    print(f"  stability + control cost: {np.mean(ported['total']):.4g}")
-    variant = rollout(SchedulingVecEnv(n_envs=runs, seed=seed, scenario=scenario, horizon=horizon), costly_age)
-    print(f"  age x (1 + predicted cost):  {np.mean(variant['total']):.4g}")
+    variant = rollout(SchedulingVecEnv(n_envs=runs, seed=args.seed, scenario=scenario, horizon=horizon), costly_age)
+    out = {
+        "max_age": float(np.mean(ported["total"])),
+        "builtin_max_age": float(np.mean(builtin.stability_cost + builtin.control_cost)),
+        "costly_age": float(np.mean(variant["total"])),
+    }
+    print(
+        f"max-age in Python = built-in max-age: {runs} runs x {horizon} slots, M = {args.systems}, C = {args.channels}"
+    )
+    print(
+        f"  stability + control cost per system: max-age {out['max_age']:.4g}, age x (1 + cost) {out['costly_age']:.4g}"
+    )
+    args.out.mkdir(parents=True, exist_ok=True)
+    with (args.out / "python_scheduler.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["rule", "stability_plus_control"])
+        w.writerows(out.items())
+    return out
 
 
 if __name__ == "__main__":

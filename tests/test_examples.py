@@ -51,6 +51,7 @@ def test_every_example_has_a_docstring_and_main() -> None:
     assert scripts == [
         "authors_vs_paper",
         "heterogeneous_fleet",
+        "python_scheduler",
         "simulate_and_plot",
         "small_sweep",
         "train_and_simulate",
@@ -107,6 +108,14 @@ def test_small_sweep(tmp_path: Path) -> None:
     assert list((tmp_path / "sweep-store").glob("part-*.parquet"))
     again = _load("small_sweep").main(args)  # resumed from the store: the same rows
     assert [r["total_cost"] for r in again] == [r["total_cost"] for r in rows]
+
+
+def test_python_scheduler(tmp_path: Path) -> None:
+    """The Python max-age makes the built-in's decisions (the script checks it slot by slot and
+    exits otherwise) on two channels, and gives its costs."""
+    out = _load("python_scheduler").main(["--runs", "2", "--horizon", "50", "--out", str(tmp_path)])
+    assert out["max_age"] == out["builtin_max_age"] and math.isfinite(out["costly_age"])
+    assert len(_csv(tmp_path / "python_scheduler.csv")) == 3
 
 
 def test_authors_vs_paper(tmp_path: Path) -> None:

@@ -1,4 +1,4 @@
-"""The learned scheduler's numpy reference (issue 20, /work/notes/spec20.md): the features and the
+"""The learned scheduler's numpy reference (issue 20; docs/model.md, decision 25): the features and the
 scorer network (``reference/scheduler.py``), the ``learned`` rule in the reference simulator, and
 the pure-Python scheduling environment (``reference/scheduling_env.py``) fed decisions that
 reproduce the reference simulator's runs exactly."""

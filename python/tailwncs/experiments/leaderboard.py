@@ -227,3 +227,98 @@ def _scheduler_share(by: dict[str, float]) -> str:
     if not all(math.isfinite(x) and x > 0 for x in (cd, v1, rr)) or v1 <= cd:
         return "n/a (CoDesign does not beat V1)" if math.isfinite(cd) and math.isfinite(v1) and v1 <= cd else "n/a"
     return f"{100 * math.log(rr / cd) / math.log(v1 / cd):.0f}%"
+
+
+# -- the learned scheduler against the hand-written rules at every M (issue 20) ---------------------
+
+#: The rules the learned scheduler is compared with, each with the shipped scorer's controllers.
+HAND_RULES = ("round_robin", "max_age", "random", "control_aware", "voi", "whittle", "dpp")
+LEARNED_M = tuple(range(3, 22))
+
+
+def learned_by_m(
+    out: Path, runs: int, horizon: int, seed: int, ms: tuple[int, ...] = LEARNED_M
+) -> list[dict[str, Any]]:
+    """The shipped learned scheduler and every hand-written rule at each M (C = 1, the paper's
+    mountain car), all with the controllers it was trained with (the model predictor and the
+    age-aware policy, V1+A's); rows to ``out/learned_by_m.csv`` (a point already there with the
+    same runs, horizon and seed is kept)."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "learned_by_m.csv"
+    done = {tuple(r[k] for k in _KEY): r for r in _read(path)}
+    points = list(itertools.product(ms, ("learned", *HAND_RULES)))
+    rows: list[dict[str, Any]] = []
+    with path.open("w", newline="") as fh, progress_bar("learned vs hand rules", len(points)) as advance:
+        w = csv.DictWriter(fh, fieldnames=COLUMNS)
+        w.writeheader()
+        for m, sched in points:
+            meth = Method(sched, "kalman", "aware")
+            key = ("mountain_car", m, 1, sched, "kalman", "aware", runs, horizon, seed)
+            if key in done:
+                row = done[key]
+            else:
+                res = simulate(fleet_scenario("mountain_car", m), meth, runs=runs, horizon=horizon, seed=seed)
+                row = _row("mountain_car", m, 1, meth, res, horizon, seed)
+            rows.append(row)
+            w.writerow(row)
+            fh.flush()
+            advance(1)
+    return rows
+
+
+def learned_lines(rows: list[dict[str, Any]], runs: int) -> list[str]:
+    """The report's table: per M the learned scheduler's total cost against round robin's,
+    max-age's and the best hand-written rule's (with its name)."""
+    lines = [
+        "## The learned scheduler at every M",
+        "",
+        "The shipped scorer (`tailwncs train-scheduler`, trained on seed 1 at M in {3, 6, ..., 21}) "
+        f"against every hand-written rule, all with the V1+A controllers, C = 1, {runs} runs each "
+        "(`learned_by_m.csv`). Ratio < 1: the learned scheduler is cheaper.",
+        "",
+        "| M | learned | round robin | max-age | best hand rule | learned / best |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m in sorted({r["num_systems"] for r in rows}):
+        by = {r["scheduler"]: r for r in rows if r["num_systems"] == m}
+        hand = [by[s] for s in HAND_RULES if s in by and math.isfinite(by[s]["total_cost"])]
+        best = min(hand, key=lambda r: r["total_cost"]) if hand else None
+        ln = by.get("learned", {}).get("total_cost", math.nan)
+
+        def cell(s: str, by: dict[str, dict[str, Any]] = by) -> str:
+            r = by.get(s)
+            return f"{_fmt(r['total_cost'])} ± {_fmt(r['total_cost_ci95'])}" if r else "n/a"
+
+        ratio = _fmt(ln / best["total_cost"]) if best and math.isfinite(ln) else "n/a"
+        best_cell = f"{best['scheduler']} {_fmt(best['total_cost'])}" if best else "n/a"
+        lines.append(f"| {m} | {cell('learned')} | {cell('round_robin')} | {cell('max_age')} | {best_cell} | {ratio} |")
+    lines += ["", "![learned scheduler](fig_learned_by_m.png)", ""]
+    return lines
+
+
+def plot_learned_by_m(rows: list[dict[str, Any]], path: Path) -> Path:
+    """Total cost against M, the learned scheduler and the hand-written rules (log scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for sched in ("learned", *HAND_RULES):
+        sub = sorted((r for r in rows if r["scheduler"] == sched), key=lambda r: r["num_systems"])
+        if not sub:
+            continue
+        m = np.array([r["num_systems"] for r in sub])
+        y = np.array([r["total_cost"] for r in sub])
+        ci = np.array([r["total_cost_ci95"] for r in sub])
+        style = {"lw": 2.5, "color": "k"} if sched == "learned" else {"lw": 1.2}
+        ax.errorbar(m, y, yerr=ci, label=sched, capsize=2, **style)
+    ax.set_yscale("log")
+    ax.set_xlabel("systems M")
+    ax.set_ylabel("total cost per system")
+    ax.set_title("Learned scheduler vs hand-written rules (V1+A controllers, C = 1)")
+    ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path

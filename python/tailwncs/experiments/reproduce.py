@@ -184,18 +184,21 @@ def reproduce(
         executor=executor,
         address=address,
     )
-    from .leaderboard import codesign_ablation, leaderboard
+    from .leaderboard import LEARNED_M, codesign_ablation, leaderboard, learned_by_m, plot_learned_by_m
 
     lb_runs = min(runs, 4 if quick else 20)
     lb_rows = leaderboard(out / "leaderboard", runs=lb_runs, horizon=horizon, seed=seed)
     lb_ablation = codesign_ablation(runs=lb_runs, horizon=horizon, seed=seed)
+    learned_ms = (3, 6, 12, 21) if quick else LEARNED_M
+    learned_rows = learned_by_m(out / "leaderboard", runs=lb_runs, horizon=horizon, seed=seed, ms=learned_ms)
+    plot_learned_by_m(learned_rows, out / "fig_learned_by_m.png")
     figs = _figures(out, {}, logs, "")
     figs.update(figs_pred)
     figs.update(_fig_codesign(out, rows["paper"]))
     for name, setting_rows in rows.items():
         figs.update(_figures(out, setting_rows, {}, name))
     runs_by = {name: plan[name][1] for name in plan}
-    board = (lb_rows, lb_ablation, lb_runs)
+    board = (lb_rows, lb_ablation, lb_runs, learned_rows)
     report = _report(out, rows, logs, figs, runs_by, horizon, quick, retrain, time.time() - t0, table, v_rows, board)
     return report
 
@@ -490,7 +493,7 @@ def _report(
     secs: float,
     ablation: list[dict[str, Any]],
     v_rows: list[dict[str, Any]] | None = None,
-    board: tuple[list[dict[str, Any]], list[dict[str, Any]], int] | None = None,
+    board: tuple[list[dict[str, Any]], list[dict[str, Any]], int, list[dict[str, Any]]] | None = None,
 ) -> Path:
     from .ablate import deciding_factors, report_section
 
@@ -661,10 +664,12 @@ def _report(
         "states wander: " + _prediction_sentence(out),
     ]
     if board is not None:
-        from .leaderboard import leaderboard_section
+        from .leaderboard import leaderboard_section, learned_lines
 
+        lb_rows, lb_ablation, lb_runs, learned_rows = board
         lines += ["", *_codesign_lines(rows_by["paper"]), ""]
-        lines += leaderboard_section(*board)
+        lines += leaderboard_section(lb_rows, lb_ablation, lb_runs)
+        lines += learned_lines(learned_rows, lb_runs)
     lines += ["", "## Appendix: the linearized plant (eq. 31)", ""]
     lin = rows_by["linearized"]
     n_div = sum(int(r.get("diverged_runs", 0)) for r in lin.values())

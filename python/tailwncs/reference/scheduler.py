@@ -187,7 +187,7 @@ def rank(
     all of them on C > 1. ``score`` is the rule's per-system score: the VoI (voi), the Whittle
     index (whittle), the dpp or eq. (22) weight (dpp, control_aware), the scorer network's output
     (learned: only the eligible systems scoring strictly above ``nobody``, best first; a NaN score
-    is never ranked; issue 20 spec, "Scorer network")."""
+    is never ranked; docs/model.md, decision 25)."""
     m = beta.size
     want = 1 if channels == 1 else m
     if scheduler == "round_robin":
@@ -214,7 +214,7 @@ def rank(
     return out
 
 
-# -- the learned scheduler (issue 20 spec: "Features", "Scorer network") ---------------------------
+# -- the learned scheduler (docs/model.md, decision 25) ---------------------------
 
 #: Features per system of the learned scheduler.
 NUM_FEATURES = 6
@@ -229,7 +229,7 @@ def scheduler_features(
     psi: ArrayLike,
     value: ArrayLike,
 ) -> Array:
-    """The learned scheduler's (M, 6) features of slot k (issue 20 spec, "Features"), each system
+    """The learned scheduler's (M, 6) features of slot k (docs/model.md, decision 25), each system
     on its best channel, from what the pricing stage computes for the ``voi`` scheduler:
     ``f0 = ln(1 + beta_m)`` (AoI before the slot, beta_m(k-1)), ``f1`` = 1 if eligible on some
     channel else 0, ``f2 = p_hat_m = p_best / P_max``, ``f3 = ln(1 + tr(Q_m Psi_m))`` (Psi_m the
@@ -313,7 +313,7 @@ def _scorer_layers(net: Mapping[str, Any]) -> tuple[list[tuple[Array, Array]], s
 
 
 def scorer_scores(net: Mapping[str, Any], feats: ArrayLike) -> Array:
-    """The scorer network's score per system (issue 20 spec, "Scorer network"): an MLP on each
+    """The scorer network's score per system (docs/model.md, decision 25): an MLP on each
     row of the (M, 6) ``feats``, hidden layers ``a <- act(b + W a)`` (tanh, or relu with NaN to 0
     as Rust's ``f64::max``), a linear last layer of one output. Each layer is accumulated as the
     Rust core does, ``b + sum_j W[:, j] a_j`` in the order j = 0, 1, ..."""

@@ -1,5 +1,5 @@
-"""The learned scheduler's training environment in pure Python (issue 20, /work/notes/spec20.md
-"Environment semantics"): one WNCS of M systems whose uplink scheduler is the agent.
+"""The learned scheduler's training environment in pure Python (issue 20; docs/model.md,
+decision 25): one WNCS of M systems whose uplink scheduler is the agent.
 
 It drives the reference simulator (:mod:`tailwncs.reference.sim`) with an external scheduler, so
 an episode is exactly one simulator run fed the agent's decisions: it is the correctness and speed

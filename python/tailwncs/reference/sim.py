@@ -317,7 +317,7 @@ class _Sim:
         self.gpr_lo = np.log([cfg["gpr_amp_bounds"][0], cfg["gpr_l_bounds"][0]])
         self.gpr_hi = np.log([cfg["gpr_amp_bounds"][1], cfg["gpr_l_bounds"][1]])
         self.bound = float(cfg["divergence_bound"])
-        # The learned scheduler's scorer (issue 20 spec, "Scorer network") and its threshold.
+        # The learned scheduler's scorer (docs/model.md, decision 25) and its threshold.
         self.scheduler_net = cfg.get("scheduler_net")
         self.nobody = -math.inf
         if self.scheduler == "learned":
@@ -509,7 +509,7 @@ class _Sim:
     ) -> dict[str, Any]:
         """The rule's per-system score, each system on its best channel: eq. (22)'s weights from
         G_l(c) (control_aware), the value of information (voi; dpp's weights), the Whittle index,
-        the scorer network's output on the features of the issue 20 spec (learned; ``features``
+        the scorer network's output on the features of docs/model.md decision 25 (learned; ``features``
         (M, 6) also for the externally driven ``external``, whose score is None)."""
         cfg, M, D = self.cfg, self.m, self.d
         out: dict[str, Any] = {"score": None, "gl": np.zeros(M), "gain_fallbacks": 0, "z_fallbacks": 0}

@@ -221,105 +221,109 @@ class SchedulingEnv(gym.Env):
 
 try:
     from stable_baselines3.common.vec_env.base_vec_env import VecEnv as _VecEnvBase
-except ImportError:  # the rl extra is not installed: the vector env needs SB3's base class
-    _VecEnvBase = None
+except ImportError:  # without the rl extra: the same contract, so Python rules need no torch
+
+    class _VecEnvBase:  # type: ignore[no-redef]
+        """SB3's ``VecEnv`` contract (``step`` = ``step_async`` + ``step_wait``), for installs
+        without stable-baselines3."""
+
+        def __init__(self, num_envs: int, observation_space: gym.spaces.Space, action_space: gym.spaces.Space) -> None:
+            self.num_envs = num_envs
+            self.observation_space = observation_space
+            self.action_space = action_space
+
+        def step(self, actions: np.ndarray) -> Any:
+            self.step_async(actions)
+            return self.step_wait()
 
 
-if _VecEnvBase is not None:
+class SchedulingVecEnv(_VecEnvBase):  # type: ignore[misc, valid-type]
+    """E WNCS whose schedulers are the agent, stepped in one call into the Rust core (SB3's
+    ``VecEnv``; the module's docstring). ``num_systems``: M of every environment, or a
+    sequence dealt to them in turn (observations padded to ``max_systems``, default the
+    largest); ``scenario``: a Scenario for all, a callable M -> Scenario, or None for
+    ``Scenario.paper(M)``. Environment i's episode j is the simulator's run i + j E of
+    ``seed``. Finished episodes' undiscounted returns are kept in ``episode_returns``;
+    ``features`` holds the last observations in float64."""
 
-    class SchedulingVecEnv(_VecEnvBase):  # type: ignore[misc, valid-type]
-        """E WNCS whose schedulers are the agent, stepped in one call into the Rust core (SB3's
-        ``VecEnv``; the module's docstring). ``num_systems``: M of every environment, or a
-        sequence dealt to them in turn (observations padded to ``max_systems``, default the
-        largest); ``scenario``: a Scenario for all, a callable M -> Scenario, or None for
-        ``Scenario.paper(M)``. Environment i's episode j is the simulator's run i + j E of
-        ``seed``. Finished episodes' undiscounted returns are kept in ``episode_returns``;
-        ``features`` holds the last observations in float64."""
+    def __init__(
+        self,
+        n_envs: int = 8,
+        seed: int = 0,
+        scenario: ScenarioArg = None,
+        num_systems: int | Sequence[int] = 6,
+        max_systems: int | None = None,
+        predictor: str = "kalman",
+        policy: str | dict[str, Any] = "aware",
+        horizon: int = 200,
+    ) -> None:
+        self._b = _Batch(n_envs, seed, scenario, num_systems, max_systems, predictor, policy, horizon)
+        obs_space, act_space = self._b.spaces()
+        self.render_mode = None
+        super().__init__(self._b.n_envs, obs_space, act_space)
+        self.systems = self._b.systems
+        self.max_systems = self._b.max_systems
+        self._actions = np.zeros((self.num_envs, 1), dtype=np.int64)
+        self._ret = np.zeros(self.num_envs)
+        self._len = np.zeros(self.num_envs, dtype=np.int64)
+        self.features = np.zeros((self.num_envs, self.max_systems, ROW))
+        self.episode_returns: list[float] = []
+        self.episode_lengths: list[int] = []
 
-        def __init__(
-            self,
-            n_envs: int = 8,
-            seed: int = 0,
-            scenario: ScenarioArg = None,
-            num_systems: int | Sequence[int] = 6,
-            max_systems: int | None = None,
-            predictor: str = "kalman",
-            policy: str | dict[str, Any] = "aware",
-            horizon: int = 200,
-        ) -> None:
-            self._b = _Batch(n_envs, seed, scenario, num_systems, max_systems, predictor, policy, horizon)
-            obs_space, act_space = self._b.spaces()
-            self.render_mode = None
-            super().__init__(self._b.n_envs, obs_space, act_space)
-            self.systems = self._b.systems
-            self.max_systems = self._b.max_systems
-            self._actions = np.zeros((self.num_envs, 1), dtype=np.int64)
-            self._ret = np.zeros(self.num_envs)
-            self._len = np.zeros(self.num_envs, dtype=np.int64)
-            self.features = np.zeros((self.num_envs, self.max_systems, ROW))
-            self.episode_returns: list[float] = []
-            self.episode_lengths: list[int] = []
+    def reset(self) -> np.ndarray:
+        """Every environment begins its next episode."""
+        self.features = self._b.core.reset()
+        self._ret[:] = 0.0
+        self._len[:] = 0
+        return self.features.astype(np.float32)
 
-        def reset(self) -> np.ndarray:
-            """Every environment begins its next episode."""
-            self.features = self._b.core.reset()
-            self._ret[:] = 0.0
-            self._len[:] = 0
-            return self.features.astype(np.float32)
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = self._b.actions(actions)
 
-        def step_async(self, actions: np.ndarray) -> None:
-            self._actions = self._b.actions(actions)
+    def step_wait(self):  # noqa: ANN201 - SB3's VecEnvStepReturn
+        out = self._b.core.step(self._actions)
+        rewards = out["reward"]
+        self._ret += rewards
+        self._len += 1
+        dones = out["terminated"] | out["truncated"]
+        infos = self._b.infos(out)
+        for i in np.flatnonzero(dones):
+            infos[i]["terminal_observation"] = out["terminal_obs"][i].astype(np.float32)
+            infos[i]["TimeLimit.truncated"] = bool(out["truncated"][i])
+            infos[i]["episode"] = {"r": float(self._ret[i]), "l": int(self._len[i])}
+            self.episode_returns.append(float(self._ret[i]))
+            self.episode_lengths.append(int(self._len[i]))
+            self._ret[i] = 0.0
+            self._len[i] = 0
+        self.features = out["obs"]
+        return out["obs"].astype(np.float32), rewards.astype(np.float32), dones, infos
 
-        def step_wait(self):  # noqa: ANN201 - SB3's VecEnvStepReturn
-            out = self._b.core.step(self._actions)
-            rewards = out["reward"]
-            self._ret += rewards
-            self._len += 1
-            dones = out["terminated"] | out["truncated"]
-            infos = self._b.infos(out)
-            for i in np.flatnonzero(dones):
-                infos[i]["terminal_observation"] = out["terminal_obs"][i].astype(np.float32)
-                infos[i]["TimeLimit.truncated"] = bool(out["truncated"][i])
-                infos[i]["episode"] = {"r": float(self._ret[i]), "l": int(self._len[i])}
-                self.episode_returns.append(float(self._ret[i]))
-                self.episode_lengths.append(int(self._len[i]))
-                self._ret[i] = 0.0
-                self._len[i] = 0
-            self.features = out["obs"]
-            return out["obs"].astype(np.float32), rewards.astype(np.float32), dones, infos
+    def close(self) -> None:
+        pass
 
-        def close(self) -> None:
-            pass
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        """Rebuilds every environment on ``seed``, from its first episode."""
+        self._b.build(0 if seed is None else integer(seed, "seed", minimum=0))
+        return [seed] * self.num_envs
 
-        def seed(self, seed: int | None = None) -> list[int | None]:
-            """Rebuilds every environment on ``seed``, from its first episode."""
-            self._b.build(0 if seed is None else integer(seed, "seed", minimum=0))
-            return [seed] * self.num_envs
+    def _indices(self, indices: Any) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
 
-        def _indices(self, indices: Any) -> list[int]:
-            if indices is None:
-                return list(range(self.num_envs))
-            if isinstance(indices, int):
-                return [indices]
-            return list(indices)
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._indices(indices)]
 
-        def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-            return [getattr(self, attr_name) for _ in self._indices(indices)]
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self, attr_name, value)
 
-        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-            setattr(self, attr_name, value)
+    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
+        return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
 
-        def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
-            return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
-
-        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-            return [False for _ in self._indices(indices)]
-
-else:  # pragma: no cover
-
-    class SchedulingVecEnv:  # type: ignore[no-redef]
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            raise ImportError("SchedulingVecEnv needs stable-baselines3: pip install 'tailwncs[rl]'")
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
 
 
 def observed_age(obs: np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Training of the learned scheduler (issue 20, /work/notes/spec20.md): PPO with the
+"""Training of the learned scheduler (issue 20, docs/model.md (decision 25)): PPO with the
 permutation-equivariant ``ScorerPolicy`` on ``SchedulingVecEnv`` (one WNCS per env, one slot per
 step, reward -(1/M) sum_m stage cost, eq. 7), exported to the plain-weight scorer spec.
 
@@ -106,6 +106,7 @@ def train_scheduler(
     env: Any = None,
     activation: str = "tanh",
     normalize_reward: bool = True,
+    log_cost: bool = True,
     **ppo_kwargs: Any,
 ) -> SchedulerTrainResult:
     """Train the scorer with PPO for ``total_steps`` env steps (slots, summed over envs) on
@@ -114,12 +115,26 @@ def train_scheduler(
     (then ``n_envs``/``num_systems``/``horizon``/``predictor``/``policy`` only go to the meta).
     ``ppo_kwargs`` override ``PPO_DEFAULTS`` (``policy_kwargs`` merge into the scorer's). Rewards
     are normalized for the learner only (``normalize_reward``, SB3 ``VecNormalize``); the logged
-    returns are the raw ones."""
+    returns are the raw ones. With ``log_cost`` the learner sees -ln(1 + slot cost) instead of
+    -(slot cost): a starved mountain car's cost grows to about 1e12 before it leaves the
+    divergence bound, and rewards spanning twelve decades swamp PPO's advantage estimates (the
+    first rollouts of a random scorer average -1e12 per episode); the log keeps every slot's
+    signal and its order."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import Logger
-    from stable_baselines3.common.vec_env import VecNormalize
+    from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
+
+    class LogCost(VecEnvWrapper):
+        """The learner's reward -ln(1 + slot cost) (``log_cost``)."""
+
+        def reset(self) -> Any:
+            return self.venv.reset()
+
+        def step_wait(self) -> Any:
+            obs, rew, dones, infos = self.venv.step_wait()
+            return obs, -np.log1p(-np.minimum(rew, 0.0)).astype(np.float32), dones, infos
 
     from .scheduler_policy import ScorerPolicy
 
@@ -147,8 +162,11 @@ def train_scheduler(
     params = {**PPO_DEFAULTS, **ppo_kwargs}
     policy_kwargs = {"hidden": tuple(hidden), "activation": activation, **(params.pop("policy_kwargs", None) or {})}
     params["batch_size"] = min(int(params["batch_size"]), int(params["n_steps"]) * n_envs)
+    learner_env = LogCost(base) if log_cost else base
     train_env = (
-        VecNormalize(base, norm_obs=False, norm_reward=True, gamma=params["gamma"]) if normalize_reward else base
+        VecNormalize(learner_env, norm_obs=False, norm_reward=True, gamma=params["gamma"])
+        if normalize_reward
+        else learner_env
     )
     model = PPO(ScorerPolicy, train_env, seed=seed, verbose=0, policy_kwargs=policy_kwargs, **params)
     # SB3's default logger makes a fresh SB3-<date> folder per learn() call (see rl/train.py).
@@ -268,6 +286,7 @@ def train_scheduler(
         "hidden": list(hidden),
         "activation": activation,
         "normalize_reward": normalize_reward,
+        "log_cost": log_cost,
         "hyperparameters": hyper,
         "total_steps": int(total_steps),
         "num_timesteps": int(model.num_timesteps),

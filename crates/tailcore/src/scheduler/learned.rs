@@ -173,3 +173,77 @@ impl Schedule for Learned {
         top_by(&self.scores, &self.ok, want(view), out, |s, bs| s > bs);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn net(nobody: f64) -> Scorer {
+        // score = 2 tanh(f0 - f2) - 1 (the other features weigh 0).
+        Scorer {
+            layers: vec![
+                Layer::new(vec![1.0, 0.0, -1.0, 0.0, 0.0, 0.0], vec![0.0], 6, 1),
+                Layer::new(vec![2.0], vec![-1.0], 1, 1),
+            ],
+            activation: Activation::Tanh,
+            nobody,
+        }
+    }
+
+    #[test]
+    fn score_is_the_mlp() {
+        let mut buf = (Vec::new(), Vec::new());
+        let f = [0.7, 1.0, 0.2, 3.0, 4.0, 5.0];
+        let want = 2.0 * tanh(0.7 - 0.2) - 1.0;
+        assert_eq!(net(0.0).score(&f, &mut buf), want);
+        assert!(net(0.0).validate().is_ok());
+        let mut bad = net(0.0);
+        bad.layers[1] = Layer::new(vec![1.0, 1.0], vec![0.0, 0.0], 1, 2);
+        assert!(bad.validate().is_err());
+        assert!(net(f64::NAN).validate().is_err());
+    }
+
+    #[test]
+    fn ranks_the_eligible_systems_that_beat_nobody() {
+        let d = 1;
+        let loops = Loops {
+            d,
+            n: 1,
+            x_hat: vec![0.0; 4],
+            psi: vec![0.0; 4],
+            v: vec![0.0; 4],
+            gain: vec![0.0; 4],
+            q: vec![1.0; 4],
+            y: vec![1.0; 4],
+            value: vec![0.0; 4],
+        };
+        // Ages 1, 5, 9, 3: scores rise with the age; system 2 cannot transmit.
+        let beta = [1.0, 5.0, 9.0, 3.0];
+        let p_hat = [0.0; 4];
+        let eligible = [true, true, false, true];
+        let view = |channels| SlotView {
+            k: 0,
+            channels,
+            beta: &beta,
+            p_hat: &p_hat,
+            eligible: &eligible,
+            bound: &[],
+            loops: Some(&loops),
+        };
+        let mut out = Vec::new();
+        let mut learned = Learned::new(net(0.0), 1);
+        learned.choose(&view(1), &mut || 0.5, &mut out);
+        assert_eq!(out, vec![1]);
+        out.clear();
+        learned.choose(&view(4), &mut || 0.5, &mut out);
+        assert_eq!(out, vec![1, 3, 0]);
+        out.clear();
+        // Nobody at 0.5: system 0's score 2 tanh(ln 2) - 1 = 0.2 no longer beats it.
+        Learned::new(net(0.5), 1).choose(&view(4), &mut || 0.5, &mut out);
+        assert_eq!(out, vec![1, 3]);
+        out.clear();
+        let mut silent = Learned::new(net(10.0), 1);
+        silent.choose(&view(4), &mut || 0.5, &mut out);
+        assert!(out.is_empty());
+    }
+}
