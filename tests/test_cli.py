@@ -233,12 +233,17 @@ def test_reproduce_outputs(reproduced: Path) -> None:
     abl = _read_summary(out / "ablation" / "ablation.csv")
     assert len(abl) == 2 * 2 * 12  # (paper, authors) x M in (6, 21) x (base + 11 factors)
     board = _read_summary(out / "leaderboard" / "leaderboard.csv")
-    # (mountain car, fleet) x M in (6, 21) x C in (1, 2) x 7 schedulers x 3 predictors x 2 policies
-    assert len(board) == 2 * 2 * 2 * 7 * 3 * 2
+    # (mountain car, fleet) x M in (6, 21) x C in (1, 2) x 8 schedulers x 3 predictors x 2 policies
+    assert len(board) == 2 * 2 * 2 * 8 * 3 * 2
     assert {r["scheduler"] for r in board} == set(SCHEDULERS)
     assert all(0.0 <= float(r["differs_from_max_age"]) <= 1.0 for r in board)
     assert "## Scheduler leaderboard" in report and "fig_codesign_total_cost.png" in report
     assert "CoDesign's one-factor ablation" in report
+    learned = _read_summary(out / "leaderboard" / "learned_by_m.csv")
+    assert sorted({int(r["num_systems"]) for r in learned}) == [3, 6, 12, 21]  # --quick's M
+    assert {r["scheduler"] for r in learned} == set(SCHEDULERS)
+    assert "## The learned scheduler at every M" in report and "fig_learned_by_m.png" in report
+    assert (out / "fig_learned_by_m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_reproduce_resumes(reproduced: Path) -> None:
@@ -292,3 +297,27 @@ def test_ablate_on_ray_matches_local(tmp_path: Path) -> None:
     assert main([*args, "--out", str(tmp_path / "local")]) == 0
     assert main([*args, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
     assert (tmp_path / "local" / "ablation.csv").read_text() == (tmp_path / "ray" / "ablation.csv").read_text()
+
+
+def test_train_scheduler_writes_weights_curve_and_meta(tmp_path: Path) -> None:
+    pytest.importorskip("stable_baselines3")
+    args = ["train-scheduler", "--steps", "512", "--n-envs", "2", "--num-systems", "3,4", "--horizon", "16"]
+    assert main([*args, "--out", str(tmp_path), "--no-progress"]) == 0
+    for name in ("scheduler.json", "scheduler_returns.csv", "scheduler_meta.json", "scheduler_command.txt"):
+        assert (tmp_path / name).is_file(), name
+    assert (tmp_path / "scheduler_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "train-scheduler --steps 512" in (tmp_path / "scheduler_command.txt").read_text()
+    # The weights run in the core as scheduler kind `learned`.
+    assert main(["simulate", "--scheduler", "learned", "--systems", "3", "--runs", "2", "--horizon", "20",
+                 "--no-progress"]) == 0  # fmt: skip
+    meth = {"scheduler": {"kind": "learned", "path": str(tmp_path / "scheduler.json")}, "predictor": "kalman",
+            "policy": "aware"}  # fmt: skip
+    res = tailwncs.simulate(tailwncs.Scenario.paper(3), meth, runs=2, horizon=20)
+    assert res.runs == 2
+
+
+def test_train_scheduler_errors(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train-scheduler", "--num-systems", "0,3"]) == 2
+    assert "--num-systems" in capsys.readouterr().err
+    assert main(["train-scheduler", "--hidden", "x"]) == 2
+    assert "--hidden" in capsys.readouterr().err

@@ -292,7 +292,15 @@ def learned_lines(rows: list[dict[str, Any]], runs: int) -> list[str]:
         ratio = _fmt(ln / best["total_cost"]) if best and math.isfinite(ln) else "n/a"
         best_cell = f"{best['scheduler']} {_fmt(best['total_cost'])}" if best else "n/a"
         lines.append(f"| {m} | {cell('learned')} | {cell('round_robin')} | {cell('max_age')} | {best_cell} | {ratio} |")
-    lines += ["", "![learned scheduler](fig_learned_by_m.png)", ""]
+    lines += [
+        "",
+        "![learned scheduler](fig_learned_by_m.png)",
+        "",
+        "Its training (the shipped `scheduler_returns.csv`; the command and timings in `scheduler_meta.json`):",
+        "",
+        "![learning curve](fig_scheduler_learning_curve.png)",
+        "",
+    ]
     return lines
 
 

@@ -192,6 +192,12 @@ def reproduce(
     learned_ms = (3, 6, 12, 21) if quick else LEARNED_M
     learned_rows = learned_by_m(out / "leaderboard", runs=lb_runs, horizon=horizon, seed=seed, ms=learned_ms)
     plot_learned_by_m(learned_rows, out / "fig_learned_by_m.png")
+    from ..policy import shipped_policy_path
+    from ..rl.train_scheduler import plot_learning_curve
+
+    plot_learning_curve(
+        shipped_policy_path("scheduler").with_name("scheduler_returns.csv"), out / "fig_scheduler_learning_curve.png"
+    )
     figs = _figures(out, {}, logs, "")
     figs.update(figs_pred)
     figs.update(_fig_codesign(out, rows["paper"]))
