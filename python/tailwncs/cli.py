@@ -217,11 +217,13 @@ def _train_scheduler(args: argparse.Namespace, command: str | None = None) -> in
     for option, value in (("--n-envs", args.n_envs), ("--horizon", args.horizon), ("--steps", args.steps)):
         _check_int(option, value, 1)
     _check_int("--seed", args.seed, 0)
-    try:
-        ms = tuple(int(v) for v in args.num_systems.split(",") if v.strip())
-        hidden = tuple(int(h) for h in args.hidden.split(",") if h.strip())
-    except ValueError:
-        ms = hidden = ()
+    def ints(text: str) -> tuple[int, ...]:
+        try:
+            return tuple(int(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            return ()
+
+    ms, hidden = ints(args.num_systems), ints(args.hidden)
     if not ms or min(ms) < 1:
         raise InvalidInputError(
             f"invalid `--num-systems`: expected comma-separated system counts >= 1, got {args.num_systems!r}"

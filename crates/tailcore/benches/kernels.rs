@@ -654,10 +654,12 @@ fn bench_slot_loop(c: &mut Criterion) {
         ("dpp", SchedulerKind::Dpp),
         ("whittle", SchedulerKind::Whittle),
         ("control_aware", SchedulerKind::ControlAware),
+        ("learned", SchedulerKind::Learned),
     ];
     for m in [21usize, 6] {
         for (name, kind) in schedulers {
-            let cfg = slot_config(m, 1000, kind, PredictorKind::Kalman, 1);
+            let mut cfg = slot_config(m, 1000, kind, PredictorKind::Kalman, 1);
+            cfg.scorer = (kind == SchedulerKind::Learned).then(scorer);
             whole_horizon(&cfg);
             g.bench_function(format!("{name}_kalman_m{m}_c1_k1000"), |b| {
                 b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
@@ -678,6 +680,60 @@ fn bench_slot_loop(c: &mut Criterion) {
     g.finish();
 }
 
+/// A scorer of the shipped learned scheduler's shape (6 -> 32 -> 32 -> 1, tanh), fixed weights.
+fn scorer() -> tailcore::scheduler::learned::Scorer {
+    use tailcore::policy::{Activation, Layer};
+    let mut rng = Rng::for_run(5, 0);
+    let mut layer = |n_in: usize, n_out: usize| {
+        let w = (0..n_in * n_out).map(|_| 0.3 * rng.normal()).collect();
+        Layer::new(w, vec![0.0; n_out], n_in, n_out)
+    };
+    tailcore::scheduler::learned::Scorer {
+        layers: vec![layer(6, 32), layer(32, 32), layer(32, 1)],
+        activation: Activation::Tanh,
+        nobody: -10.0,
+    }
+}
+
+/// One step of the scheduling environment (sched_env.rs) at 64 environments of M = 21 (the
+/// slot_loop fleet, Kalman predictor, pricing over 20 slots), round-robin picks; the time per
+/// env-step is this / 64. Episodes of 1000 slots, so a step is almost never a reset.
+fn bench_sched_env(c: &mut Criterion) {
+    use tailcore::sched_env::{SchedEnvBatch, OBS_COLS};
+    use tailcore::sim::{PredictorKind, SchedulerKind};
+    let (e, m) = (64usize, 21usize);
+    let mut g = c.benchmark_group("sched_env");
+    g.sample_size(20);
+    let cfgs = (0..e)
+        .map(|_| {
+            let mut cfg = slot_config(m, 1000, SchedulerKind::Voi, PredictorKind::Kalman, 1);
+            cfg.voi_horizon = 20;
+            cfg
+        })
+        .collect();
+    let mut env = SchedEnvBatch::new(cfgs, m).expect("valid configs");
+    let per = m * OBS_COLS;
+    let (mut obs, mut term) = (vec![0.0; e * per], vec![0.0; e * per]);
+    let mut costs = vec![0.0; e * m * 2];
+    let (mut sched, mut ok) = (vec![0i64; e], vec![false; e]);
+    let (mut rew, mut te, mut tr) = (vec![0.0; e], vec![false; e], vec![false; e]);
+    env.reset(&mut obs).expect("reset");
+    let mut k = 0i64;
+    g.bench_function("step_e64_m21_c1", |b| {
+        b.iter(|| {
+            k += 1;
+            let acts = vec![k % m as i64; e];
+            env.step(
+                &acts, &mut obs, &mut term, &mut costs, &mut sched, &mut ok, &mut rew, &mut te,
+                &mut tr,
+            )
+            .expect("step");
+            black_box(rew[0])
+        })
+    });
+    g.finish();
+}
+
 fn bench_rng(c: &mut Criterion) {
     let mut g = c.benchmark_group("rng");
     g.bench_function("normal", |b| {
@@ -692,6 +748,6 @@ criterion_group! {
     name = benches;
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
-        bench_policy, bench_rng, bench_slot_loop
+        bench_policy, bench_rng, bench_slot_loop, bench_sched_env
 }
 criterion_main!(benches);
