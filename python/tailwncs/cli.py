@@ -217,6 +217,7 @@ def _train_scheduler(args: argparse.Namespace, command: str | None = None) -> in
     for option, value in (("--n-envs", args.n_envs), ("--horizon", args.horizon), ("--steps", args.steps)):
         _check_int(option, value, 1)
     _check_int("--seed", args.seed, 0)
+
     def ints(text: str) -> tuple[int, ...]:
         try:
             return tuple(int(v) for v in text.split(",") if v.strip())

@@ -65,41 +65,8 @@ fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
             Ok(Policy::Linear { k })
         }
         "mlp" => {
-            let layers_obj = item(p, "layers")?;
-            let layers_list = layers_obj.cast::<PyList>().map_err(PyErr::from)?;
-            let mut layers = Vec::new();
-            for l in layers_list.iter() {
-                let ld = l.cast::<PyDict>().map_err(PyErr::from)?;
-                let (w, ws) = array(ld, "weight")?;
-                let (b, _) = array(ld, "bias")?;
-                if ws.len() != 2 {
-                    return Err(to_pyerr(
-                        py,
-                        Error::invalid(
-                            "mlp.layers.weight",
-                            "a 2-D (out, in) array",
-                            format!("shape {ws:?}"),
-                        ),
-                    ));
-                }
-                layers.push(Layer::new(w, b, ws[1], ws[0]));
-            }
-            let act: String = get(p, "activation")?;
-            let activation = match act.as_str() {
-                "tanh" => Activation::Tanh,
-                "relu" => Activation::Relu,
-                "identity" => Activation::Identity,
-                other => {
-                    return Err(to_pyerr(
-                        py,
-                        Error::unknown(
-                            "activation",
-                            "one of 'tanh', 'relu', 'identity'",
-                            format!("{other:?}"),
-                        ),
-                    ))
-                }
-            };
+            let layers = layers(py, p, "mlp")?;
+            let activation = activation(py, p)?;
             let (out_scale, _) = array(p, "out_scale")?;
             let (out_offset, _) = array(p, "out_offset")?;
             let input = match p.get_item("observation")? {

@@ -25,6 +25,11 @@ pub struct Layer {
 }
 
 impl Layer {
+    /// The weights input-major (n_in x n_out).
+    pub(crate) fn weight_t(&self) -> &[f64] {
+        &self.weight_t
+    }
+
     /// A layer from its row-major (n_out x n_in) weights and its bias.
     pub fn new(weight: Vec<f64>, bias: Vec<f64>, n_in: usize, n_out: usize) -> Self {
         let weight_t = if weight.len() == n_in * n_out {
@@ -77,35 +82,46 @@ pub use crate::fastmath::tanh;
 /// Floor added to the Gaussian policy's standard deviation (MushroomRL's `eps`).
 pub const GAUSSIAN_STD_EPS: f64 = 1e-6;
 
+/// Checks that `layers` chain from `n_in` inputs (each weight (out, in) row-major with its bias,
+/// all finite); returns the last layer's width. Errors name `{prefix}.layers[i]`.
+pub fn check_layers(prefix: &str, layers: &[Layer], n_in: usize) -> Result<usize> {
+    if layers.is_empty() {
+        return Err(Error::invalid(
+            &format!("{prefix}.layers"),
+            "at least one layer",
+            "none",
+        ));
+    }
+    let mut width = n_in;
+    for (i, l) in layers.iter().enumerate() {
+        let name = format!("{prefix}.layers[{i}]");
+        if l.n_in != width
+            || l.n_out == 0
+            || l.weight.len() != l.n_in * l.n_out
+            || l.weight_t.len() != l.weight.len()
+            || l.bias.len() != l.n_out
+        {
+            return Err(Error::invalid(
+                &name,
+                format!("weight ({}, {width}) and bias ({})", l.n_out, l.n_out),
+                format!(
+                    "weight of {} values for ({}, {}), bias of {}",
+                    l.weight.len(),
+                    l.n_out,
+                    l.n_in,
+                    l.bias.len()
+                ),
+            ));
+        }
+        check_finite(&name, l.weight.iter().chain(&l.bias))?;
+        width = l.n_out;
+    }
+    Ok(width)
+}
+
 impl Mlp {
     pub fn validate(&self, d: usize, n: usize) -> Result<()> {
-        if self.layers.is_empty() {
-            return Err(Error::invalid("mlp.layers", "at least one layer", "none"));
-        }
-        let mut width = d + self.input.extra();
-        for (i, l) in self.layers.iter().enumerate() {
-            let name = format!("mlp.layers[{i}]");
-            if l.n_in != width
-                || l.n_out == 0
-                || l.weight.len() != l.n_in * l.n_out
-                || l.weight_t.len() != l.weight.len()
-                || l.bias.len() != l.n_out
-            {
-                return Err(Error::invalid(
-                    &name,
-                    format!("weight ({}, {width}) and bias ({})", l.n_out, l.n_out),
-                    format!(
-                        "weight of {} values for ({}, {}), bias of {}",
-                        l.weight.len(),
-                        l.n_out,
-                        l.n_in,
-                        l.bias.len()
-                    ),
-                ));
-            }
-            check_finite(&name, l.weight.iter().chain(&l.bias))?;
-            width = l.n_out;
-        }
+        let width = check_layers("mlp", &self.layers, d + self.input.extra())?;
         if width != n || self.out_scale.len() != n || self.out_offset.len() != n {
             return Err(Error::invalid(
                 "mlp",

@@ -189,6 +189,25 @@ struct Uplink<const D: usize> {
     rxbuf: Vec<f64>,
 }
 
+/// The scheduler's view of slot k: the uplink's state, the AoIs, the bounds and the priced loops.
+fn slot_view<'a, const D: usize>(
+    k: usize,
+    up: &'a Uplink<D>,
+    betas: &'a [f64],
+    gl: &'a [f64],
+    loops: Option<&'a Loops>,
+) -> SlotView<'a> {
+    SlotView {
+        k,
+        channels: up.c,
+        beta: betas,
+        p_hat: &up.p_hat,
+        eligible: &up.elig_any,
+        bound: gl,
+        loops,
+    }
+}
+
 /// The slot's schedule: the ranked candidates, the (system, channel) pairs that transmit, and
 /// per system what it sent and whether it was received.
 struct Schedule<const D: usize> {
@@ -430,28 +449,19 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
 
     /// What the scheduler sees at slot k (after `observe`).
     pub(crate) fn view(&self, k: usize) -> SlotView<'_> {
-        SlotView {
+        slot_view(
             k,
-            channels: self.up.c,
-            beta: &self.betas,
-            p_hat: &self.up.p_hat,
-            eligible: &self.up.elig_any,
-            bound: &self.gl,
-            loops: self.priced.then_some(&self.loops),
-        }
+            &self.up,
+            &self.betas,
+            &self.gl,
+            self.priced.then_some(&self.loops),
+        )
     }
 
     /// Stage 4a: the scheduler's ranking.
     fn rank(&mut self, k: usize) {
-        let view = SlotView {
-            k,
-            channels: self.up.c,
-            beta: &self.betas,
-            p_hat: &self.up.p_hat,
-            eligible: &self.up.elig_any,
-            bound: &self.gl,
-            loops: self.priced.then_some(&self.loops),
-        };
+        let loops = self.priced.then_some(&self.loops);
+        let view = slot_view(k, &self.up, &self.betas, &self.gl, loops);
         let draws = &mut self.draws;
         let mut i = 0;
         self.scheduler.choose(

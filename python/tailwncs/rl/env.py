@@ -16,6 +16,7 @@ import numpy as np
 from .. import _tailcore
 from ..errors import InvalidInputError
 from ..scenario import Scenario, SystemConfig
+from ._vec import VecEnvAttrs
 from .information import Information, Uplink, check_num_systems, gpr_settings
 
 OBJECTIVES = ("tail", "classic")
@@ -187,7 +188,7 @@ except ImportError:  # the rl extra is not installed: the vector env needs SB3's
 
 if _VecEnvBase is not None:
 
-    class TailControlVecEnv(_VecEnvBase):  # type: ignore[misc, valid-type]
+    class TailControlVecEnv(VecEnvAttrs, _VecEnvBase):  # type: ignore[misc, valid-type]
         """N plants stepped in one call into the Rust core (SB3 ``VecEnv``). Environment i draws
         from ``np.random.default_rng([seed, i])`` exactly what a ``TailControlEnv`` reset with
         that generator draws, so both give the same trajectories. Keeps the raw discounted
@@ -329,32 +330,11 @@ if _VecEnvBase is not None:
                 obs[i] = self._obs[i].astype(np.float32)
             return obs, rewards.astype(np.float32), dones, infos
 
-        def close(self) -> None:
-            pass
-
         def seed(self, seed: int | None = None) -> list[int | None]:
             self._seed = 0 if seed is None else int(seed)
             self.rngs = [np.random.default_rng([self._seed, i]) for i in range(self.num_envs)]
             return [seed] * self.num_envs
 
-        def _indices(self, indices: Any) -> list[int]:
-            if indices is None:
-                return list(range(self.num_envs))
-            if isinstance(indices, int):
-                return [indices]
-            return list(indices)
-
-        def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-            return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-            setattr(self, attr_name, value)
-
-        def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
-            return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
-
-        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-            return [False for _ in self._indices(indices)]
 
 else:  # pragma: no cover
 

@@ -34,6 +34,7 @@ from .._convert import integer
 from ..errors import InvalidInputError
 from ..scenario import Scenario
 from ..sim import PREDICTORS, Method, build_config
+from ._vec import VecEnvAttrs
 
 #: Feature columns of an observation row, and the row with its validity flag.
 FEATURES = 6
@@ -237,7 +238,7 @@ except ImportError:  # without the rl extra: the same contract, so Python rules 
             return self.step_wait()
 
 
-class SchedulingVecEnv(_VecEnvBase):  # type: ignore[misc, valid-type]
+class SchedulingVecEnv(VecEnvAttrs, _VecEnvBase):  # type: ignore[misc, valid-type]
     """E WNCS whose schedulers are the agent, stepped in one call into the Rust core (SB3's
     ``VecEnv``; the module's docstring). ``num_systems``: M of every environment, or a
     sequence dealt to them in turn (observations padded to ``max_systems``, default the
@@ -298,32 +299,10 @@ class SchedulingVecEnv(_VecEnvBase):  # type: ignore[misc, valid-type]
         self.features = out["obs"]
         return out["obs"].astype(np.float32), rewards.astype(np.float32), dones, infos
 
-    def close(self) -> None:
-        pass
-
     def seed(self, seed: int | None = None) -> list[int | None]:
         """Rebuilds every environment on ``seed``, from its first episode."""
         self._b.build(0 if seed is None else integer(seed, "seed", minimum=0))
         return [seed] * self.num_envs
-
-    def _indices(self, indices: Any) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
-        return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
 
 
 def observed_age(obs: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@
 
 use super::{top_by, want, Loops, Schedule, SlotView};
 use crate::error::{check_finite, Error, Result};
-use crate::policy::{tanh, Activation, Layer};
+use crate::policy::{check_layers, tanh, Activation, Layer};
 
 /// Features per system.
 pub const FEATURES: usize = 6;
@@ -59,36 +59,7 @@ pub struct Scorer {
 
 impl Scorer {
     pub fn validate(&self) -> Result<()> {
-        if self.layers.is_empty() {
-            return Err(Error::invalid(
-                "scorer.layers",
-                "at least one layer",
-                "none",
-            ));
-        }
-        let mut width = FEATURES;
-        for (i, l) in self.layers.iter().enumerate() {
-            let name = format!("scorer.layers[{i}]");
-            if l.n_in != width
-                || l.n_out == 0
-                || l.weight.len() != l.n_in * l.n_out
-                || l.bias.len() != l.n_out
-            {
-                return Err(Error::invalid(
-                    &name,
-                    format!("weight (out, {width}) and bias (out)"),
-                    format!(
-                        "weight of {} values for ({}, {}), bias of {}",
-                        l.weight.len(),
-                        l.n_out,
-                        l.n_in,
-                        l.bias.len()
-                    ),
-                ));
-            }
-            check_finite(&name, l.weight.iter().chain(&l.bias))?;
-            width = l.n_out;
-        }
+        let width = check_layers("scorer", &self.layers, FEATURES)?;
         if width != 1 {
             return Err(Error::invalid(
                 "scorer.layers",
@@ -100,7 +71,8 @@ impl Scorer {
     }
 
     /// The score of one system: each unit is bias + w_0 a_0 + w_1 a_1 + ... in that order
-    /// (the numpy reference sums the same way).
+    /// (the numpy reference sums the same way), the units' sums advancing together over the
+    /// input-major weights rather than one latency-bound chain each.
     pub fn score(&self, f: &[f64], buf: &mut (Vec<f64>, Vec<f64>)) -> f64 {
         let (a, b) = buf;
         a.clear();
@@ -108,21 +80,18 @@ impl Scorer {
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter().enumerate() {
             b.clear();
-            for (o, &bias) in l.bias.iter().enumerate() {
-                let w = &l.weight[o * l.n_in..(o + 1) * l.n_in];
-                let mut acc = bias;
-                for (wj, aj) in w.iter().zip(a.iter()) {
-                    acc += wj * aj;
+            b.extend_from_slice(&l.bias);
+            for (&v, col) in a.iter().zip(l.weight_t().chunks_exact(l.n_out)) {
+                for (acc, w) in b.iter_mut().zip(col) {
+                    *acc += w * v;
                 }
-                b.push(if i < last {
-                    match self.activation {
-                        Activation::Tanh => tanh(acc),
-                        Activation::Relu => acc.max(0.0),
-                        Activation::Identity => acc,
-                    }
-                } else {
-                    acc
-                });
+            }
+            if i < last {
+                match self.activation {
+                    Activation::Tanh => b.iter_mut().for_each(|s| *s = tanh(*s)),
+                    Activation::Relu => b.iter_mut().for_each(|s| *s = s.max(0.0)),
+                    Activation::Identity => {}
+                }
             }
             std::mem::swap(a, b);
         }
