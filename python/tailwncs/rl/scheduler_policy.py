@@ -55,7 +55,7 @@ def _check_spec(spec: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, fl
 
 
 def scorer_scores(spec: dict[str, Any], features: np.ndarray) -> np.ndarray:
-    """score = MLP(features) in float64 (docs/model.md (decision 25) "Scorer network": hidden layers with the spec's
+    """score = MLP(features) in float64 (docs/model.md, decision 25: hidden layers with the spec's
     activation, a linear last layer with one output); ``features`` (..., 6) -> scores (...)."""
     layers, act, _ = _check_spec(spec)
     h = np.asarray(features, dtype=np.float64)
@@ -71,7 +71,7 @@ def scorer_scores(spec: dict[str, Any], features: np.ndarray) -> np.ndarray:
 def scorer_decisions(spec: dict[str, Any], obs: np.ndarray) -> np.ndarray:
     """The scorer's greedy single-channel action for each observation (B, M_max, 7) -> (B,):
     the best eligible valid row (ties to the lowest index) if its score > nobody (strict; NaN is
-    never chosen), else M_max ("nobody") -- docs/model.md (decision 25) "Ranking" with C = 1. This is
+    never chosen), else M_max ("nobody") (docs/model.md, decision 25, with C = 1). This is
     ``ScorerPolicy.predict(obs, deterministic=True)`` up to float32 rounding (and exact ties, where
     the torch argmax of [scores, nobody] picks the system)."""
     o = _check_obs(obs)

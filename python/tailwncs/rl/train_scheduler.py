@@ -1,4 +1,4 @@
-"""Training of the learned scheduler (issue 20, docs/model.md (decision 25)): PPO with the
+"""Training of the learned scheduler (issue 20; docs/model.md, decision 25): PPO with the
 permutation-equivariant ``ScorerPolicy`` on ``SchedulingVecEnv`` (one WNCS per env, one slot per
 step, reward -(1/M) sum_m stage cost, eq. 7), exported to the plain-weight scorer spec.
 
