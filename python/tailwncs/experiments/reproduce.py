@@ -193,7 +193,7 @@ def reproduce(
     learned_rows = learned_by_m(out / "leaderboard", runs=lb_runs, horizon=horizon, seed=seed, ms=learned_ms)
     plot_learned_by_m(learned_rows, out / "fig_learned_by_m.png")
     from ..policy import shipped_policy_path
-    from ..rl.train_scheduler import plot_learning_curve
+    from .leaderboard import plot_learning_curve
 
     plot_learning_curve(
         shipped_policy_path("scheduler").with_name("scheduler_returns.csv"), out / "fig_scheduler_learning_curve.png"

@@ -24,8 +24,11 @@ from typing import Any
 import numpy as np
 
 from ..errors import InvalidInputError
+from ..experiments.leaderboard import plot_learning_curve
 from ..policy import to_json
 from .scheduler_policy import export_scorer
+
+__all__ = ["PPO_DEFAULTS", "SchedulerTrainResult", "plot_learning_curve", "train_scheduler"]
 
 DEFAULT_NUM_SYSTEMS = (3, 6, 9, 12, 15, 18, 21)
 
@@ -310,39 +313,3 @@ def train_scheduler(
     (out / f"{name}_command.txt").write_text(meta["command"] + "\n")
     (out / f"{name}_meta.json").write_text(json.dumps(meta, indent=1))
     return SchedulerTrainResult(weights_path, log_path, np.array(returns), spec, meta)
-
-
-def plot_learning_curve(returns_csv: str | Path, out_png: str | Path) -> Path:
-    """The learning curve of ``{name}_returns.csv``: the mean episode cost (minus the return) per
-    rollout against env steps, on a log scale (a starved plant's episodes cost 1e12, a served
-    one's 1e2..1e4), with the median over the last ten rollouts marked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    returns_csv = Path(returns_csv)
-    with returns_csv.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    steps = np.array([float(r["step"]) for r in rows])
-    mean = np.array([float(r["mean_return"]) for r in rows])
-    cost = -mean
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    ok = np.isfinite(cost) & (cost > 0)
-    ax.plot(steps[ok], cost[ok], marker="o" if len(rows) < 30 else None, markersize=3, lw=1)
-    if ok.any():
-        tail = float(np.median(cost[ok][-10:]))
-        ax.axhline(tail, color="k", ls=":", lw=1, label=f"median of the last 10 rollouts: {tail:.3g}")
-        ax.legend(fontsize=8)
-        ax.set_yscale("log")
-    ax.set_xlabel("environment steps (slots, all envs)")
-    ax.set_ylabel("mean episode cost (minus the return)")
-    name = returns_csv.name.removesuffix("_returns.csv").removesuffix(".csv")
-    ax.set_title(f"{name}: PPO learning curve of the learned scheduler", fontsize=9)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(out_png)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
