@@ -285,6 +285,18 @@ class Scenario(BaseModel):
     gpr_l_bounds: Annotated[tuple[Real, Real], BeforeValidator(_tuple_input)] = (1e-2, 1e2)
     arima_order: Annotated[tuple[_Order, _Order, _Order], BeforeValidator(_tuple_input)] = (1, 0, 1)
     arima_window: Annotated[Int, Field(ge=1)] = 50
+    #: ARIMA training data: the last ``arima_window`` entries of the controller's own per-slot
+    #: series, or ``as_published``, the data of the authors' ``RRARIMATail.py`` (before slot 55
+    #: the whole zero-padded row of K + 1 entries, then the last dimension's 50 entries newest
+    #: first, the unfilled current slot first; docs/model.md decision 26).
+    arima_data: Literal["series", "as_published"] = "series"
+    #: The state estimate of a reception: the ``mmse`` receiver of eq. (4)-(5), or
+    #: ``as_published``, the scripts' (H^T for the conjugate transpose, real receiver noise of
+    #: standard deviation N0/2; docs/model.md decision 26).
+    receiver: Literal["mmse", "as_published"] = "mmse"
+    #: Every system's stability bound G_l (and, for the schedulers that price a reception, its
+    #: gain) is the last system's, as in ``Proposed.py`` and ``LQR.py`` (docs/model.md decision 26).
+    last_system_bound: Annotated[bool, Strict()] = False
     gain_window: Annotated[Int, Field(ge=1)] = 20
     u_min: Real = -10.0
     u_max: Real = 10.0
@@ -384,7 +396,7 @@ class Scenario(BaseModel):
         return cls.build(**overrides)
 
     @classmethod
-    def authors(cls, num_systems: int | None = None, **overrides: Any) -> Scenario:
+    def authors(cls, num_systems: int | None = None, as_published: bool | str = False, **overrides: Any) -> Scenario:
         """The setting of the authors' published simulation scripts (which differs from the
         paper's text; ``docs/model.md`` lists every difference): nonlinear mountain cars with gravity
         alpha T = 2.5e-5 and no plant noise, receiver noise sigma^2 = 0.02, channel-inversion power,
@@ -393,13 +405,32 @@ class Scenario(BaseModel):
         slot (9 restarts) on the last 5 entries of the controller's own per-slot series with the
         newest left out, and the directional tail indicator of their ``cal_cost``.
 
-        Their scripts' bugs are not reproduced (``docs/model.md`` names them).
+        Their scripts' bugs are off unless ``as_published``: ``True`` switches on the bugs every
+        script shares (:data:`PUBLISHED_FIELDS`: the ARIMA data, the receiver and the last
+        system's bound, each active only in the component that has it); a variant name (``"V1"``
+        .. ``"V4"``, ``"Full"``) also sets what differs between the scripts
+        (:data:`PUBLISHED_SCRIPT`: ``Proposed.py`` and ``LQR.py`` step their plants with sin(4 x),
+        ``RR.py`` and the ARIMA scripts have no warm-up). ``overrides`` apply last.
+        docs/model.md decision 26 lists each bug.
         """
         base: dict[str, Any] = dict(AUTHORS_FIELDS)
+        extra_system: dict[str, Any] = {}
+        if as_published is not False:
+            if as_published is not True and (not isinstance(as_published, str) or as_published not in PUBLISHED_SCRIPT):
+                raise InvalidInputError(
+                    "invalid `as_published`: expected False, True or a variant among "
+                    f"{', '.join(PUBLISHED_SCRIPT)}, got {describe(as_published)}"
+                )
+            base.update(PUBLISHED_FIELDS)
+            if as_published is not True:
+                script = PUBLISHED_SCRIPT[as_published]
+                base.update(PUBLISHED_SCRIPT_FIELDS[script][0])
+                extra_system = dict(PUBLISHED_SCRIPT_FIELDS[script][1])
         base.update(overrides)
         if "systems" in base:  # the fleet is given: paper() refuses a `system` or another M with it
             return cls.paper(num_systems=num_systems, **base)
         system = dict(AUTHORS_SYSTEM)
+        system.update(extra_system)
         given = base.pop("system", None)
         if isinstance(given, SystemConfig):
             given = given.model_dump(exclude_none=True)
@@ -485,6 +516,30 @@ AUTHORS_FIELDS: dict[str, Any] = {
     "gpr_data": "series",
     "gpr_window": 5,
     "gpr_lag": 1,
+}
+#: The bugs every published script shares (``Scenario.authors(M, as_published=True)``).
+PUBLISHED_FIELDS: dict[str, Any] = {
+    "arima_data": "as_published",
+    "receiver": "as_published",
+    "last_system_bound": True,
+}
+#: The script of each variant (repository rasikavijithasena/TailBasedControl).
+PUBLISHED_SCRIPT: dict[str, str] = {
+    "V1": "RR.py",
+    "V2": "RRARIMATail.py",
+    "V3": "RRARIMALQR.py",
+    "V4": "LQR.py",
+    "Full": "Proposed.py",
+}
+#: (scenario fields, per-system fields) in which the scripts differ from one another: the warm-up
+#: of ``Proposed.py`` / ``LQR.py`` leaves its loop variable ``k`` = 4 in the sine of the main loop;
+#: ``RR.py`` and the ARIMA scripts simulate from slot 0 without warm-up.
+PUBLISHED_SCRIPT_FIELDS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+    "RR.py": ({"warmup_slots": 0}, {}),
+    "RRARIMATail.py": ({"warmup_slots": 0}, {}),
+    "RRARIMALQR.py": ({"warmup_slots": 0}, {}),
+    "LQR.py": ({}, {"b": 4.0}),
+    "Proposed.py": ({}, {"b": 4.0}),
 }
 #: Per-system fields of :meth:`Scenario.authors`.
 AUTHORS_SYSTEM: dict[str, Any] = {

@@ -234,6 +234,7 @@ def build_config(
     threads: int = 0,
     injected: dict[str, np.ndarray] | None = None,
     run_offset: int = 0,
+    shadow_predictors: Sequence[str] = (),
 ) -> dict[str, Any]:
     """The flat dict of arrays and scalars the core's ``simulate`` takes (also the input of the
     numpy reference simulator)."""
@@ -248,6 +249,7 @@ def build_config(
     if (trajectories is True or trajectories is np.True_) and runs > 2**20:
         _check_every_run_recorded(runs, horizon, scenario.num_systems, d, n, scenario.channels)
     traj = _trajectory_runs(trajectories, runs, run_offset)
+    shadows = _shadow_names(shadow_predictors)
     specs, index = _policies(scenario, meth.policy)
     p_max = 10 ** (scenario.p_max_dbm / 10)
     cfg: dict[str, Any] = {
@@ -295,6 +297,10 @@ def build_config(
         "gpr_l_bounds": tuple(float(v) for v in scenario.gpr_l_bounds),
         "arima_order": tuple(scenario.arima_order),
         "arima_window": scenario.arima_window,
+        "arima_data": scenario.arima_data,
+        "receiver": scenario.receiver,
+        "last_system_bound": bool(scenario.last_system_bound),
+        "shadow_predictors": list(shadows),
         "gain_window": scenario.gain_window,
         "v": scenario.v,
         "voi_horizon": scenario.voi_horizon,
@@ -345,6 +351,29 @@ def _check_every_run_recorded(runs: int, horizon: int, m: int, d: int, n: int, c
             f"invalid `{'trajectories' if traj > outputs else 'runs'}`: needs {(outputs + traj) / 2**30:.3f} GiB "
             f"for outputs and trajectories, above the limit of {MEMORY_LIMIT_BYTES / 2**30:.3f} GiB"
         )
+
+
+def _shadow_names(names: Any) -> tuple[str, ...]:
+    """The shadow predictors: a sequence of distinct names among :data:`PREDICTORS`."""
+    if isinstance(names, (str, bytes)) or not isinstance(names, Sequence):
+        raise InvalidInputError(
+            f"invalid `shadow_predictors`: expected a sequence of predictor names, got {describe(names)}"
+        )
+    out = tuple(names)
+    for v in out:
+        if not isinstance(v, str) or v not in PREDICTORS:
+            raise InvalidInputError(
+                f"invalid `shadow_predictors`: expected names among {', '.join(PREDICTORS)}, got {describe(v)}"
+            )
+    if len(set(out)) != len(out):
+        raise InvalidInputError(f"invalid `shadow_predictors`: expected distinct names, got {list(out)!r}")
+    if len(out) > SHADOW_LIMIT:
+        raise InvalidInputError(f"invalid `shadow_predictors`: expected at most {SHADOW_LIMIT}, got {len(out)}")
+    return out
+
+
+#: The core's cap on shadow predictors (sim.rs SHADOW_LIMIT).
+SHADOW_LIMIT = 16
 
 
 def _trajectory_runs(trajectories: Any, runs: int, run_offset: int) -> list[int]:
@@ -445,6 +474,12 @@ class Result:
     pred_err_sq: np.ndarray
     pred_err_n: np.ndarray
     trajectories: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
+    #: The shadow predictors (``simulate(..., shadow_predictors=...)``): each predicts every slot
+    #: from the loop's receptions and applied actions without acting; per run, shadow and age, the
+    #: same sums as ``pred_err_sq`` / ``pred_err_n``.
+    shadow_predictors: tuple[str, ...] = ()
+    shadow_err_sq: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 30)))
+    shadow_err_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 30), dtype=np.int64))
 
     @property
     def runs(self) -> int:
@@ -462,17 +497,18 @@ class Result:
     def prediction_rmse(self) -> tuple[np.ndarray, np.ndarray]:
         """RMSE of the prediction ||x_hat - x|| by age 1..30 over the non-diverged runs, and its
         95% CI across runs (NaN where no prediction had that age)."""
+        return _rmse_by_age(self.pred_err_sq[~self.diverged], self.pred_err_n[~self.diverged])
+
+    def shadow_rmse(self, predictor: str) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`prediction_rmse` of a shadow predictor: its error on this loop's data."""
+        if predictor not in self.shadow_predictors:
+            raise InvalidInputError(
+                f"invalid `predictor`: expected one of the shadow predictors {list(self.shadow_predictors)!r}, "
+                f"got {describe(predictor)}"
+            )
+        i = self.shadow_predictors.index(predictor)
         ok = ~self.diverged
-        sq, n = self.pred_err_sq[ok], self.pred_err_n[ok]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rmse = np.sqrt(sq.sum(axis=0) / n.sum(axis=0))
-            per_run = np.sqrt(sq / n)
-        ci = np.full(rmse.shape, math.nan)
-        for a in range(rmse.size):
-            v = per_run[:, a][np.isfinite(per_run[:, a])]
-            if v.size > 1:
-                ci[a] = 1.96 * v.std(ddof=1) / math.sqrt(v.size)
-        return rmse, ci
+        return _rmse_by_age(self.shadow_err_sq[ok, i], self.shadow_err_n[ok, i])
 
     def per_run(self, metric: str) -> np.ndarray:
         """Per-run value of a metric, averaged over the M systems."""
@@ -547,7 +583,30 @@ class Result:
         traj: dict[int, dict[str, np.ndarray]] = {}
         for p in parts:
             traj.update(p.trajectories)
-        return Result(first.method, first.num_systems, first.horizon, first.seed, **cat, trajectories=traj)
+        shadow = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ("shadow_err_sq", "shadow_err_n")}
+        return Result(
+            first.method,
+            first.num_systems,
+            first.horizon,
+            first.seed,
+            **cat,
+            trajectories=traj,
+            shadow_predictors=first.shadow_predictors,
+            **shadow,
+        )
+
+
+def _rmse_by_age(sq: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pooled RMSE per age bin of (runs, bins) sums of squares and counts, and its 95% CI across runs."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rmse = np.sqrt(sq.sum(axis=0) / n.sum(axis=0))
+        per_run = np.sqrt(sq / n)
+    ci = np.full(rmse.shape, math.nan)
+    for a in range(rmse.size):
+        v = per_run[:, a][np.isfinite(per_run[:, a])]
+        if v.size > 1:
+            ci[a] = 1.96 * v.std(ddof=1) / math.sqrt(v.size)
+    return rmse, ci
 
 
 def result_from_raw(raw: dict[str, Any], cfg: dict[str, Any]) -> Result:
@@ -571,6 +630,9 @@ def result_from_raw(raw: dict[str, Any], cfg: dict[str, Any]) -> Result:
         pred_err_sq=raw["pred_err_sq"],
         pred_err_n=raw["pred_err_n"],
         trajectories={int(k): dict(v) for k, v in raw["trajectories"].items()},
+        shadow_predictors=tuple(cfg.get("shadow_predictors", ())),
+        shadow_err_sq=raw.get("shadow_err_sq", np.zeros((raw["pred_err_sq"].shape[0], 0, 30))),
+        shadow_err_n=raw.get("shadow_err_n", np.zeros((raw["pred_err_n"].shape[0], 0, 30), dtype=np.int64)),
     )
 
 
@@ -586,6 +648,7 @@ def simulate(
     injected: dict[str, np.ndarray] | None = None,
     progress: bool = False,
     run_offset: int = 0,
+    shadow_predictors: Sequence[str] = (),
 ) -> Result:
     """Simulate ``runs`` independent runs of ``horizon`` slots of the scenario under ``method``.
 
@@ -593,11 +656,16 @@ def simulate(
     (a sweep's chunk of runs ``run_offset .. run_offset + runs - 1``). ``trajectories``: True for every run, or
     the run indices to record. ``injected``: pre-drawn standard normals / uniforms (see
     ``tailwncs.reference.simulate``). ``progress``: show a progress bar (runs are then simulated
-    in chunks, with identical results).
+    in chunks, with identical results). ``shadow_predictors``: predictors (names of
+    :data:`PREDICTORS`) that watch every system's loop without acting, learning from its
+    receptions and applied actions (and their own predictions in between), so that their
+    prediction errors (:meth:`Result.shadow_rmse`) compare the predictors on equal data.
     """
     if not isinstance(run_offset, (int, np.integer)) or isinstance(run_offset, bool) or run_offset < 0:
         raise InvalidInputError(f"invalid `run_offset`: expected an integer >= 0, got {describe(run_offset)}")
-    cfg = build_config(scenario, method, runs, horizon, seed, trajectories, threads, injected, int(run_offset))
+    cfg = build_config(
+        scenario, method, runs, horizon, seed, trajectories, threads, injected, int(run_offset), shadow_predictors
+    )
     if not progress or injected is not None or runs < 4:
         return result_from_raw(_call(cfg), cfg)
     from .progress import progress_bar

@@ -11,7 +11,8 @@ use tailcore::policy::{Activation, Layer, Mlp, Policy, PolicyInput};
 use tailcore::predictor::gpr::{GprData, GprOptions, GprTarget};
 use tailcore::scheduler::learned::Scorer;
 use tailcore::sim::{
-    self, Injected, PlantKind, PredictorKind, SchedulerKind, SimConfig, SystemSpec, TailKind,
+    self, ArimaData, Injected, PlantKind, PredictorKind, ReceiverKind, SchedulerKind, Shadow,
+    SimConfig, SystemSpec, TailKind,
 };
 use tailcore::Error;
 
@@ -98,6 +99,26 @@ fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
             ),
         )),
     }
+}
+
+/// A predictor named in the config (`param` names the key in errors).
+fn predictor_kind(py: Python<'_>, param: &str, name: &str) -> PyResult<PredictorKind> {
+    Ok(match name {
+        "none" => PredictorKind::None,
+        "arima" => PredictorKind::Arima,
+        "gpr" => PredictorKind::Gpr,
+        "kalman" => PredictorKind::Kalman,
+        other => {
+            return Err(to_pyerr(
+                py,
+                Error::unknown(
+                    param,
+                    "one of 'none', 'arima', 'gpr', 'kalman'",
+                    format!("{other:?}"),
+                ),
+            ))
+        }
+    })
 }
 
 fn tail_kind(name: &str) -> Result<TailKind, Error> {
@@ -341,17 +362,45 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
             ))
         }
     };
-    let predictor = match get::<String>(c, "predictor")?.as_str() {
-        "none" => PredictorKind::None,
-        "arima" => PredictorKind::Arima,
-        "gpr" => PredictorKind::Gpr,
-        "kalman" => PredictorKind::Kalman,
+    let predictor = predictor_kind(py, "predictor", &get::<String>(c, "predictor")?)?;
+    let shadow_predictors = get::<Vec<String>>(c, "shadow_predictors")?
+        .iter()
+        .map(|name| {
+            Ok(match name.as_str() {
+                "gpr_residual" => Shadow {
+                    kind: PredictorKind::Gpr,
+                    residual: true,
+                },
+                other => Shadow {
+                    kind: predictor_kind(py, "shadow_predictors", other)?,
+                    residual: false,
+                },
+            })
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    let arima_data = match get::<String>(c, "arima_data")?.as_str() {
+        "series" => ArimaData::Series,
+        "as_published" => ArimaData::AsPublished,
         other => {
             return Err(to_pyerr(
                 py,
                 Error::unknown(
-                    "predictor",
-                    "one of 'none', 'arima', 'gpr', 'kalman'",
+                    "arima_data",
+                    "one of 'series', 'as_published'",
+                    format!("{other:?}"),
+                ),
+            ))
+        }
+    };
+    let receiver = match get::<String>(c, "receiver")?.as_str() {
+        "mmse" => ReceiverKind::Mmse,
+        "as_published" => ReceiverKind::AsPublished,
+        other => {
+            return Err(to_pyerr(
+                py,
+                Error::unknown(
+                    "receiver",
+                    "one of 'mmse', 'as_published'",
                     format!("{other:?}"),
                 ),
             ))
@@ -399,6 +448,10 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
             q: order.2,
         },
         arima_window: get(c, "arima_window")?,
+        arima_data,
+        receiver,
+        last_system_bound: get(c, "last_system_bound")?,
+        shadow_predictors,
         gain_window: get(c, "gain_window")?,
         v: get(c, "v")?,
         voi_horizon: get(c, "voi_horizon")?,
@@ -472,6 +525,21 @@ fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound
             "pred_err_n",
             Array2::from_shape_fn((r, bins), |(i, j)| outs[i].pred_err_n[j] as i64)
                 .into_pyarray(py),
+        )?;
+        let ns = cfg.shadow_predictors.len();
+        res.set_item(
+            "shadow_err_sq",
+            Array3::from_shape_fn((r, ns, bins), |(i, p, j)| {
+                outs[i].shadow_err_sq[p * bins + j]
+            })
+            .into_pyarray(py),
+        )?;
+        res.set_item(
+            "shadow_err_n",
+            Array3::from_shape_fn((r, ns, bins), |(i, p, j)| {
+                outs[i].shadow_err_n[p * bins + j] as i64
+            })
+            .into_pyarray(py),
         )?;
         let trajs = PyDict::new(py);
         for (i, o) in outs.iter().enumerate() {

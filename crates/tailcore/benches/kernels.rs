@@ -552,7 +552,7 @@ fn slot_config(
 ) -> tailcore::sim::SimConfig {
     use tailcore::gpr::{Kernel, RefitBounds};
     use tailcore::predictor::gpr::{GprData, GprOptions, GprTarget};
-    use tailcore::sim::{PlantKind, SimConfig, SystemSpec, TailKind};
+    use tailcore::sim::{ArimaData, PlantKind, ReceiverKind, SimConfig, SystemSpec, TailKind};
     let k = mountain_car_lqr();
     let w = vec![0.01, 0.0, 0.0, 0.01];
     let system = SystemSpec {
@@ -608,6 +608,10 @@ fn slot_config(
         },
         arima_order: ArimaOrder { p: 1, d: 0, q: 1 },
         arima_window: 50,
+        arima_data: ArimaData::Series,
+        receiver: ReceiverKind::Mmse,
+        last_system_bound: false,
+        shadow_predictors: Vec::new(),
         gain_window: 20,
         v: 1000.0,
         voi_horizon: 5,

@@ -1,7 +1,7 @@
 //! Wireless uplink: block-fading draw, SNR (eq. 3), power policies and the MMSE receiver (eq. 4-5).
 
 use crate::error::{check_finite, check_positive, Error, Result};
-use nalgebra::{allocator::Allocator, Cholesky, DefaultAllocator, Dim, OMatrix};
+use nalgebra::{allocator::Allocator, Cholesky, DefaultAllocator, Dim, OMatrix, SMatrix, SVector};
 
 /// dBm to mW: p_mW = 10^(dBm / 10).
 #[inline]
@@ -267,4 +267,117 @@ mod tests {
         let m = Matrix2::new(1.0, 0.0, 0.0, 1.0);
         assert!(check_symmetric("S", &m).is_ok());
     }
+}
+
+/// The receiver of the authors' scripts (`RR.py`, `Proposed.py`, ...; docs/model.md decision 26):
+/// with the effective channel G = G_r + i G_i (`f` = [G_r; G_i] row-major, or G_r alone for the
+/// real channel), x_hat = Re(sqrt(p) S G^T (p G S G^T + N0 I)^-1 y), y = sqrt(p) G x + n, where G^T
+/// is the plain transpose (the conjugate one belongs there) and the noise n is real with standard
+/// deviation N0/2 (`noise` holds D standard normals). The complex D x D solve runs as its real
+/// 2D x 2D form by Gaussian elimination with partial pivoting, in the reference's order
+/// (`reference.channel.receive_as_published`). None when that system is singular.
+pub fn receive_as_published<const D: usize>(
+    f: &[f64],
+    s: &SMatrix<f64, D, D>,
+    p: f64,
+    n0: f64,
+    x: &SVector<f64, D>,
+    noise: &[f64],
+) -> Option<SVector<f64, D>> {
+    let complex = f.len() == 2 * D * D;
+    let gr = |i: usize, j: usize| f[i * D + j];
+    let gi = |i: usize, j: usize| if complex { f[(D + i) * D + j] } else { 0.0 };
+    let sp = p.sqrt();
+    // A = G S.
+    let mut ar = [[0.0; D]; D];
+    let mut ai = [[0.0; D]; D];
+    for i in 0..D {
+        for j in 0..D {
+            let (mut r, mut im) = (gr(i, 0) * s[(0, j)], gi(i, 0) * s[(0, j)]);
+            for k in 1..D {
+                r += gr(i, k) * s[(k, j)];
+                im += gi(i, k) * s[(k, j)];
+            }
+            ar[i][j] = r;
+            ai[i][j] = im;
+        }
+    }
+    // The real form [[C_r, -C_i], [C_i, C_r]] of C = p A G^T + N0 I, and [y_r; y_i].
+    let n2 = 2 * D;
+    let mut m = [[0.0; 8]; 8];
+    let mut z = [0.0; 8];
+    for i in 0..D {
+        for j in 0..D {
+            let dot = |a: &[[f64; D]; D], g: &dyn Fn(usize, usize) -> f64| {
+                let mut acc = a[i][0] * g(j, 0);
+                for k in 1..D {
+                    acc += a[i][k] * g(j, k);
+                }
+                acc
+            };
+            let eye = if i == j { n0 } else { 0.0 };
+            let cr = p * (dot(&ar, &gr) - dot(&ai, &gi)) + eye;
+            let ci = p * (dot(&ar, &gi) + dot(&ai, &gr));
+            m[i][j] = cr;
+            m[i][D + j] = -ci;
+            m[D + i][j] = ci;
+            m[D + i][D + j] = cr;
+        }
+        let (mut yr, mut yi) = (gr(i, 0) * x[0], gi(i, 0) * x[0]);
+        for k in 1..D {
+            yr += gr(i, k) * x[k];
+            yi += gi(i, k) * x[k];
+        }
+        z[i] = sp * yr + (n0 / 2.0) * noise[i];
+        z[D + i] = sp * yi;
+    }
+    for col in 0..n2 {
+        let mut piv = col;
+        for r in col + 1..n2 {
+            if m[r][col].abs() > m[piv][col].abs() {
+                piv = r;
+            }
+        }
+        if piv != col {
+            m.swap(col, piv);
+            z.swap(col, piv);
+        }
+        let pv = m[col][col];
+        if pv == 0.0 || !pv.is_finite() {
+            return None;
+        }
+        for r in col + 1..n2 {
+            let fr = m[r][col] / pv;
+            for c in col..n2 {
+                m[r][c] -= fr * m[col][c];
+            }
+            z[r] -= fr * z[col];
+        }
+    }
+    for r in (0..n2).rev() {
+        let mut acc = z[r];
+        for k in r + 1..n2 {
+            acc -= m[r][k] * z[k];
+        }
+        z[r] = acc / m[r][r];
+    }
+    // Re(G^T zc) = G_r^T z_r - G_i^T z_i, then sqrt(p) S of it.
+    let mut t = [0.0; D];
+    for (j, tj) in t.iter_mut().enumerate() {
+        let (mut a, mut b) = (gr(0, j) * z[0], gi(0, j) * z[D]);
+        for k in 1..D {
+            a += gr(k, j) * z[k];
+            b += gi(k, j) * z[D + k];
+        }
+        *tj = a - b;
+    }
+    let mut out = SVector::<f64, D>::zeros();
+    for i in 0..D {
+        let mut acc = s[(i, 0)] * t[0];
+        for k in 1..D {
+            acc += s[(i, k)] * t[k];
+        }
+        out[i] = sp * acc;
+    }
+    out.iter().all(|v| v.is_finite()).then_some(out)
 }

@@ -68,6 +68,40 @@ pub enum PredictorKind {
     Kalman,
 }
 
+/// A predictor that only watches (`SimConfig::shadow_predictors`): it predicts every slot and
+/// learns from the loop's receptions and applied actions (and its own predictions in between),
+/// but no controller acts on it, so its error measures the predictor on the loop's data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shadow {
+    pub kind: PredictorKind,
+    /// The residual GP (`gpr_target = residual`) when `kind` is `Gpr`.
+    pub residual: bool,
+}
+
+/// What the ARIMA predictor fits (docs/model.md decision 26).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ArimaData {
+    /// The last `arima_window` entries of the controller's own per-slot series.
+    Series,
+    /// `RRARIMATail.py` / `RRARIMALQR.py` as published: before slot 55 each dimension's whole
+    /// row of K + 1 entries (the series so far, zeros for the slots not yet simulated); from slot
+    /// 55 one window for every dimension, the last dimension's entries k, k-1, ..., k-49 (a stale
+    /// loop index), newest first, the first of them (slot k, not yet filled) 0.
+    AsPublished,
+}
+
+/// The state estimate of a reception (docs/model.md decision 26).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReceiverKind {
+    /// The MMSE receiver of eq. (4)-(5) in real-composite form, noise variance N0/2 per real
+    /// dimension.
+    Mmse,
+    /// The authors' scripts: x = Re(sqrt(p) S H^T (p H S H^T + N0 I)^-1 y) with the transpose
+    /// where the conjugate transpose belongs, y = sqrt(p) H x + n and n real with standard
+    /// deviation N0/2 (`normal(0, Noise_var_u / 2)` takes a standard deviation).
+    AsPublished,
+}
+
 /// One control system of the fleet. Matrices are row-major.
 #[derive(Debug, Clone)]
 pub struct SystemSpec {
@@ -119,6 +153,14 @@ pub struct SimConfig {
     pub gpr: GprOptions,
     pub arima_order: ArimaOrder,
     pub arima_window: usize,
+    pub arima_data: ArimaData,
+    pub receiver: ReceiverKind,
+    /// Every system's stability bound G_l (and, for the schedulers that price a reception, its
+    /// gain) is the last system's, as `Proposed.py` and `LQR.py` compute it (`m_u_sup` and the
+    /// gain read after their system loops).
+    pub last_system_bound: bool,
+    /// Predictors that watch the loop without acting (equal-data prediction error).
+    pub shadow_predictors: Vec<Shadow>,
     pub gain_window: usize,
     pub v: f64,
     /// Look-ahead H (slots) of the value of information (`voi`, `dpp`).
@@ -184,6 +226,9 @@ pub struct RunOutput {
     /// beta(k-1) = a, for a = 1..AGE_BINS (the last bin holds every older age).
     pub pred_err_sq: Vec<f64>,
     pub pred_err_n: Vec<u64>,
+    /// The same per shadow predictor, shadow-major (`shadow_predictors.len()` x AGE_BINS).
+    pub shadow_err_sq: Vec<f64>,
+    pub shadow_err_n: Vec<u64>,
     pub trajectory: Option<Trajectory>,
 }
 
@@ -192,6 +237,9 @@ pub const CHANNEL_LIMIT: usize = 64;
 
 /// Largest look-ahead of the value of information (its cost is linear in H per system and slot).
 pub const VOI_HORIZON_LIMIT: usize = 1000;
+
+/// Most shadow predictors of one call.
+pub const SHADOW_LIMIT: usize = 16;
 
 /// Age bins of the prediction-error accumulator.
 pub const AGE_BINS: usize = 30;
@@ -357,9 +405,12 @@ impl SimConfig {
                 return Err(invalid(name, "a window size >= 1", "0"));
             }
         }
-        if self.arima_window < self.arima_order.min_points()
-            && self.predictor == PredictorKind::Arima
-        {
+        let arima_used = self.predictor == PredictorKind::Arima
+            || self
+                .shadow_predictors
+                .iter()
+                .any(|s| s.kind == PredictorKind::Arima);
+        if self.arima_window < self.arima_order.min_points() && arima_used {
             return Err(invalid(
                 "arima_window",
                 format!(
@@ -370,6 +421,13 @@ impl SimConfig {
             ));
         }
         self.gpr.validate()?;
+        if self.shadow_predictors.len() > SHADOW_LIMIT {
+            return Err(invalid(
+                "shadow_predictors",
+                format!("at most {SHADOW_LIMIT} predictors"),
+                format!("{}", self.shadow_predictors.len()),
+            ));
+        }
         if self.omega_obs.len() != d * d {
             return Err(invalid(
                 "omega",

@@ -12,7 +12,7 @@
 //! Draws are consumed in this order, system by system, so a run depends on (seed, run index)
 //! only; with C = 1 every stage does what the single-channel loop did, bit for bit.
 
-use crate::channel::{channel_from_normals, mmse_cov_info, transmit_power};
+use crate::channel::{channel_from_normals, mmse_cov_info, receive_as_published, transmit_power};
 use crate::draws::{Draws, Source};
 use crate::lyapunov::{dlyap_fixed, g_l, upsilon_gamma};
 use crate::observation;
@@ -39,8 +39,8 @@ use crate::scheduler::{
     CaParams, Loops, Outcome, Scheduler, SlotView,
 };
 use crate::sim::{
-    current_gain, stage_cost, step_plant, Injected, PredictorKind, Prepared, RunOutput,
-    SchedulerKind, SimConfig, SystemSpec, Trajectory, AGE_BINS,
+    current_gain, stage_cost, step_plant, Injected, PredictorKind, Prepared, ReceiverKind,
+    RunOutput, SchedulerKind, Shadow, SimConfig, SystemSpec, Trajectory, AGE_BINS,
 };
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
@@ -87,6 +87,8 @@ struct SysState<const D: usize, const N: usize> {
     last_rx: SVector<f64, D>,
     beta: f64,
     predictor: Predictor<D, N>,
+    /// The shadow predictors and their prediction of the current slot.
+    shadows: Vec<(Predictor<D, N>, SVector<f64, D>, SMatrix<f64, D, D>)>,
     /// (used state, applied action) pairs of the online gain fit, eq. (12).
     gains: VecDeque<(SVector<f64, D>, SVector<f64, N>)>,
     stab: f64,
@@ -97,17 +99,28 @@ struct SysState<const D: usize, const N: usize> {
 
 fn new_predictor<const D: usize, const N: usize>(
     cfg: &SimConfig,
+    which: Shadow,
     x0: SVector<f64, D>,
 ) -> Predictor<D, N> {
-    match cfg.predictor {
+    match which.kind {
         PredictorKind::None => Predictor::None(NoPrediction),
-        PredictorKind::Arima => {
-            Predictor::Arima(ArimaPredictor::new(cfg.arima_order, cfg.arima_window))
+        PredictorKind::Arima => Predictor::Arima(ArimaPredictor::new(
+            cfg.arima_order,
+            cfg.arima_window,
+            cfg.arima_data,
+            cfg.horizon,
+        )),
+        PredictorKind::Gpr if which.residual => Predictor::Residual(ResidualGpr::new(
+            cfg.gpr.kernel,
+            cfg.gpr.hyper,
+            cfg.gpr.window,
+            x0,
+        )),
+        PredictorKind::Gpr => {
+            let mut gpr = cfg.gpr;
+            gpr.target = GprTarget::State;
+            Predictor::Gpr(GprPredictor::new(gpr))
         }
-        PredictorKind::Gpr if cfg.gpr.target == GprTarget::Residual => Predictor::Residual(
-            ResidualGpr::new(cfg.gpr.kernel, cfg.gpr.hyper, cfg.gpr.window, x0),
-        ),
-        PredictorKind::Gpr => Predictor::Gpr(GprPredictor::new(cfg.gpr)),
         PredictorKind::Kalman => Predictor::Kalman(KalmanPredictor::new(x0)),
     }
 }
@@ -254,6 +267,8 @@ pub(crate) struct RunState<'d, const D: usize, const N: usize, S: Shared<D, N>> 
     n: Counters,
     pred_err_sq: Vec<f64>,
     pred_err_n: Vec<u64>,
+    shadow_err_sq: Vec<f64>,
+    shadow_err_n: Vec<u64>,
     // Scratch of the predictors and the policies.
     scratch: Scratch,
     arima_batch: bool,
@@ -355,7 +370,19 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     x: x0,
                     last_rx: x0,
                     beta: 1.0,
-                    predictor: new_predictor(cfg, x0),
+                    predictor: new_predictor(
+                        cfg,
+                        Shadow {
+                            kind: cfg.predictor,
+                            residual: cfg.gpr.target == GprTarget::Residual,
+                        },
+                        x0,
+                    ),
+                    shadows: cfg
+                        .shadow_predictors
+                        .iter()
+                        .map(|&w| (new_predictor(cfg, w, x0), x0, SMatrix::zeros()))
+                        .collect(),
                     gains: VecDeque::new(),
                     stab: 0.0,
                     ctrl: 0.0,
@@ -413,6 +440,8 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             n: Counters::default(),
             pred_err_sq: vec![0.0; AGE_BINS],
             pred_err_n: vec![0; AGE_BINS],
+            shadow_err_sq: vec![0.0; AGE_BINS * cfg.shadow_predictors.len()],
+            shadow_err_n: vec![0; AGE_BINS * cfg.shadow_predictors.len()],
             scratch: Scratch::default(),
             arima_batch,
             arima_scratch: BatchScratch::default(),
@@ -529,6 +558,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 })
                 .collect();
             predict_batch(
+                k,
                 &mut preds,
                 &self.last_rx_buf,
                 &self.ctx.prep().w,
@@ -554,6 +584,18 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             let bin = (s.beta as usize).clamp(1, AGE_BINS) - 1;
             self.pred_err_sq[bin] += (self.x_hat[m] - s.x).norm_squared();
             self.pred_err_n[bin] += 1;
+            for (i, (shadow, xh, psi)) in s.shadows.iter_mut().enumerate() {
+                let mut ctx = Context {
+                    model: self.ctx.prep().model(m),
+                    m,
+                    last_rx: s.last_rx,
+                    draws: &mut self.draws,
+                    scratch: &mut self.scratch,
+                };
+                (*xh, *psi) = shadow.predict(k, &mut ctx);
+                self.shadow_err_sq[i * AGE_BINS + bin] += (*xh - s.x).norm_squared();
+                self.shadow_err_n[i * AGE_BINS + bin] += 1;
+            }
         }
     }
 
@@ -629,17 +671,31 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         if !(self.needs_bound || self.priced) {
             return;
         }
-        for m in 0..self.st.len() {
-            let phi = current_gain(
+        let mm = self.st.len();
+        // Proposed.py / LQR.py: one gain (the last system's) for every system.
+        let shared_phi = cfg.last_system_bound.then(|| {
+            current_gain(
                 prep,
-                &self.st[m].gains,
-                m,
+                &self.st[mm - 1].gains,
+                mm - 1,
                 cfg.gain_window,
                 &mut self.n.gain_fallbacks,
-            );
+            )
+        });
+        for m in 0..mm {
+            let phi = match shared_phi {
+                Some(phi) => phi,
+                None => current_gain(
+                    prep,
+                    &self.st[m].gains,
+                    m,
+                    cfg.gain_window,
+                    &mut self.n.gain_fallbacks,
+                ),
+            };
             let j = m * self.up.c + self.up.best[m];
             let p = self.up.p_best[m];
-            if self.needs_bound {
+            if self.needs_bound && (shared_phi.is_none() || m == mm - 1) {
                 let ac = prep.a[m] - prep.b[m] * phi;
                 let z = match dlyap_fixed(&ac, &SMatrix::<f64, D, D>::identity()) {
                     Some(z) => z,
@@ -697,6 +753,11 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     }
                 }
             }
+        }
+        if self.needs_bound && shared_phi.is_some() {
+            // `m_u_sup` is read after the loop: every queue is fed the last system's bound.
+            let last = self.gl[mm - 1];
+            self.gl.iter_mut().for_each(|g| *g = last);
         }
     }
 
@@ -773,7 +834,16 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     fty[i] += f[row * D + i] * yr;
                 }
             }
-            sch.rx[m] = Some((v * fty * (p.sqrt() / up.nv), v));
+            let mmse = v * fty * (p.sqrt() / up.nv);
+            let xt = match ctx.cfg().receiver {
+                ReceiverKind::Mmse => mmse,
+                // A singular system (probability zero) falls back to the MMSE estimate.
+                ReceiverKind::AsPublished => {
+                    receive_as_published(f, &prep.s_prior, p, ctx.cfg().n0, &x, &up.rxbuf[..D])
+                        .unwrap_or(mmse)
+                }
+            };
+            sch.rx[m] = Some((xt, v));
             sch.received[m] = true;
             sch.ok_channel[ch] = true;
         }
@@ -875,6 +945,15 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 },
             };
             s.predictor.observe(&obs, &prep.model(m));
+            for (shadow, xh, psi) in s.shadows.iter_mut() {
+                // The loop's reception and action; the shadow's own prediction in between.
+                let own = Observation {
+                    used: fresh.map_or(*xh, |(xt, _)| xt),
+                    psi: if warmup { SMatrix::zeros() } else { *psi },
+                    ..obs
+                };
+                shadow.observe(&own, &prep.model(m));
+            }
             // Plant step.
             for zi in self.wz.iter_mut() {
                 *zi = 0.0;
@@ -923,6 +1002,8 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             ca_differs: self.n.differs,
             pred_err_sq: self.pred_err_sq,
             pred_err_n: self.pred_err_n,
+            shadow_err_sq: self.shadow_err_sq,
+            shadow_err_n: self.shadow_err_n,
             trajectory: self.traj,
         };
         if diverged.is_none() {

@@ -34,6 +34,7 @@ class Factor:
     fields: tuple[str, ...] = ()
     system: tuple[str, ...] = ()
     values: tuple[tuple[str, Any], ...] = ()
+    system_values: tuple[tuple[str, Any], ...] = ()
 
 
 FACTORS: dict[str, Factor] = {
@@ -71,7 +72,25 @@ FACTORS: dict[str, Factor] = {
         "RL policies trained on the linearized plant (eq. 31) instead of the setting's",
         values=(("tail_policy", "tail"), ("classic_policy", "classic")),
     ),
+    # The published scripts' bugs (docs/model.md decision 26), switched on one at a time.
+    "published_arima": Factor(
+        "ARIMA data as published: zero-padded whole row, then the stale-dimension reversed window",
+        values=(("arima_data", "as_published"),),
+    ),
+    "published_receiver": Factor(
+        "receiver as published: H^T for the conjugate transpose, real noise of std N0/2",
+        values=(("receiver", "as_published"),),
+    ),
+    "last_system_bound": Factor(
+        "every system given the last system's stability bound and gain (Proposed.py)",
+        values=(("last_system_bound", True),),
+    ),
+    "sine_coefficient": Factor(
+        "plant sine coefficient b: 3 -> 4 (Proposed.py's main loop)", system_values=(("b", 4.0),)
+    ),
 }
+#: The factors that are bugs of the published scripts, not choices of either setting.
+BUG_FACTORS = ("published_arima", "published_receiver", "last_system_bound", "sine_coefficient")
 
 PAPER_SYSTEM: dict[str, Any] = {"plant": "mountain_car"}
 #: The paper setting runs the RL policies trained on the plant it controls, the nonlinear
@@ -98,6 +117,7 @@ def _switch(f: Factor, other: tuple[dict[str, Any], dict[str, Any]], fields: dic
     fields.update({k: other[0][k] for k in f.fields})
     system.update({k: other[1][k] for k in f.system})
     fields.update(dict(f.values))
+    system.update(dict(f.system_values))
 
 
 def switch_overrides(setting: str, switched: tuple[str, ...]) -> tuple[dict[str, Any], dict[str, Any]]:

@@ -252,3 +252,31 @@ def mmse(F: ArrayLike, S: ArrayLike, p: ArrayLike, n0: float) -> tuple[Array, Ar
         vs.append(V)
     r = Fa.shape[1]
     return np.array(gs).reshape(b, d, r), np.array(vs).reshape(b, d, d)
+
+
+def receive_as_published(F: ArrayLike, S: ArrayLike, p: float, n0: float, x: ArrayLike, noise: ArrayLike) -> Array:
+    """The receiver of the authors' scripts (docs/model.md decision 26; ``receive_as_published`` in
+    channel.rs): with the effective channel G = G_r + i G_i (``F`` = [G_r; G_i], or G_r alone for the
+    real channel), x_hat = Re(sqrt(p) S G^T (p G S G^T + n0 I)^-1 y), y = sqrt(p) G x + n, with the
+    plain transpose where the conjugate one belongs and real noise n of standard deviation n0/2
+    (``noise``: D standard normals). The complex solve runs in its real 2D x 2D form; raises
+    ``np.linalg.LinAlgError`` when that system is singular."""
+    F = np.asarray(F, dtype=np.float64)
+    S = np.asarray(S, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)
+    noise = np.asarray(noise, dtype=np.float64)
+    d = S.shape[0]
+    Gr = F[:d]
+    Gi = F[d : 2 * d] if F.shape[0] == 2 * d else np.zeros_like(Gr)
+    sp = math.sqrt(p)
+    Ar, Ai = mm(Gr, S), mm(Gi, S)
+    Cr = p * (mm(Ar, Gr.T) - mm(Ai, Gi.T)) + n0 * np.eye(d)
+    Ci = p * (mm(Ar, Gi.T) + mm(Ai, Gr.T))
+    big = np.block([[Cr, -Ci], [Ci, Cr]])
+    y = np.concatenate([sp * mm(Gr, x) + (n0 / 2.0) * noise, sp * mm(Gi, x)])
+    z = solve(big, y)
+    t = mm(Gr.T, z[:d]) - mm(Gi.T, z[d:])
+    out = sp * mm(S, t)
+    if not np.all(np.isfinite(out)):
+        raise np.linalg.LinAlgError("non-finite estimate")
+    return out

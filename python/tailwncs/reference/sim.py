@@ -39,7 +39,14 @@ from ..scenario import Scenario
 from ..sim import Method, Result, build_config, result_from_raw
 from ._linalg import mm, solve
 from .arima import arima_fit, arima_forecast
-from .channel import channel_from_normals, check_symmetric, is_positive_definite, mmse, transmit_power
+from .channel import (
+    channel_from_normals,
+    check_symmetric,
+    is_positive_definite,
+    mmse,
+    receive_as_published,
+    transmit_power,
+)
 from .gpr import _fit_ml, posterior
 from .lyapunov import dlyap, fit_gain, g_l, upsilon_gamma
 from .observation import policy_input
@@ -96,6 +103,8 @@ def _restart_draws(gpr_hyper: str, restarts: int, d: int) -> int:
 
 #: Age bins of the prediction-error accumulator (sim.rs ``AGE_BINS``).
 AGE_BINS = 30
+#: The slot from which RRARIMATail.py fits its 50-entry window (predictor/arima.rs PUBLISHED_SWITCH).
+ARIMA_PUBLISHED_SWITCH = 55
 
 INJECTED_KEYS = ("plant", "channel", "receiver", "uniform", "policy", "restarts")
 
@@ -309,6 +318,15 @@ class _Sim:
         self.scheduler, self.predictor = cfg["scheduler"], cfg["predictor"]
         self.c = int(cfg["channels"])
         self.order = tuple(int(v) for v in cfg["arima_order"])
+        # The scripts' bugs (docs/model.md decision 26), each off by default.
+        self.arima_published = cfg.get("arima_data", "series") == "as_published"
+        self.receiver_published = cfg.get("receiver", "mmse") == "as_published"
+        self.last_system_bound = bool(cfg.get("last_system_bound", False))
+        if cfg.get("shadow_predictors"):
+            raise InvalidInputError(
+                "invalid `shadow_predictors`: the reference simulator has no shadow predictors (the core's "
+                "are checked against its own predictors on a loop they cannot change)"
+            )
         self.gpr = (cfg["gpr_h"], cfg["gpr_l"], cfg["gpr_s"], cfg["gpr_noise"])
         self.gpr_kernel, self.gpr_data = cfg["gpr_kernel"], cfg["gpr_data"]
         self.gpr_lag, self.gpr_refit = int(cfg["gpr_lag"]), cfg["gpr_hyper"] == "per-slot"
@@ -350,9 +368,10 @@ class _Sim:
         # ARIMA, per dimension, on the series of used states.
         p, dd, q = self.order
         x_hat = s.last_rx.copy()
-        if len(s.series[0]) >= p + dd + q + 2:
+        fits = len(s.series[0]) > 0 if self.arima_published else len(s.series[0]) >= p + dd + q + 2
+        if fits:
             for i in range(self.d):
-                y = np.array(s.series[i])
+                y = self.arima_data(s, i, k)
                 try:
                     params = arima_fit(y, self.order, s.arima_params[i])
                     sigma2 = _css_residual_variance(y, self.order, params)
@@ -371,6 +390,19 @@ class _Sim:
         if s.series[0]:
             x_hat = np.array([s.series[i][-1] for i in range(self.d)])
         return x_hat, W.copy()
+
+    def arima_data(self, s: _System, i: int, k: int) -> Array:
+        """What dimension i's ARIMA is fitted to at slot k: the series, or as ``RRARIMATail.py``
+        builds it (``fill_data`` in predictor/arima.rs)."""
+        if not self.arima_published:
+            return np.array(s.series[i], dtype=np.float64)
+        if k < ARIMA_PUBLISHED_SWITCH:
+            # systems_schedule[i, m, n, :]: slots 0..k-1 filled, k..K still zero.
+            filled = list(s.series[i])[-k:] if k else []
+            return np.concatenate([np.array(filled, dtype=np.float64), np.zeros(self.horizon + 1 - len(filled))])
+        # dataset[count] = systems_schedule[j, m, n, k - count] with j = D - 1 left over from a loop.
+        last = list(s.series[self.d - 1])[::-1][: int(self.cfg["arima_window"]) - 1]
+        return np.array([0.0, *last], dtype=np.float64)
 
     def residual_gp(self, s: _System, t: float) -> tuple[Array, float]:
         """GP mean and latent variance of the per-step model residual at time t (predictor/residual.rs);
@@ -519,12 +551,21 @@ class _Sim:
         if self.scheduler not in ("control_aware", "voi", "dpp", "learned", "external"):
             return out
         value = np.zeros(M)
+        shared = None
+        if self.last_system_bound:  # Proposed.py / LQR.py: the last system's gain for every system
+            shared = self.current_gain(st[M - 1], M - 1)
+            out["gain_fallbacks"] += int(shared[1])
         for m in range(M):
             s, (x_hat, psi) = st[m], pred[m]
-            phi, singular = self.current_gain(s, m)
-            out["gain_fallbacks"] += int(singular)
+            if shared is None:
+                phi, singular = self.current_gain(s, m)
+                out["gain_fallbacks"] += int(singular)
+            else:
+                phi = shared[0]
             j = m * self.c + int(up["best"][m])
             V = self.mmse_cov(up["F"][j], float(up["p_best"][m]))
+            if self.scheduler == "control_aware" and shared is not None and m != M - 1:
+                continue
             if self.scheduler == "control_aware":
                 try:
                     Z = dlyap(self.A[m] - mm(self.B[m], phi), np.eye(D))
@@ -538,6 +579,8 @@ class _Sim:
                     self.A[m], self.B[m], phi, self.Q[m], self.Y[m], self.W[m], self.eta[m],
                     x_hat, psi, V, cfg["voi_horizon"],
                 )  # fmt: skip
+        if self.scheduler == "control_aware" and shared is not None:
+            out["gl"][:] = out["gl"][M - 1]  # m_u_sup, read after the system loop
         if self.scheduler == "control_aware":
             out["score"] = ca_weights(np.array([s.queues for s in st]), betas, up["p_hat"])
         elif self.scheduler == "voi":
@@ -584,7 +627,14 @@ class _Sim:
             queues=np.array([float(self.horizon), 1.0, 1.0]),
             obs_t=deque(maxlen=cfg["gpr_window"] + (self.gpr_lag if self.gpr_data == "series" else 0)),
             obs_x=deque(maxlen=cfg["gpr_window"] + (self.gpr_lag if self.gpr_data == "series" else 0)),
-            series=[deque(maxlen=cfg["arima_window"]) for _ in range(D)],
+            series=[
+                deque(
+                    maxlen=max(ARIMA_PUBLISHED_SWITCH, cfg["arima_window"])
+                    if self.arima_published
+                    else cfg["arima_window"]
+                )
+                for _ in range(D)
+            ],
             arima_params=[None] * D,
             arima_sigma2=np.zeros(D),
             kx=x0.copy(),
@@ -709,7 +759,15 @@ class _Sim:
                     successes += 1
                     G, V = mmse(up["F"][j], self.S, p, self.nv)
                     y = mm(math.sqrt(p) * up["F"][j], st[m_].x) + math.sqrt(self.nv) * draws["receiver"][k, m_]
-                    rx[m_] = (mm(G, y), V)
+                    est = mm(G, y)
+                    if self.receiver_published:
+                        try:
+                            est = receive_as_published(
+                                up["F"][j], self.S, p, float(cfg["n0"]), st[m_].x, draws["receiver"][k, m_][: self.d]
+                            )
+                        except np.linalg.LinAlgError:  # singular (probability zero): the MMSE estimate
+                            pass
+                    rx[m_] = (est, V)
                     ok_channel[ch] = True
                 for m in range(M):
                     st[m].beta = 1.0 if m in rx else st[m].beta + 1.0

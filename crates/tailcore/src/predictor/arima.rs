@@ -1,31 +1,79 @@
 //! ARIMA(p, d, q) per state dimension (variants V2, V3), fitted by conditional sum of squares to
 //! the last `window` entries of the controller's per-slot series of used states, one slot ahead,
 //! warm-started from the previous slot's fit; Psi = diag(SSE / (n - p)).
+//!
+//! With `ArimaData::AsPublished` the data are those of the authors' `RRARIMATail.py` (docs/model.md
+//! decision 26): the zero-padded whole row before slot `PUBLISHED_SWITCH`, then the stale-dimension,
+//! reversed window whose newest entry is 0.
 
 use super::{Context, Model, Observation, Predict, PredictionOut};
 use crate::arima::{
     arima_fit_forecast_batch, arima_fit_forecast_ws, pass_fast_order, ArimaOrder, BatchWorkspace,
     Fitted,
 };
+use crate::sim::ArimaData;
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
+
+/// The slot from which `RRARIMATail.py` fits its 50-entry window instead of the whole row.
+pub const PUBLISHED_SWITCH: usize = 55;
 
 pub struct ArimaPredictor<const D: usize> {
     order: ArimaOrder,
     window: usize,
+    data: ArimaData,
+    /// K: the published row has K + 1 entries.
+    horizon: usize,
+    /// Entries kept per dimension.
+    keep: usize,
     series: Vec<VecDeque<f64>>,
     params: Vec<Option<Vec<f64>>>,
     sigma2: SVector<f64, D>,
 }
 
 impl<const D: usize> ArimaPredictor<D> {
-    pub fn new(order: ArimaOrder, window: usize) -> Self {
+    pub fn new(order: ArimaOrder, window: usize, data: ArimaData, horizon: usize) -> Self {
+        let keep = match data {
+            ArimaData::Series => window,
+            ArimaData::AsPublished => PUBLISHED_SWITCH.max(window),
+        };
         ArimaPredictor {
             order,
             window,
+            data,
+            horizon,
+            keep,
             series: vec![VecDeque::new(); D],
             params: vec![None; D],
             sigma2: SVector::zeros(),
+        }
+    }
+
+    /// Whether slot k has data to fit.
+    fn fits(&self) -> bool {
+        match self.data {
+            ArimaData::Series => self.series[0].len() >= self.order.min_points(),
+            ArimaData::AsPublished => !self.series[0].is_empty(),
+        }
+    }
+
+    /// Appends the data dimension d is fitted to at slot k.
+    fn fill_data(&self, k: usize, d: usize, out: &mut Vec<f64>) {
+        match self.data {
+            ArimaData::Series => out.extend(self.series[d].iter().copied()),
+            ArimaData::AsPublished if k < PUBLISHED_SWITCH => {
+                // The row systems_schedule[d, m, n, :]: slots 0..k-1 filled, k..K still 0.
+                let s = &self.series[d];
+                let filled = s.len().min(k);
+                out.extend(s.iter().skip(s.len() - filled).copied());
+                out.extend(std::iter::repeat_n(0.0, self.horizon + 1 - filled));
+            }
+            ArimaData::AsPublished => {
+                // dataset[count] = systems_schedule[j, m, n, k - count], j = D - 1 left over.
+                let s = &self.series[D - 1];
+                out.push(0.0);
+                out.extend(s.iter().rev().take(self.window - 1).copied());
+            }
         }
     }
 }
@@ -82,6 +130,7 @@ pub struct BatchScratch {
 /// `w[m]`), its M x D fits run lane-parallel by `arima_fit_forecast_batch`: the same numbers as
 /// calling `predict` system by system.
 pub fn predict_batch<const D: usize>(
+    k: usize,
     preds: &mut [&mut ArimaPredictor<D>],
     last_rx: &[SVector<f64, D>],
     w: &[SMatrix<f64, D, D>],
@@ -90,11 +139,13 @@ pub fn predict_batch<const D: usize>(
 ) {
     scratch.flat.clear();
     scratch.items.clear();
+    let mut ends = Vec::with_capacity(preds.len() * D);
     for (m, p) in preds.iter().enumerate() {
-        if p.series[0].len() >= p.order.min_points() {
+        if p.fits() {
             for d in 0..D {
                 scratch.items.push((m, d, scratch.flat.len()));
-                scratch.flat.extend(p.series[d].iter().copied());
+                p.fill_data(k, d, &mut scratch.flat);
+                ends.push(scratch.flat.len());
             }
         }
     }
@@ -102,7 +153,8 @@ pub fn predict_batch<const D: usize>(
         let ys: Vec<&[f64]> = scratch
             .items
             .iter()
-            .map(|&(m, d, start)| &scratch.flat[start..start + preds[m].series[d].len()])
+            .zip(&ends)
+            .map(|(&(_, _, start), &end)| &scratch.flat[start..end])
             .collect();
         let inits: Vec<Option<&[f64]>> = scratch
             .items
@@ -127,14 +179,14 @@ pub fn predict_batch<const D: usize>(
 }
 
 impl<const D: usize, const N: usize> Predict<D, N> for ArimaPredictor<D> {
-    fn predict(&mut self, _k: usize, ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
+    fn predict(&mut self, k: usize, ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
         let w = ctx.model.w;
-        if self.series[0].len() >= self.order.min_points() {
+        if self.fits() {
             let mut xh = ctx.last_rx;
             for d in 0..D {
                 let buf = &mut ctx.scratch.series;
                 buf.clear();
-                buf.extend(self.series[d].iter().copied());
+                self.fill_data(k, d, buf);
                 let (params, sigma2, f) = arima_fit_forecast_ws(
                     buf,
                     self.order,
@@ -150,7 +202,7 @@ impl<const D: usize, const N: usize> Predict<D, N> for ArimaPredictor<D> {
 
     fn observe(&mut self, obs: &Observation<D, N>, _model: &Model<'_, D, N>) {
         for d in 0..D {
-            if self.series[d].len() == self.window {
+            if self.series[d].len() == self.keep {
                 self.series[d].pop_front();
             }
             self.series[d].push_back(obs.used[d]);
