@@ -250,6 +250,11 @@ def build_config(
         _check_every_run_recorded(runs, horizon, scenario.num_systems, d, n, scenario.channels)
     traj = _trajectory_runs(trajectories, runs, run_offset)
     shadows = _shadow_names(shadow_predictors)
+    if "gpr_residual" in shadows and (scenario.gpr_hyper != "fixed" or scenario.gpr_data != "receptions"):
+        raise InvalidInputError(
+            "invalid `shadow_predictors`: 'gpr_residual' needs gpr_hyper = 'fixed' and gpr_data = 'receptions' "
+            f"(the residuals are per reception), got {scenario.gpr_hyper!r} and {scenario.gpr_data!r}"
+        )
     specs, index = _policies(scenario, meth.policy)
     p_max = 10 ** (scenario.p_max_dbm / 10)
     cfg: dict[str, Any] = {

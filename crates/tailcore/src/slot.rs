@@ -78,6 +78,9 @@ impl<const D: usize, const N: usize> Shared<D, N> for Arc<(SimConfig, Prepared<D
     }
 }
 
+/// Run-index bit that marks the shadow predictors' stream.
+const SHADOW_STREAM: u64 = 1 << 63;
+
 /// Slots between two looks at the cancellation flag.
 const CANCEL_CHECK_SLOTS: usize = 16;
 
@@ -250,6 +253,7 @@ struct Counters {
 pub(crate) struct RunState<'d, const D: usize, const N: usize, S: Shared<D, N>> {
     ctx: S,
     draws: Draws<'d>,
+    shadow_draws: Draws<'d>,
     scheduler: Scheduler,
     blind: bool,
     priced: bool,
@@ -320,6 +324,15 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         let run_index = cfg.run_offset + r as u64;
         let draws = Draws::new(
             Rng::for_run(cfg.seed, run_index),
+            injected.map(|i| (i, r)),
+            mm,
+            kk,
+            c,
+        );
+        // The shadows' restarts come from a stream of their own, so watching never moves the
+        // loop's draws (injected draws are indexed by slot and system: the same for both).
+        let shadow_draws = Draws::new(
+            Rng::for_run(cfg.seed, run_index ^ SHADOW_STREAM),
             injected.map(|i| (i, r)),
             mm,
             kk,
@@ -398,6 +411,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         RunState {
             ctx,
             draws,
+            shadow_draws,
             blind: scheduler.blind(),
             needs_bound: scheduler.needs_bound(),
             scheduler,
@@ -589,7 +603,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     model: self.ctx.prep().model(m),
                     m,
                     last_rx: s.last_rx,
-                    draws: &mut self.draws,
+                    draws: &mut self.shadow_draws,
                     scratch: &mut self.scratch,
                 };
                 (*xh, *psi) = shadow.predict(k, &mut ctx);

@@ -318,35 +318,60 @@ def _v_section(rows: list[dict[str, Any]], horizon: int) -> list[str]:
 
 def _prediction_figure(out: Path, runs: int, horizon: int, seed: int, overrides: dict[str, Any]) -> dict[str, str]:
     """RMSE of each predictor's x_hat against the true state by the age of the information, on the
-    nonlinear mountain car (paper setting), round robin over M = 30 systems (ages 1..30), tail policy;
-    also written to ``prediction_error.csv``."""
+    nonlinear mountain car (paper setting), round robin over M = 30 systems (ages 1..30), in two
+    views (``prediction_error.csv``, column ``view``):
+
+    - ``own loop``: each predictor in its own closed loop (the tail policy acting on its
+      predictions; ``none`` acts only on receptions), so the error also measures how far that loop
+      lets the states wander;
+    - ``equal data``: every predictor watches V1's loop (round robin, the tail policy acting on
+      receptions only) as a shadow (``simulate(..., shadow_predictors=...)``), learning from its
+      receptions and applied actions: the same trajectories for all, so the error measures the
+      predictor alone.
+    """
     import matplotlib.pyplot as plt
 
     m = 30
     scenario = scenario_for("paper", m, **overrides)
-    fig, ax = plt.subplots(figsize=(6, 3.8))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.9), sharey=True)
     rows = []
-    for pred in PREDICTORS_FIG:
-        res = simulate(scenario, {"scheduler": "round_robin", "predictor": pred, "policy": "tail"}, runs, horizon, seed)
-        rmse, ci = res.prediction_rmse()
-        ages = np.arange(1, rmse.size + 1)
-        keep = np.isfinite(rmse)
-        ax.errorbar(ages[keep], rmse[keep], yerr=np.nan_to_num(ci[keep]), capsize=2, marker=".", label=pred)
-        rows += [
-            {"predictor": pred, "aoi": int(a), "rmse": float(r), "rmse_ci95": float(c)}
-            for a, r, c in zip(ages, rmse, ci, strict=True)
-        ]
-    ax.set_yscale("log")
-    ax.set_xlabel("age of information beta(k-1) (slots)")
-    ax.set_ylabel("prediction RMSE ||x_hat - x|| (95% CI)")
-    ax.set_title(f"Prediction error by age: {SETTING_TITLE['paper']}, round robin, M = {m}", fontsize=9)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, which="both")
+    watched = simulate(
+        scenario,
+        {"scheduler": "round_robin", "predictor": "none", "policy": "tail"},
+        runs,
+        horizon,
+        seed,
+        shadow_predictors=PREDICTORS_FIG,
+    )
+    for view, ax in zip(("own loop", "equal data"), axes, strict=True):
+        for pred in PREDICTORS_FIG:
+            if view == "own loop":
+                res = simulate(
+                    scenario, {"scheduler": "round_robin", "predictor": pred, "policy": "tail"}, runs, horizon, seed
+                )
+                rmse, ci = res.prediction_rmse()
+            else:
+                rmse, ci = watched.shadow_rmse(pred)
+            ages = np.arange(1, rmse.size + 1)
+            keep = np.isfinite(rmse)
+            ax.errorbar(ages[keep], rmse[keep], yerr=np.nan_to_num(ci[keep]), capsize=2, marker=".", label=pred)
+            rows += [
+                {"view": view, "predictor": pred, "aoi": int(a), "rmse": float(r), "rmse_ci95": float(c)}
+                for a, r, c in zip(ages, rmse, ci, strict=True)
+            ]
+        ax.set_yscale("log")
+        ax.set_xlabel("age of information beta(k-1) (slots)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("prediction RMSE ||x_hat - x|| (95% CI)")
+    axes[0].set_title("own loop: each predictor's controller acts on it", fontsize=9)
+    axes[1].set_title("equal data: every predictor watches V1's loop (receptions, actions)", fontsize=9)
+    axes[1].legend(fontsize=8)
+    fig.suptitle(f"Prediction error by age: {SETTING_TITLE['paper']}, round robin, M = {m}", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "fig_prediction_error.png", dpi=150)
     plt.close(fig)
     with (out / "prediction_error.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=["predictor", "aoi", "rmse", "rmse_ci95"])
+        w = csv.DictWriter(fh, fieldnames=["view", "predictor", "aoi", "rmse", "rmse_ci95"])
         w.writeheader()
         w.writerows(rows)
     return {"fig_prediction_error": "fig_prediction_error.png"}
@@ -664,10 +689,15 @@ def _report(
         "",
         "![prediction error](fig_prediction_error.png)",
         "",
-        "The prediction error by age (`prediction_error.csv`) shows why acting on predictions helps or hurts. "
-        "Each predictor runs in its own closed loop (round robin over 30 systems, the tail policy acting on its "
-        "predictions; `none` acts only on receptions), so the error also measures how far that loop lets the "
-        "states wander: " + _prediction_sentence(out),
+        "The prediction error by age (`prediction_error.csv`) shows why acting on predictions helps or hurts, "
+        "in two views (round robin over 30 systems). Left, *own loop*: each predictor runs in its own closed "
+        "loop (the tail policy acting on its predictions; `none` acts only on receptions), so the error also "
+        "measures how far that loop lets the states wander. Right, *equal data*: every predictor watches V1's "
+        "loop as a shadow (it predicts every slot and learns from V1's receptions and applied actions, and "
+        "from its own predictions in between, but no controller acts on it), so all see the same trajectories "
+        "and the error measures the predictor alone. " + _prediction_sentence(out),
+        "",
+        *_arima_lines(out),
     ]
     if board is not None:
         from .leaderboard import leaderboard_section, learned_lines
@@ -734,18 +764,43 @@ def _codesign_lines(rows: dict) -> list[str]:
     return lines
 
 
+def _arima_lines(out: Path) -> list[str]:
+    """Why ARIMA predicts as it does on equal data (issue 21)."""
+    path = out / "prediction_error.csv"
+    if not path.exists():
+        return []
+    with path.open() as fh:
+        at = {(r["view"], r["predictor"], int(r["aoi"])): float(r["rmse"]) for r in csv.DictReader(fh)}
+    ar, none = at.get(("equal data", "arima", 2), math.nan), at.get(("equal data", "none", 2), math.nan)
+    ar10, none10 = at.get(("equal data", "arima", 10), math.nan), at.get(("equal data", "none", 10), math.nan)
+    return [
+        f"On equal data ARIMA's error at AoI 2 is {_fmt(ar)} against {_fmt(none)} for holding the last reception "
+        f"(`none`), and {_fmt(ar10)} against {_fmt(none10)} at AoI 10. Three things drive it. First, the "
+        "position integrates the velocity (a unit root): ARIMA(1,0,1) without differencing, on a 50-slot window "
+        "of a series that does not revert to a mean, fits phi close to 1 and a constant that pulls the forecast "
+        "towards the window's mean. Second, the forecasts are recursive: between receptions the series is "
+        "extended with the predictor's own forecasts, so an error at AoI 2 is fed back into every later fit. "
+        "Third, the window mixes up to M - 1 of its own forecasts per reception. `test_arima_cross_check.py` fits "
+        "statsmodels' ARIMA(1,0,1) (exact likelihood) the same way to the same windows and compares its forecasts "
+        "with this package's conditional-sum-of-squares fit.",
+    ]
+
+
 def _prediction_sentence(out: Path) -> str:
     path = out / "prediction_error.csv"
     if not path.exists():
         return "(not computed)."
     with path.open() as fh:
         rows = list(csv.DictReader(fh))
-    at = {(r["predictor"], int(r["aoi"])): float(r["rmse"]) for r in rows}
-    parts = []
-    for p in PREDICTORS_FIG:
-        a1, a10, a30 = at.get((p, 2), math.nan), at.get((p, 10), math.nan), at.get((p, 30), math.nan)
-        parts.append(f"{p} {_fmt(a1)} / {_fmt(a10)} / {_fmt(a30)}")
-    return "RMSE at AoI 2 / 10 / 30 slots: " + "; ".join(parts) + "."
+    at = {(r.get("view", "own loop"), r["predictor"], int(r["aoi"])): float(r["rmse"]) for r in rows}
+    views = []
+    for view in ("own loop", "equal data"):
+        parts = []
+        for p in PREDICTORS_FIG:
+            a1, a10, a30 = (at.get((view, p, a), math.nan) for a in (2, 10, 30))
+            parts.append(f"{p} {_fmt(a1)} / {_fmt(a10)} / {_fmt(a30)}")
+        views.append(f"{view}: " + "; ".join(parts))
+    return "RMSE at AoI 2 / 10 / 30 slots, " + ". ".join(views) + "."
 
 
 def _base_ratio(table: list[dict[str, Any]], base: str, m: int) -> float:

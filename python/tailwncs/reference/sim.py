@@ -973,8 +973,10 @@ def simulate(
     injected: dict[str, np.ndarray] | None = None,
     progress: bool = False,
     run_offset: int = 0,
+    shadow_predictors: Sequence[str] = (),
 ) -> Result:
-    """Reference of :func:`tailwncs.simulate`, same signature and result.
+    """Reference of :func:`tailwncs.simulate`, same signature and result (without shadow
+    predictors: a non-empty ``shadow_predictors`` is an :class:`InvalidInputError`).
 
     ``injected``: pre-drawn standard normals / uniforms with the keys and shapes of
     :func:`make_injected` (``plant`` (R, K, M, D), ``channel`` (R, K, M, nh), ``receiver``
@@ -983,5 +985,7 @@ def simulate(
     ``progress`` are accepted for compatibility and change nothing: the loop is serial.
     """
     del progress  # the reference is serial; results never depend on chunking
-    cfg = build_config(scenario, method, runs, horizon, seed, trajectories, threads, injected, int(run_offset))
+    cfg = build_config(
+        scenario, method, runs, horizon, seed, trajectories, threads, injected, int(run_offset), shadow_predictors
+    )
     return result_from_raw(simulate_config(cfg), cfg)
