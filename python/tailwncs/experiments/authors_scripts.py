@@ -188,7 +188,8 @@ def report_lines(rows: list[dict[str, Any]]) -> list[str]:
     for r in rows:
         rng = f"{_f(r['script_min'])}-{_f(r['script_max'])}" if r["script_min"] != r["script_max"] else "one process"
         lines.append(
-            f"| {r['method']} | {r['num_systems']} | {r['horizon']} | {_f(r['script_cost'])} ({r['script_runs']}; {rng}) "
+            f"| {r['method']} | {r['num_systems']} | {r['horizon']} "
+            f"| {_f(r['script_cost'])} ({r['script_runs']}; {rng}) "
             f"| {_f(r['clean'])} ({_f(r['clean_ci95'])}) | {_f(r['as_published'])} ({_f(r['as_published_ci95'])}) "
             f"| {_f(r['ratio'])} | {'yes' if r['within'] else '**no**'} |"
         )
