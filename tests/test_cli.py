@@ -231,7 +231,17 @@ def test_reproduce_outputs(reproduced: Path) -> None:
     for name in FIGURES:
         assert name in report
     abl = _read_summary(out / "ablation" / "ablation.csv")
-    assert len(abl) == 2 * 2 * 12  # (paper, authors) x M in (6, 21) x (base + 11 factors)
+    assert len(abl) == 2 * 2 * 16  # (paper, authors) x M in (6, 21) x (base + 15 factors)
+    from tailwncs.experiments.authors_scripts import scripts_table
+
+    comp = _read_summary(out / "authors_scripts.csv")
+    assert [(r["method"], int(r["num_systems"]), int(r["horizon"])) for r in comp] == [
+        (r["method"], r["num_systems"], r["horizon"]) for r in scripts_table()
+    ]
+    assert all(math.isfinite(float(r["as_published"])) for r in comp)
+    assert "| as published / scripts |" in report and "Full / V1" in report
+    pred = _read_summary(out / "prediction_error.csv")
+    assert {r["view"] for r in pred} == {"own loop", "equal data"}
     board = _read_summary(out / "leaderboard" / "leaderboard.csv")
     # (mountain car, fleet) x M in (6, 21) x C in (1, 2) x 8 schedulers x 3 predictors x 2 policies
     assert len(board) == 2 * 2 * 2 * 8 * 3 * 2

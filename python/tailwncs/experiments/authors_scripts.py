@@ -28,7 +28,7 @@ import numpy as np
 from ..scenario import PUBLISHED_FIELDS, PUBLISHED_SCRIPT, PUBLISHED_SCRIPT_FIELDS, Scenario
 from ..sim import simulate
 
-__all__ = ["COLUMNS", "bug_switches", "compare", "report_lines", "scripts_table", "write_csv"]
+__all__ = ["COLUMNS", "bug_switches", "compare", "ratio_lines", "report_lines", "scripts_table", "write_csv"]
 
 #: The variants in the scripts' order (RR.py, the ARIMA scripts, LQR.py, Proposed.py).
 VARIANTS = ("V1", "V2", "V3", "V4", "Full")
@@ -208,3 +208,27 @@ def report_lines(rows: list[dict[str, Any]]) -> list[str]:
             )
         )
     return lines
+
+
+def ratio_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """Full / V1 (the paper's headline ratio) where the data file has both at one M and horizon:
+    the scripts', the clean setting's and the as-published setting's."""
+    by = {(r["method"], r["num_systems"], r["horizon"]): r for r in rows}
+    out = []
+    for (v, m, k), full in sorted(by.items()):
+        v1 = by.get(("V1", m, k))
+        if v != "Full" or v1 is None:
+            continue
+        out.append(
+            f"| {m} | {k} | {_f(full['script_cost'] / v1['script_cost'])} | {_f(full['clean'] / v1['clean'])} "
+            f"| {_f(full['as_published'] / v1['as_published'])} |"
+        )
+    if not out:
+        return []
+    return [
+        "Full / V1 (below 1: Full costs less, the paper's headline):",
+        "",
+        "| M | slots | their scripts | Scenario.authors | as published |",
+        "|---|---|---|---|---|",
+        *out,
+    ]

@@ -43,18 +43,6 @@ PAPER_ONLY = ("V1+A", "CoDesign")
 # The residual GP of Full+ keeps the paper's GPR (periodic kernel, fixed ML hyperparameters, the
 # last receptions) in both settings: the authors' per-slot series refit models states, not residuals.
 RESIDUAL_GPR = ("gpr_kernel", "gpr_hyper", "gpr_h", "gpr_l", "gpr_s", "gpr_noise", "gpr_data", "gpr_window", "gpr_lag")
-# The authors' own scripts run on this project's machine (their code, an agent trained exactly as
-# their notebook says, mushroom-rl 1.10.1, numpy 1.26, stubs for wandb/matlab), state + control
-# cost as their `cal_cost` averages it (the scripts compute no communication cost):
-# (method, M) -> (state + control cost, runs, slots).
-AUTHORS_SCRIPTS = {
-    ("V1", 6): (0.773, 20, 1000),
-    ("Full", 6): (1.940, 1, 1000),
-    ("V4", 6): (2.872, 1, 1000),
-    ("V2", 6): (3.146, 1, 1000),
-    ("V1", 21): (1.217, 10, 300),
-    ("Full", 21): (11.23, 1, 300),
-}
 PREDICTORS_FIG = ("none", "arima", "gpr", "gpr_residual", "kalman")
 PAPER = {
     "reduction_vs_V1": {6: 0.15, 21: 0.22},
@@ -203,9 +191,15 @@ def reproduce(
     figs.update(_fig_codesign(out, rows["paper"]))
     for name, setting_rows in rows.items():
         figs.update(_figures(out, setting_rows, {}, name))
+    from .authors_scripts import compare, write_csv
+
+    authors_rows = compare(runs=min(runs, 4) if quick else 20, seed=seed)
+    write_csv(out / "authors_scripts.csv", authors_rows)
     runs_by = {name: plan[name][1] for name in plan}
     board = (lb_rows, lb_ablation, lb_runs, learned_rows)
-    report = _report(out, rows, logs, figs, runs_by, horizon, quick, retrain, time.time() - t0, table, v_rows, board)
+    report = _report(
+        out, rows, logs, figs, runs_by, horizon, quick, retrain, time.time() - t0, table, v_rows, board, authors_rows
+    )
     return report
 
 
@@ -525,6 +519,7 @@ def _report(
     ablation: list[dict[str, Any]],
     v_rows: list[dict[str, Any]] | None = None,
     board: tuple[list[dict[str, Any]], list[dict[str, Any]], int, list[dict[str, Any]]] | None = None,
+    authors_rows: list[dict[str, Any]] | None = None,
 ) -> Path:
     from .ablate import deciding_factors, report_section
 
@@ -615,46 +610,10 @@ def _report(
                 + (" and the ranking reverses." if top["flips_ranking"] else ".")
             )
     lines += ["", "## The authors' setting against the authors' scripts", ""]
-    lines += [
-        "The published scripts themselves were run on this machine (their code unchanged but for the horizon, "
-        "an eNAC agent trained exactly as their notebook says; one run per GPR script, since a per-slot refit "
-        "with scikit-learn costs about 0.17 s per system and slot). Their cost has no communication term, so the "
-        "comparable quantity is stability + control cost:",
-        "",
-        "| method | M | their scripts (runs x slots) | Scenario.authors here (95% CI) |",
-        "|---|---|---|---|",
-    ]
-    for (v, m), (cost, n, k) in AUTHORS_SCRIPTS.items():
-        r = rows_by["authors"].get((v, m))
-        ours = "not run"
-        if r is not None:
-            sc = float(r["stability_cost"]) + float(r["control_cost"])
-            ci = math.hypot(float(r["stability_cost_ci95"]), float(r["control_cost_ci95"]))
-            ours = f"{_fmt(sc)} ({_fmt(ci)})"
-        lines.append(f"| {v} | {m} | {_fmt(cost)} ({n} x {k}) | {ours} |")
-    ratios = []
-    for m in (6, 21):
-        r1, rf = rows_by["authors"].get(("V1", m)), rows_by["authors"].get(("Full", m))
-        if r1 is None or rf is None or ("Full", m) not in AUTHORS_SCRIPTS:
-            continue
-        ours = (float(rf["stability_cost"]) + float(rf["control_cost"])) / (
-            float(r1["stability_cost"]) + float(r1["control_cost"])
-        )
-        theirs = AUTHORS_SCRIPTS[("Full", m)][0] / AUTHORS_SCRIPTS[("V1", m)][0]
-        ratios.append((m, theirs, ours))
-        lines.append(f"| Full / V1 | {m} | {_fmt(theirs)} | {_fmt(ours)} |")
-    if ratios:
-        side = "; ".join(f"at M = {m} Full costs {'more' if o > 1 else 'less'} than V1 here" for m, _, o in ratios)
-        differ = [str(m) for m, t, o in ratios if (t > 1) != (o > 1)]
-        verdict = f"the scripts rank them the other way at M = {', '.join(differ)}" if differ else "so do the scripts"
-        lines += [
-            "",
-            f"{side[0].upper()}{side[1:]}; {verdict}. The size of the "
-            "remaining gap is not measured here; the known differences are the scripts' bugs that "
-            "`Scenario.authors` does not reproduce (listed in `docs/model.md`: the sine coefficient 4 instead of "
-            "3 in Proposed.py's main loop, every system fed the last system's stability bound and gain, the "
-            "receiver's transpose and noise level).",
-        ]
+    from .authors_scripts import ratio_lines, report_lines
+
+    lines += report_lines(authors_rows or [])
+    lines += ["", *ratio_lines(authors_rows or [])]
     if v_rows:
         lines += ["", *_v_section(v_rows, horizon)]
     lines += ["", "## Beyond the paper: action-aware prediction and age-aware control", ""]
