@@ -239,7 +239,10 @@ def test_reproduce_outputs(reproduced: Path) -> None:
         (r["method"], r["num_systems"], r["horizon"]) for r in scripts_table()
     ]
     assert all(math.isfinite(float(r["as_published"])) for r in comp)
-    assert "| as published / scripts |" in report and "Full / V1" in report
+    assert "| as published / scripts |" in report
+    have = {(r["method"], r["num_systems"], r["horizon"]) for r in scripts_table()}
+    if any(("V1", m, k) in have for (v, m, k) in have if v == "Full"):
+        assert "Full / V1 (below 1" in report
     pred = _read_summary(out / "prediction_error.csv")
     assert {r["view"] for r in pred} == {"own loop", "equal data"}
     board = _read_summary(out / "leaderboard" / "leaderboard.csv")
