@@ -748,10 +748,63 @@ fn bench_rng(c: &mut Criterion) {
     g.finish();
 }
 
+/// The published scripts' options (issue 21) on whole horizons of V2's loop (round robin, ARIMA,
+/// M = 6, K = 300: the authors' scripts' M = 6 runs): the ARIMA data as published (55 slots of
+/// fits on the K + 1 row, then the 50-entry window) against the series, the receiver as
+/// published against the MMSE one (V1, no predictor), and V1 watched by four shadow predictors.
+fn bench_published(c: &mut Criterion) {
+    use tailcore::sim::{simulate, ArimaData, PredictorKind, ReceiverKind, SchedulerKind, Shadow};
+    let mut g = c.benchmark_group("published");
+    g.sample_size(10);
+    for (name, data) in [
+        ("series", ArimaData::Series),
+        ("as_published", ArimaData::AsPublished),
+    ] {
+        let mut cfg = slot_config(6, 300, SchedulerKind::RoundRobin, PredictorKind::Arima, 1);
+        cfg.arima_data = data;
+        whole_horizon(&cfg);
+        g.bench_function(format!("arima_{name}_m6_k300"), |b| {
+            b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+        });
+    }
+    for (name, rx) in [
+        ("mmse", ReceiverKind::Mmse),
+        ("as_published", ReceiverKind::AsPublished),
+    ] {
+        let mut cfg = slot_config(21, 1000, SchedulerKind::RoundRobin, PredictorKind::None, 1);
+        cfg.receiver = rx;
+        whole_horizon(&cfg);
+        g.bench_function(format!("receiver_{name}_m21_k1000"), |b| {
+            b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+        });
+    }
+    let mut cfg = slot_config(6, 300, SchedulerKind::RoundRobin, PredictorKind::None, 1);
+    whole_horizon(&cfg);
+    g.bench_function("v1_m6_k300", |b| {
+        b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+    });
+    cfg.shadow_predictors = [
+        PredictorKind::Arima,
+        PredictorKind::Gpr,
+        PredictorKind::Kalman,
+        PredictorKind::None,
+    ]
+    .iter()
+    .map(|&kind| Shadow {
+        kind,
+        residual: false,
+    })
+    .collect();
+    g.bench_function("v1_shadows4_m6_k300", |b| {
+        b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+    });
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
-        bench_policy, bench_rng, bench_slot_loop, bench_sched_env
+        bench_policy, bench_rng, bench_slot_loop, bench_sched_env, bench_published
 }
 criterion_main!(benches);
