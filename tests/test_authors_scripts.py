@@ -145,6 +145,7 @@ def test_compare_runs_each_setting(tmp_path: Path) -> None:
     assert rows[1]["within"] is False  # 100 is far above the package's Full
     text = "\n".join(report_lines(rows) + ratio_lines(rows))
     assert "| V1 | 2 | 30 |" in text and "Outside 2x" in text and "| 2 | 30 |" in text
+    assert all(math.isfinite(r["shared_bugs"]) for r in rows)
     write_csv(tmp_path / "out.csv", rows)
     with (tmp_path / "out.csv").open() as fh:
         back = list(csv.DictReader(fh))

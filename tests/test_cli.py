@@ -239,7 +239,7 @@ def test_reproduce_outputs(reproduced: Path) -> None:
         (r["method"], r["num_systems"], r["horizon"]) for r in scripts_table()
     ]
     assert all(math.isfinite(float(r["as_published"])) for r in comp)
-    assert "| as published / scripts |" in report
+    assert "| as published / scripts |" in report and "| shared bugs |" in report
     have = {(r["method"], r["num_systems"], r["horizon"]) for r in scripts_table()}
     if any(("V1", m, k) in have for (v, m, k) in have if v == "Full"):
         assert "Full / V1 (below 1" in report

@@ -233,42 +233,6 @@ where
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use nalgebra::{DMatrix, Matrix2};
-
-    #[test]
-    fn dbm_roundtrip() {
-        assert!((dbm_to_mw(30.0) - 1000.0).abs() < 1e-9);
-        assert!((mw_to_dbm(dbm_to_mw(28.2)) - 28.2).abs() < 1e-12);
-        assert!((db_to_linear(20.0) - 100.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn info_form_matches_eq_4_5() {
-        let f = DMatrix::from_row_slice(4, 2, &[0.3, -1.2, 0.7, 0.1, -0.4, 0.9, 1.1, 0.2]);
-        let s = DMatrix::from_row_slice(2, 2, &[1.5, 0.3, 0.3, 0.8]);
-        let (p, n0) = (3.0, 0.5);
-        let (g, v) = mmse(&f, &s, p, n0).unwrap();
-        let inner = (&f * &s * f.transpose()) * p + DMatrix::identity(4, 4) * n0;
-        let g_ref = (&s * f.transpose()) * p.sqrt() * inner.try_inverse().unwrap();
-        let v_ref = &s - &g_ref * p.sqrt() * &f * &s;
-        assert!((g - g_ref).amax() < 1e-12);
-        assert!((v - v_ref).amax() < 1e-12);
-    }
-
-    #[test]
-    fn inversion_power_hits_gamma0_or_is_silent() {
-        let (p, ok) = transmit_power(PowerPolicy::Inversion, 0.5, 100.0, 1.0, 1.0, 1000.0);
-        assert!(ok && (snr(p, 0.5, 1.0, 1.0) - 100.0).abs() < 1e-9);
-        let (p, ok) = transmit_power(PowerPolicy::Inversion, 0.01, 100.0, 1.0, 1.0, 1000.0);
-        assert!(!ok && p == 0.0);
-        let m = Matrix2::new(1.0, 0.0, 0.0, 1.0);
-        assert!(check_symmetric("S", &m).is_ok());
-    }
-}
-
 /// The receiver of the authors' scripts (`RR.py`, `Proposed.py`, ...; docs/model.md decision 26):
 /// with the effective channel G = G_r + i G_i (`f` = [G_r; G_i] row-major, or G_r alone for the
 /// real channel), x_hat = Re(sqrt(p) S G^T (p G S G^T + N0 I)^-1 y), y = sqrt(p) G x + n, where G^T
@@ -276,6 +240,8 @@ mod tests {
 /// deviation N0/2 (`noise` holds D standard normals). The complex D x D solve runs as its real
 /// 2D x 2D form by Gaussian elimination with partial pivoting, in the reference's order
 /// (`reference.channel.receive_as_published`). None when that system is singular.
+// Index loops: the sums run in the reference's order, term by term.
+#[allow(clippy::needless_range_loop)]
 pub fn receive_as_published<const D: usize>(
     f: &[f64],
     s: &SMatrix<f64, D, D>,
@@ -380,4 +346,59 @@ pub fn receive_as_published<const D: usize>(
         out[i] = sp * acc;
     }
     out.iter().all(|v| v.is_finite()).then_some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, Matrix2};
+
+    /// Closed forms of the published receiver with S = I and no noise: through G = I the estimate
+    /// is x / (1 + N0); through G = i I (H^T where H^H belongs) it is x / (N0 - 1) with p = 1.
+    #[test]
+    fn receive_as_published_closed_forms() {
+        let x = SVector::<f64, 2>::new(0.3, -2.0);
+        let s = SMatrix::<f64, 2, 2>::identity();
+        let real_i = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
+        let got = receive_as_published(&real_i, &s, 1.0, 0.5, &x, &[0.0, 0.0]).unwrap();
+        assert!((got - x / 1.5).norm() < 1e-15);
+        let imag_i = [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0];
+        let got = receive_as_published(&imag_i, &s, 1.0, 0.5, &x, &[0.0, 0.0]).unwrap();
+        assert!((got - x / (0.5 - 1.0)).norm() < 1e-15);
+        // The real noise enters with standard deviation N0/2 on the real parts only.
+        let got = receive_as_published(&real_i, &s, 1.0, 0.5, &x, &[1.0, 0.0]).unwrap();
+        assert!((got[0] - (0.3 + 0.25) / 1.5).abs() < 1e-15);
+        // Nothing received and no noise: a singular system.
+        assert!(receive_as_published(&[0.0; 8], &s, 1.0, 0.0, &x, &[0.0, 0.0]).is_none());
+    }
+
+    #[test]
+    fn dbm_roundtrip() {
+        assert!((dbm_to_mw(30.0) - 1000.0).abs() < 1e-9);
+        assert!((mw_to_dbm(dbm_to_mw(28.2)) - 28.2).abs() < 1e-12);
+        assert!((db_to_linear(20.0) - 100.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn info_form_matches_eq_4_5() {
+        let f = DMatrix::from_row_slice(4, 2, &[0.3, -1.2, 0.7, 0.1, -0.4, 0.9, 1.1, 0.2]);
+        let s = DMatrix::from_row_slice(2, 2, &[1.5, 0.3, 0.3, 0.8]);
+        let (p, n0) = (3.0, 0.5);
+        let (g, v) = mmse(&f, &s, p, n0).unwrap();
+        let inner = (&f * &s * f.transpose()) * p + DMatrix::identity(4, 4) * n0;
+        let g_ref = (&s * f.transpose()) * p.sqrt() * inner.try_inverse().unwrap();
+        let v_ref = &s - &g_ref * p.sqrt() * &f * &s;
+        assert!((g - g_ref).amax() < 1e-12);
+        assert!((v - v_ref).amax() < 1e-12);
+    }
+
+    #[test]
+    fn inversion_power_hits_gamma0_or_is_silent() {
+        let (p, ok) = transmit_power(PowerPolicy::Inversion, 0.5, 100.0, 1.0, 1.0, 1000.0);
+        assert!(ok && (snr(p, 0.5, 1.0, 1.0) - 100.0).abs() < 1e-9);
+        let (p, ok) = transmit_power(PowerPolicy::Inversion, 0.01, 100.0, 1.0, 1.0, 1000.0);
+        assert!(!ok && p == 0.0);
+        let m = Matrix2::new(1.0, 0.0, 0.0, 1.0);
+        assert!(check_symmetric("S", &m).is_ok());
+    }
 }

@@ -47,6 +47,7 @@ COLUMNS = [
     "clean_ci95",
     "as_published",
     "as_published_ci95",
+    "shared_bugs",
     "ratio",
     "within",
     "largest_bug",
@@ -126,6 +127,7 @@ def compare(runs: int, seed: int, path: str | Path | None = None) -> list[dict[s
         v, m, k = row["method"], row["num_systems"], row["horizon"]
         clean, clean_ci = _cost(Scenario.authors(m), v, runs, k, seed)
         pub, pub_ci = _cost(Scenario.authors(m, as_published=v), v, runs, k, seed)
+        shared = _cost(Scenario.authors(m, as_published=True), v, runs, k, seed)[0]
         bugs = {name: _cost(Scenario.authors(m, **sw), v, runs, k, seed)[0] for name, sw in bug_switches(v).items()}
         theirs = row["script_cost"]
         ratio = pub / theirs
@@ -142,6 +144,7 @@ def compare(runs: int, seed: int, path: str | Path | None = None) -> list[dict[s
                 "clean_ci95": clean_ci,
                 "as_published": pub,
                 "as_published_ci95": pub_ci,
+                "shared_bugs": shared,
                 "ratio": ratio,
                 "within": bool(lo <= pub <= hi),
                 "largest_bug": largest,
@@ -177,20 +180,22 @@ def report_lines(rows: list[dict[str, Any]]) -> list[str]:
         "holding the weights of `authors_tail` and `authors_classic`). Their numbers and the command of every "
         "process are the package file `data/authors_scripts.csv`. The comparable quantity is the scripts' "
         "`cal_cost`: stability + control cost per system and slot (they compute no communication cost). "
-        "Here each row runs at the scripts' M and horizon, clean (`Scenario.authors(M)`) and with the scripts' "
-        "bugs (`Scenario.authors(M, as_published=variant)`, docs/model.md decision 26); the scripts' spread is "
-        "the range over their processes.",
+        "Here each row runs at the scripts' M and horizon: clean (`Scenario.authors(M)`), with the bugs every "
+        "script shares (`as_published=True`: the ARIMA data, the receiver, the last system's bound), and with all "
+        "of its script's bugs (`as_published=variant`, which adds sin(4 x) for V4/Full and no warm-up for "
+        "V1-V3; docs/model.md decision 26). The scripts' range is over their processes.",
         "",
-        "| method | M | slots | their scripts (runs; range) | Scenario.authors (95% CI) | as published (95% CI) "
-        "| as published / scripts | within 2x |",
-        "|---|---|---|---|---|---|---|---|",
+        "| method | M | slots | their scripts (runs; range) | Scenario.authors (95% CI) | shared bugs "
+        "| as published (95% CI) | as published / scripts | within 2x |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         rng = f"{_f(r['script_min'])}-{_f(r['script_max'])}" if r["script_min"] != r["script_max"] else "one process"
         lines.append(
             f"| {r['method']} | {r['num_systems']} | {r['horizon']} "
             f"| {_f(r['script_cost'])} ({r['script_runs']}; {rng}) "
-            f"| {_f(r['clean'])} ({_f(r['clean_ci95'])}) | {_f(r['as_published'])} ({_f(r['as_published_ci95'])}) "
+            f"| {_f(r['clean'])} ({_f(r['clean_ci95'])}) | {_f(r['shared_bugs'])} "
+            f"| {_f(r['as_published'])} ({_f(r['as_published_ci95'])}) "
             f"| {_f(r['ratio'])} | {'yes' if r['within'] else '**no**'} |"
         )
     lines.append("")
