@@ -354,7 +354,7 @@ mod tests {
     use nalgebra::{DMatrix, Matrix2};
 
     /// Closed forms of the published receiver with S = I and no noise: through G = I the estimate
-    /// is x / (1 + N0); through G = i I (H^T where H^H belongs) it is x / (N0 - 1) with p = 1.
+    /// is x / (1 + N0); through G = i I (H^T where H^H belongs) it is x / (1 - N0) with p = 1.
     #[test]
     fn receive_as_published_closed_forms() {
         let x = SVector::<f64, 2>::new(0.3, -2.0);
@@ -364,7 +364,7 @@ mod tests {
         assert!((got - x / 1.5).norm() < 1e-15);
         let imag_i = [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0];
         let got = receive_as_published(&imag_i, &s, 1.0, 0.5, &x, &[0.0, 0.0]).unwrap();
-        assert!((got - x / (0.5 - 1.0)).norm() < 1e-15);
+        assert!((got - x / (1.0 - 0.5)).norm() < 1e-15);
         // The real noise enters with standard deviation N0/2 on the real parts only.
         let got = receive_as_published(&real_i, &s, 1.0, 0.5, &x, &[1.0, 0.0]).unwrap();
         assert!((got[0] - (0.3 + 0.25) / 1.5).abs() < 1e-15);
