@@ -11,6 +11,8 @@ import tailwncs
 TOL = {"rtol": 1e-9, "atol": 1e-9}
 COSTS = ("stability_cost", "control_cost", "comm_cost", "aoi", "power")
 COUNTERS = ("diverged_slot", "diverged_system", "z_fallbacks", "gain_fallbacks", "transmissions", "successes")
+#: The counters with the slots where the rule chose differently from max-age.
+CA_COUNTERS = (*COUNTERS, "ca_differs")
 TRAJ_FLOAT = ("x", "u", "x_used", "aoi", "power")
 TRAJ_EXACT = ("scheduled", "success")
 

@@ -25,6 +25,12 @@ from tailwncs.scenario import PUBLISHED_FIELDS, PUBLISHED_SCRIPT
 FIELDS = ["method", "script", "num_systems", "horizon", "runs", "seed", "agent", "state_cost", "control_cost"]
 
 
+def _proc(method: str, script: str, runs: int, seed: int, state: float, control: float) -> dict:
+    """One process of the data file at M = 2, 30 slots."""
+    return {"method": method, "script": script, "num_systems": 2, "horizon": 30, "runs": runs, "seed": seed,
+            "agent": "tail", "state_cost": state, "control_cost": control}  # fmt: skip
+
+
 def _write(path: Path, rows: list[dict]) -> Path:
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=[*FIELDS, "command"])
@@ -52,39 +58,9 @@ def test_scripts_table_aggregates_by_runs(tmp_path: Path) -> None:
     p = _write(
         tmp_path / "s.csv",
         [
-            {
-                "method": "V1",
-                "script": "RR.py",
-                "num_systems": 2,
-                "horizon": 30,
-                "runs": 3,
-                "seed": 1,
-                "agent": "tail",
-                "state_cost": 1.0,
-                "control_cost": 0.5,
-            },
-            {
-                "method": "V1",
-                "script": "RR.py",
-                "num_systems": 2,
-                "horizon": 30,
-                "runs": 1,
-                "seed": 9,
-                "agent": "tail",
-                "state_cost": 3.0,
-                "control_cost": 0.5,
-            },
-            {
-                "method": "Full",
-                "script": "Proposed.py",
-                "num_systems": 2,
-                "horizon": 30,
-                "runs": 1,
-                "seed": 2,
-                "agent": "tail",
-                "state_cost": 2.0,
-                "control_cost": 0.0,
-            },
+            _proc("V1", "RR.py", 3, 1, 1.0, 0.5),
+            _proc("V1", "RR.py", 1, 9, 3.0, 0.5),
+            _proc("Full", "Proposed.py", 1, 2, 2.0, 0.0),
         ],  # fmt: skip
     )
     rows = scripts_table(p)
@@ -110,28 +86,8 @@ def test_compare_runs_each_setting(tmp_path: Path) -> None:
     p = _write(
         tmp_path / "s.csv",
         [
-            {
-                "method": "V1",
-                "script": "RR.py",
-                "num_systems": 2,
-                "horizon": 30,
-                "runs": 2,
-                "seed": 1,
-                "agent": "tail",
-                "state_cost": 1.0,
-                "control_cost": 0.0,
-            },
-            {
-                "method": "Full",
-                "script": "Proposed.py",
-                "num_systems": 2,
-                "horizon": 30,
-                "runs": 1,
-                "seed": 2,
-                "agent": "tail",
-                "state_cost": 100.0,
-                "control_cost": 0.0,
-            },
+            _proc("V1", "RR.py", 2, 1, 1.0, 0.0),
+            _proc("Full", "Proposed.py", 1, 2, 100.0, 0.0),
         ],  # fmt: skip
     )
     rows = compare(runs=2, seed=3, path=p)

@@ -35,6 +35,7 @@ from hypothesis import strategies as st
 import tailwncs
 import tailwncs.kernels as kernels
 import tailwncs.reference as reference
+from _equivalence import CA_COUNTERS as COUNTERS
 from _equivalence import TOL
 from _equivalence import assert_same as _assert_same
 from tailwncs import Scenario, SystemConfig
@@ -47,15 +48,6 @@ from tailwncs.sim import Method, build_config, result_from_raw
 #: See the module docstring: the refit with restarts resolves theta to ~sqrt(ftol) ~ 4.7e-5.
 REFIT_TOL = {"rtol": 5e-5, "atol": 5e-5}
 RUNS = 2
-COUNTERS = (
-    "diverged_slot",
-    "diverged_system",
-    "z_fallbacks",
-    "gain_fallbacks",
-    "transmissions",
-    "successes",
-    "ca_differs",
-)
 
 #: The paper's setting on the nonlinear mountain car with the authors' position-only tail.
 PAPER_MC = Scenario.paper(3, system={"plant": "mountain_car", "tail": "position"})

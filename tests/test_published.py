@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 import tailwncs
 import tailwncs.reference as reference
+from _equivalence import CA_COUNTERS as COUNTERS
 from _equivalence import TOL, assert_same
 from tailwncs import InvalidInputError, Scenario
 from tailwncs.experiments.settings import BUG_FACTORS, FACTORS, scenario_for
@@ -24,16 +25,6 @@ from tailwncs.reference.channel import receive_as_published
 from tailwncs.reference.sim import ARIMA_PUBLISHED_SWITCH, _Sim, _System, make_injected, simulate_config
 from tailwncs.scenario import PUBLISHED_FIELDS, PUBLISHED_SCRIPT
 from tailwncs.sim import Method, build_config, result_from_raw
-
-COUNTERS = (
-    "diverged_slot",
-    "diverged_system",
-    "z_fallbacks",
-    "gain_fallbacks",
-    "transmissions",
-    "successes",
-    "ca_differs",
-)
 
 
 def run_both(scenario: Scenario, method: object, horizon: int, seed: int = 7, runs: int = 2) -> tailwncs.Result:
