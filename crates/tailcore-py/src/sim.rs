@@ -11,8 +11,8 @@ use tailcore::policy::{Activation, Layer, Mlp, Policy, PolicyInput};
 use tailcore::predictor::gpr::{GprData, GprOptions, GprTarget};
 use tailcore::scheduler::learned::Scorer;
 use tailcore::sim::{
-    self, ArimaData, Injected, PlantKind, PredictorKind, ReceiverKind, SchedulerKind, Shadow,
-    SimConfig, SystemSpec, TailKind,
+    self, ArimaData, Injected, PlantKind, PredictorChoice, PredictorKind, ReceiverKind,
+    SchedulerKind, SimConfig, SystemSpec, TailKind,
 };
 use tailcore::Error;
 
@@ -367,11 +367,11 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
         .iter()
         .map(|name| {
             Ok(match name.as_str() {
-                "gpr_residual" => Shadow {
+                "gpr_residual" => PredictorChoice {
                     kind: PredictorKind::Gpr,
                     residual: true,
                 },
-                other => Shadow {
+                other => PredictorChoice {
                     kind: predictor_kind(py, "shadow_predictors", other)?,
                     residual: false,
                 },

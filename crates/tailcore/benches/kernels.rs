@@ -753,7 +753,9 @@ fn bench_rng(c: &mut Criterion) {
 /// fits on the K + 1 row, then the 50-entry window) against the series, the receiver as
 /// published against the MMSE one (V1, no predictor), and V1 watched by four shadow predictors.
 fn bench_published(c: &mut Criterion) {
-    use tailcore::sim::{simulate, ArimaData, PredictorKind, ReceiverKind, SchedulerKind, Shadow};
+    use tailcore::sim::{
+        simulate, ArimaData, PredictorChoice, PredictorKind, ReceiverKind, SchedulerKind,
+    };
     let mut g = c.benchmark_group("published");
     g.sample_size(10);
     for (name, data) in [
@@ -790,7 +792,7 @@ fn bench_published(c: &mut Criterion) {
         PredictorKind::None,
     ]
     .iter()
-    .map(|&kind| Shadow {
+    .map(|&kind| PredictorChoice {
         kind,
         residual: false,
     })

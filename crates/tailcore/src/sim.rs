@@ -68,11 +68,12 @@ pub enum PredictorKind {
     Kalman,
 }
 
-/// A predictor that only watches (`SimConfig::shadow_predictors`): it predicts every slot and
-/// learns from the loop's receptions and applied actions (and its own predictions in between),
-/// but no controller acts on it, so its error measures the predictor on the loop's data.
+/// A predictor with its GP target: the controllers' (`predictor`, `gpr.target`) or a shadow's
+/// (`SimConfig::shadow_predictors`: it predicts every slot and learns from the loop's receptions
+/// and applied actions, and its own predictions in between, but no controller acts on it, so its
+/// error measures the predictor on the loop's data).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Shadow {
+pub struct PredictorChoice {
     pub kind: PredictorKind,
     /// The residual GP (`gpr_target = residual`) when `kind` is `Gpr`.
     pub residual: bool,
@@ -160,7 +161,7 @@ pub struct SimConfig {
     /// gain read after their system loops).
     pub last_system_bound: bool,
     /// Predictors that watch the loop without acting (equal-data prediction error).
-    pub shadow_predictors: Vec<Shadow>,
+    pub shadow_predictors: Vec<PredictorChoice>,
     pub gain_window: usize,
     pub v: f64,
     /// Look-ahead H (slots) of the value of information (`voi`, `dpp`).

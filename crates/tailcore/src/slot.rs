@@ -39,8 +39,8 @@ use crate::scheduler::{
     CaParams, Loops, Outcome, Scheduler, SlotView,
 };
 use crate::sim::{
-    current_gain, stage_cost, step_plant, Injected, PredictorKind, Prepared, ReceiverKind,
-    RunOutput, SchedulerKind, Shadow, SimConfig, SystemSpec, Trajectory, AGE_BINS,
+    current_gain, stage_cost, step_plant, Injected, PredictorChoice, PredictorKind, Prepared,
+    ReceiverKind, RunOutput, SchedulerKind, SimConfig, SystemSpec, Trajectory, AGE_BINS,
 };
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
@@ -102,7 +102,7 @@ struct SysState<const D: usize, const N: usize> {
 
 fn new_predictor<const D: usize, const N: usize>(
     cfg: &SimConfig,
-    which: Shadow,
+    which: PredictorChoice,
     x0: SVector<f64, D>,
 ) -> Predictor<D, N> {
     match which.kind {
@@ -385,7 +385,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     beta: 1.0,
                     predictor: new_predictor(
                         cfg,
-                        Shadow {
+                        PredictorChoice {
                             kind: cfg.predictor,
                             residual: cfg.gpr.target == GprTarget::Residual,
                         },

@@ -122,6 +122,8 @@ pub struct BatchScratch {
     flat: Vec<f64>,
     /// (system, dimension, start in `flat`) of each fit.
     items: Vec<(usize, usize, usize)>,
+    /// The end in `flat` of each fit's data.
+    ends: Vec<usize>,
     ws: BatchWorkspace,
     out: Vec<Fitted>,
 }
@@ -139,13 +141,13 @@ pub fn predict_batch<const D: usize>(
 ) {
     scratch.flat.clear();
     scratch.items.clear();
-    let mut ends = Vec::with_capacity(preds.len() * D);
+    scratch.ends.clear();
     for (m, p) in preds.iter().enumerate() {
         if p.fits() {
             for d in 0..D {
                 scratch.items.push((m, d, scratch.flat.len()));
                 p.fill_data(k, d, &mut scratch.flat);
-                ends.push(scratch.flat.len());
+                scratch.ends.push(scratch.flat.len());
             }
         }
     }
@@ -153,7 +155,7 @@ pub fn predict_batch<const D: usize>(
         let ys: Vec<&[f64]> = scratch
             .items
             .iter()
-            .zip(&ends)
+            .zip(&scratch.ends)
             .map(|(&(_, _, start), &end)| &scratch.flat[start..end])
             .collect();
         let inits: Vec<Option<&[f64]>> = scratch
