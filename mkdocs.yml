@@ -25,6 +25,7 @@ theme:
 nav:
   - Home: index.md
   - The model: model.md
+  - Design: design.md
   - Examples: examples.md
   - Command line: cli.md
   - API reference:

@@ -544,7 +544,8 @@ def part_f(q: bool) -> list[dict[str, Any]]:
     return out
 
 
-#: The plant of every scenario (``--plant``): the DESIGN.md default, or the nonlinear mountain car,
+#: The plant of every scenario (``--plant``): the paper's default (the linearized plant of eq. 31,
+#: docs/model.md "Plants"), or the nonlinear mountain car,
 #: whose runs do not diverge (so every nominal plant-slot is simulated).
 PLANT = "mountain_car"
 

@@ -4,6 +4,7 @@ point, and that neither simulating nor reproducing imports torch."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 import subprocess
 import sys
@@ -246,8 +247,8 @@ def test_reproduce_outputs(reproduced: Path) -> None:
     pred = _read_summary(out / "prediction_error.csv")
     assert {r["view"] for r in pred} == {"own loop", "equal data"}
     board = _read_summary(out / "leaderboard" / "leaderboard.csv")
-    # (mountain car, fleet) x M in (6, 21) x C in (1, 2) x 8 schedulers x 3 predictors x 2 policies
-    assert len(board) == 2 * 2 * 2 * 8 * 3 * 2
+    # (mountain car, fleet) x M in (6, 21) x C in (1, 2) x every scheduler x 3 predictors x 2 policies
+    assert len(board) == 2 * 2 * 2 * len(SCHEDULERS) * 3 * 2
     assert {r["scheduler"] for r in board} == set(SCHEDULERS)
     assert all(0.0 <= float(r["differs_from_max_age"]) <= 1.0 for r in board)
     assert "## Scheduler leaderboard" in report and "fig_codesign_total_cost.png" in report
@@ -316,10 +317,12 @@ def test_train_scheduler_writes_weights_curve_and_meta(tmp_path: Path) -> None:
     pytest.importorskip("stable_baselines3")
     args = ["train-scheduler", "--steps", "512", "--n-envs", "2", "--num-systems", "3,4", "--horizon", "16"]
     assert main([*args, "--out", str(tmp_path), "--no-progress"]) == 0
-    for name in ("scheduler.json", "scheduler_returns.csv", "scheduler_meta.json", "scheduler_command.txt"):
-        assert (tmp_path / name).is_file(), name
+    names = ["scheduler.json", "scheduler_curve.png", "scheduler_ppo.zip", "scheduler_returns.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == names  # the metadata lives in the .json alone
     assert (tmp_path / "scheduler_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "train-scheduler --steps 512" in (tmp_path / "scheduler_command.txt").read_text()
+    command = json.loads((tmp_path / "scheduler.json").read_text())["meta"]["command"]
+    assert command.startswith("tailwncs train-scheduler --steps 512") and "--out DIR" in command
+    assert str(tmp_path) not in command and "/" not in command  # no path of this machine
     # The weights run in the core as scheduler kind `learned`.
     assert main(["simulate", "--scheduler", "learned", "--systems", "3", "--runs", "2", "--horizon", "20",
                  "--no-progress"]) == 0  # fmt: skip

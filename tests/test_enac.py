@@ -127,7 +127,9 @@ def test_written_policy_loads_and_simulates(tmp_path) -> None:
     assert spec["kind"] == "gaussian"
     np.testing.assert_array_equal(spec["mean"], r.spec["mean"])
     np.testing.assert_array_equal(spec["std"], r.spec["std"])
-    assert (tmp_path / "classic_command.txt").read_text().startswith("tailwncs.rl.enac.train_gaussian(")
+    command = json.loads(r.policy_path.read_text())["meta"]["command"]
+    assert command.startswith("tailwncs.rl.enac.train_gaussian(") and command.endswith("out='DIR')")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["classic.json", "classic_returns.csv"]
     res = tailwncs.simulate(
         tailwncs.Scenario.authors(3),
         {"scheduler": "round_robin", "predictor": "none", "policy": str(r.policy_path)},

@@ -284,8 +284,7 @@ def test_train_scheduler_on_toy_env_learns_and_writes_files(tmp_path) -> None:  
         progress=False,
         command="tailwncs train-scheduler --toy",
     )
-    for f in ("toy.json", "toy_returns.csv", "toy_meta.json", "toy_command.txt", "toy_ppo.zip"):
-        assert (tmp_path / f).is_file(), f
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["toy.json", "toy_ppo.zip", "toy_returns.csv"]
     assert res.weights_path == tmp_path / "toy.json" and res.log_path == tmp_path / "toy_returns.csv"
     with res.log_path.open() as fh:
         rows = list(csv.DictReader(fh))
@@ -294,16 +293,17 @@ def test_train_scheduler_on_toy_env_learns_and_writes_files(tmp_path) -> None:  
     r = res.returns
     # A uniform policy earns about -0.3 per step (16-step episodes); the greedy one about +0.5.
     assert r[:3].mean() < 0 < r[-3:].mean(), r
-    meta = json.loads((tmp_path / "toy_meta.json").read_text())
+    weights = json.loads(res.weights_path.read_text())
+    meta = weights["meta"]
+    assert meta == res.meta
     t = meta["timing"]
     assert {"env_step_s", "policy_forward_s", "collection_other_s", "ppo_update_s", "total_wall_s"} <= set(t)
     assert t["env_step_s"] > 0 and t["policy_forward_s"] > 0 and t["ppo_update_s"] > 0
     assert t["env_step_s"] + t["policy_forward_s"] + t["ppo_update_s"] <= t["total_wall_s"]
     assert meta["hyperparameters"]["n_steps"] == 64 and meta["seed"] == 0
     assert {"tailwncs", "stable_baselines3", "torch"} <= set(meta["versions"])
-    assert (tmp_path / "toy_command.txt").read_text() == "tailwncs train-scheduler --toy\n"
-    weights = json.loads(res.weights_path.read_text())
-    assert weights["kind"] == "scorer" and weights["meta"]["num_timesteps"] == meta["num_timesteps"]
+    assert meta["command"] == "tailwncs train-scheduler --toy"
+    assert weights["kind"] == "scorer"
     assert {k: v for k, v in weights.items() if k != "meta"} == res.spec
     # The exported scorer acts like the trained policy: it beats "always nobody" on fresh draws.
     obs = _obs(np.random.default_rng(6), 4000)
@@ -341,5 +341,5 @@ def test_train_scheduler_on_scheduling_vec_env(tmp_path) -> None:  # noqa: ANN00
         hidden=(8,),
     )
     assert res.weights_path.is_file() and res.spec["kind"] == "scorer"
-    meta = json.loads((tmp_path / "scheduler_meta.json").read_text())
+    meta = json.loads(res.weights_path.read_text())["meta"]
     assert meta["env"] == "SchedulingVecEnv" and meta["max_systems"] == 6

@@ -1,4 +1,4 @@
-"""Behaviour of the simulator (DESIGN.md "Model"), checked on the recorded trajectories of both cores:
+"""Behaviour of the simulator (docs/model.md, "The model"), checked on the recorded trajectories of both cores:
 the Rust ``tailwncs.simulate`` and the numpy ``tailwncs.reference.simulate``."""
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def test_noise_free_mountain_car(simulate: Simulate) -> None:
 
 
 def test_mountain_car_jacobian_is_the_linearization() -> None:
-    """DESIGN.md: the mountain car's Jacobian at 0 is exactly eq. (31)'s A, B."""
+    """docs/model.md "Plants": the mountain car's Jacobian at 0 is exactly eq. (31)'s A, B."""
     alpha, b = 0.0025, 3.0
 
     def step(x: np.ndarray, u: float) -> np.ndarray:

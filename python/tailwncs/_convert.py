@@ -7,7 +7,6 @@ imaginary part of a complex value); integers are accepted wherever reals are.
 
 from __future__ import annotations
 
-import math
 import numbers
 import re
 from collections.abc import Sequence
@@ -223,11 +222,6 @@ def _refuse_eigenvalue(at: str, lo: float) -> NoReturn:
     raise errors.InvalidInputError(
         f"invalid `{at}`: expected a symmetric positive semidefinite matrix, got smallest eigenvalue {lo:.6g}"
     )
-
-
-def finite_power_of_ten(x: float) -> bool:
-    """Whether ``10^(x / 10)`` is a finite, normal (nonzero) float: |x| <= 3000 (dB or dBm)."""
-    return math.isfinite(x) and abs(x) <= DB_LIMIT
 
 
 def located(exc: errors.TailwncsError, where: str) -> errors.TailwncsError:

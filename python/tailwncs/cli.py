@@ -8,56 +8,16 @@ Outputs are checked for writability before any work starts.
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
-import shlex
 import sys
-import tempfile
 from pathlib import Path
 
 from . import __version__
+from ._args import EXTRAS, _check_int, _require, _writable_dir
+from ._command import portable_command
 from .errors import InvalidInputError, TailwncsError
-
-#: The optional extras, by the top-level modules they provide.
-EXTRAS = {"torch": "rl", "stable_baselines3": "rl", "gymnasium": "rl", "ray": "ray"}
-
-
-class MissingExtraError(InvalidInputError):
-    """An optional dependency (an extra of the package) is not installed."""
-
-
-def _require(modules: tuple[str, ...], what: str) -> None:
-    """Imports ``modules`` now, so that a missing extra is reported before any work starts."""
-    for mod in modules:
-        try:
-            importlib.import_module(mod)
-        except ImportError:
-            extra = EXTRAS[mod]
-            raise MissingExtraError(
-                f"{what} needs the `{extra}` extra ({mod} is not installed); install it with: "
-                f"pip install 'tailwncs[{extra}]'"
-            ) from None
-
-
-def _check_int(option: str, value: int, minimum: int) -> None:
-    if value < minimum:
-        raise InvalidInputError(f"invalid `{option}`: expected an integer >= {minimum}, got {value}")
-
-
-def _writable_dir(path: str, option: str) -> Path:
-    """``path`` as a directory that exists (created if needed) and accepts new files."""
-    if not path:
-        raise InvalidInputError(f"invalid `{option}`: expected a directory path, got ''")
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise InvalidInputError(f"invalid `{option}`: expected a directory, got the file {path!r}")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=p, prefix=".tailwncs-write-check-"):
-            pass
-    except OSError as exc:
-        raise InvalidInputError(f"invalid `{option}`: cannot write into {path!r} ({exc.strerror or exc})") from None
-    return p
+from .names import PREDICTORS, SCHEDULERS
+from .train_command import add_train_parser
 
 
 def _writable_file(path: str, option: str) -> Path:
@@ -122,98 +82,8 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _num_systems(text: str) -> int | tuple[int, int]:
-    """``--num-systems``: ``M`` or ``LO-HI``."""
-    try:
-        parts = [int(v) for v in text.split("-")]
-    except ValueError:
-        parts = []
-    if len(parts) not in (1, 2) or min(parts) < 1 or parts[0] > parts[-1]:
-        raise InvalidInputError(f"invalid `--num-systems`: expected M or LO-HI with 1 <= LO <= HI, got {text!r}")
-    return parts[0] if len(parts) == 1 else (parts[0], parts[1])
-
-
-def _train(args: argparse.Namespace, command: str | None = None) -> int:
-    cmd = command or "tailwncs " + " ".join(shlex.quote(a) for a in getattr(args, "argv", sys.argv[1:]))
-    for option, value in (
-        ("--epochs", args.epochs),
-        ("--episodes-per-epoch", args.episodes_per_epoch),
-        ("--n-envs", args.n_envs),
-        ("--aoi-period", args.aoi_period),
-    ):
-        _check_int(option, value, 1)
-    _check_int("--seed", args.seed, 0)
-    try:
-        hidden = tuple(int(h) for h in args.hidden.split(",") if h.strip())
-    except ValueError:
-        hidden = ()
-    if not hidden or min(hidden) < 1:
-        raise InvalidInputError(f"invalid `--hidden`: expected comma-separated layer widths >= 1, got {args.hidden!r}")
-    if args.algo == "enac":
-        _require(("gymnasium",), "`train --algo enac`")
-    else:
-        _require(("gymnasium", "torch", "stable_baselines3"), f"`train --algo {args.algo}`")
-    _writable_dir(args.out, "--out")
-    if args.algo == "enac":
-        from .rl.enac import train_gaussian
-
-        # The authors' notebook: 30 epochs of 4 fits x 200 episodes on their RL mountain car.
-        r = train_gaussian(
-            objective=args.objective,
-            epochs=args.epochs if args.epochs_given else 30,
-            episodes_per_fit=args.episodes_per_epoch,
-            seed=args.seed,
-            out=args.out,
-            command=cmd,
-        )
-        print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
-        return 0
-    from .rl.train import train
-    from .scenario import Scenario, SystemConfig
-
-    if args.config:
-        fleet = Scenario.from_toml(Path(args.config)).systems
-        if any(sc != fleet[0] for sc in fleet[1:]):
-            raise InvalidInputError(
-                f"invalid `--config`: expected a scenario whose systems are identical (one policy is trained "
-                f"for one plant), got {len(fleet)} differing systems in {args.config}"
-            )
-        system = fleet[0]
-        if args.plant is not None:
-            system = system.model_copy(update={"plant": args.plant})
-    else:
-        system = SystemConfig(plant=args.plant or "linear")
-    num_systems = _num_systems(args.num_systems) if args.num_systems else None
-    horizon = args.horizon if args.horizon is not None else 50
-    _check_int("--horizon", horizon, 1)
-    init_state = system.matrices()[6] if args.start == "x0" else None
-    r = train(
-        objective=args.objective,
-        algo=args.algo,
-        policy=args.policy,
-        epochs=args.epochs,
-        episodes_per_epoch=args.episodes_per_epoch,
-        seed=args.seed,
-        out=args.out,
-        n_envs=args.n_envs,
-        hidden=hidden,
-        command=cmd,
-        aoi_period=args.aoi_period,
-        stale_observation=args.stale_observation,
-        system=system,
-        horizon=horizon,
-        num_systems=num_systems,
-        predictor=args.predictor,
-        observation=args.observation,
-        init_state=init_state,
-        name=args.name,
-    )
-    print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
-    return 0
-
-
 def _train_scheduler(args: argparse.Namespace, command: str | None = None) -> int:
-    cmd = command or "tailwncs " + " ".join(shlex.quote(a) for a in getattr(args, "argv", sys.argv[1:]))
+    cmd = command or portable_command(getattr(args, "argv", sys.argv[1:]))
     for option, value in (("--n-envs", args.n_envs), ("--horizon", args.horizon), ("--steps", args.steps)):
         _check_int(option, value, 1)
     _check_int("--seed", args.seed, 0)
@@ -337,17 +207,16 @@ def _fit_gpr(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .sim import METHODS
+
     p = argparse.ArgumentParser(prog="tailwncs", description=__doc__)
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="simulate a method on a scenario and print the summary")
-    s.add_argument("--method", default="Full", help="V1, V2, V3, V4 or Full (default Full)")
-    s.add_argument(
-        "--scheduler",
-        choices=["round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp", "learned"],
-    )
-    s.add_argument("--predictor", choices=["none", "arima", "gpr", "kalman"])
+    s.add_argument("--method", default="Full", help=f"{', '.join(METHODS)} (default Full)")
+    s.add_argument("--scheduler", choices=SCHEDULERS)
+    s.add_argument("--predictor", choices=PREDICTORS)
     s.add_argument("--policy", help="tail, classic, lqr, zero or a policy .json file")
     s.add_argument("--systems", type=int, default=6)
     s.add_argument("--runs", type=int, default=100)
@@ -359,60 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=_simulate)
 
-    t = sub.add_parser(
-        "train",
-        help="train a tail or classic policy: PPO/SAC with stable-baselines3 (needs tailwncs[rl]), or eNAC "
-        "(numpy) for the authors' linear-Gaussian policy",
-    )
-    t.add_argument("--objective", choices=["tail", "classic"], default="tail")
-    t.add_argument(
-        "--algo",
-        choices=["ppo", "sac", "enac"],
-        default="ppo",
-        help="enac: the authors' setting (linear-Gaussian policy, their RL mountain car; --policy is ignored)",
-    )
-    t.add_argument("--policy", choices=["linear", "mlp"], default="mlp")
-    t.add_argument("--epochs", type=int, default=100)
-    t.add_argument("--episodes-per-epoch", type=int, default=200)
-    t.add_argument("--n-envs", type=int, default=8)
-    t.add_argument("--hidden", default="16,16", help="hidden layer widths of an MLP actor (default 16,16)")
-    t.add_argument(
-        "--aoi-period",
-        type=int,
-        default=1,
-        help="train under stale information: the state is received every N steps (round robin over N systems)",
-    )
-    t.add_argument(
-        "--stale-observation",
-        choices=["last", "model"],
-        default="model",
-        help="between receptions observe the last reception or its model rollout with the applied actions",
-    )
-    t.add_argument(
-        "--plant",
-        choices=["linear", "mountain_car"],
-        default=None,
-        help="the plant trained on (default: linear, the linearized mountain car, or --config's)",
-    )
-    t.add_argument("--config", help="a scenario TOML whose (identical) systems give the plant")
-    t.add_argument(
-        "--num-systems",
-        help="train on what the simulator gives a controller: round robin over M systems (or M drawn per "
-        "episode from LO-HI) through the paper's channel, the --predictor in between",
-    )
-    t.add_argument("--predictor", choices=["none", "kalman", "gpr", "gpr_residual"], default="kalman")
-    t.add_argument("--observation", choices=["state", "state+age", "state+age+cov"], default="state")
-    t.add_argument("--horizon", type=int, help="episode length (default 50)")
-    t.add_argument(
-        "--start",
-        choices=["uniform", "x0"],
-        default="uniform",
-        help="episodes start uniform in [-3, 3]^D or at the system's x0 (the simulation's start)",
-    )
-    t.add_argument("--name", help="file name of the policy (default: the objective)")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--out", default="policies")
-    t.set_defaults(func=_train)
+    add_train_parser(sub)
 
     ts = sub.add_parser(
         "train-scheduler",
@@ -426,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     ts.add_argument("--n-envs", type=int, default=28)
     ts.add_argument("--horizon", type=int, default=200, help="slots per episode (default 200)")
     ts.add_argument("--steps", type=int, default=1_000_000, help="environment steps in all (default 1e6)")
-    ts.add_argument("--predictor", choices=["none", "kalman", "gpr_residual"], default="kalman")
+    ts.add_argument("--predictor", choices=PREDICTORS, default="kalman")
     ts.add_argument("--policy", default="aware", help="every controller's policy (default aware, the V1+A one)")
     ts.add_argument("--hidden", default="32,32", help="hidden widths of the scorer (default 32,32)")
     ts.add_argument("--name", default="scheduler")

@@ -206,7 +206,7 @@ def upsilon_gamma(
     W: ArrayLike,
     zeta: float,
 ) -> tuple[float, float] | tuple[Array, Array]:
-    """Upsilon and Gamma of eq. (13) (``(B Phi)`` in Gamma's second trace, DESIGN.md).
+    """Upsilon and Gamma of eq. (13) (``(B Phi)`` in Gamma's second trace, docs/model.md "Scheduling bound").
 
     Batched when ``x_hat`` is (batch, D): each matrix argument is then either shared (2-D) or
     batched (3-D). ``zeta`` must lie in (0, 1] and ``Z``, ``Psi``, ``V``, ``W`` (a Lyapunov solution

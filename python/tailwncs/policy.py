@@ -31,6 +31,7 @@ import numpy as np
 from . import kernels
 from ._convert import describe, f64, located
 from .errors import InvalidInputError, TailwncsError, UnknownComponentError
+from .names import OBSERVATION_NAMES
 
 PolicySpec = dict[str, Any]
 NAMED_POLICIES = (
@@ -47,8 +48,9 @@ NAMED_POLICIES = (
     "lqr",
     "zero",
 )
-#: What a policy may observe (``observation.rs``): the extra inputs after the D state entries.
-OBSERVATIONS = {"state": 0, "state+age": 1, "state+age+cov": 2}
+#: What a policy may observe (``observation.rs``), with the count of its extra inputs after the D
+#: state entries.
+OBSERVATIONS = {name: extra for extra, name in enumerate(OBSERVATION_NAMES)}
 
 
 def zero_policy() -> PolicySpec:
@@ -285,11 +287,6 @@ def load_policy_shared(name_or_path: str | Path) -> PolicySpec:
 
 #: Parsed policy files, keyed by (path, mtime, size, content hash); see :func:`load_policy_shared`.
 _LOADED: dict[tuple[str, int, int, int], PolicySpec] = {}
-
-
-def observation_of(spec: PolicySpec) -> str:
-    """What ``spec`` observes: ``"state"``, ``"state+age"`` or ``"state+age+cov"``."""
-    return str(spec.get("observation", "state"))
 
 
 def policy_input(observation: str, x: Any, beta: Any = 1.0, cov_trace: Any = 0.0) -> np.ndarray:

@@ -166,7 +166,7 @@ class SystemConfig(BaseModel):
     Q: Matrix | None = None
     Y: Matrix | None = None
     eta: Vector | None = None
-    #: Tail indicator f of the stability cost: ``any`` |x_d| > eta_d (DESIGN.md), ``position``
+    #: Tail indicator f of the stability cost: ``any`` |x_d| > eta_d (eq. 8, docs/model.md "Costs"), ``position``
     #: |x_0| > eta_0 (the authors' RL reward), ``directional`` (the authors' ``cal_cost``: f = 0
     #: only when |x_0| <= eta_0 and the velocity lies in the band of width eta_1 pointing back
     #: toward the origin).

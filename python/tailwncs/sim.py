@@ -17,6 +17,7 @@ import numpy as np
 from . import _tailcore
 from ._convert import describe, f64
 from .errors import InvalidInputError, UnknownComponentError
+from .names import AGE_BINS, MEMORY_LIMIT_BYTES, PLANT_SLOT_LIMIT, PREDICTORS, SCHEDULERS, SHADOW_LIMIT
 from .policy import (
     NAMED_POLICIES,
     PolicySpec,
@@ -28,8 +29,6 @@ from .policy import (
 )
 from .scenario import Scenario
 
-SCHEDULERS = ("round_robin", "control_aware", "max_age", "random", "voi", "whittle", "dpp", "learned")
-PREDICTORS = ("none", "arima", "gpr", "gpr_residual", "kalman")
 METRICS = ("total_cost", "comm_cost", "stability_cost", "control_cost", "aoi", "power")
 
 
@@ -332,13 +331,8 @@ def build_config(
     return cfg
 
 
-#: The core's caps (sim.rs PLANT_SLOT_LIMIT and MEMORY_LIMIT_BYTES).
-PLANT_SLOT_LIMIT = 10**12
-MEMORY_LIMIT_BYTES = 8 << 30
-
-
 def _check_every_run_recorded(runs: int, horizon: int, m: int, d: int, n: int, c: int = 1) -> None:
-    """``trajectories=True`` with more than 2^20 runs: the core's own checks of sim.rs
+    """``trajectories=True`` with more than 2^20 runs: the core's own checks of config.rs
     ``check_resources`` (same order, sizes and messages), made here because the list of ``runs``
     indices the core takes would otherwise be built first (2^40 runs: terabytes)."""
     from .errors import ResourceLimitError
@@ -349,7 +343,7 @@ def _check_every_run_recorded(runs: int, horizon: int, m: int, d: int, n: int, c
             f"invalid `horizon`: needs runs x systems x horizon = {slots} plant-slots, "
             f"above the limit of {PLANT_SLOT_LIMIT} plant-slots"
         )
-    outputs = runs * (5 * m + 2 * 30 + 8) * 8
+    outputs = runs * (5 * m + 2 * AGE_BINS + 8) * 8
     traj = runs * horizon * (m * (2 * d + n + 2) * 8 + 9 * c)
     if outputs + traj > MEMORY_LIMIT_BYTES:
         raise ResourceLimitError(
@@ -375,10 +369,6 @@ def _shadow_names(names: Any) -> tuple[str, ...]:
     if len(out) > SHADOW_LIMIT:
         raise InvalidInputError(f"invalid `shadow_predictors`: expected at most {SHADOW_LIMIT}, got {len(out)}")
     return out
-
-
-#: The core's cap on shadow predictors (sim.rs SHADOW_LIMIT).
-SHADOW_LIMIT = 16
 
 
 def _trajectory_runs(trajectories: Any, runs: int, run_offset: int) -> list[int]:
@@ -474,7 +464,7 @@ class Result:
     successes: np.ndarray
     #: Per run: slots in which the scheduler chose differently from max-age (any scheduler).
     ca_differs: np.ndarray
-    #: Per run and age a = 1..30 (the last bin: 30 and older): sum of ||x_hat - x||^2 over the
+    #: Per run and age a = 1..AGE_BINS (30; the last bin: 30 and older): sum of ||x_hat - x||^2 over the
     #: (slot, system) pairs predicted with AoI beta(k-1) = a, and their count.
     pred_err_sq: np.ndarray
     pred_err_n: np.ndarray
@@ -483,8 +473,8 @@ class Result:
     #: from the loop's receptions and applied actions without acting; per run, shadow and age, the
     #: same sums as ``pred_err_sq`` / ``pred_err_n``.
     shadow_predictors: tuple[str, ...] = ()
-    shadow_err_sq: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 30)))
-    shadow_err_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 30), dtype=np.int64))
+    shadow_err_sq: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, AGE_BINS)))
+    shadow_err_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, AGE_BINS), dtype=np.int64))
 
     @property
     def runs(self) -> int:
@@ -525,7 +515,8 @@ class Result:
 
     def summary(self) -> dict[str, Any]:
         """Mean and 95% confidence interval (normal approximation, 1.96 s / sqrt(n)) over the runs
-        that did not diverge, of DESIGN.md's metrics; diverged runs are counted, not averaged."""
+        that did not diverge, of the metrics of docs/model.md "Costs" (eq. 7, 8, 11a); diverged runs
+        are counted, not averaged."""
         ok = ~self.diverged
         n_ok = int(ok.sum())
         out: dict[str, Any] = {"method": self.method, "num_systems": self.num_systems, "runs": self.runs}
@@ -636,8 +627,8 @@ def result_from_raw(raw: dict[str, Any], cfg: dict[str, Any]) -> Result:
         pred_err_n=raw["pred_err_n"],
         trajectories={int(k): dict(v) for k, v in raw["trajectories"].items()},
         shadow_predictors=tuple(cfg.get("shadow_predictors", ())),
-        shadow_err_sq=raw.get("shadow_err_sq", np.zeros((raw["pred_err_sq"].shape[0], 0, 30))),
-        shadow_err_n=raw.get("shadow_err_n", np.zeros((raw["pred_err_n"].shape[0], 0, 30), dtype=np.int64)),
+        shadow_err_sq=raw.get("shadow_err_sq", np.zeros((raw["pred_err_sq"].shape[0], 0, AGE_BINS))),
+        shadow_err_n=raw.get("shadow_err_n", np.zeros((raw["pred_err_n"].shape[0], 0, AGE_BINS), dtype=np.int64)),
     )
 
 

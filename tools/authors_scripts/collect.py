@@ -56,7 +56,8 @@ def main() -> None:
                 failed.append(d.get("command", line[:80]))
                 continue
             cmd = d["command"]
-            # The command as a user reruns it from the repository root, without this machine's paths.
+            # The command as a user reruns it from the repository root, without this machine's paths:
+            # placeholders for the scripts' folder, the agents' folder and the authors' interpreter.
             argv = shlex.split(cmd)
             for flag in ("--src", "--agent", "--out", "--work-root", "--python"):
                 if flag in argv:
@@ -68,6 +69,8 @@ def main() -> None:
                         argv[i + 1] = "SCRIPTS"
                     elif flag == "--out":
                         argv[i + 1] = "results.jsonl"
+                    elif flag == "--python":
+                        argv[i + 1] = "PYTHON"
                     else:
                         del argv[i : i + 2]
             rows.append(

@@ -10,9 +10,11 @@ with linear mean and std (no bias) and sets the policy weights to
 * ``classic.msh`` -- our rebuild of the classic (quadratic cost) eNAC training
                      (python/tailwncs/data/policies/authors_classic.json).
 
-Run it with the separate authors' venv (it needs mushroom-rl):
+Run it with the separate authors' venv (it needs mushroom-rl; PYTHON is that
+venv's interpreter), from the repository root or anywhere else (the weights are
+read from this repository, found from this file's location):
 
-    /work/authors-venv/bin/python tools/authors_scripts/make_agents.py --out /work/authors_run/agents
+    PYTHON tools/authors_scripts/make_agents.py --out agents
 """
 
 import argparse
@@ -56,7 +58,7 @@ def build_agent(mean, std):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="/work/authors_run/agents")
+    ap.add_argument("--out", default="agents", help="folder for tail.msh and classic.msh (default: ./agents)")
     args = ap.parse_args()
 
     from mushroom_rl.core import Serializable
@@ -74,9 +76,7 @@ def main():
         a = loaded.draw_action(np.array([-1.5, 0.0]))
         a = np.asarray(a)
         assert a.shape == (1,), a.shape
-        print(
-            "%s: weights %s, draw_action([-1.5, 0]) = %s (mean %.5f)" % (path, w.tolist(), a.tolist(), mean[0] * -1.5)
-        )
+        print(f"{path}: weights {w.tolist()}, draw_action([-1.5, 0]) = {a.tolist()} (mean {mean[0] * -1.5:.5f})")
 
 
 if __name__ == "__main__":

@@ -9,8 +9,9 @@ separately and are never copied into this repository.  This runner
   ``T = 1000  # 500`` into ``T = <horizon>  # horizon set by run.py``;
 * creates the ``calculatedInfo/<name>/`` and ``dump/<name>/`` folders the
   script writes into, and stub ``wandb`` / ``matlab`` modules;
-* runs the script in the separate authors' interpreter, with numpy's global
-  RNG seeded before the script starts, and
+* runs the script in the separate authors' interpreter (--python: there is
+  no default, it is the venv you built for them), with numpy's global RNG
+  seeded before the script starts, and
 * appends one JSON line per interpreter process to --out.
 
 Run counts: RR.py calls ``execute`` once, simulating argv[4] runs, so it is run
@@ -21,7 +22,7 @@ with argv[4] = 1; process i gets seed --seed + i.
 
 Usage:
     python run.py SCRIPT --src DIR --agent AGENT --num-systems M --runs N \
-        --horizon T [--seed S] [--r 1] --out results.jsonl
+        --horizon T [--seed S] [--r 1] --out results.jsonl --python PYTHON
 """
 
 import argparse
@@ -34,7 +35,6 @@ import sys
 import tempfile
 import time
 
-DEFAULT_PY = "/work/authors-venv/bin/python"
 T_LINE = "T = 1000  # 500"
 SINGLE_EXECUTE = {"RR.py"}
 
@@ -85,13 +85,13 @@ def patch_horizon(text, horizon):
     """Replace the one line containing T_LINE, keeping indentation and EOL."""
     lines = text.splitlines(keepends=True)
     hits = [i for i, ln in enumerate(lines) if T_LINE in ln]
-    assert len(hits) == 1, "expected exactly one %r line, found %d" % (T_LINE, len(hits))
+    assert len(hits) == 1, f"expected exactly one {T_LINE!r} line, found {len(hits)}"
     i = hits[0]
     ln = lines[i]
     body = ln.rstrip("\r\n")
     eol = ln[len(body) :]
     indent = body[: len(body) - len(body.lstrip())]
-    lines[i] = "%sT = %d  # horizon set by run.py%s" % (indent, horizon, eol)
+    lines[i] = f"{indent}T = {horizon:d}  # horizon set by run.py{eol}"
     return "".join(lines)
 
 
@@ -105,7 +105,7 @@ def output_dirs(text, stem):
 def make_workdir(root, src_text, script, horizon):
     os.makedirs(root, exist_ok=True) if root else None
     stem = os.path.splitext(script)[0]
-    wd = tempfile.mkdtemp(prefix="%s_T%d_" % (stem, horizon), dir=root)
+    wd = tempfile.mkdtemp(prefix=f"{stem}_T{horizon:d}_", dir=root)
     copy = os.path.join(wd, script)
     with open(copy, "w", newline="") as fh:
         fh.write(patch_horizon(src_text, horizon))
@@ -139,8 +139,8 @@ def python_versions(py):
 
 def inner_code(seed, argv):
     return (
-        "import numpy as np, runpy, sys; np.random.seed(%d); sys.argv=%r; "
-        "runpy.run_path(%r, run_name='__main__')" % (seed, argv, argv[0])
+        f"import numpy as np, runpy, sys; np.random.seed({seed:d}); sys.argv={argv!r}; "
+        f"runpy.run_path({argv[0]!r}, run_name='__main__')"
     )
 
 
@@ -165,9 +165,9 @@ def outer_command(args, runs, seed):
         str(args.r),
         "--out",
         args.out,
+        "--python",
+        args.python,
     ]
-    if args.python != DEFAULT_PY:
-        parts += ["--python", args.python]
     return " ".join(shlex.quote(p) for p in parts)
 
 
@@ -218,23 +218,12 @@ def run_process(args, src_text, seed, k, versions, runs_for_command):
         os.fsync(fh.fileno())
 
     def fmt(v):
-        return "%.6g" % v if isinstance(v, (int, float)) else str(v)
+        return f"{v:.6g}" if isinstance(v, (int, float)) else str(v)
 
     print(
-        "%s M=%d T=%d runs=%d seed=%d rc=%d %.1fs state=%s control=%s power=%s aoi=%s"
-        % (
-            args.script,
-            args.num_systems,
-            args.horizon,
-            rec["runs_in_process"],
-            seed,
-            rc,
-            seconds,
-            fmt(rec["state_cost"]),
-            fmt(rec["control_cost"]),
-            fmt(rec["avg_power"]),
-            fmt(rec["avg_aoi"]),
-        ),
+        f"{args.script} M={args.num_systems:d} T={args.horizon:d} runs={rec['runs_in_process']:d} "
+        f"seed={seed:d} rc={rc:d} {seconds:.1f}s state={fmt(rec['state_cost'])} "
+        f"control={fmt(rec['control_cost'])} power={fmt(rec['avg_power'])} aoi={fmt(rec['avg_aoi'])}",
         flush=True,
     )
     return rc
@@ -251,9 +240,17 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--r", type=int, default=1)
     ap.add_argument("--out", required=True)
-    ap.add_argument("--python", default=DEFAULT_PY)
+    ap.add_argument(
+        "--python",
+        required=True,
+        help="interpreter of the separate venv with the scripts' dependencies (README.md)",
+    )
     ap.add_argument("--work-root", default=None, help="where the per-process work dirs go (default: system temp)")
     args = ap.parse_args()
+    # The scripts run in a fresh work directory, where a relative interpreter path would name
+    # another file; a bare name (looked up on PATH) stays as it is.
+    if os.sep in args.python or (os.altsep and os.altsep in args.python):
+        args.python = os.path.abspath(args.python)
 
     with open(os.path.join(args.src, args.script), newline="") as fh:
         src_text = fh.read()

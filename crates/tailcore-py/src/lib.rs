@@ -558,7 +558,7 @@ fn gpr_fit_ml<'py>(
             }
             st.push([lo[0] + u0 * (hi[0] - lo[0]), lo[1] + u1 * (hi[1] - lo[1])]);
         }
-        let kern = sim::gpr_kernel(kernel).py_err(py)?;
+        let kern = gpr::Kernel::from_name(kernel).py_err(py)?;
         let hp = gpr::GprHyper { h, l, s, noise };
         let (fit, lml) =
             guarded(py, || gpr::gpr_fit_ml(&t, &yv, kern, hp, bounds, &st))?.py_err(py)?;
@@ -749,7 +749,7 @@ fn voi_value<'py>(
             tailcore::error::check_finite(nm, vw.iter()).py_err(py)?;
             vecs.push(vw.iter().copied().collect::<Vec<f64>>());
         }
-        let limit = tailcore::sim::VOI_HORIZON_LIMIT as i64;
+        let limit = tailcore::config::VOI_HORIZON_LIMIT as i64;
         fail_if(!(1..=limit).contains(&horizon), || {
             Error::invalid(
                 "voi_horizon",
@@ -991,15 +991,7 @@ fn db_to_linear(db: f64) -> f64 {
 }
 
 pub(crate) fn channel_kind(name: &str) -> Result<channel::ChannelKind, Error> {
-    match name {
-        "complex" => Ok(channel::ChannelKind::Complex),
-        "real" => Ok(channel::ChannelKind::Real),
-        other => Err(Error::unknown(
-            "channel",
-            "one of 'complex', 'real'",
-            format!("{other:?}"),
-        )),
-    }
+    channel::ChannelKind::from_name(name)
 }
 
 #[pyfunction]
@@ -1043,15 +1035,10 @@ fn snr(p: f64, h_fro2: f64, n0: f64, bandwidth: f64) -> f64 {
 }
 
 pub(crate) fn power_policy(name: &str, p_fixed: f64) -> Result<channel::PowerPolicy, Error> {
-    match name {
-        "fixed" => Ok(channel::PowerPolicy::Fixed { p_mw: p_fixed }),
-        "inversion" => Ok(channel::PowerPolicy::Inversion),
-        other => Err(Error::unknown(
-            "power",
-            "one of 'fixed', 'inversion'",
-            format!("{other:?}"),
-        )),
-    }
+    Ok(channel::PowerPolicy::new(
+        channel::PowerKind::from_name(name)?,
+        p_fixed,
+    ))
 }
 
 #[pyfunction]
@@ -1203,6 +1190,22 @@ fn simd_paths(py: Python<'_>) -> PyResult<Vec<(&'static str, String)>> {
     ])
 }
 
+/// The core's tables of names (`tailcore::config::names`): schedulers, predictors, plants, ...,
+/// every list Python, the command line and error messages show.
+#[pyfunction]
+fn names() -> Vec<(&'static str, Vec<&'static str>)> {
+    tailcore::config::names()
+}
+
+/// The core's limits and sizes (`tailcore::config::limits`), by name.
+#[pyfunction]
+fn limits() -> Vec<(&'static str, u64)> {
+    tailcore::config::limits()
+        .into_iter()
+        .map(|(k, v)| (k, u64::try_from(v).expect("every limit fits in 64 bits")))
+        .collect()
+}
+
 #[pymodule]
 fn _tailcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mmse, m)?)?;
@@ -1232,6 +1235,8 @@ fn _tailcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(control_aware_step, m)?)?;
     m.add_function(wrap_pyfunction!(voi_value, m)?)?;
     m.add_function(wrap_pyfunction!(simd_paths, m)?)?;
+    m.add_function(wrap_pyfunction!(names, m)?)?;
+    m.add_function(wrap_pyfunction!(limits, m)?)?;
     sim::register(m)?;
     sched_env::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

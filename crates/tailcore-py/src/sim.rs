@@ -6,14 +6,16 @@ use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use tailcore::arima::ArimaOrder;
-use tailcore::gpr::{GprHyper, Kernel, RefitBounds};
-use tailcore::policy::{Activation, Layer, Mlp, Policy, PolicyInput};
-use tailcore::predictor::gpr::{GprData, GprOptions, GprTarget};
-use tailcore::scheduler::learned::Scorer;
-use tailcore::sim::{
-    self, ArimaData, Injected, PlantKind, PredictorChoice, PredictorKind, ReceiverKind,
-    SchedulerKind, SimConfig, SystemSpec, TailKind,
+use tailcore::channel::{ChannelKind, PowerKind, PowerPolicy};
+use tailcore::config::{
+    ArimaConfig, ArimaData, ChannelConfig, CommCost, ControlConfig, GprData, GprOptions, GprRefit,
+    GprTarget, Injected, PlantKind, PlantModel, PredictorConfig, PredictorKind, ReceiverKind,
+    RunConfig, SchedulerConfig, SchedulerKind, SimConfig, SystemSpec, TailKind,
 };
+use tailcore::gpr::{GprHyper, Kernel, RefitBounds};
+use tailcore::network::{Activation, Layer, Scorer};
+use tailcore::policy::{Mlp, Policy, PolicyInput, PolicyKind};
+use tailcore::sim;
 use tailcore::Error;
 
 fn item<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Bound<'py, PyAny>> {
@@ -57,15 +59,19 @@ fn per_system(d: &Bound<'_, PyDict>, key: &str, m: usize, per: usize) -> PyResul
     Ok(v.chunks(per).map(|c| c.to_vec()).collect())
 }
 
+/// A named kind of the core (`$kind::from_name`), its error raised as the core's.
+fn kind<T>(py: Python<'_>, parsed: Result<T, Error>) -> PyResult<T> {
+    parsed.map_err(|e| to_pyerr(py, e))
+}
+
 fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
-    let kind: String = get(p, "kind")?;
-    match kind.as_str() {
-        "zero" => Ok(Policy::Zero),
-        "linear" => {
+    match kind(py, PolicyKind::from_name(&get::<String>(p, "kind")?))? {
+        PolicyKind::Zero => Ok(Policy::Zero),
+        PolicyKind::Linear => {
             let (k, _) = array(p, "K")?;
             Ok(Policy::Linear { k })
         }
-        "mlp" => {
+        PolicyKind::Mlp => {
             let layers = layers(py, p, "mlp")?;
             let activation = activation(py, p)?;
             let (out_scale, _) = array(p, "out_scale")?;
@@ -73,7 +79,7 @@ fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
             let input = match p.get_item("observation")? {
                 Some(o) if !o.is_none() => {
                     let name: String = o.extract()?;
-                    PolicyInput::parse(&name).py_err(py)?
+                    kind(py, PolicyInput::from_name(&name))?
                 }
                 _ => PolicyInput::State,
             };
@@ -86,126 +92,31 @@ fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
                 input,
             }))
         }
-        "gaussian" => Ok(Policy::Gaussian {
+        PolicyKind::Gaussian => Ok(Policy::Gaussian {
             mean: array(p, "mean")?.0,
             std: array(p, "std")?.0,
         }),
-        other => Err(to_pyerr(
-            py,
-            Error::unknown(
-                "policy.kind",
-                "one of 'zero', 'linear', 'mlp', 'gaussian'",
-                format!("{other:?}"),
-            ),
-        )),
-    }
-}
-
-/// A predictor named in the config (`param` names the key in errors).
-fn predictor_kind(py: Python<'_>, param: &str, name: &str) -> PyResult<PredictorKind> {
-    Ok(match name {
-        "none" => PredictorKind::None,
-        "arima" => PredictorKind::Arima,
-        "gpr" => PredictorKind::Gpr,
-        "kalman" => PredictorKind::Kalman,
-        other => {
-            return Err(to_pyerr(
-                py,
-                Error::unknown(
-                    param,
-                    "one of 'none', 'arima', 'gpr', 'kalman'",
-                    format!("{other:?}"),
-                ),
-            ))
-        }
-    })
-}
-
-fn tail_kind(name: &str) -> Result<TailKind, Error> {
-    match name {
-        "any" => Ok(TailKind::Any),
-        "position" => Ok(TailKind::Position),
-        "directional" => Ok(TailKind::Directional),
-        other => Err(Error::unknown(
-            "tail",
-            "one of 'any', 'position', 'directional'",
-            format!("{other:?}"),
-        )),
-    }
-}
-
-pub(crate) fn gpr_kernel(name: &str) -> Result<Kernel, Error> {
-    match name {
-        "periodic" => Ok(Kernel::Periodic),
-        "rbf" => Ok(Kernel::Rbf),
-        other => Err(Error::unknown(
-            "gpr_kernel",
-            "one of 'periodic', 'rbf'",
-            format!("{other:?}"),
-        )),
     }
 }
 
 fn gpr_options(c: &Bound<'_, PyDict>) -> PyResult<GprOptions> {
     let py = c.py();
-    let data = match get::<String>(c, "gpr_data")?.as_str() {
-        "receptions" => GprData::Receptions,
-        "series" => GprData::Series,
-        other => {
-            return Err(to_pyerr(
-                py,
-                Error::unknown(
-                    "gpr_data",
-                    "one of 'receptions', 'series'",
-                    format!("{other:?}"),
-                ),
-            ))
-        }
-    };
-    let refit = match get::<String>(c, "gpr_hyper")?.as_str() {
-        "fixed" => false,
-        "per-slot" => true,
-        other => {
-            return Err(to_pyerr(
-                py,
-                Error::unknown(
-                    "gpr_hyper",
-                    "one of 'fixed', 'per-slot'",
-                    format!("{other:?}"),
-                ),
-            ))
-        }
-    };
     Ok(GprOptions {
-        kernel: gpr_kernel(&get::<String>(c, "gpr_kernel")?).py_err(py)?,
+        kernel: kind(py, Kernel::from_name(&get::<String>(c, "gpr_kernel")?))?,
         hyper: GprHyper {
             h: get(c, "gpr_h")?,
             l: get(c, "gpr_l")?,
             s: get(c, "gpr_s")?,
             noise: get(c, "gpr_noise")?,
         },
-        data,
+        data: kind(py, GprData::from_name(&get::<String>(c, "gpr_data")?))?,
         window: get(c, "gpr_window")?,
         lag: get(c, "gpr_lag")?,
-        refit,
+        refit: kind(py, GprRefit::from_name(&get::<String>(c, "gpr_hyper")?))? == GprRefit::PerSlot,
         restarts: get(c, "gpr_restarts")?,
         bounds: RefitBounds {
             amp: get(c, "gpr_amp_bounds")?,
             l: get(c, "gpr_l_bounds")?,
-        },
-        target: match get::<String>(c, "gpr_target")?.as_str() {
-            "state" => GprTarget::State,
-            "residual" => GprTarget::Residual,
-            other => {
-                return Err(to_pyerr(
-                    py,
-                    Error::unknown(
-                        "gpr_target",
-                        "one of 'state', 'residual'",
-                        format!("{other:?}"),
-                    ),
-                ))
-            }
         },
     })
 }
@@ -235,20 +146,7 @@ fn layers(py: Python<'_>, p: &Bound<'_, PyDict>, name: &str) -> PyResult<Vec<Lay
 }
 
 fn activation(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Activation> {
-    let act: String = get(p, "activation")?;
-    match act.as_str() {
-        "tanh" => Ok(Activation::Tanh),
-        "relu" => Ok(Activation::Relu),
-        "identity" => Ok(Activation::Identity),
-        other => Err(to_pyerr(
-            py,
-            Error::unknown(
-                "activation",
-                "one of 'tanh', 'relu', 'identity'",
-                format!("{other:?}"),
-            ),
-        )),
-    }
+    kind(py, Activation::from_name(&get::<String>(p, "activation")?))
 }
 
 /// The `learned` scheduler's network: `{"kind": "scorer", "layers", "activation", "nobody"}`.
@@ -302,25 +200,10 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
     }
     let mut systems = Vec::with_capacity(m);
     for i in 0..m {
-        let plant = match plant_kind[i].as_str() {
-            "linear" => PlantKind::Linear,
-            "mountain_car" => PlantKind::MountainCar {
-                alpha: alpha[i][0],
-                b: pb[i][0],
-            },
-            other => {
-                return Err(to_pyerr(
-                    py,
-                    Error::unknown(
-                        &format!("systems[{i}].plant"),
-                        "one of 'linear', 'mountain_car'",
-                        format!("{other:?}"),
-                    ),
-                ))
-            }
-        };
+        let model = PlantModel::from_name(&plant_kind[i])
+            .map_err(|e| to_pyerr(py, e.map_param(|p| format!("systems[{i}].{p}"))))?;
         systems.push(SystemSpec {
-            plant,
+            plant: PlantKind::new(model, alpha[i][0], pb[i][0]),
             a: a[i].clone(),
             b: b[i].clone(),
             w: w[i].clone(),
@@ -328,7 +211,7 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
             q: q[i].clone(),
             y: y[i].clone(),
             eta: eta[i].clone(),
-            tail: tail_kind(&tails[i])
+            tail: TailKind::from_name(&tails[i])
                 .map_err(|e| to_pyerr(py, e.map_param(|p| format!("systems[{i}].{p}"))))?,
             x0: x0[i].clone(),
             policy: pidx[i],
@@ -340,71 +223,29 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
     for p in pol_list.iter() {
         policies.push(policy(py, p.cast::<PyDict>().map_err(PyErr::from)?)?);
     }
-    let channel = crate::channel_kind(&get::<String>(c, "channel")?).py_err(py)?;
-    let power = crate::power_policy(&get::<String>(c, "power")?, get(c, "p_mw")?).py_err(py)?;
-    let scheduler = match get::<String>(c, "scheduler")?.as_str() {
-        "round_robin" => SchedulerKind::RoundRobin,
-        "control_aware" => SchedulerKind::ControlAware,
-        "max_age" => SchedulerKind::MaxAge,
-        "random" => SchedulerKind::Random,
-        "voi" => SchedulerKind::Voi,
-        "whittle" => SchedulerKind::Whittle,
-        "dpp" => SchedulerKind::Dpp,
-        "learned" => SchedulerKind::Learned,
-        other => {
-            return Err(to_pyerr(
-                py,
-                Error::unknown(
-                    "scheduler",
-                    "one of 'round_robin', 'control_aware', 'max_age', 'random', 'voi', 'whittle', 'dpp', 'learned'",
-                    format!("{other:?}"),
-                ),
-            ))
-        }
-    };
-    let predictor = predictor_kind(py, "predictor", &get::<String>(c, "predictor")?)?;
-    let shadow_predictors = get::<Vec<String>>(c, "shadow_predictors")?
+    let scheduler = kind(
+        py,
+        SchedulerKind::from_user_name(&get::<String>(c, "scheduler")?),
+    )?;
+    let shadows = get::<Vec<String>>(c, "shadow_predictors")?
         .iter()
         .map(|name| {
-            Ok(match name.as_str() {
-                "gpr_residual" => PredictorChoice {
-                    kind: PredictorKind::Gpr,
-                    residual: true,
-                },
-                other => PredictorChoice {
-                    kind: predictor_kind(py, "shadow_predictors", other)?,
-                    residual: false,
-                },
-            })
+            PredictorKind::from_name(name)
+                .map_err(|e| to_pyerr(py, e.map_param(|_| "shadow_predictors".into())))
         })
         .collect::<PyResult<Vec<_>>>()?;
-    let arima_data = match get::<String>(c, "arima_data")?.as_str() {
-        "series" => ArimaData::Series,
-        "as_published" => ArimaData::AsPublished,
-        other => {
-            return Err(to_pyerr(
-                py,
-                Error::unknown(
-                    "arima_data",
-                    "one of 'series', 'as_published'",
-                    format!("{other:?}"),
-                ),
-            ))
+    // The residual GP is the GP predictor with gpr_target = 'residual' (Scenario.gpr_target).
+    let predictor = match kind(
+        py,
+        PredictorKind::from_name(&get::<String>(c, "predictor")?),
+    )? {
+        PredictorKind::Gpr
+            if kind(py, GprTarget::from_name(&get::<String>(c, "gpr_target")?))?
+                == GprTarget::Residual =>
+        {
+            PredictorKind::GprResidual
         }
-    };
-    let receiver = match get::<String>(c, "receiver")?.as_str() {
-        "mmse" => ReceiverKind::Mmse,
-        "as_published" => ReceiverKind::AsPublished,
-        other => {
-            return Err(to_pyerr(
-                py,
-                Error::unknown(
-                    "receiver",
-                    "one of 'mmse', 'as_published'",
-                    format!("{other:?}"),
-                ),
-            ))
-        }
+        other => other,
     };
     let order: (usize, usize, usize) = get(c, "arima_order")?;
     let injected = match c.get_item("injected")? {
@@ -421,57 +262,72 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
         }
         _ => None,
     };
+    let power = kind(py, PowerKind::from_name(&get::<String>(c, "power")?))?;
     Ok(SimConfig {
         d,
         n,
         systems,
-        policies,
-        channel,
-        channels: get(c, "channels")?,
-        power,
-        p_max_mw: get(c, "p_max_mw")?,
-        n0: get(c, "n0")?,
-        bandwidth: get(c, "bandwidth")?,
-        gamma0: get(c, "gamma0")?,
-        omega_obs: array(c, "omega")?.0,
-        s_prior: array(c, "S")?.0,
-        scorer: match scheduler {
-            SchedulerKind::Learned => Some(scorer(py, &item(c, "scheduler_net")?)?),
-            _ => None,
+        channel: ChannelConfig {
+            kind: kind(py, ChannelKind::from_name(&get::<String>(c, "channel")?))?,
+            channels: get(c, "channels")?,
+            power: PowerPolicy::new(power, get(c, "p_mw")?),
+            p_max_mw: get(c, "p_max_mw")?,
+            n0: get(c, "n0")?,
+            bandwidth: get(c, "bandwidth")?,
+            gamma0: get(c, "gamma0")?,
+            omega_obs: array(c, "omega")?.0,
+            s_prior: array(c, "S")?.0,
+            receiver: kind(py, ReceiverKind::from_name(&get::<String>(c, "receiver")?))?,
         },
-        scheduler,
-        predictor,
-        gpr: gpr_options(c)?,
-        arima_order: ArimaOrder {
-            p: order.0,
-            d: order.1,
-            q: order.2,
+        scheduler: SchedulerConfig {
+            kind: scheduler,
+            scorer: match scheduler {
+                SchedulerKind::Learned => Some(scorer(py, &item(c, "scheduler_net")?)?),
+                _ => None,
+            },
+            v: get(c, "v")?,
+            zeta: get(c, "zeta")?,
+            voi_horizon: get(c, "voi_horizon")?,
+            dpp_aoi_budget: get(c, "dpp_aoi_budget")?,
+            dpp_power_budget: get(c, "dpp_power_budget")?,
+            last_system_bound: get(c, "last_system_bound")?,
         },
-        arima_window: get(c, "arima_window")?,
-        arima_data,
-        receiver,
-        last_system_bound: get(c, "last_system_bound")?,
-        shadow_predictors,
-        gain_window: get(c, "gain_window")?,
-        v: get(c, "v")?,
-        voi_horizon: get(c, "voi_horizon")?,
-        dpp_aoi_budget: get(c, "dpp_aoi_budget")?,
-        dpp_power_budget: get(c, "dpp_power_budget")?,
-        psi_beta: get(c, "psi_beta")?,
-        psi_p: get(c, "psi_p")?,
-        zeta: get(c, "zeta")?,
-        u_min: get(c, "u_min")?,
-        u_max: get(c, "u_max")?,
-        action_scale: get(c, "action_scale")?,
-        warmup_slots: get(c, "warmup_slots")?,
-        divergence_bound: get(c, "divergence_bound")?,
-        horizon: get(c, "horizon")?,
-        runs: get(c, "runs")?,
-        run_offset: get(c, "run_offset")?,
-        seed: get(c, "seed")?,
-        threads: get(c, "threads")?,
-        trajectory_runs: get(c, "trajectory_runs")?,
-        injected,
+        predictor: PredictorConfig {
+            kind: predictor,
+            gpr: gpr_options(c)?,
+            arima: ArimaConfig {
+                order: ArimaOrder {
+                    p: order.0,
+                    d: order.1,
+                    q: order.2,
+                },
+                window: get(c, "arima_window")?,
+                data: kind(py, ArimaData::from_name(&get::<String>(c, "arima_data")?))?,
+            },
+            shadows,
+        },
+        control: ControlConfig {
+            policies,
+            u_min: get(c, "u_min")?,
+            u_max: get(c, "u_max")?,
+            action_scale: get(c, "action_scale")?,
+            gain_window: get(c, "gain_window")?,
+        },
+        comm: CommCost {
+            psi_beta: get(c, "psi_beta")?,
+            psi_p: get(c, "psi_p")?,
+        },
+        run: RunConfig {
+            horizon: get(c, "horizon")?,
+            runs: get(c, "runs")?,
+            run_offset: get(c, "run_offset")?,
+            seed: get(c, "seed")?,
+            threads: get(c, "threads")?,
+            warmup_slots: get(c, "warmup_slots")?,
+            divergence_bound: get(c, "divergence_bound")?,
+            trajectory_runs: get(c, "trajectory_runs")?,
+            injected,
+        },
     })
 }
 
@@ -516,7 +372,7 @@ fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound
             "ca_differs",
             ints(&|o| o.ca_differs as i64).into_pyarray(py),
         )?;
-        let bins = sim::AGE_BINS;
+        let bins = tailcore::config::AGE_BINS;
         res.set_item(
             "pred_err_sq",
             Array2::from_shape_fn((r, bins), |(i, j)| outs[i].pred_err_sq[j]).into_pyarray(py),
@@ -526,7 +382,7 @@ fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound
             Array2::from_shape_fn((r, bins), |(i, j)| outs[i].pred_err_n[j] as i64)
                 .into_pyarray(py),
         )?;
-        let ns = cfg.shadow_predictors.len();
+        let ns = cfg.predictor.shadows.len();
         res.set_item(
             "shadow_err_sq",
             Array3::from_shape_fn((r, ns, bins), |(i, p, j)| {
@@ -545,7 +401,7 @@ fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound
         for (i, o) in outs.iter().enumerate() {
             if let Some(t) = &o.trajectory {
                 // A diverged run stops early: its trajectory has the slots actually simulated.
-                let nc = cfg.channels;
+                let nc = cfg.channel.channels;
                 let kk = t.scheduled.len() / nc;
                 let tr = PyDict::new(py);
                 let layout = |e: numpy::ndarray::ShapeError| {
@@ -577,7 +433,7 @@ fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound
                     tr.set_item("scheduled", sched.into_pyarray(py))?;
                     tr.set_item("success", ok.into_pyarray(py))?;
                 }
-                trajs.set_item(cfg.run_offset + i as u64, tr)?;
+                trajs.set_item(cfg.run.run_offset + i as u64, tr)?;
             }
         }
         res.set_item("trajectories", trajs)?;
@@ -613,21 +469,8 @@ fn env_step<'py>(
     tail: &str,
 ) -> PyResult<EnvOut<'py>> {
     no_panic(py, || {
-        let tail = tail_kind(tail).py_err(py)?;
-        let kind = match plant {
-            "linear" => PlantKind::Linear,
-            "mountain_car" => PlantKind::MountainCar { alpha, b: b_freq },
-            other => {
-                return Err(to_pyerr(
-                    py,
-                    Error::unknown(
-                        "plant",
-                        "one of 'linear', 'mountain_car'",
-                        format!("{other:?}"),
-                    ),
-                ))
-            }
-        };
+        let tail = TailKind::from_name(tail).py_err(py)?;
+        let kind = PlantKind::new(PlantModel::from_name(plant).py_err(py)?, alpha, b_freq);
         let xv = crate::view_nd("x", &x, 2).py_err(py)?;
         let (e, d) = (xv.shape()[0], xv.shape()[1]);
         let uv = crate::view_nd("u", &u, 2).py_err(py)?;
@@ -649,7 +492,7 @@ fn env_step<'py>(
             flat(&z),
         );
         let (xn, costs) = guarded(py, || -> Result<(Vec<f64>, Vec<f64>), Error> {
-            let env = sim::EnvBatch {
+            let env = tailcore::plant::EnvBatch {
                 plant: kind,
                 a: &av,
                 b: &bv,
@@ -663,7 +506,7 @@ fn env_step<'py>(
             };
             let mut xn = vec![0.0; e * d];
             let mut costs = vec![0.0; 2 * e];
-            sim::env_step(&env, d, n, &xf, &uf, &zf, &mut xn, &mut costs)?;
+            tailcore::plant::env_step(&env, d, n, &xf, &uf, &zf, &mut xn, &mut costs)?;
             Ok((xn, costs))
         })?
         .py_err(py)?;

@@ -546,13 +546,16 @@ fn bench_policy(c: &mut Criterion) {
 fn slot_config(
     m: usize,
     horizon: usize,
-    scheduler: tailcore::sim::SchedulerKind,
-    predictor: tailcore::sim::PredictorKind,
+    scheduler: tailcore::config::SchedulerKind,
+    predictor: tailcore::config::PredictorKind,
     channels: usize,
-) -> tailcore::sim::SimConfig {
+) -> tailcore::config::SimConfig {
+    use tailcore::config::{
+        ArimaConfig, ArimaData, ChannelConfig, CommCost, ControlConfig, GprData, GprOptions,
+        PlantKind, PredictorConfig, ReceiverKind, RunConfig, SchedulerConfig, SimConfig,
+        SystemSpec, TailKind,
+    };
     use tailcore::gpr::{Kernel, RefitBounds};
-    use tailcore::predictor::gpr::{GprData, GprOptions, GprTarget};
-    use tailcore::sim::{ArimaData, PlantKind, ReceiverKind, SimConfig, SystemSpec, TailKind};
     let k = mountain_car_lqr();
     let w = vec![0.01, 0.0, 0.0, 0.01];
     let system = SystemSpec {
@@ -575,68 +578,81 @@ fn slot_config(
         d: D,
         n: 1,
         systems: vec![system; m],
-        policies: vec![Policy::Linear {
-            k: vec![k[(0, 0)], k[(0, 1)]],
-        }],
-        channel: ChannelKind::Complex,
-        channels,
-        power: channel::PowerPolicy::Fixed {
-            p_mw: 10f64.powf(2.82),
-        },
-        p_max_mw: 1000.0,
-        n0: 1.0,
-        bandwidth: 1.0,
-        gamma0: 100.0,
-        omega_obs: vec![1.0, 0.0, 0.0, 1.0],
-        s_prior: vec![1.0, 0.0, 0.0, 1.0],
-        scheduler,
-        scorer: None,
-        predictor,
-        gpr: GprOptions {
-            kernel: Kernel::Periodic,
-            hyper: HP,
-            data: GprData::Receptions,
-            window: 10,
-            lag: 0,
-            refit: false,
-            restarts: 0,
-            bounds: RefitBounds {
-                amp: (1e-5, 1e5),
-                l: (1e-2, 1e2),
+        channel: ChannelConfig {
+            kind: ChannelKind::Complex,
+            channels,
+            power: channel::PowerPolicy::Fixed {
+                p_mw: 10f64.powf(2.82),
             },
-            target: GprTarget::State,
+            p_max_mw: 1000.0,
+            n0: 1.0,
+            bandwidth: 1.0,
+            gamma0: 100.0,
+            omega_obs: vec![1.0, 0.0, 0.0, 1.0],
+            s_prior: vec![1.0, 0.0, 0.0, 1.0],
+            receiver: ReceiverKind::Mmse,
         },
-        arima_order: ArimaOrder { p: 1, d: 0, q: 1 },
-        arima_window: 50,
-        arima_data: ArimaData::Series,
-        receiver: ReceiverKind::Mmse,
-        last_system_bound: false,
-        shadow_predictors: Vec::new(),
-        gain_window: 20,
-        v: 1000.0,
-        voi_horizon: 5,
-        dpp_aoi_budget: m as f64,
-        dpp_power_budget: 0.5,
-        psi_beta: 1.0,
-        psi_p: 1.0,
-        zeta: 0.1,
-        u_min: -10.0,
-        u_max: 10.0,
-        action_scale: 1.0,
-        warmup_slots: 0,
-        divergence_bound: 1e6,
-        horizon,
-        runs: 1,
-        run_offset: 0,
-        seed: 7,
-        threads: 1,
-        trajectory_runs: vec![],
-        injected: None,
+        scheduler: SchedulerConfig {
+            kind: scheduler,
+            scorer: None,
+            v: 1000.0,
+            zeta: 0.1,
+            voi_horizon: 5,
+            dpp_aoi_budget: m as f64,
+            dpp_power_budget: 0.5,
+            last_system_bound: false,
+        },
+        predictor: PredictorConfig {
+            kind: predictor,
+            gpr: GprOptions {
+                kernel: Kernel::Periodic,
+                hyper: HP,
+                data: GprData::Receptions,
+                window: 10,
+                lag: 0,
+                refit: false,
+                restarts: 0,
+                bounds: RefitBounds {
+                    amp: (1e-5, 1e5),
+                    l: (1e-2, 1e2),
+                },
+            },
+            arima: ArimaConfig {
+                order: ArimaOrder { p: 1, d: 0, q: 1 },
+                window: 50,
+                data: ArimaData::Series,
+            },
+            shadows: Vec::new(),
+        },
+        control: ControlConfig {
+            policies: vec![Policy::Linear {
+                k: vec![k[(0, 0)], k[(0, 1)]],
+            }],
+            u_min: -10.0,
+            u_max: 10.0,
+            action_scale: 1.0,
+            gain_window: 20,
+        },
+        comm: CommCost {
+            psi_beta: 1.0,
+            psi_p: 1.0,
+        },
+        run: RunConfig {
+            horizon,
+            runs: 1,
+            run_offset: 0,
+            seed: 7,
+            threads: 1,
+            warmup_slots: 0,
+            divergence_bound: 1e6,
+            trajectory_runs: vec![],
+            injected: None,
+        },
     }
 }
 
 /// A benchmark that times a run stopped early by divergence would not time a whole horizon.
-fn whole_horizon(cfg: &tailcore::sim::SimConfig) {
+fn whole_horizon(cfg: &tailcore::config::SimConfig) {
     let out = tailcore::sim::simulate(cfg).expect("simulate");
     assert!(
         out.iter().all(|o| o.diverged_slot < 0),
@@ -648,7 +664,8 @@ fn whole_horizon(cfg: &tailcore::sim::SimConfig) {
 /// Kalman predictor at M = 21 and 6, and C = 1 against C = 2: the time of a slot is the horizon's
 /// time / 1000, of a plant-slot that / M.
 fn bench_slot_loop(c: &mut Criterion) {
-    use tailcore::sim::{simulate, PredictorKind, SchedulerKind};
+    use tailcore::config::{PredictorKind, SchedulerKind};
+    use tailcore::sim::simulate;
     let mut g = c.benchmark_group("slot_loop");
     g.sample_size(15);
     let schedulers = [
@@ -663,7 +680,7 @@ fn bench_slot_loop(c: &mut Criterion) {
     for m in [21usize, 6] {
         for (name, kind) in schedulers {
             let mut cfg = slot_config(m, 1000, kind, PredictorKind::Kalman, 1);
-            cfg.scorer = (kind == SchedulerKind::Learned).then(scorer);
+            cfg.scheduler.scorer = (kind == SchedulerKind::Learned).then(scorer);
             whole_horizon(&cfg);
             g.bench_function(format!("{name}_kalman_m{m}_c1_k1000"), |b| {
                 b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
@@ -685,14 +702,14 @@ fn bench_slot_loop(c: &mut Criterion) {
 }
 
 /// A scorer of the shipped learned scheduler's shape (6 -> 32 -> 32 -> 1, tanh), fixed weights.
-fn scorer() -> tailcore::scheduler::learned::Scorer {
-    use tailcore::policy::{Activation, Layer};
+fn scorer() -> tailcore::network::Scorer {
+    use tailcore::network::{Activation, Layer};
     let mut rng = Rng::for_run(5, 0);
     let mut layer = |n_in: usize, n_out: usize| {
         let w = (0..n_in * n_out).map(|_| 0.3 * rng.normal()).collect();
         Layer::new(w, vec![0.0; n_out], n_in, n_out)
     };
-    tailcore::scheduler::learned::Scorer {
+    tailcore::network::Scorer {
         layers: vec![layer(6, 32), layer(32, 32), layer(32, 1)],
         activation: Activation::Tanh,
         nobody: -10.0,
@@ -703,15 +720,15 @@ fn scorer() -> tailcore::scheduler::learned::Scorer {
 /// slot_loop fleet, Kalman predictor, pricing over 20 slots), round-robin picks; the time per
 /// env-step is this / 64. Episodes of 1000 slots, so a step is almost never a reset.
 fn bench_sched_env(c: &mut Criterion) {
+    use tailcore::config::{PredictorKind, SchedulerKind};
     use tailcore::sched_env::{SchedEnvBatch, OBS_COLS};
-    use tailcore::sim::{PredictorKind, SchedulerKind};
     let (e, m) = (64usize, 21usize);
     let mut g = c.benchmark_group("sched_env");
     g.sample_size(20);
     let cfgs = (0..e)
         .map(|_| {
             let mut cfg = slot_config(m, 1000, SchedulerKind::Voi, PredictorKind::Kalman, 1);
-            cfg.voi_horizon = 20;
+            cfg.scheduler.voi_horizon = 20;
             cfg
         })
         .collect();
@@ -753,9 +770,8 @@ fn bench_rng(c: &mut Criterion) {
 /// fits on the K + 1 row, then the 50-entry window) against the series, the receiver as
 /// published against the MMSE one (V1, no predictor), and V1 watched by four shadow predictors.
 fn bench_published(c: &mut Criterion) {
-    use tailcore::sim::{
-        simulate, ArimaData, PredictorChoice, PredictorKind, ReceiverKind, SchedulerKind,
-    };
+    use tailcore::config::{ArimaData, PredictorKind, ReceiverKind, SchedulerKind};
+    use tailcore::sim::simulate;
     let mut g = c.benchmark_group("published");
     g.sample_size(10);
     for (name, data) in [
@@ -763,7 +779,7 @@ fn bench_published(c: &mut Criterion) {
         ("as_published", ArimaData::AsPublished),
     ] {
         let mut cfg = slot_config(6, 300, SchedulerKind::RoundRobin, PredictorKind::Arima, 1);
-        cfg.arima_data = data;
+        cfg.predictor.arima.data = data;
         whole_horizon(&cfg);
         g.bench_function(format!("arima_{name}_m6_k300"), |b| {
             b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
@@ -774,7 +790,7 @@ fn bench_published(c: &mut Criterion) {
         ("as_published", ReceiverKind::AsPublished),
     ] {
         let mut cfg = slot_config(21, 1000, SchedulerKind::RoundRobin, PredictorKind::None, 1);
-        cfg.receiver = rx;
+        cfg.channel.receiver = rx;
         whole_horizon(&cfg);
         g.bench_function(format!("receiver_{name}_m21_k1000"), |b| {
             b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
@@ -785,18 +801,13 @@ fn bench_published(c: &mut Criterion) {
     g.bench_function("v1_m6_k300", |b| {
         b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
     });
-    cfg.shadow_predictors = [
+    cfg.predictor.shadows = [
         PredictorKind::Arima,
         PredictorKind::Gpr,
         PredictorKind::Kalman,
         PredictorKind::None,
     ]
-    .iter()
-    .map(|&kind| PredictorChoice {
-        kind,
-        residual: false,
-    })
-    .collect();
+    .to_vec();
     g.bench_function("v1_shadows4_m6_k300", |b| {
         b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
     });

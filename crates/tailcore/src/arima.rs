@@ -43,7 +43,7 @@ impl ArimaOrder {
     pub fn n_params(&self) -> usize {
         1 + self.p + self.q
     }
-    /// Fewer points than this and the predictor holds the last value (DESIGN.md).
+    /// Fewer points than this and the predictor holds the last value (docs/design.md, decision 4).
     pub fn min_points(&self) -> usize {
         self.p + self.d + self.q + 2
     }

@@ -21,13 +21,15 @@ pub fn db_to_linear(db: f64) -> f64 {
     10f64.powf(db / 10.0)
 }
 
-/// Fading model of the uplink channel H.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ChannelKind {
-    /// i.i.d. CN(0, 1) entries (Rayleigh); the receiver sees the real composite F = [Re; Im](Omega H).
-    Complex,
-    /// i.i.d. N(0, 1) real entries; F = Omega H.
-    Real,
+named_kinds! {
+    /// Fading model of the uplink channel H.
+    pub enum ChannelKind ("channel") {
+        /// i.i.d. CN(0, 1) entries (Rayleigh); the receiver sees the real composite
+        /// F = [Re; Im](Omega H).
+        Complex = "complex",
+        /// i.i.d. N(0, 1) real entries; F = Omega H.
+        Real = "real",
+    }
 }
 
 impl ChannelKind {
@@ -130,6 +132,24 @@ pub enum PowerPolicy {
     Fixed { p_mw: f64 },
     /// Truncated channel inversion: the least power reaching gamma_0, if it is at most P_max.
     Inversion,
+}
+
+named_kinds! {
+    /// The power policies by name.
+    pub enum PowerKind ("power") {
+        Fixed = "fixed",
+        Inversion = "inversion",
+    }
+}
+
+impl PowerPolicy {
+    /// The policy of `kind`, transmitting at `p_mw` when it is fixed.
+    pub fn new(kind: PowerKind, p_mw: f64) -> Self {
+        match kind {
+            PowerKind::Fixed => PowerPolicy::Fixed { p_mw },
+            PowerKind::Inversion => PowerPolicy::Inversion,
+        }
+    }
 }
 
 /// The power a system would transmit with and whether it then reaches gamma_0.

@@ -149,3 +149,9 @@ pub fn check_nonnegative(param: &str, value: f64) -> Result<()> {
         ))
     }
 }
+
+/// "one of 'a', 'b', 'c'": the expected part of an unknown-name error.
+pub fn one_of(names: &[&str]) -> String {
+    let quoted: Vec<String> = names.iter().map(|n| format!("'{n}'")).collect();
+    format!("one of {}", quoted.join(", "))
+}

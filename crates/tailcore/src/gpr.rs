@@ -24,13 +24,15 @@ impl GprHyper {
     }
 }
 
-/// Covariance function of the GP over slot indices.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Kernel {
-    /// h^2 exp(-2/l^2 sin^2(pi (k - k')/s)), eq. (16).
-    Periodic,
-    /// h^2 exp(-(k - k')^2 / (2 l^2)): scikit-learn's `ConstantKernel(h^2) * RBF(l)`; `s` unused.
-    Rbf,
+named_kinds! {
+    /// Covariance function of the GP over slot indices.
+    pub enum Kernel ("gpr_kernel") {
+        /// h^2 exp(-2/l^2 sin^2(pi (k - k')/s)), eq. (16).
+        Periodic = "periodic",
+        /// h^2 exp(-(k - k')^2 / (2 l^2)): scikit-learn's `ConstantKernel(h^2) * RBF(l)`; `s`
+        /// unused.
+        Rbf = "rbf",
+    }
 }
 
 impl Kernel {

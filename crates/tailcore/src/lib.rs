@@ -26,16 +26,121 @@ macro_rules! with_const_n {
     };
 }
 
+/// Declares a field-less enum with the name of each variant and its table (`NAMES`, `ALL`,
+/// `PARAM`), `name` and `from_name` (an unknown name is an error naming `$param` and listing the
+/// table): the one place a kind's names are written, exported to Python by the bindings.
+macro_rules! named_kinds {
+    ($(#[$meta:meta])* pub enum $kind:ident ($param:literal) {
+        $($(#[$vmeta:meta])* $variant:ident = $name:literal,)+
+    }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+        pub enum $kind {
+            $($(#[$vmeta])* $variant,)+
+        }
+
+        impl $kind {
+            /// Every variant, in the order of `NAMES`.
+            pub const ALL: &'static [$kind] = &[$($kind::$variant),+];
+            /// The name of every variant, as Python, the command line and errors spell it.
+            pub const NAMES: &'static [&'static str] = &[$($name),+];
+            /// The parameter this kind is given by.
+            pub const PARAM: &'static str = $param;
+
+            pub fn name(self) -> &'static str {
+                match self {
+                    $($kind::$variant => $name,)+
+                }
+            }
+
+            pub fn from_name(name: &str) -> $crate::error::Result<Self> {
+                match name {
+                    $($name => Ok($kind::$variant),)+
+                    other => Err($crate::error::Error::unknown(
+                        $param,
+                        $crate::error::one_of(Self::NAMES),
+                        format!("{other:?}"),
+                    )),
+                }
+            }
+        }
+    };
+}
+
+/// `$f::<D, N>(args)` for the (state, action) dimensions the core is compiled for
+/// (1 <= D <= 4, 1 <= N <= 2), else `$fallback`: the one list of them, used by the driver, the
+/// environments and the bindings.
+#[macro_export]
+macro_rules! dispatch_dims {
+    (($d:expr, $n:expr), $f:ident, $fallback:expr, $($arg:expr),* $(,)?) => {
+        match ($d, $n) {
+            (1, 1) => $f::<1, 1>($($arg),*),
+            (1, 2) => $f::<1, 2>($($arg),*),
+            (2, 1) => $f::<2, 1>($($arg),*),
+            (2, 2) => $f::<2, 2>($($arg),*),
+            (3, 1) => $f::<3, 1>($($arg),*),
+            (3, 2) => $f::<3, 2>($($arg),*),
+            (4, 1) => $f::<4, 1>($($arg),*),
+            (4, 2) => $f::<4, 2>($($arg),*),
+            _ => $fallback,
+        }
+    };
+}
+
+/// The schedulers: `Variant module::Type "name"`, one line each. This is the one table of them:
+/// `config.rs` declares `SchedulerKind` from it (with its names, exported to Python), and
+/// `scheduler/mod.rs` the `Scheduler` enum, its modules and its dispatch. Adding a scheduler is
+/// its file under `scheduler/` (a type implementing `scheduler::Schedule`, with its
+/// `from_config`) and one line here.
+macro_rules! schedulers {
+    ($then:ident) => {
+        $then! {
+            RoundRobin round_robin::RoundRobin "round_robin",
+            ControlAware control_aware::ControlAware "control_aware",
+            MaxAge max_age::MaxAge "max_age",
+            Random random::RandomScheduler "random",
+            Voi voi::Voi "voi",
+            Whittle whittle::Whittle "whittle",
+            Dpp dpp::Dpp "dpp",
+            Learned learned::Learned "learned",
+            External external::External "external",
+        }
+    };
+}
+
+/// The predictors: `Variant module::Type "name"`, one line each, the one table of them (as
+/// `schedulers!`): `config.rs` declares `PredictorKind`, `predictor/mod.rs` the `Predictor`
+/// enum and its dispatch. Adding a predictor is its file under `predictor/` (a type generic over
+/// the state dimension `D` implementing `predictor::Predict`, with its `from_config`) and one
+/// line here.
+macro_rules! predictors {
+    ($then:ident) => {
+        $then! {
+            None none::NoPrediction "none",
+            Arima arima::ArimaPredictor "arima",
+            Gpr gpr::GprPredictor "gpr",
+            GprResidual residual::ResidualGpr "gpr_residual",
+            Kalman kalman::KalmanPredictor "kalman",
+        }
+    };
+}
+
 pub mod arima;
 pub mod channel;
+pub mod config;
+pub mod cost;
 pub mod draws;
 pub mod error;
 pub mod fastmath;
 pub mod gpr;
 pub mod lyapunov;
+pub mod network;
 pub mod observation;
+pub mod output;
+pub mod plant;
 pub mod policy;
 pub mod predictor;
+pub mod prepared;
 pub mod rng;
 pub mod sched_env;
 pub mod scheduler;

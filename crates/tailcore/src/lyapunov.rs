@@ -26,7 +26,7 @@ where
 /// Solves the discrete Lyapunov equation Ac^T Z Ac - Z + Qz = 0 by the doubling (Smith) iteration
 /// Z <- Z + Ak^T Z Ak, Ak <- Ak^2, which converges iff Ac is Schur stable.
 ///
-/// This is the DISCRETE form of the Lyapunov equation under eq. (9) (DESIGN.md: the paper prints
+/// This is the DISCRETE form of the Lyapunov equation under eq. (9) (docs/design.md, "Control": the paper prints
 /// the continuous one). Fails with `NotSchurStable` when Ac's spectral radius is >= 1.
 pub fn dlyap<D: Dim>(ac: &OMatrix<f64, D, D>, qz: &OMatrix<f64, D, D>) -> Result<OMatrix<f64, D, D>>
 where
@@ -468,7 +468,7 @@ where
     })
 }
 
-/// Upsilon and Gamma of eq. (13), with (B Phi) in Gamma's second trace (DESIGN.md):
+/// Upsilon and Gamma of eq. (13), with (B Phi) in Gamma's second trace (docs/design.md, "Scheduling bound"):
 /// Upsilon = Tr[(B Phi)^T Z (B Phi) Psi] - Tr[(B Phi)^T Z (B Phi) V],
 /// Gamma = x^T (Ac - zeta I)^T Z (Ac - zeta I) x + Tr[(B Phi)^T Z (B Phi) Psi]
 ///         + Tr[(A^T Z A - zeta Z) Psi] + Tr[Z W],  Ac = A - B Phi.
@@ -501,7 +501,7 @@ where
 }
 
 /// G_l(c) = min(max(c, 0), 1) with c = Gamma / Upsilon (eq. 15); if Upsilon <= 0 the bound is
-/// 1 when Gamma > 0, else 0 (DESIGN.md).
+/// 1 when Gamma > 0, else 0 (docs/design.md, "Scheduling bound").
 #[inline]
 pub fn g_l(upsilon: f64, gamma: f64) -> f64 {
     if upsilon <= 0.0 {

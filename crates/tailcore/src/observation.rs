@@ -10,37 +10,28 @@
 //! Logarithms keep both features O(1) over the ages (1 to ~30) and covariances (1e-3 to 1e3) of
 //! the paper's setting, which the tanh layers of a small MLP need.
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum PolicyInput {
-    /// The state alone (every policy of the paper).
-    #[default]
-    State,
-    /// The state and ln(beta).
-    StateAge,
-    /// The state, ln(beta) and ln(1 + tr Sigma).
-    StateAgeCov,
+named_kinds! {
+    /// What a policy takes after the state.
+    #[derive(Default)]
+    pub enum PolicyInput ("observation") {
+        /// The state alone (every policy of the paper).
+        #[default]
+        State = "state",
+        /// The state and ln(beta).
+        StateAge = "state+age",
+        /// The state, ln(beta) and ln(1 + tr Sigma).
+        StateAgeCov = "state+age+cov",
+    }
 }
 
+/// Features per system of the learned scheduler's scorer (scheduler/learned.rs).
+pub const SCHEDULER_FEATURES: usize = 6;
+
 impl PolicyInput {
-    pub const NAMES: [&'static str; 3] = ["state", "state+age", "state+age+cov"];
-
     pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "state" => Ok(PolicyInput::State),
-            "state+age" => Ok(PolicyInput::StateAge),
-            "state+age+cov" => Ok(PolicyInput::StateAgeCov),
-            other => Err(Error::unknown(
-                "observation",
-                "one of 'state', 'state+age', 'state+age+cov'",
-                format!("{other:?}"),
-            )),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        Self::NAMES[self as usize]
+        Self::from_name(name)
     }
 
     /// Inputs beyond the D state entries.
@@ -91,7 +82,7 @@ mod tests {
 
     #[test]
     fn names_round_trip() {
-        for n in PolicyInput::NAMES {
+        for &n in PolicyInput::NAMES {
             assert_eq!(PolicyInput::parse(n).unwrap().name(), n);
         }
         assert!(PolicyInput::parse("age").is_err());

@@ -4,50 +4,8 @@
 //! clipped to U = [u_min, u_max].
 
 use crate::error::{check_finite, Error, Result};
+pub use crate::network::{check_layers, forward_layers, Activation, Layer};
 pub use crate::observation::PolicyInput;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Activation {
-    Tanh,
-    Relu,
-    Identity,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct Layer {
-    /// Row-major (out x in).
-    pub weight: Vec<f64>,
-    pub bias: Vec<f64>,
-    pub n_in: usize,
-    pub n_out: usize,
-    /// The weights input-major (in x out), so the forward pass is contiguous AXPYs over outputs.
-    weight_t: Vec<f64>,
-}
-
-impl Layer {
-    /// The weights input-major (n_in x n_out).
-    pub(crate) fn weight_t(&self) -> &[f64] {
-        &self.weight_t
-    }
-
-    /// A layer from its row-major (n_out x n_in) weights and its bias.
-    pub fn new(weight: Vec<f64>, bias: Vec<f64>, n_in: usize, n_out: usize) -> Self {
-        let weight_t = if weight.len() == n_in * n_out {
-            (0..n_in * n_out)
-                .map(|idx| weight[(idx % n_out) * n_in + idx / n_out])
-                .collect()
-        } else {
-            Vec::new() // refused by `Mlp::validate`
-        };
-        Layer {
-            weight,
-            bias,
-            n_in,
-            n_out,
-            weight_t,
-        }
-    }
-}
 
 /// An MLP actor: hidden layers with `activation`, a linear output layer, then optionally
 /// tanh squashing and an affine map to the action box (SAC's convention), then the clip.
@@ -60,6 +18,16 @@ pub struct Mlp {
     pub out_offset: Vec<f64>,
     /// What the first layer takes: the state, then the features of `observation`.
     pub input: PolicyInput,
+}
+
+named_kinds! {
+    /// The kinds of `Policy`, by name.
+    pub enum PolicyKind ("policy.kind") {
+        Zero = "zero",
+        Linear = "linear",
+        Mlp = "mlp",
+        Gaussian = "gaussian",
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -81,43 +49,6 @@ pub use crate::fastmath::tanh;
 
 /// Floor added to the Gaussian policy's standard deviation (MushroomRL's `eps`).
 pub const GAUSSIAN_STD_EPS: f64 = 1e-6;
-
-/// Checks that `layers` chain from `n_in` inputs (each weight (out, in) row-major with its bias,
-/// all finite); returns the last layer's width. Errors name `{prefix}.layers[i]`.
-pub fn check_layers(prefix: &str, layers: &[Layer], n_in: usize) -> Result<usize> {
-    if layers.is_empty() {
-        return Err(Error::invalid(
-            &format!("{prefix}.layers"),
-            "at least one layer",
-            "none",
-        ));
-    }
-    let mut width = n_in;
-    for (i, l) in layers.iter().enumerate() {
-        let name = format!("{prefix}.layers[{i}]");
-        if l.n_in != width
-            || l.n_out == 0
-            || l.weight.len() != l.n_in * l.n_out
-            || l.weight_t.len() != l.weight.len()
-            || l.bias.len() != l.n_out
-        {
-            return Err(Error::invalid(
-                &name,
-                format!("weight ({}, {width}) and bias ({})", l.n_out, l.n_out),
-                format!(
-                    "weight of {} values for ({}, {}), bias of {}",
-                    l.weight.len(),
-                    l.n_out,
-                    l.n_in,
-                    l.bias.len()
-                ),
-            ));
-        }
-        check_finite(&name, l.weight.iter().chain(&l.bias))?;
-        width = l.n_out;
-    }
-    Ok(width)
-}
 
 impl Mlp {
     pub fn validate(&self, d: usize, n: usize) -> Result<()> {
@@ -161,29 +92,7 @@ impl Mlp {
 
     #[inline(always)]
     fn forward_portable(&self, x: &[f64], out: &mut [f64], buf: &mut (Vec<f64>, Vec<f64>)) {
-        let (a, b) = buf;
-        a.clear();
-        a.extend_from_slice(x);
-        let last = self.layers.len() - 1;
-        for (i, l) in self.layers.iter().enumerate() {
-            // Input-major: every output's sum is still bias + w_0 a_0 + w_1 a_1 + ... in that
-            // order, but the n_out sums advance together instead of one latency-bound chain each.
-            b.clear();
-            b.extend_from_slice(&l.bias);
-            for (&v, col) in a.iter().zip(l.weight_t.chunks_exact(l.n_out)) {
-                for (acc, w) in b.iter_mut().zip(col) {
-                    *acc += w * v;
-                }
-            }
-            if i < last {
-                match self.activation {
-                    Activation::Tanh => b.iter_mut().for_each(|s| *s = tanh(*s)),
-                    Activation::Relu => b.iter_mut().for_each(|s| *s = s.max(0.0)),
-                    Activation::Identity => {}
-                }
-            }
-            std::mem::swap(a, b);
-        }
+        let a = forward_layers(&self.layers, self.activation, x, buf);
         for (j, o) in out.iter_mut().enumerate() {
             let v = if self.squash { tanh(a[j]) } else { a[j] };
             *o = self.out_offset[j] + self.out_scale[j] * v;

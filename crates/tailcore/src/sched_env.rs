@@ -13,10 +13,12 @@
 //! leaves the divergence bound (terminated: that slot's mean cost counts for every slot left, so
 //! ending early never pays).
 
+use crate::config::{SchedulerKind, SimConfig};
 use crate::error::{Error, Result};
+use crate::prepared::Prepared;
 use crate::scheduler::learned::{features, FEATURES};
-use crate::sim::{Prepared, SchedulerKind, SimConfig};
-use crate::slot::{new_scheduler, RunState};
+use crate::scheduler::Scheduler;
+use crate::slot::RunState;
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -82,7 +84,7 @@ impl<const D: usize, const N: usize> OneEnv for Env<D, N> {
     }
 
     fn channels(&self) -> usize {
-        self.ctx.0.channels
+        self.ctx.0.channel.channels
     }
 
     fn started(&self) -> bool {
@@ -98,25 +100,30 @@ impl<const D: usize, const N: usize> OneEnv for Env<D, N> {
         let cfg = &self.ctx.0;
         let r = self.index + self.episode * self.n_envs;
         self.episode += 1;
-        let mut run = RunState::new(self.ctx.clone(), None, r as usize, new_scheduler(cfg));
+        let mut run = RunState::new(
+            self.ctx.clone(),
+            None,
+            r as usize,
+            Scheduler::from_config(cfg),
+        );
         // The warm-up: fully observed, nobody transmits (a plant cannot leave the bound there
         // unless the config's own controller throws it out; the episode then starts as it is).
         let mut k = 0;
-        while k < cfg.warmup_slots && k < cfg.horizon {
+        while k < cfg.run.warmup_slots && k < cfg.run.horizon {
             run.observe(k);
             if run.act(k).is_some() {
                 break;
             }
             k += 1;
         }
-        self.k = k.min(cfg.warmup_slots);
+        self.k = k.min(cfg.run.warmup_slots);
         self.run = Some(run);
         self.observe(obs);
     }
 
     fn step(&mut self, ranked: &[i64], out: StepOut<'_>) {
         let mm = self.systems();
-        let horizon = self.ctx.0.horizon;
+        let horizon = self.ctx.0.run.horizon;
         let run = self.run.as_mut().expect("reset before step");
         run.set_ranking(
             ranked
@@ -168,7 +175,7 @@ fn build<const D: usize, const N: usize>(
     index: u64,
     n_envs: u64,
 ) -> Result<Box<dyn OneEnv>> {
-    let prep = Prepared::<D, N>::new(&cfg)?;
+    let prep = Prepared::<D, N>::new(&cfg, Scheduler::from_config(&cfg).pricing())?;
     let m = cfg.systems.len();
     Ok(Box::new(Env::<D, N> {
         ctx: Arc::new((cfg, prep)),
@@ -193,9 +200,9 @@ impl SchedEnvBatch {
         let mut envs = Vec::with_capacity(cfgs.len());
         let mut max_channels = 1;
         for (i, mut cfg) in cfgs.into_iter().enumerate() {
-            cfg.scheduler = SchedulerKind::External;
-            cfg.trajectory_runs.clear();
-            cfg.injected = None;
+            cfg.scheduler.kind = SchedulerKind::External;
+            cfg.run.trajectory_runs.clear();
+            cfg.run.injected = None;
             cfg.validate()
                 .map_err(|e| e.map_param(|p| format!("envs[{i}].{p}")))?;
             if cfg.systems.len() > max_systems {
@@ -205,25 +212,16 @@ impl SchedEnvBatch {
                     format!("{max_systems}"),
                 ));
             }
-            max_channels = max_channels.max(cfg.channels);
-            macro_rules! dispatch {
-                ($(($dd:literal, $nn:literal)),*) => {
-                    match (cfg.d, cfg.n) {
-                        $(($dd, $nn) => build::<$dd, $nn>(cfg, i as u64, n_envs)?,)*
-                        _ => unreachable!("validated dimensions"),
-                    }
-                };
-            }
-            envs.push(dispatch!(
-                (1, 1),
-                (1, 2),
-                (2, 1),
-                (2, 2),
-                (3, 1),
-                (3, 2),
-                (4, 1),
-                (4, 2)
-            ));
+            max_channels = max_channels.max(cfg.channel.channels);
+            let (d, n) = (cfg.d, cfg.n);
+            envs.push(crate::dispatch_dims!(
+                (d, n),
+                build,
+                unreachable!("validated dimensions"),
+                cfg,
+                i as u64,
+                n_envs
+            )?);
         }
         Ok(SchedEnvBatch {
             envs,

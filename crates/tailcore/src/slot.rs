@@ -1,5 +1,5 @@
 //! One run of the WNCS slot loop, as a short sequence of stages over a run state (the staged
-//! step of rapier's pipeline; ../STYLE.md). Per slot k after the warm-up:
+//! step of rapier's `PhysicsPipeline::step`). Per slot k after the warm-up:
 //!
 //! 1. `predict`: every controller's prediction (x_hat, Psi) of its state;
 //! 2. `channels`: each system's fading on each of the C sub-channels, its power and eligibility;
@@ -13,34 +13,23 @@
 //! only; with C = 1 every stage does what the single-channel loop did, bit for bit.
 
 use crate::channel::{channel_from_normals, mmse_cov_info, receive_as_published, transmit_power};
+use crate::config::{Injected, ReceiverKind, SimConfig, AGE_BINS};
+use crate::cost::stage_cost;
 use crate::draws::{Draws, Source};
 use crate::lyapunov::{dlyap_fixed, g_l, upsilon_gamma};
 use crate::observation;
-use crate::predictor::gpr::{GprPredictor, GprTarget};
-use crate::predictor::residual::ResidualGpr;
+use crate::output::{RunOutput, Trajectory};
+use crate::plant::step_plant;
 use crate::predictor::{
     arima::{predict_batch, ArimaPredictor, BatchScratch},
-    kalman::KalmanPredictor,
-    none::NoPrediction,
     Context, Observation, Predictor, Scratch,
 };
+use crate::prepared::{current_gain, Prepared};
 use crate::rng::Rng;
 use crate::scheduler::{
-    control_aware::ControlAware,
-    dpp::Dpp,
-    external::External,
-    learned::Learned,
-    max_age::MaxAge,
-    random::RandomScheduler,
-    round_robin::RoundRobin,
     top_by,
-    voi::{value as voi_value, Voi, Weights},
-    whittle::Whittle,
-    CaParams, Loops, Outcome, Scheduler, SlotView,
-};
-use crate::sim::{
-    current_gain, stage_cost, step_plant, Injected, PredictorChoice, PredictorKind, Prepared,
-    ReceiverKind, RunOutput, SchedulerKind, SimConfig, SystemSpec, Trajectory, AGE_BINS,
+    voi::{value as voi_value, Weights},
+    Loops, Outcome, Scheduler, SlotView,
 };
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
@@ -98,91 +87,6 @@ struct SysState<const D: usize, const N: usize> {
     ctrl: f64,
     aoi: f64,
     pow: f64,
-}
-
-fn new_predictor<const D: usize, const N: usize>(
-    cfg: &SimConfig,
-    which: PredictorChoice,
-    x0: SVector<f64, D>,
-) -> Predictor<D, N> {
-    match which.kind {
-        PredictorKind::None => Predictor::None(NoPrediction),
-        PredictorKind::Arima => Predictor::Arima(ArimaPredictor::new(
-            cfg.arima_order,
-            cfg.arima_window,
-            cfg.arima_data,
-            cfg.horizon,
-        )),
-        PredictorKind::Gpr if which.residual => Predictor::Residual(ResidualGpr::new(
-            cfg.gpr.kernel,
-            cfg.gpr.hyper,
-            cfg.gpr.window,
-            x0,
-        )),
-        PredictorKind::Gpr => {
-            let mut gpr = cfg.gpr;
-            gpr.target = GprTarget::State;
-            Predictor::Gpr(GprPredictor::new(gpr))
-        }
-        PredictorKind::Kalman => Predictor::Kalman(KalmanPredictor::new(x0)),
-    }
-}
-
-/// The look-ahead of the schedulers that price a reception.
-pub(crate) fn pricing_horizon(cfg: &SimConfig) -> Option<usize> {
-    matches!(
-        cfg.scheduler,
-        SchedulerKind::Voi | SchedulerKind::Dpp | SchedulerKind::Learned | SchedulerKind::External
-    )
-    .then_some(cfg.voi_horizon)
-}
-
-pub(crate) fn new_scheduler(cfg: &SimConfig) -> Scheduler {
-    let flat = |f: fn(&SystemSpec) -> &Vec<f64>| -> Vec<f64> {
-        cfg.systems
-            .iter()
-            .flat_map(|s| f(s).iter().copied())
-            .collect()
-    };
-    match cfg.scheduler {
-        SchedulerKind::RoundRobin => Scheduler::RoundRobin(RoundRobin),
-        SchedulerKind::MaxAge => Scheduler::MaxAge(MaxAge),
-        SchedulerKind::Random => Scheduler::Random(RandomScheduler),
-        SchedulerKind::ControlAware => Scheduler::ControlAware(ControlAware::new(
-            CaParams {
-                v: cfg.v,
-                psi_beta: cfg.psi_beta,
-                psi_p: cfg.psi_p,
-                b_max: cfg.horizon as f64,
-            },
-            cfg.systems.len(),
-        )),
-        SchedulerKind::Voi => Scheduler::Voi(Voi {
-            horizon: cfg.voi_horizon,
-        }),
-        SchedulerKind::Whittle => Scheduler::Whittle(Whittle::new(
-            cfg.d,
-            flat(|s| &s.a),
-            flat(|s| &s.w),
-            flat(|s| &s.q),
-        )),
-        SchedulerKind::Dpp => Scheduler::Dpp(Dpp::new(
-            cfg.v,
-            cfg.voi_horizon,
-            cfg.dpp_aoi_budget,
-            cfg.dpp_power_budget,
-            cfg.systems.len(),
-        )),
-        SchedulerKind::Learned => Scheduler::Learned(Box::new(Learned::new(
-            cfg.scorer
-                .clone()
-                .expect("validated: a scorer with `learned`"),
-            cfg.voi_horizon,
-        ))),
-        SchedulerKind::External => Scheduler::External(External {
-            horizon: cfg.voi_horizon,
-        }),
-    }
 }
 
 /// Per-slot buffers of the uplink: C sub-channels per system, row-major over (system, channel).
@@ -292,9 +196,14 @@ pub(crate) fn run_one<const D: usize, const N: usize>(
     cancel: &AtomicBool,
 ) -> RunOutput {
     let cfg = ctx.cfg;
-    let mut run = RunState::new(ctx, cfg.injected.as_ref(), r, new_scheduler(cfg));
+    let mut run = RunState::new(
+        ctx,
+        cfg.run.injected.as_ref(),
+        r,
+        Scheduler::from_config(cfg),
+    );
     let mut diverged = None;
-    for k in 0..cfg.horizon {
+    for k in 0..cfg.run.horizon {
         // The result is discarded when cancelled: stop this run at once.
         if k % CANCEL_CHECK_SLOTS == 0 && cancel.load(Ordering::Relaxed) {
             break;
@@ -319,11 +228,11 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         let shared = ctx.clone();
         let cfg = shared.cfg();
         let mm = cfg.systems.len();
-        let kk = cfg.horizon;
-        let c = cfg.channels;
-        let run_index = cfg.run_offset + r as u64;
+        let kk = cfg.run.horizon;
+        let c = cfg.channel.channels;
+        let run_index = cfg.run.run_offset + r as u64;
         let draws = Draws::new(
-            Rng::for_run(cfg.seed, run_index),
+            Rng::for_run(cfg.run.seed, run_index),
             injected.map(|i| (i, r)),
             mm,
             kk,
@@ -332,13 +241,14 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         // The shadows' restarts come from a stream of their own, so watching never moves the
         // loop's draws (injected draws are indexed by slot and system: the same for both).
         let shadow_draws = Draws::new(
-            Rng::for_run(cfg.seed, run_index ^ SHADOW_STREAM),
+            Rng::for_run(cfg.run.seed, run_index ^ SHADOW_STREAM),
             injected.map(|i| (i, r)),
             mm,
             kk,
             c,
         );
         let traj = cfg
+            .run
             .trajectory_runs
             .contains(&run_index)
             .then(|| Trajectory {
@@ -383,18 +293,12 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     x: x0,
                     last_rx: x0,
                     beta: 1.0,
-                    predictor: new_predictor(
-                        cfg,
-                        PredictorChoice {
-                            kind: cfg.predictor,
-                            residual: cfg.gpr.target == GprTarget::Residual,
-                        },
-                        x0,
-                    ),
+                    predictor: Predictor::from_config(cfg, cfg.predictor.kind, x0),
                     shadows: cfg
-                        .shadow_predictors
+                        .predictor
+                        .shadows
                         .iter()
-                        .map(|&w| (new_predictor(cfg, w, x0), x0, SMatrix::zeros()))
+                        .map(|&w| (Predictor::from_config(cfg, w, x0), x0, SMatrix::zeros()))
                         .collect(),
                     gains: VecDeque::new(),
                     stab: 0.0,
@@ -407,7 +311,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         let arima_batch = st
             .iter()
             .all(|s| matches!(&s.predictor, Predictor::Arima(p) if p.batches()));
-        let rows = cfg.channel.rows(D);
+        let rows = cfg.channel.kind.rows(D);
         RunState {
             ctx,
             draws,
@@ -421,8 +325,8 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             up: Uplink {
                 c,
                 rows,
-                nv: cfg.channel.noise_var(cfg.n0),
-                zbuf: vec![0.0; c * cfg.channel.normals_per_draw(D)],
+                nv: cfg.channel.kind.noise_var(cfg.channel.n0),
+                zbuf: vec![0.0; c * cfg.channel.kind.normals_per_draw(D)],
                 fs: vec![0.0; mm * c * rows * D],
                 ftf: vec![SMatrix::zeros(); mm * c],
                 p_tx: vec![0.0; mm * c],
@@ -454,8 +358,8 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             n: Counters::default(),
             pred_err_sq: vec![0.0; AGE_BINS],
             pred_err_n: vec![0; AGE_BINS],
-            shadow_err_sq: vec![0.0; AGE_BINS * cfg.shadow_predictors.len()],
-            shadow_err_n: vec![0; AGE_BINS * cfg.shadow_predictors.len()],
+            shadow_err_sq: vec![0.0; AGE_BINS * cfg.predictor.shadows.len()],
+            shadow_err_n: vec![0; AGE_BINS * cfg.predictor.shadows.len()],
             scratch: Scratch::default(),
             arima_batch,
             arima_scratch: BatchScratch::default(),
@@ -481,7 +385,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
     /// where nobody transmits.
     pub(crate) fn observe(&mut self, k: usize) -> bool {
         self.sch.clear();
-        if k < self.ctx.cfg().warmup_slots {
+        if k < self.ctx.cfg().run.warmup_slots {
             return false;
         }
         self.predict(k);
@@ -531,7 +435,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
 
     /// Stages 4b-6 of slot k (after `observe` and a ranking): assignment, reception, control.
     pub(crate) fn act(&mut self, k: usize) -> Option<(usize, usize)> {
-        let warmup = k < self.ctx.cfg().warmup_slots;
+        let warmup = k < self.ctx.cfg().run.warmup_slots;
         if !warmup {
             self.assign();
             self.receive(k);
@@ -628,10 +532,10 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 let j = m * c + ch;
                 let f = &mut up.fs[j * rows * D..(j + 1) * rows * D];
                 let h2 = channel_from_normals(
-                    cfg.channel,
+                    cfg.channel.kind,
                     D,
                     &up.zbuf[ch * nh..(ch + 1) * nh],
-                    &cfg.omega_obs,
+                    &cfg.channel.omega_obs,
                     f,
                 );
                 let mut g = SMatrix::<f64, D, D>::zeros();
@@ -644,12 +548,12 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 }
                 up.ftf[j] = g;
                 let (p, ok) = transmit_power(
-                    cfg.power,
+                    cfg.channel.power,
                     h2,
-                    cfg.gamma0,
-                    cfg.n0,
-                    cfg.bandwidth,
-                    cfg.p_max_mw,
+                    cfg.channel.gamma0,
+                    cfg.channel.n0,
+                    cfg.channel.bandwidth,
+                    cfg.channel.p_max_mw,
                 );
                 up.p_tx[j] = p;
                 up.elig[j] = ok;
@@ -664,7 +568,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             let (ch, p, ok) = best.unwrap_or((0, 0.0, false));
             up.best[m] = ch;
             up.p_best[m] = p;
-            up.p_hat[m] = p / cfg.p_max_mw;
+            up.p_hat[m] = p / cfg.channel.p_max_mw;
             up.elig_any[m] = ok;
             self.betas[m] = self.st[m].beta;
         }
@@ -687,12 +591,12 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         }
         let mm = self.st.len();
         // Proposed.py / LQR.py: one gain (the last system's) for every system.
-        let shared_phi = cfg.last_system_bound.then(|| {
+        let shared_phi = cfg.scheduler.last_system_bound.then(|| {
             current_gain(
                 prep,
                 &self.st[mm - 1].gains,
                 mm - 1,
-                cfg.gain_window,
+                cfg.control.gain_window,
                 &mut self.n.gain_fallbacks,
             )
         });
@@ -703,7 +607,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     prep,
                     &self.st[m].gains,
                     m,
-                    cfg.gain_window,
+                    cfg.control.gain_window,
                     &mut self.n.gain_fallbacks,
                 ),
             };
@@ -728,7 +632,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     &self.psi[m],
                     &v,
                     &prep.w[m],
-                    cfg.zeta,
+                    cfg.scheduler.zeta,
                 );
                 self.gl[m] = g_l(ups, gam);
             }
@@ -827,7 +731,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             let p = up.p_tx[j];
             self.n.transmissions += 1;
             sch.sent[m] = true;
-            sch.p_sent[m] = p / ctx.cfg().p_max_mw;
+            sch.p_sent[m] = p / ctx.cfg().channel.p_max_mw;
             sch.on_channel[ch] = m as i64;
             if !up.elig[j] {
                 continue;
@@ -849,13 +753,18 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 }
             }
             let mmse = v * fty * (p.sqrt() / up.nv);
-            let xt = match ctx.cfg().receiver {
+            let xt = match ctx.cfg().channel.receiver {
                 ReceiverKind::Mmse => mmse,
                 // A singular system (probability zero) falls back to the MMSE estimate.
-                ReceiverKind::AsPublished => {
-                    receive_as_published(f, &prep.s_prior, p, ctx.cfg().n0, &x, &up.rxbuf[..D])
-                        .unwrap_or(mmse)
-                }
+                ReceiverKind::AsPublished => receive_as_published(
+                    f,
+                    &prep.s_prior,
+                    p,
+                    ctx.cfg().channel.n0,
+                    &x,
+                    &up.rxbuf[..D],
+                )
+                .unwrap_or(mmse),
             };
             sch.rx[m] = Some((xt, v));
             sch.received[m] = true;
@@ -889,7 +798,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             } else {
                 self.sch.rx[m]
             };
-            let policy = &cfg.policies[spec.policy];
+            let policy = &cfg.control.policies[spec.policy];
             let (used, applied) = match &fresh {
                 Some((xt, _)) => (*xt, true),
                 None if s.predictor.acts_without_reception() => (self.x_hat[m], true),
@@ -914,12 +823,12 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 policy.sample(
                     &self.obs_buf,
                     &self.pz,
-                    cfg.u_min,
-                    cfg.u_max,
+                    cfg.control.u_min,
+                    cfg.control.u_max,
                     &mut self.ubuf,
                     &mut self.mlp_buf,
                 );
-                u = SVector::<f64, N>::from_column_slice(&self.ubuf) * cfg.action_scale;
+                u = SVector::<f64, N>::from_column_slice(&self.ubuf) * cfg.control.action_scale;
             }
             let x = s.x;
             let (stab, ctrl) = stage_cost(&x, &u, &prep.q[m], &prep.y[m], &spec.eta, spec.tail);
@@ -939,7 +848,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 t.power.push(p_sent);
             }
             if applied {
-                if s.gains.len() == cfg.gain_window {
+                if s.gains.len() == cfg.control.gain_window {
                     s.gains.pop_front();
                 }
                 s.gains.push_back((used, u));
@@ -977,7 +886,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             s.x = step_plant(spec.plant, &prep.a[m], &prep.b[m], &x, &u, &w);
             if s.x
                 .iter()
-                .any(|v| !v.is_finite() || v.abs() > cfg.divergence_bound)
+                .any(|v| !v.is_finite() || v.abs() > cfg.run.divergence_bound)
             {
                 return Some((k, m));
             }
@@ -1021,14 +930,14 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             trajectory: self.traj,
         };
         if diverged.is_none() {
-            let kf = cfg.horizon as f64;
+            let kf = cfg.run.horizon as f64;
             for (m, s) in self.st.iter().enumerate() {
                 out.stability[m] = s.stab / kf;
                 out.control[m] = s.ctrl / kf;
                 out.aoi[m] = s.aoi / kf;
                 out.power[m] = s.pow / kf;
-                out.comm[m] =
-                    cfg.psi_beta * (1.0 + out.aoi[m]).ln() + cfg.psi_p * (1.0 + out.power[m]).ln();
+                out.comm[m] = cfg.comm.psi_beta * (1.0 + out.aoi[m]).ln()
+                    + cfg.comm.psi_p * (1.0 + out.power[m]).ln();
             }
         }
         out

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .executors import session
 from .settings import FACTORS, SETTING_TITLE, check_experiment_args, switch_overrides
 from .sweep import rows_by_method_m, sweep
 
@@ -73,24 +74,26 @@ def ablate(
     out.mkdir(parents=True, exist_ok=True)
     runs = runs or (4 if quick else 20)
     rows: dict[tuple[str, str, int, str], dict[str, Any]] = {}
-    # Each (setting, switched factor) is a sweep over M of Full and V1 on the sweep machinery.
-    for base, factor in _cells(("paper", "authors")):
-        fields, system = switch_overrides(base, (factor,) if factor else ())
-        spec = {
-            "base": base,
-            "methods": list(METHODS),
-            "runs": runs,
-            "horizon": horizon,
-            "seed": seed,
-            "chunk_runs": runs,
-            "scenario": fields,
-            "system": system,
-            "axes": {"num_systems": list(ABLATION_M)},
-        }
-        name = base if not factor else f"{base}-{factor}"
-        table = sweep(spec, out / "cells" / name, executor, address)
-        for (meth, m), row in rows_by_method_m(table).items():
-            rows[(base, factor, m, meth)] = row
+    # Each (setting, switched factor) is a sweep over M of Full and V1 on the sweep machinery, all on
+    # one executor session (one Ray instance for the 32 sweeps).
+    with session(executor, address):
+        for base, factor in _cells(("paper", "authors")):
+            fields, system = switch_overrides(base, (factor,) if factor else ())
+            spec = {
+                "base": base,
+                "methods": list(METHODS),
+                "runs": runs,
+                "horizon": horizon,
+                "seed": seed,
+                "chunk_runs": runs,
+                "scenario": fields,
+                "system": system,
+                "axes": {"num_systems": list(ABLATION_M)},
+            }
+            name = base if not factor else f"{base}-{factor}"
+            table = sweep(spec, out / "cells" / name, executor, address)
+            for (meth, m), row in rows_by_method_m(table).items():
+                rows[(base, factor, m, meth)] = row
     table = _table(rows, runs)
     _write_csv(out / "ablation.csv", table)
     fig = _figure(out, table)

@@ -1,4 +1,7 @@
-"""The Ray executor of :mod:`.sweep`: one Ray task per chunk, on this machine or on a cluster.
+"""The executors of :mod:`.sweep`: they own the running of chunks (a chunk is runs ``start ..
+start + runs - 1`` of one method on one cell, a pure function of (scenario, method, seed, run
+range)), one after another here (``local``) or one Ray task per chunk, on this machine or on a
+cluster (``ray``).
 
 **On this machine (no address)** Ray is started on loopback only. Ray 2.61 binds its servers (GCS,
 raylet, object manager, core workers, the runtime-env agent) to the node's IP address, which on
@@ -22,13 +25,56 @@ its once-a-second warnings are held back and the failure is the same one-line er
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import os
 import socket
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from ..errors import ClusterUnreachableError, InvalidInputError, TailwncsError
+from ..scenario import Scenario
+from ..sim import METRICS, Result, simulate
+
+#: Where chunks run.
+EXECUTORS = ("local", "ray")
+#: The metrics of every row of a chunk (one row per run).
+ROW_METRICS = (*METRICS, "fairness", "ca_differs", "diverged_slot")
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Runs ``start .. start + runs - 1`` of one method on one cell."""
+
+    cell: int
+    method: str
+    start: int
+    runs: int
+
+
+def run_chunk(scenario: Scenario, chunk: Chunk, horizon: int, seed: int) -> dict[str, np.ndarray]:
+    """The rows of one chunk: a pure function of (scenario, method, seed, run range)."""
+    res = simulate(scenario, chunk.method, runs=chunk.runs, horizon=horizon, seed=seed, run_offset=chunk.start)
+    return chunk_rows(res, chunk.start)
+
+
+def chunk_rows(res: Result, start: int) -> dict[str, np.ndarray]:
+    """One row per run: the run index, every metric, the fairness (the standard deviation of the
+    systems' totals), the share of slots the scheduler differed from max-age, the divergence slot."""
+    per_system_total = res.comm_cost + res.stability_cost + res.control_cost
+    with np.errstate(invalid="ignore"):
+        fairness = per_system_total.std(axis=1) if res.num_systems > 1 else np.zeros(res.runs)
+    rows: dict[str, np.ndarray] = {"run": np.arange(start, start + res.runs, dtype=np.int64)}
+    for m in METRICS:
+        rows[m] = res.per_run(m)
+    rows["fairness"] = fairness
+    rows["ca_differs"] = res.ca_differs / res.horizon
+    rows["diverged_slot"] = res.diverged_slot.astype(np.int64)
+    return rows
+
 
 #: Seconds to wait for a TCP connection to a cluster's GCS before giving up.
 CONNECT_TIMEOUT = 5.0
@@ -119,6 +165,42 @@ def _join(ray: Any, address: str) -> None:
             os.close(saved)
 
 
+def _ray() -> Any:
+    try:
+        import ray
+    except ImportError:
+        raise InvalidInputError("the ray executor needs the `ray` extra: pip install 'tailwncs[ray]'") from None
+    return ray
+
+
+def _connect(ray: Any, address: str | None) -> None:
+    """Ray on loopback (no address) or the cluster at ``address``."""
+    if address is None:
+        _start_local(ray)
+    else:
+        check_reachable(address)
+        _join(ray, address)
+
+
+@contextlib.contextmanager
+def session(executor: str, address: str | None = None) -> Iterator[None]:
+    """One Ray instance for every sweep inside the block (an ablation is 32 sweeps, and starting
+    Ray takes seconds): started on loopback or joined at ``address`` once, shut down at the end.
+    Nothing to do for the local executor, or when Ray is already up."""
+    if executor != "ray":
+        yield
+        return
+    ray = _ray()
+    if ray.is_initialized():
+        yield
+        return
+    _connect(ray, address)
+    try:
+        yield
+    finally:
+        ray.shutdown()
+
+
 def run_ray(
     scenarios: Sequence[Any],
     todo: Sequence[Any],
@@ -127,24 +209,16 @@ def run_ray(
     address: str | None,
     done: Callable[[Any, dict], None],
 ) -> None:
-    """Runs every chunk of ``todo`` as a Ray task and hands each result to ``done`` as it arrives."""
-    try:
-        import ray
-    except ImportError:
-        raise InvalidInputError("the ray executor needs the `ray` extra: pip install 'tailwncs[ray]'") from None
+    """Runs every chunk of ``todo`` as a Ray task and hands each result to ``done`` as it arrives
+    (on the instance of an enclosing :func:`session`, else on one started for this call)."""
+    ray = _ray()
     started = False
     if not ray.is_initialized():
-        if address is None:
-            _start_local(ray)
-        else:
-            check_reachable(address)
-            _join(ray, address)
+        _connect(ray, address)
         started = True
     try:
         if not todo:
             return
-        from .sweep import run_chunk
-
         remote = ray.remote(run_chunk)
         # The scenarios go to the object store once; tasks get references.
         refs = {i: ray.put(s) for i, s in enumerate(scenarios)}
@@ -156,3 +230,23 @@ def run_ray(
     finally:
         if started:
             ray.shutdown()
+
+
+def run_chunks(
+    executor: str,
+    scenarios: Sequence[Scenario],
+    todo: Sequence[Chunk],
+    horizon: int,
+    seed: int,
+    address: str | None,
+    done: Callable[[Chunk, dict], None],
+) -> None:
+    """Runs every chunk of ``todo`` on ``executor`` and hands each result to ``done`` as it arrives
+    (in order locally, in completion order on Ray; the rows do not depend on which)."""
+    if executor == "local":
+        for chunk in todo:
+            done(chunk, run_chunk(scenarios[chunk.cell], chunk, horizon, seed))
+    elif executor == "ray":
+        run_ray(scenarios, todo, horizon, seed, address, done)
+    else:
+        raise InvalidInputError(f"invalid `executor`: expected one of {', '.join(EXECUTORS)}, got {executor!r}")

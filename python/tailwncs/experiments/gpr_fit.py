@@ -1,5 +1,5 @@
 """Choose the GPR hyperparameters (h, l, s, sigma_kappa^2) by maximizing the log marginal
-likelihood (Rust kernel and its analytic gradient) on pilot trajectories (DESIGN.md, GPR).
+likelihood (Rust kernel and its analytic gradient) on pilot trajectories (docs/model.md "GPR", decision 5).
 
 Pilot: the paper's scenario (M = 6) under round robin with the Kalman predictor and the shipped
 tail policy; the data are windows of ``window`` consecutive receptions of each system, exactly

@@ -28,6 +28,8 @@ from .settings import scenario_for
 FLEETS = ("mountain_car", "fleet3")
 LEADERBOARD_M = (6, 21)
 LEADERBOARD_C = (1, 2)
+#: The predictors of the grid: holding the last reception and the two model predictors (ARIMA and
+#: the state GP lose to holding on equal data, docs/model.md decision 27, and cost most).
 LEADERBOARD_PREDICTORS = ("none", "kalman", "gpr_residual")
 LEADERBOARD_POLICIES = ("tail", "aware")
 COLUMNS = [
@@ -232,7 +234,7 @@ def _scheduler_share(by: dict[str, float]) -> str:
 # -- the learned scheduler against the hand-written rules at every M (issue 20) ---------------------
 
 #: The rules the learned scheduler is compared with, each with the shipped scorer's controllers.
-HAND_RULES = ("round_robin", "max_age", "random", "control_aware", "voi", "whittle", "dpp")
+HAND_RULES = tuple(s for s in SCHEDULERS if s != "learned")
 LEARNED_M = tuple(range(3, 22))
 
 
@@ -296,7 +298,7 @@ def learned_lines(rows: list[dict[str, Any]], runs: int) -> list[str]:
         "",
         "![learned scheduler](fig_learned_by_m.png)",
         "",
-        "Its training (the shipped `scheduler_returns.csv`; the command and timings in `scheduler_meta.json`):",
+        "Its training (the shipped `scheduler_returns.csv`; the command and timings in `scheduler.json`'s `meta`):",
         "",
         "![learning curve](fig_scheduler_learning_curve.png)",
         "",

@@ -3,7 +3,7 @@
 Rows are read from the store (:func:`tailwncs.experiments.sweep.load`); runs that diverged (a
 ``diverged_slot`` >= 0) are left out, as in :func:`~tailwncs.experiments.sweep.summarize`. For
 every value of ``hue`` (default: the method) and of ``x``, the mean of ``y`` over the runs and its
-95% confidence interval ``1.96 s / sqrt(n)`` (DESIGN.md, decision 9) are drawn as a line with a
+95% confidence interval ``1.96 s / sqrt(n)`` (docs/model.md, decision 10) are drawn as a line with a
 shaded band; other axes of the sweep are pooled unless they are ``x`` or ``hue``, and the title
 says which were pooled so that a figure never hides a dimension silently.
 """

@@ -19,6 +19,7 @@ import numpy as np
 from ..policy import shipped_policy_path
 from ..scenario import Scenario
 from ..sim import METRICS, simulate
+from .executors import session
 from .settings import FACTORS, SETTING_TITLE, check_experiment_args, scenario_for
 from .sweep import rows_by_method_m, summarize, sweep
 
@@ -93,16 +94,17 @@ def _policies(out: Path, retrain: bool, quick: bool, seed: int) -> dict[str, Pat
         if not retrain:
             logs[name] = shipped_policy_path(name).with_name(f"{name}_returns.csv")
             continue
-        from ..cli import _train, build_parser
+        from ..train_command import parse_train_command, train
 
-        argv = shlex.split(json.loads(shipped_policy_path(name).read_text())["meta"]["command"])[1:]
-        args = build_parser().parse_args(argv)
+        recorded = json.loads(shipped_policy_path(name).read_text())["meta"]["command"]
+        argv = shlex.split(recorded)[1:]
+        args = parse_train_command(recorded)
         args.seed, args.out, args.name = seed, str(out / "policies"), name
         if quick:
             args.epochs = max(1, args.epochs // 5)
         args.epochs_given = True
         cmd = shlex.join(["tailwncs", *argv]) + f"  # rerun with --seed {seed} --epochs {args.epochs}"
-        _train(args, command=cmd)
+        train(args, command=cmd)
         logs[name] = out / "policies" / f"{name}_returns.csv"
     return logs
 
@@ -145,33 +147,35 @@ def reproduce(
     }
     paper_gpr = {k: Scenario.model_fields[k].default for k in RESIDUAL_GPR}
     rows: dict[str, dict[tuple[str, int], dict[str, Any]]] = {}
-    for name, (ms, r, ov) in plan.items():
-        # Each setting is a sweep over M (the sweep machinery: resumable store, any executor);
-        # Full+ keeps the paper's GPR for its residuals, so it is a sweep of its own.
-        beyond = [v for v in BEYOND if v != "Full+" and (name == "paper" or v not in PAPER_ONLY)]
-        groups = [(list(VARIANTS) + (beyond if name != "linearized" else []), {})]
-        if name != "linearized":
-            groups.append((["Full+"], paper_gpr))
-        rows[name] = {}
-        for k, (methods, extra) in enumerate(groups):
-            spec = _setting_spec(name, methods, ms, r, horizon, seed, {**ov, **extra})
-            table = sweep(spec, out / name / ("store" if k == 0 else "store-residual"), executor, address)
-            rows[name].update(rows_by_method_m(table))
-    _write_summaries(out, rows)
-    figs_pred = _prediction_figure(out, runs, horizon, seed, overrides["paper"])
-    v_rows, v_fig = v_sweep(
-        out / "v_sweep", runs=4 if quick else 20, horizon=horizon, seed=seed, executor=executor, address=address
-    )
-    figs_pred.update(v_fig)
-    table = ablate(
-        out / "ablation",
-        quick=quick,
-        seed=seed,
-        runs=ablation_runs,
-        horizon=horizon,
-        executor=executor,
-        address=address,
-    )
+    # Every sweep on one executor session (one Ray instance for all of them).
+    with session(executor, address):
+        for name, (ms, r, ov) in plan.items():
+            # Each setting is a sweep over M (the sweep machinery: resumable store, any executor);
+            # Full+ keeps the paper's GPR for its residuals, so it is a sweep of its own.
+            beyond = [v for v in BEYOND if v != "Full+" and (name == "paper" or v not in PAPER_ONLY)]
+            groups = [(list(VARIANTS) + (beyond if name != "linearized" else []), {})]
+            if name != "linearized":
+                groups.append((["Full+"], paper_gpr))
+            rows[name] = {}
+            for k, (methods, extra) in enumerate(groups):
+                spec = _setting_spec(name, methods, ms, r, horizon, seed, {**ov, **extra})
+                table = sweep(spec, out / name / ("store" if k == 0 else "store-residual"), executor, address)
+                rows[name].update(rows_by_method_m(table))
+        _write_summaries(out, rows)
+        figs_pred = _prediction_figure(out, runs, horizon, seed, overrides["paper"])
+        v_rows, v_fig = v_sweep(
+            out / "v_sweep", runs=4 if quick else 20, horizon=horizon, seed=seed, executor=executor, address=address
+        )
+        figs_pred.update(v_fig)
+        table = ablate(
+            out / "ablation",
+            quick=quick,
+            seed=seed,
+            runs=ablation_runs,
+            horizon=horizon,
+            executor=executor,
+            address=address,
+        )
     from .leaderboard import LEARNED_M, codesign_ablation, leaderboard, learned_by_m, plot_learned_by_m
 
     lb_runs = min(runs, 4 if quick else 20)

@@ -1,6 +1,6 @@
 """The two settings the reproduction compares, and the factors that separate them.
 
-``paper``: the paper as written (DESIGN.md's defaults) on the nonlinear mountain car of Section V.
+``paper``: the paper as written (the defaults of docs/model.md) on the nonlinear mountain car of Section V.
 ``authors``: the authors' published simulation scripts (:meth:`tailwncs.Scenario.authors`).
 ``linearized``: the paper as written on the linearized plant of eq. (31) (an appendix).
 
@@ -158,7 +158,7 @@ def check_experiment_args(runs: int | None, horizon: int, seed: int, executor: s
     """The arguments reproduce and ablate share: ``runs`` None (the default) or an integer >= 2
     (confidence intervals need two runs; 0 is not "the default"), ``horizon`` >= 1, ``seed`` >= 0."""
     from .._convert import integer
-    from .sweep import EXECUTORS
+    from .executors import EXECUTORS
 
     if runs is not None:
         integer(runs, "runs", minimum=2)

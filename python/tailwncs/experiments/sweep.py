@@ -56,7 +56,8 @@ import numpy as np
 from .._convert import describe, located
 from ..errors import InvalidInputError, StoreBusyError, TailwncsError
 from ..scenario import Scenario, SystemConfig
-from ..sim import METRICS, Result, resolve_method, simulate
+from ..sim import METRICS, resolve_method
+from .executors import EXECUTORS, ROW_METRICS, Chunk, run_chunks
 from .settings import scenario_for
 
 if sys.version_info >= (3, 11):
@@ -64,22 +65,10 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-EXECUTORS = ("local", "ray")
 #: The store's own files, named so that Parquet readers skip them.
 MANIFEST, LOCK, SUPERSEDED = "_sweep.json", "_sweep.lock", "_superseded"
-ROW_METRICS = (*METRICS, "fairness", "ca_differs", "diverged_slot")
 _SYSTEM_FIELDS = set(SystemConfig.model_fields)
 _SCENARIO_FIELDS = set(Scenario.model_fields) - {"systems"}
-
-
-@dataclass(frozen=True)
-class Chunk:
-    """Runs ``start .. start + runs - 1`` of one method on one cell."""
-
-    cell: int
-    method: str
-    start: int
-    runs: int
 
 
 @dataclass
@@ -207,25 +196,6 @@ class SweepSpec:
 def scenario_hash(scenario: Scenario) -> str:
     text = json.dumps(scenario.model_dump(mode="json"), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def run_chunk(scenario: Scenario, chunk: Chunk, horizon: int, seed: int) -> dict[str, np.ndarray]:
-    """The rows of one chunk: a pure function of (scenario, method, seed, run range)."""
-    res = simulate(scenario, chunk.method, runs=chunk.runs, horizon=horizon, seed=seed, run_offset=chunk.start)
-    return chunk_rows(res, chunk.start)
-
-
-def chunk_rows(res: Result, start: int) -> dict[str, np.ndarray]:
-    per_system_total = res.comm_cost + res.stability_cost + res.control_cost
-    with np.errstate(invalid="ignore"):
-        fairness = per_system_total.std(axis=1) if res.num_systems > 1 else np.zeros(res.runs)
-    rows: dict[str, np.ndarray] = {"run": np.arange(start, start + res.runs, dtype=np.int64)}
-    for m in METRICS:
-        rows[m] = res.per_run(m)
-    rows["fairness"] = fairness
-    rows["ca_differs"] = res.ca_differs / res.horizon
-    rows["diverged_slot"] = res.diverged_slot.astype(np.int64)
-    return rows
 
 
 def _part_name(chunk: Chunk, key: str) -> str:
@@ -383,13 +353,7 @@ def _sweep_locked(
             if on_chunk is not None:
                 on_chunk(chunk)
 
-        if executor == "local":
-            for chunk in todo:
-                done(chunk, run_chunk(scenarios[chunk.cell], chunk, spec.horizon, spec.seed))
-        else:
-            from .executors import run_ray
-
-            run_ray(scenarios, todo, spec.horizon, spec.seed, address, done)
+        run_chunks(executor, scenarios, todo, spec.horizon, spec.seed, address, done)
     return load(out, sorted(names.values()))
 
 

@@ -1,4 +1,4 @@
-"""ARIMA(p, d, q) one-step prediction, numpy reference of ``crates/tailcore/src/arima.rs`` (DESIGN.md "ARIMA").
+"""ARIMA(p, d, q) one-step prediction, numpy reference of ``crates/tailcore/src/arima.rs`` (docs/model.md "ARIMA").
 
 Unlike the other reference modules this one follows the Rust algorithm step by step, down to the
 order of the sums, because an iterative fit is only reproducible if every step is the same:

@@ -1,4 +1,4 @@
-"""Wireless uplink, numpy reference of ``crates/tailcore/src/channel.rs`` (DESIGN.md "Channel", "MMSE").
+"""Wireless uplink, numpy reference of ``crates/tailcore/src/channel.rs`` (docs/model.md "Channel", "MMSE").
 
 Unit conversions, the real-composite channel F built from standard normals (eq. 2), the uplink SNR
 (eq. 3), the power policies and the linear MMSE receiver in the literal form of eq. (4)-(5).

@@ -1,4 +1,4 @@
-"""Gaussian-process prediction, numpy reference of ``crates/tailcore/src/gpr.rs`` (DESIGN.md "GPR").
+"""Gaussian-process prediction, numpy reference of ``crates/tailcore/src/gpr.rs`` (docs/model.md "GPR").
 
 Periodic kernel (eq. 16) and the RBF kernel of the authors' scripts, posterior mean and latent
 variance (eq. 17-18, 23-24), the log marginal likelihood with its analytic gradient, used to choose

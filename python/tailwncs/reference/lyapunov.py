@@ -1,6 +1,6 @@
 """Control-theoretic kernels, numpy reference of ``crates/tailcore/src/lyapunov.rs``.
 
-DESIGN.md "Control" and "Scheduling bound": the DARE and the LQR gain, the discrete Lyapunov
+docs/model.md "Control" and "Scheduling bound": the DARE and the LQR gain, the discrete Lyapunov
 equation, the fitted feedback gain (eq. 12), Upsilon/Gamma (eq. 13, 20-21) and G_l (eq. 15).
 
 The algorithms deliberately differ from the Rust ones, so that agreement is evidence of
@@ -64,8 +64,8 @@ def _lyapunov_kron(Ac: Array, Qz: Array) -> Array:
 
 
 def dlyap(Ac: ArrayLike, Qz: ArrayLike) -> Array:
-    """Z solving the DISCRETE Lyapunov equation ``Ac^T Z Ac - Z + Qz = 0`` (DESIGN.md; the paper
-    prints the continuous form under eq. 9). Raises :class:`NotSchurStableError` unless the
+    """Z solving the DISCRETE Lyapunov equation ``Ac^T Z Ac - Z + Qz = 0`` (docs/model.md "Control";
+    the paper prints the continuous form under eq. 9, a typo). Raises :class:`NotSchurStableError` unless the
     spectral radius of ``Ac`` is below one.
     """
     A = array_nd(Ac, "Ac", 2)
@@ -235,7 +235,7 @@ def _upsilon_gamma_one(
     W: Array,
     zeta: float,
 ) -> tuple[float, float]:
-    """DESIGN.md "Scheduling bound", literally."""
+    """docs/model.md "Scheduling bound" (eq. 20-21), literally."""
     BPhi = mm(B, Phi)
     M = mm(mm(BPhi.T, Z), BPhi)
     upsilon = trace(mm(M, Psi)) - trace(mm(M, V))
@@ -285,7 +285,8 @@ def upsilon_gamma(
 
     ``Upsilon = Tr[(B Phi)^T Z (B Phi) Psi] - Tr[(B Phi)^T Z (B Phi) V]``,
     ``Gamma = x^T (A_c - zeta I)^T Z (A_c - zeta I) x + Tr[(B Phi)^T Z (B Phi) Psi]
-    + Tr[(A^T Z A - zeta Z) Psi] + Tr[Z W]`` (``(B Phi)`` in the second trace, DESIGN.md).
+    + Tr[(A^T Z A - zeta Z) Psi] + Tr[Z W]`` (``(B Phi)`` in the second trace, docs/model.md
+    "Scheduling bound").
 
     Batched when ``x_hat`` is (B, D): each matrix is then either shared (2-D) or batched (3-D), and
     the result is two (B,) arrays.
@@ -329,7 +330,8 @@ def upsilon_gamma(
 
 def g_l(upsilon: float, gamma: float) -> float:
     """Scheduling lower bound, eq. (15): ``G_l(c) = min(max(c, 0), 1)`` with ``c = Gamma / Upsilon``;
-    if ``Upsilon <= 0`` it is 1 when ``Gamma > 0`` and 0 otherwise (DESIGN.md). NaN propagates.
+    if ``Upsilon <= 0`` it is 1 when ``Gamma > 0`` and 0 otherwise (docs/model.md "Scheduling bound").
+    NaN propagates.
     """
     ups, gam = scalar(upsilon, "upsilon"), scalar(gamma, "gamma")
     if ups <= 0.0:

@@ -1,4 +1,4 @@
-"""Control policies, numpy reference of ``crates/tailcore/src/policy.rs`` (DESIGN.md "Control").
+"""Control policies, numpy reference of ``crates/tailcore/src/policy.rs`` (docs/model.md "Control").
 
 A policy is described by a dict (the same content the Rust core's ``Policy`` holds):
 

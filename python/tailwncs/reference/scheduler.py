@@ -1,4 +1,4 @@
-"""Uplink schedulers, numpy reference of ``crates/tailcore/src/scheduler/`` (DESIGN.md "Control-aware scheduler").
+"""Uplink schedulers, numpy reference of ``crates/tailcore/src/scheduler/`` (docs/model.md "Control-aware scheduler").
 
 Round robin, one slot of the control-aware drift-plus-penalty rule of eq. (22), and the rules that
 price a reception (docs/model.md, decisions 21-23): the value of information (``voi_value``), the

@@ -1,4 +1,4 @@
-"""Whole-horizon WNCS simulator, numpy reference of ``crates/tailcore/src/sim.rs`` (DESIGN.md, Algorithm 1 step 2).
+"""Whole-horizon WNCS simulator, numpy reference of ``crates/tailcore/src/sim.rs`` (docs/model.md; Algorithm 1 step 2).
 
 A plain loop, one run, one slot and one plant at a time, built from the reference kernels. Per slot k:
 

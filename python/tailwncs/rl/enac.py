@@ -34,13 +34,13 @@ of order 1e-3 or less).
 from __future__ import annotations
 
 import csv
-import json
 from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._command import OUT_PLACEHOLDER
 from ..errors import InvalidInputError
 from ..policy import PolicySpec, gaussian_policy, to_json
 from ..reference.policy import GAUSSIAN_STD_EPS
@@ -211,9 +211,9 @@ def train_gaussian(
     command: str | None = None,
 ) -> TrainResult:
     """Train the linear-Gaussian policy with eNAC (module docstring) on the ``objective`` cost and
-    write ``{objective}.json`` (weights and ``meta``), ``{objective}_returns.csv`` (per epoch: the
-    evaluation's mean, std and undiscounted mean return), ``{objective}_meta.json`` and
-    ``{objective}_command.txt`` to ``out``.
+    write ``{objective}.json`` (weights and ``meta``: the settings and the call, with ``out='DIR'``
+    for the output directory, unless ``command`` gives it) and ``{objective}_returns.csv`` (per
+    epoch: the evaluation's mean, std and undiscounted mean return) to ``out``.
 
     W_mu starts at 0 and every entry of W_sigma at ``init_std``. Randomness: the children of
     ``numpy.random.default_rng(seed)``: the first draws the training episodes, the second the
@@ -255,7 +255,8 @@ def train_gaussian(
     if command is None:
         args = ", ".join(f"{k}={v!r}" for k, v in settings.items())
         sys_arg = "" if system == AUTHORS_SYSTEM else ", system=SystemConfig(...)"
-        command = f"tailwncs.rl.enac.train_gaussian({args}{sys_arg}, out={str(out)!r})"
+        # The output directory is the machine's own: a placeholder, as ``tailwncs train`` records.
+        command = f"tailwncs.rl.enac.train_gaussian({args}{sys_arg}, out={OUT_PLACEHOLDER!r})"
 
     def evaluate(spec: PolicySpec) -> tuple[np.ndarray, np.ndarray]:
         disc, ret, _ = rollout(plant, spec, eval_episodes, eval_rng, horizon, discount, init_range, False)
@@ -302,6 +303,4 @@ def train_gaussian(
     }
     policy_path = out / f"{objective}.json"
     policy_path.write_text(to_json(spec, meta))
-    (out / f"{objective}_command.txt").write_text(command + "\n")
-    (out / f"{objective}_meta.json").write_text(json.dumps(meta, indent=1))
     return TrainResult(policy_path, log_path, np.array(returns), spec)

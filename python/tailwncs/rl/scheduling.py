@@ -39,8 +39,6 @@ from ._vec import VecEnvAttrs
 #: Feature columns of an observation row, and the row with its validity flag.
 FEATURES = 6
 ROW = FEATURES + 1
-#: Names of the feature columns.
-FEATURE_NAMES = ("log1p_aoi", "eligible", "p_hat", "log1p_tr_q_psi", "log1p_predicted_cost", "asinh_voi")
 
 ScenarioArg = Scenario | Callable[[int], Scenario] | None
 

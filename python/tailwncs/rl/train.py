@@ -7,8 +7,6 @@ discounted return of each epoch's episodes is logged to CSV for the convergence 
 from __future__ import annotations
 
 import csv
-import json
-import shlex
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .._command import portable_command
 from ..errors import InvalidInputError
 from ..policy import to_json
 from ..scenario import SystemConfig
@@ -58,12 +57,14 @@ def train(
 ) -> TrainResult:
     """Train a policy on the ``objective`` cost (an MLP actor has ``hidden`` tanh layers: small, since
     the simulator evaluates it for every system every slot) and write ``{name}.json`` (plain weights;
-    ``name`` defaults to the objective), ``{name}_returns.csv``, the SB3 model zip and the command
-    that produced them to ``out``. ``system`` is the plant (default the linearized mountain car).
-    ``aoi_period`` > 1 trains under stale information (see ``TailControlVecEnv``); ``num_systems``
-    (M or a range drawn per episode) trains on what the simulator gives a controller
-    (``information.py``: round robin receptions through the paper's channel, ``predictor``
-    between them, the policy input of ``observation``), ``horizon`` steps from ``init_state``."""
+    ``name`` defaults to the objective; its ``meta`` records the plant, the information trained on,
+    the settings and the command, with ``--out DIR`` for the output directory: ``_command.py``),
+    ``{name}_returns.csv`` and the SB3 model ``{name}_{algo}_{policy}.zip`` to ``out``. ``system``
+    is the plant (default the linearized mountain car). ``aoi_period`` > 1 trains under stale
+    information (see ``TailControlVecEnv``); ``num_systems`` (M or a range drawn per episode) trains
+    on what the simulator gives a controller (``information.py``: round robin receptions through
+    the paper's channel, ``predictor`` between them, the policy input of ``observation``),
+    ``horizon`` steps from ``init_state``."""
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
@@ -205,11 +206,10 @@ def train(
         "seed": seed,
         "hidden": list(hidden) if policy == "mlp" else [],
         "final_mean_discounted_return": returns[-1] if returns else None,
-        "command": command or "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        "command": command or portable_command(sys.argv[1:]),
     }
+    # The policy file is the one record of the run: its weights and, under "meta", this.
     policy_path = out / f"{name}.json"
     policy_path.write_text(to_json(spec, meta))
     model.save(out / f"{name}_{algo}_{policy}.zip")
-    (out / f"{name}_command.txt").write_text(meta["command"] + "\n")
-    (out / f"{name}_meta.json").write_text(json.dumps(meta, indent=1))
     return TrainResult(policy_path, log_path, np.array(returns), spec)

@@ -2,18 +2,16 @@
 permutation-equivariant ``ScorerPolicy`` on ``SchedulingVecEnv`` (one WNCS per env, one slot per
 step, reward -(1/M) sum_m stage cost, eq. 7), exported to the plain-weight scorer spec.
 
-Writes, like ``rl/train.py``: ``{name}.json`` (the scorer spec with the run's meta),
-``{name}_returns.csv`` (per rollout: env steps, mean undiscounted return of the episodes finished
-in it, wall seconds), ``{name}_meta.json`` (hyperparameters, versions, timing breakdown),
-``{name}_command.txt`` and the SB3 model ``{name}_ppo.zip``.
+Writes, like ``rl/train.py``: ``{name}.json`` (the scorer spec with the run's ``meta``:
+hyperparameters, versions, timing breakdown and the command, with ``--out DIR`` for the output
+directory), ``{name}_returns.csv`` (per rollout: env steps, mean undiscounted return of the
+episodes finished in it, wall seconds) and the SB3 model ``{name}_ppo.zip``.
 """
 
 from __future__ import annotations
 
 import csv
-import json
 import platform
-import shlex
 import sys
 import time
 from collections.abc import Sequence
@@ -23,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .._command import portable_command
 from ..errors import InvalidInputError
 from ..experiments.leaderboard import plot_learning_curve
 from ..policy import to_json
@@ -305,11 +304,10 @@ def train_scheduler(
             "steps_per_s": model.num_timesteps / wall if wall > 0 else None,
         },
         "versions": _versions(),
-        "command": command or "tailwncs " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        "command": command or portable_command(sys.argv[1:]),
     }
+    # The weights file is the one record of the run: the scorer and, under "meta", this.
     weights_path = out / f"{name}.json"
     weights_path.write_text(to_json(spec, meta))
     model.save(out / f"{name}_ppo.zip")
-    (out / f"{name}_command.txt").write_text(meta["command"] + "\n")
-    (out / f"{name}_meta.json").write_text(json.dumps(meta, indent=1))
     return SchedulerTrainResult(weights_path, log_path, np.array(returns), spec, meta)

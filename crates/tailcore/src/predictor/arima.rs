@@ -11,7 +11,7 @@ use crate::arima::{
     arima_fit_forecast_batch, arima_fit_forecast_ws, pass_fast_order, ArimaOrder, BatchWorkspace,
     Fitted,
 };
-use crate::sim::ArimaData;
+use crate::config::{ArimaData, SimConfig};
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
 
@@ -181,6 +181,11 @@ pub fn predict_batch<const D: usize>(
 }
 
 impl<const D: usize, const N: usize> Predict<D, N> for ArimaPredictor<D> {
+    fn from_config(cfg: &SimConfig, _x0: SVector<f64, D>) -> Self {
+        let a = &cfg.predictor.arima;
+        ArimaPredictor::new(a.order, a.window, a.data, cfg.run.horizon)
+    }
+
     fn predict(&mut self, k: usize, ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
         let w = ctx.model.w;
         if self.fits() {

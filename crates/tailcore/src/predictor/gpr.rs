@@ -4,85 +4,13 @@
 //! bounded maximum likelihood whenever the training window changes. Psi = diag(latent variance).
 
 use super::{Context, Model, Observation, Predict, PredictionOut};
+use crate::config::SimConfig;
 use crate::draws::Source;
-use crate::error::{Error, Result};
-use crate::gpr::{
-    gpr_fit_ml_unchecked, GprFactor, GprHyper, Kernel, RefitBounds, FIXED_WINDOW, REFIT_MAX_N,
-};
+use crate::gpr::{gpr_fit_ml_unchecked, GprFactor, GprHyper, Kernel, FIXED_WINDOW};
 use nalgebra::{Const, Dyn, SMatrix, SVector};
 use std::collections::VecDeque;
 
-/// What the GP is trained on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum GprData {
-    /// The last `window` successful receptions (time, x_tilde).
-    Receptions,
-    /// The last `window` entries of the per-slot series of used states (the received estimate,
-    /// else the controller's own prediction), leaving out the newest `lag` entries.
-    Series,
-}
-
-/// What the GP models.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum GprTarget {
-    /// The state itself (the paper).
-    State,
-    /// The residuals of the controller's model rollout (`residual.rs`).
-    Residual,
-}
-
-/// Every option of the GPR predictor.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GprOptions {
-    pub kernel: Kernel,
-    /// Hyperparameters, or the first starting point of the refit (h, l) and its fixed s and noise.
-    pub hyper: GprHyper,
-    pub data: GprData,
-    pub window: usize,
-    pub lag: usize,
-    /// Refit (h, l) by maximum likelihood each time the training window changes.
-    pub refit: bool,
-    /// Random starting points of each refit besides `hyper` (uniform in the log box).
-    pub restarts: usize,
-    pub bounds: RefitBounds,
-    pub target: GprTarget,
-}
-
-impl GprOptions {
-    pub fn validate(&self) -> Result<()> {
-        self.hyper.validate()?;
-        if self.window == 0 {
-            return Err(Error::invalid("gpr_window", "a window size >= 1", "0"));
-        }
-        if self.target == GprTarget::Residual && (self.refit || self.data != GprData::Receptions) {
-            return Err(Error::invalid(
-                "gpr_target",
-                "'residual' with gpr_hyper = 'fixed' and gpr_data = 'receptions' (the residuals are per reception)",
-                "'residual'",
-            ));
-        }
-        if self.refit {
-            self.bounds.validate()?;
-            if self.window > REFIT_MAX_N {
-                return Err(Error::invalid(
-                    "gpr_window",
-                    format!("<= {REFIT_MAX_N} with gpr_hyper = 'per-slot'"),
-                    format!("{}", self.window),
-                ));
-            }
-        }
-        Ok(())
-    }
-
-    /// Uniform draws per refit event of one system: D x restarts x 2.
-    pub fn restart_draws(&self, d: usize) -> usize {
-        if self.refit {
-            d * self.restarts * 2
-        } else {
-            0
-        }
-    }
-}
+pub use crate::config::{GprData, GprOptions, GprTarget};
 
 /// A factored posterior (also the residual GPR's): the fixed-size padded factor for small windows,
 /// a dynamic one beyond.
@@ -208,6 +136,10 @@ impl<const D: usize> GprPredictor<D> {
 }
 
 impl<const D: usize, const N: usize> Predict<D, N> for GprPredictor<D> {
+    fn from_config(cfg: &SimConfig, _x0: SVector<f64, D>) -> Self {
+        GprPredictor::new(cfg.predictor.gpr)
+    }
+
     fn predict(&mut self, k: usize, ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
         // The kernel matrix changes only with the training window: factor (and refit) once per
         // change, i.e. once per reception on receptions, every slot on the series.

@@ -3,6 +3,7 @@
 //! (without fusing the prior). P_0 = 0 since x_0 is known.
 
 use super::{Context, Model, Observation, Predict, PredictionOut};
+use crate::config::SimConfig;
 use nalgebra::{SMatrix, SVector};
 
 pub struct KalmanPredictor<const D: usize> {
@@ -20,6 +21,10 @@ impl<const D: usize> KalmanPredictor<D> {
 }
 
 impl<const D: usize, const N: usize> Predict<D, N> for KalmanPredictor<D> {
+    fn from_config(_cfg: &SimConfig, x0: SVector<f64, D>) -> Self {
+        KalmanPredictor::new(x0)
+    }
+
     fn predict(&mut self, _k: usize, _ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
         (self.x, self.p)
     }

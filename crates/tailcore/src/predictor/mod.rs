@@ -2,13 +2,8 @@
 //! plant in a slot without a fresh state. One file per predictor, one small interface:
 //! `predict(k) -> (x_hat, Psi)` before the slot's reception, `observe(..)` after the slot.
 
-pub mod arima;
-pub mod gpr;
-pub mod kalman;
-pub mod none;
-pub mod residual;
-
 use crate::arima::ArimaWorkspace;
+use crate::config::{PredictorKind, SimConfig};
 use crate::draws::Draws;
 use nalgebra::{SMatrix, SVector};
 
@@ -55,6 +50,11 @@ pub struct Observation<const D: usize, const N: usize> {
 
 /// The interface every predictor implements.
 pub trait Predict<const D: usize, const N: usize> {
+    /// The predictor of a system starting at `x0`, with the options of a validated `cfg` (its
+    /// factory).
+    fn from_config(cfg: &SimConfig, x0: SVector<f64, D>) -> Self
+    where
+        Self: Sized;
     /// (x_hat, Psi) for slot k, from what the controller knows before this slot's reception.
     fn predict(&mut self, k: usize, ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D>;
     /// Learns from the finished slot.
@@ -63,39 +63,46 @@ pub trait Predict<const D: usize, const N: usize> {
 
 pub type PredictionOut<const D: usize> = (SVector<f64, D>, SMatrix<f64, D, D>);
 
-/// The predictors, dispatched statically.
-pub enum Predictor<const D: usize, const N: usize> {
-    None(none::NoPrediction),
-    Arima(arima::ArimaPredictor<D>),
-    Gpr(gpr::GprPredictor<D>),
-    Kalman(kalman::KalmanPredictor<D>),
-    Residual(residual::ResidualGpr<D>),
+macro_rules! declare_predictors {
+    ($($variant:ident $module:ident :: $ty:ident $name:literal,)+) => {
+        $(pub mod $module;)+
+
+        /// The predictors, dispatched statically (the table is `predictors!` in lib.rs).
+        pub enum Predictor<const D: usize, const N: usize> {
+            $($variant($module::$ty<D>),)+
+        }
+
+        impl<const D: usize, const N: usize> Predictor<D, N> {
+            /// The predictor `kind` of a system starting at `x0`, built by its own
+            /// `Predict::from_config` with the options of `cfg`.
+            pub fn from_config(cfg: &SimConfig, kind: PredictorKind, x0: SVector<f64, D>) -> Self {
+                match kind {
+                    $(PredictorKind::$variant => {
+                        Predictor::$variant(<$module::$ty<D> as Predict<D, N>>::from_config(cfg, x0))
+                    })+
+                }
+            }
+
+            pub fn predict(&mut self, k: usize, ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
+                match self {
+                    $(Predictor::$variant(p) => p.predict(k, ctx),)+
+                }
+            }
+
+            pub fn observe(&mut self, obs: &Observation<D, N>, model: &Model<'_, D, N>) {
+                match self {
+                    $(Predictor::$variant(p) => p.observe(obs, model),)+
+                }
+            }
+        }
+    };
 }
+predictors!(declare_predictors);
 
 impl<const D: usize, const N: usize> Predictor<D, N> {
     /// Whether the controller acts on a prediction when no fresh state arrived (V1 does not:
     /// without a predictor it applies u = 0).
     pub fn acts_without_reception(&self) -> bool {
         !matches!(self, Predictor::None(_))
-    }
-
-    pub fn predict(&mut self, k: usize, ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
-        match self {
-            Predictor::None(p) => Predict::<D, N>::predict(p, k, ctx),
-            Predictor::Arima(p) => p.predict(k, ctx),
-            Predictor::Gpr(p) => p.predict(k, ctx),
-            Predictor::Kalman(p) => p.predict(k, ctx),
-            Predictor::Residual(p) => p.predict(k, ctx),
-        }
-    }
-
-    pub fn observe(&mut self, obs: &Observation<D, N>, model: &Model<'_, D, N>) {
-        match self {
-            Predictor::None(p) => Predict::<D, N>::observe(p, obs, model),
-            Predictor::Arima(p) => p.observe(obs, model),
-            Predictor::Gpr(p) => p.observe(obs, model),
-            Predictor::Kalman(p) => p.observe(obs, model),
-            Predictor::Residual(p) => p.observe(obs, model),
-        }
     }
 }

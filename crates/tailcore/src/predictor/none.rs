@@ -2,10 +2,16 @@
 //! the controller applies u = 0 in slots without a fresh state.
 
 use super::{Context, Model, Observation, Predict, PredictionOut};
+use crate::config::SimConfig;
+use nalgebra::SVector;
 
-pub struct NoPrediction;
+pub struct NoPrediction<const D: usize>;
 
-impl<const D: usize, const N: usize> Predict<D, N> for NoPrediction {
+impl<const D: usize, const N: usize> Predict<D, N> for NoPrediction<D> {
+    fn from_config(_cfg: &SimConfig, _x0: SVector<f64, D>) -> Self {
+        NoPrediction
+    }
+
     fn predict(&mut self, _k: usize, ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
         (ctx.last_rx, *ctx.model.w)
     }

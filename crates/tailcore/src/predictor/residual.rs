@@ -14,6 +14,7 @@
 
 use super::gpr::Factor;
 use super::{Context, Model, Observation, Predict, PredictionOut};
+use crate::config::SimConfig;
 use crate::gpr::{GprHyper, Kernel};
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
@@ -77,6 +78,11 @@ impl<const D: usize> ResidualGpr<D> {
 }
 
 impl<const D: usize, const N: usize> Predict<D, N> for ResidualGpr<D> {
+    fn from_config(cfg: &SimConfig, x0: SVector<f64, D>) -> Self {
+        let g = &cfg.predictor.gpr;
+        ResidualGpr::new(g.kernel, g.hyper, g.window, x0)
+    }
+
     fn predict(&mut self, k: usize, _ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
         let (_, var) = self.residual(k as f64);
         (self.x, self.p + SMatrix::<f64, D, D>::identity() * var)

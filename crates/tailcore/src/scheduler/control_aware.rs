@@ -6,6 +6,7 @@
 use super::{
     ca_update, ca_weight, least_negative, want, CaParams, Outcome, Queues, Schedule, SlotView,
 };
+use crate::config::SimConfig;
 
 pub struct ControlAware {
     prm: CaParams,
@@ -14,7 +15,7 @@ pub struct ControlAware {
 }
 
 impl ControlAware {
-    /// Queues start at (B_max, 1, 1) with B_max = the horizon K (DESIGN.md).
+    /// Queues start at (B_max, 1, 1) with B_max = the horizon K (docs/design.md, "Control-aware scheduler").
     pub fn new(prm: CaParams, systems: usize) -> Self {
         ControlAware {
             prm,
@@ -25,6 +26,18 @@ impl ControlAware {
 }
 
 impl Schedule for ControlAware {
+    fn from_config(cfg: &SimConfig) -> Self {
+        ControlAware::new(
+            CaParams {
+                v: cfg.scheduler.v,
+                psi_beta: cfg.comm.psi_beta,
+                psi_p: cfg.comm.psi_p,
+                b_max: cfg.run.horizon as f64,
+            },
+            cfg.systems.len(),
+        )
+    }
+
     fn needs_bound(&self) -> bool {
         true
     }

@@ -17,6 +17,7 @@
 //! Large V favours the control cost; small V the budgets, so V moves along a cost/AoI/power curve.
 
 use super::{want, Outcome, Schedule, SlotView};
+use crate::config::SimConfig;
 
 pub struct Dpp {
     pub v: f64,
@@ -44,6 +45,17 @@ impl Dpp {
 }
 
 impl Schedule for Dpp {
+    fn from_config(cfg: &SimConfig) -> Self {
+        let sc = &cfg.scheduler;
+        Dpp::new(
+            sc.v,
+            sc.voi_horizon,
+            sc.dpp_aoi_budget,
+            sc.dpp_power_budget,
+            cfg.systems.len(),
+        )
+    }
+
     fn pricing(&self) -> Option<usize> {
         Some(self.horizon)
     }

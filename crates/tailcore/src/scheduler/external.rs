@@ -3,12 +3,19 @@
 //! environment can show what the base station knows.
 
 use super::{Schedule, SlotView};
+use crate::config::SimConfig;
 
 pub struct External {
     pub horizon: usize,
 }
 
 impl Schedule for External {
+    fn from_config(cfg: &SimConfig) -> Self {
+        External {
+            horizon: cfg.scheduler.voi_horizon,
+        }
+    }
+
     fn pricing(&self) -> Option<usize> {
         Some(self.horizon)
     }

@@ -9,11 +9,10 @@
 //! asinh(VoI) with the value of information of voi.rs over the config's look-ahead.
 
 use super::{top_by, want, Loops, Schedule, SlotView};
-use crate::error::{check_finite, Error, Result};
-use crate::policy::{check_layers, tanh, Activation, Layer};
+use crate::config::SimConfig;
 
 /// Features per system.
-pub const FEATURES: usize = 6;
+pub use crate::observation::SCHEDULER_FEATURES as FEATURES;
 
 /// The features of every system into `out` (M x FEATURES, row-major), from the slot's view; the
 /// view's `loops` must be filled (the scheduler prices).
@@ -49,55 +48,7 @@ pub fn system_features(view: &SlotView<'_>, loops: &Loops, m: usize) -> [f64; FE
     ]
 }
 
-/// The scoring network: hidden layers with `activation`, a linear output layer of one unit.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Scorer {
-    pub layers: Vec<Layer>,
-    pub activation: Activation,
-    pub nobody: f64,
-}
-
-impl Scorer {
-    pub fn validate(&self) -> Result<()> {
-        let width = check_layers("scorer", &self.layers, FEATURES)?;
-        if width != 1 {
-            return Err(Error::invalid(
-                "scorer.layers",
-                "a last layer of 1 output (the score)",
-                format!("{width} outputs"),
-            ));
-        }
-        check_finite("scorer.nobody", [self.nobody].iter())
-    }
-
-    /// The score of one system: each unit is bias + w_0 a_0 + w_1 a_1 + ... in that order
-    /// (the numpy reference sums the same way), the units' sums advancing together over the
-    /// input-major weights rather than one latency-bound chain each.
-    pub fn score(&self, f: &[f64], buf: &mut (Vec<f64>, Vec<f64>)) -> f64 {
-        let (a, b) = buf;
-        a.clear();
-        a.extend_from_slice(f);
-        let last = self.layers.len() - 1;
-        for (i, l) in self.layers.iter().enumerate() {
-            b.clear();
-            b.extend_from_slice(&l.bias);
-            for (&v, col) in a.iter().zip(l.weight_t().chunks_exact(l.n_out)) {
-                for (acc, w) in b.iter_mut().zip(col) {
-                    *acc += w * v;
-                }
-            }
-            if i < last {
-                match self.activation {
-                    Activation::Tanh => b.iter_mut().for_each(|s| *s = tanh(*s)),
-                    Activation::Relu => b.iter_mut().for_each(|s| *s = s.max(0.0)),
-                    Activation::Identity => {}
-                }
-            }
-            std::mem::swap(a, b);
-        }
-        a[0]
-    }
-}
+pub use crate::network::Scorer;
 
 /// The learned rule: the eligible systems whose score beats `nobody`, best first (ties to the
 /// lowest index; a NaN score never transmits).
@@ -124,6 +75,16 @@ impl Learned {
 }
 
 impl Schedule for Learned {
+    fn from_config(cfg: &SimConfig) -> Self {
+        let sc = &cfg.scheduler;
+        Learned::new(
+            sc.scorer
+                .clone()
+                .expect("validated: a scorer with `learned`"),
+            sc.voi_horizon,
+        )
+    }
+
     fn pricing(&self) -> Option<usize> {
         Some(self.horizon)
     }
@@ -146,6 +107,8 @@ impl Schedule for Learned {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::network::{Activation, Layer};
+    use crate::policy::tanh;
 
     fn net(nobody: f64) -> Scorer {
         // score = 2 tanh(f0 - f2) - 1 (the other features weigh 0).

@@ -7,15 +7,36 @@
 //! systems to transmit, and `update(outcome)`. The uplink has C orthogonal sub-channels; the
 //! simulator's assignment stage gives the ranked systems their channels (slot.rs).
 
-pub mod control_aware;
-pub mod dpp;
-pub mod external;
-pub mod learned;
-pub mod max_age;
-pub mod random;
-pub mod round_robin;
-pub mod voi;
-pub mod whittle;
+use crate::config::{SchedulerKind, SimConfig};
+
+macro_rules! declare_schedulers {
+    ($($variant:ident $module:ident :: $ty:ident $name:literal,)+) => {
+        $(pub mod $module;)+
+
+        /// The schedulers, dispatched statically (the table is `schedulers!` in lib.rs).
+        pub enum Scheduler {
+            $($variant($module::$ty),)+
+        }
+
+        impl Scheduler {
+            /// The scheduler of a validated `cfg`, built by its own `Schedule::from_config`.
+            pub fn from_config(cfg: &SimConfig) -> Self {
+                match cfg.scheduler.kind {
+                    $(SchedulerKind::$variant => {
+                        Scheduler::$variant(<$module::$ty as Schedule>::from_config(cfg))
+                    })+
+                }
+            }
+
+            fn inner(&mut self) -> &mut dyn Schedule {
+                match self {
+                    $(Scheduler::$variant(s) => s,)+
+                }
+            }
+        }
+    };
+}
+schedulers!(declare_schedulers);
 
 /// What the base station knows of every loop, for the schedulers that price a reception
 /// (`Schedule::pricing` is `Some(H)`); filled by the simulator's pricing stage, never otherwise.
@@ -68,6 +89,10 @@ pub struct Outcome<'a> {
 
 /// The interface every scheduler implements.
 pub trait Schedule {
+    /// The scheduler of a validated `cfg` (its factory).
+    fn from_config(cfg: &SimConfig) -> Self
+    where
+        Self: Sized;
     /// Whether `SlotView::bound` must be computed (it costs a Lyapunov solve per system).
     fn needs_bound(&self) -> bool {
         false
@@ -138,34 +163,7 @@ pub fn top_by(
     }
 }
 
-/// The schedulers, dispatched statically.
-pub enum Scheduler {
-    RoundRobin(round_robin::RoundRobin),
-    ControlAware(control_aware::ControlAware),
-    MaxAge(max_age::MaxAge),
-    Random(random::RandomScheduler),
-    Voi(voi::Voi),
-    Whittle(whittle::Whittle),
-    Dpp(dpp::Dpp),
-    Learned(Box<learned::Learned>),
-    External(external::External),
-}
-
 impl Scheduler {
-    fn inner(&mut self) -> &mut dyn Schedule {
-        match self {
-            Scheduler::RoundRobin(s) => s,
-            Scheduler::ControlAware(s) => s,
-            Scheduler::MaxAge(s) => s,
-            Scheduler::Random(s) => s,
-            Scheduler::Voi(s) => s,
-            Scheduler::Whittle(s) => s,
-            Scheduler::Dpp(s) => s,
-            Scheduler::Learned(s) => s.as_mut(),
-            Scheduler::External(s) => s,
-        }
-    }
-
     pub fn needs_bound(&mut self) -> bool {
         self.inner().needs_bound()
     }
@@ -201,7 +199,7 @@ pub struct Queues {
 }
 
 impl Queues {
-    /// Initial queues (B_max, 1, 1) with B_max = K (DESIGN.md).
+    /// Initial queues (B_max, 1, 1) with B_max = K (docs/design.md, "Control-aware scheduler").
     pub fn initial(b_max: f64) -> Self {
         Queues {
             qb: b_max,

@@ -2,10 +2,15 @@
 //! drawn uniformly from those not yet drawn (in index order) with the slot's i-th uniform.
 
 use super::{Schedule, SlotView};
+use crate::config::SimConfig;
 
 pub struct RandomScheduler;
 
 impl Schedule for RandomScheduler {
+    fn from_config(_cfg: &SimConfig) -> Self {
+        RandomScheduler
+    }
+
     fn blind(&self) -> bool {
         true
     }

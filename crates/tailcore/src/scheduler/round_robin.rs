@@ -2,10 +2,15 @@
 //! next C systems, (k C + i) mod M for i < min(C, M).
 
 use super::{round_robin, Schedule, SlotView};
+use crate::config::SimConfig;
 
 pub struct RoundRobin;
 
 impl Schedule for RoundRobin {
+    fn from_config(_cfg: &SimConfig) -> Self {
+        RoundRobin
+    }
+
     fn blind(&self) -> bool {
         true
     }

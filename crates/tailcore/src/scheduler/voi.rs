@@ -19,6 +19,7 @@
 //! are dropped).
 
 use super::{top_by, want, Schedule, SlotView};
+use crate::config::SimConfig;
 use nalgebra::{SMatrix, SVector};
 
 /// The VoI rule: the eligible system of largest `SlotView::loops.value` transmits (ties to the
@@ -29,6 +30,12 @@ pub struct Voi {
 }
 
 impl Schedule for Voi {
+    fn from_config(cfg: &SimConfig) -> Self {
+        Voi {
+            horizon: cfg.scheduler.voi_horizon,
+        }
+    }
+
     fn pricing(&self) -> Option<usize> {
         Some(self.horizon)
     }

@@ -17,6 +17,7 @@
 //! reception, so a slot costs O(M D^3) whatever the age.
 
 use super::{want, Outcome, Schedule, SlotView};
+use crate::config::{SimConfig, SystemSpec};
 
 /// Per-system constants and the running terms of the index.
 pub struct Whittle {
@@ -115,6 +116,16 @@ fn trace_prod(q: &[f64], e: &[f64], d: usize) -> f64 {
 }
 
 impl Schedule for Whittle {
+    fn from_config(cfg: &SimConfig) -> Self {
+        let flat = |f: fn(&SystemSpec) -> &Vec<f64>| -> Vec<f64> {
+            cfg.systems
+                .iter()
+                .flat_map(|s| f(s).iter().copied())
+                .collect()
+        };
+        Whittle::new(cfg.d, flat(|s| &s.a), flat(|s| &s.w), flat(|s| &s.q))
+    }
+
     fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
         super::voi::top_largest(&self.index, view.eligible, want(view), out);
     }

@@ -1,0 +1,150 @@
+//! Small dense networks evaluated natively: the layers of an MLP actor exported from
+//! stable-baselines3 (policy.rs) and of the learned scheduler's scorer (scheduler/learned.rs),
+//! with the one forward pass both use.
+
+use crate::error::{check_finite, Error, Result};
+use crate::fastmath::tanh;
+use crate::observation::SCHEDULER_FEATURES;
+
+named_kinds! {
+    /// The hidden layers' activation.
+    pub enum Activation ("activation") {
+        Tanh = "tanh",
+        Relu = "relu",
+        Identity = "identity",
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layer {
+    /// Row-major (out x in).
+    pub weight: Vec<f64>,
+    pub bias: Vec<f64>,
+    pub n_in: usize,
+    pub n_out: usize,
+    /// The weights input-major (in x out), so the forward pass is contiguous AXPYs over outputs.
+    weight_t: Vec<f64>,
+}
+
+impl Layer {
+    /// A layer from its row-major (n_out x n_in) weights and its bias.
+    pub fn new(weight: Vec<f64>, bias: Vec<f64>, n_in: usize, n_out: usize) -> Self {
+        let weight_t = if weight.len() == n_in * n_out {
+            (0..n_in * n_out)
+                .map(|idx| weight[(idx % n_out) * n_in + idx / n_out])
+                .collect()
+        } else {
+            Vec::new() // refused by `check_layers`
+        };
+        Layer {
+            weight,
+            bias,
+            n_in,
+            n_out,
+            weight_t,
+        }
+    }
+}
+
+/// Checks that `layers` chain from `n_in` inputs (each weight (out, in) row-major with its bias,
+/// all finite); returns the last layer's width. Errors name `{prefix}.layers[i]`.
+pub fn check_layers(prefix: &str, layers: &[Layer], n_in: usize) -> Result<usize> {
+    if layers.is_empty() {
+        return Err(Error::invalid(
+            &format!("{prefix}.layers"),
+            "at least one layer",
+            "none",
+        ));
+    }
+    let mut width = n_in;
+    for (i, l) in layers.iter().enumerate() {
+        let name = format!("{prefix}.layers[{i}]");
+        if l.n_in != width
+            || l.n_out == 0
+            || l.weight.len() != l.n_in * l.n_out
+            || l.weight_t.len() != l.weight.len()
+            || l.bias.len() != l.n_out
+        {
+            return Err(Error::invalid(
+                &name,
+                format!("weight ({}, {width}) and bias ({})", l.n_out, l.n_out),
+                format!(
+                    "weight of {} values for ({}, {}), bias of {}",
+                    l.weight.len(),
+                    l.n_out,
+                    l.n_in,
+                    l.bias.len()
+                ),
+            ));
+        }
+        check_finite(&name, l.weight.iter().chain(&l.bias))?;
+        width = l.n_out;
+    }
+    Ok(width)
+}
+
+/// The layers applied to `x` (hidden layers with `activation`, the last one linear); the output
+/// is the returned slice of `buf.0`.
+///
+/// Input-major: every unit's sum is bias + w_0 a_0 + w_1 a_1 + ... in that order (the numpy
+/// reference sums the same way), but the n_out sums advance together instead of one
+/// latency-bound chain each. Inlined into each caller's build (the MLP actor also has an AVX2
+/// build); Rust never fuses a * b + c on its own, so every build gives the same bits.
+#[inline(always)]
+pub fn forward_layers<'b>(
+    layers: &[Layer],
+    activation: Activation,
+    x: &[f64],
+    buf: &'b mut (Vec<f64>, Vec<f64>),
+) -> &'b [f64] {
+    let (a, b) = buf;
+    a.clear();
+    a.extend_from_slice(x);
+    let last = layers.len() - 1;
+    for (i, l) in layers.iter().enumerate() {
+        b.clear();
+        b.extend_from_slice(&l.bias);
+        for (&v, col) in a.iter().zip(l.weight_t.chunks_exact(l.n_out)) {
+            for (acc, w) in b.iter_mut().zip(col) {
+                *acc += w * v;
+            }
+        }
+        if i < last {
+            match activation {
+                Activation::Tanh => b.iter_mut().for_each(|s| *s = tanh(*s)),
+                Activation::Relu => b.iter_mut().for_each(|s| *s = s.max(0.0)),
+                Activation::Identity => {}
+            }
+        }
+        std::mem::swap(a, b);
+    }
+    a
+}
+
+/// The learned scheduler's scoring network: hidden layers with `activation`, a linear output
+/// layer of one unit (the score of a system from its features), and the score of "nobody".
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scorer {
+    pub layers: Vec<Layer>,
+    pub activation: Activation,
+    pub nobody: f64,
+}
+
+impl Scorer {
+    pub fn validate(&self) -> Result<()> {
+        let width = check_layers("scorer", &self.layers, SCHEDULER_FEATURES)?;
+        if width != 1 {
+            return Err(Error::invalid(
+                "scorer.layers",
+                "a last layer of 1 output (the score)",
+                format!("{width} outputs"),
+            ));
+        }
+        check_finite("scorer.nobody", [self.nobody].iter())
+    }
+
+    /// The score of one system from its features `f`.
+    pub fn score(&self, f: &[f64], buf: &mut (Vec<f64>, Vec<f64>)) -> f64 {
+        forward_layers(&self.layers, self.activation, f, buf)[0]
+    }
+}
