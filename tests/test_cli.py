@@ -275,20 +275,31 @@ def test_reproduce_resumes(reproduced: Path) -> None:
     assert {p: p.stat().st_mtime_ns for p in cells if p != lost} == {p: t for p, t in mtimes.items() if p != lost}
     assert len(_read_summary(out / "paper" / "summary.csv")) == 63  # 9 methods x 7 M
 
-    # a changed input is not reused: another horizon simulates new cells, the old ones are set aside
-    # (kept in _superseded/, which Parquet readers of the store skip)
-    assert main(["reproduce", "--quick", "--runs", "2", "--horizon", "61", "--out", str(out)]) == 0
+    # a changed input is not reused: another horizon simulates new cells of the setting's stores,
+    # the old ones set aside (kept in _superseded/, which Parquet readers of the store skip). The
+    # paper setting's own sweeps, as reproduce runs them (the store's superseding is test_sweep's).
+    from tailwncs.experiments.reproduce import GRID_M, setting_sweeps
+
+    rows = setting_sweeps(out / "paper", "paper", GRID_M, 2, 61, 0, {})
+    assert len(rows) == 63
     assert len(list((out / "paper").glob("store*/part-*.parquet"))) == 63
     assert len(list((out / "paper").glob("store*/_superseded/part-*.parquet"))) == 63
-    assert len(_read_summary(out / "paper" / "summary.csv")) == 63
 
 
-def test_ablate_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    out = tmp_path / "abl"
-    assert main(["ablate", "--runs", "2", "--horizon", "40", "--out", str(out)]) == 0
-    assert (out / "ablation.csv").exists() and (out / "fig_ablation.png").exists()
-    assert "decide" in (out / "report.md").read_text()
-    assert main(["ablate", "--runs", "1", "--out", str(out)]) == 2
+ABLATE = ["ablate", "--runs", "2", "--horizon", "20"]
+
+
+@pytest.fixture(scope="module")
+def ablated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ablate") / "local"
+    assert main([*ABLATE, "--out", str(out)]) == 0
+    return out
+
+
+def test_ablate_cli(ablated: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert (ablated / "ablation.csv").exists() and (ablated / "fig_ablation.png").exists()
+    assert "decide" in (ablated / "report.md").read_text()
+    assert main(["ablate", "--runs", "1", "--out", str(ablated)]) == 2
     assert "--runs" in capsys.readouterr().err
 
 
@@ -305,12 +316,10 @@ def test_fit_gpr(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     Scenario.paper(2, gpr_h=rec["h"], gpr_l=rec["l"], gpr_s=rec["s"], gpr_noise=rec["noise"])  # usable as-is
 
 
-def test_ablate_on_ray_matches_local(tmp_path: Path) -> None:
+def test_ablate_on_ray_matches_local(ablated: Path, tmp_path: Path) -> None:
     pytest.importorskip("ray")
-    args = ["ablate", "--runs", "2", "--horizon", "20"]
-    assert main([*args, "--out", str(tmp_path / "local")]) == 0
-    assert main([*args, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
-    assert (tmp_path / "local" / "ablation.csv").read_text() == (tmp_path / "ray" / "ablation.csv").read_text()
+    assert main([*ABLATE, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
+    assert (ablated / "ablation.csv").read_text() == (tmp_path / "ray" / "ablation.csv").read_text()
 
 
 def test_train_scheduler_writes_weights_curve_and_meta(tmp_path: Path) -> None:

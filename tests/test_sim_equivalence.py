@@ -113,6 +113,7 @@ def test_arima_slot_by_slot(scheduler: str) -> None:
     check_followed(BASE.replace(arima_window=12), Method(scheduler, "arima", "lqr"), runs=1, horizon=30)
 
 
+@pytest.mark.simd
 @pytest.mark.parametrize("order", [(1, 1, 0), (0, 1, 1), (1, 0, 0)])
 def test_arima_orders_slot_by_slot(order: tuple[int, int, int]) -> None:
     scenario = G_L_QUIET.replace(arima_window=12, arima_order=order)
@@ -195,6 +196,7 @@ POLICIES = {
 }
 
 
+@pytest.mark.simd
 @pytest.mark.parametrize("method", ["round_robin+none", "control_aware+kalman", "control_aware+gpr"])
 @pytest.mark.parametrize("policy", list(POLICIES))
 def test_policies(policy: str, method: str) -> None:
@@ -223,6 +225,7 @@ def test_default_gpr_slot_by_slot(policy: str) -> None:
     check_followed(scenario, Method("control_aware", "gpr", POLICIES.get(policy, policy)))
 
 
+@pytest.mark.simd
 @pytest.mark.parametrize("name", ["V1", "V4", "Full"])
 def test_presets(name: str) -> None:
     method = METHODS[name]
@@ -231,6 +234,7 @@ def test_presets(name: str) -> None:
     check(BASE, name)
 
 
+@pytest.mark.simd
 @pytest.mark.parametrize("name", ["V2", "V3"])
 def test_arima_presets_slot_by_slot(name: str) -> None:
     method = METHODS[name]
@@ -244,6 +248,7 @@ def test_arima_presets_slot_by_slot(name: str) -> None:
 # ----------------------------------------------------------------------------------------------
 
 
+@pytest.mark.simd
 @pytest.mark.parametrize("power", ["fixed", "inversion"])
 @pytest.mark.parametrize("channel", ["complex", "real"])
 def test_channels_and_power(channel: str, power: str) -> None:
@@ -263,6 +268,7 @@ def test_noise_omega_and_prior() -> None:
     check(scenario.replace(channel="real", power="fixed", gamma0_db=30.0), Method("max_age", "gpr", "lqr"))
 
 
+@pytest.mark.simd
 def test_mountain_car() -> None:
     """The nonlinear plant, under LQR (its random-MLP closed loop is chaotic: round-off grows without bound)."""
     scenario = Scenario.paper(3, system={"plant": "mountain_car", "x0": [-0.5, 0.0]})
@@ -274,6 +280,7 @@ def test_mountain_car() -> None:
     check(inversion, Method("control_aware", "kalman", "lqr"))
 
 
+@pytest.mark.simd
 def test_heterogeneous_fleet_of_mountain_cars() -> None:
     cars = BASE.replace(
         systems=[
@@ -456,6 +463,7 @@ def test_arima_whole_runs(scheduler: str) -> None:
     check(BASE, method, tol={"rtol": tol, "atol": tol})
 
 
+@pytest.mark.simd
 @pytest.mark.parametrize("name", ["V2", "V3"])
 def test_arima_presets_whole_runs(name: str) -> None:
     method = METHODS[name]

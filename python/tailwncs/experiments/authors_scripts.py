@@ -17,6 +17,7 @@ quantity is the scripts' ``cal_cost``: state (stability) + control cost averaged
 from __future__ import annotations
 
 import csv
+import json
 import math
 from collections import defaultdict
 from importlib import resources
@@ -119,11 +120,43 @@ def _cost(sc: Scenario, method: str, runs: int, horizon: int, seed: int) -> tupl
     return float(v.mean()), ci
 
 
-def compare(runs: int, seed: int, path: str | Path | None = None) -> list[dict[str, Any]]:
+def compare(
+    runs: int, seed: int, path: str | Path | None = None, cache: str | Path | None = None
+) -> list[dict[str, Any]]:
     """Each row of :func:`scripts_table` beside this package: clean, as published, and each bug
-    alone (``bugs``: name -> cost), at the scripts' M and horizon."""
+    alone (``bugs``: name -> cost), at the scripts' M and horizon.
+
+    With ``cache`` (a JSON file), rows computed before for the same runs, seed and table are read
+    back instead of simulated again (a resumed ``reproduce``), and new ones are written there."""
+    table = scripts_table(path)
+    cols = ("method", "num_systems", "horizon", "script_runs", "script_cost", "script_min", "script_max")
+    key = json.loads(
+        json.dumps({"runs": runs, "seed": seed, "rows": [[r[c] for c in cols] for r in table]}, default=_plain)
+    )
+    if cache is not None:
+        cache = Path(cache)
+        try:
+            stored = json.loads(cache.read_text())
+        except (OSError, ValueError):
+            stored = None
+        if isinstance(stored, dict) and stored.get("key") == key:
+            return stored["rows"]
+    out = _compare(table, runs, seed)
+    if cache is not None:
+        tmp = cache.with_name(cache.name + ".tmp")
+        tmp.write_text(json.dumps({"key": key, "rows": out}, default=_plain))
+        tmp.replace(cache)  # atomic: an interrupted run leaves the old cache or none
+    return out
+
+
+def _plain(x: Any) -> Any:
+    """numpy scalars as Python numbers for JSON."""
+    return x.item() if isinstance(x, np.generic) else str(x)
+
+
+def _compare(table: list[dict[str, Any]], runs: int, seed: int) -> list[dict[str, Any]]:
     out = []
-    for row in scripts_table(path):
+    for row in table:
         v, m, k = row["method"], row["num_systems"], row["horizon"]
         clean, clean_ci = _cost(Scenario.authors(m), v, runs, k, seed)
         pub, pub_ci = _cost(Scenario.authors(m, as_published=v), v, runs, k, seed)

@@ -26,6 +26,7 @@ its once-a-second warnings are held back and the failure is the same one-line er
 from __future__ import annotations
 
 import contextlib
+import functools
 import ipaddress
 import os
 import socket
@@ -201,6 +202,13 @@ def session(executor: str, address: str | None = None) -> Iterator[None]:
         ray.shutdown()
 
 
+@functools.cache
+def _remote_run_chunk(ray: Any) -> Any:
+    """``run_chunk`` as a Ray remote function, made once per process: Ray exports a function once
+    per remote object, so one per sweep would ship it again for each of an ablation's 32 sweeps."""
+    return ray.remote(run_chunk)
+
+
 def run_ray(
     scenarios: Sequence[Any],
     todo: Sequence[Any],
@@ -219,7 +227,7 @@ def run_ray(
     try:
         if not todo:
             return
-        remote = ray.remote(run_chunk)
+        remote = _remote_run_chunk(ray)
         # The scenarios go to the object store once; tasks get references.
         refs = {i: ray.put(s) for i, s in enumerate(scenarios)}
         pending = {remote.remote(refs[c.cell], c, horizon, seed): c for c in todo}

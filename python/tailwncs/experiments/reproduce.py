@@ -11,6 +11,7 @@ import csv
 import math
 import shutil
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -145,22 +146,11 @@ def reproduce(
         "authors": (QUICK_AUTHORS_M if quick else GRID_M, authors_runs, {}),
         "linearized": (GRID_M, runs, overrides["linearized"]),
     }
-    paper_gpr = {k: Scenario.model_fields[k].default for k in RESIDUAL_GPR}
     rows: dict[str, dict[tuple[str, int], dict[str, Any]]] = {}
     # Every sweep on one executor session (one Ray instance for all of them).
     with session(executor, address):
         for name, (ms, r, ov) in plan.items():
-            # Each setting is a sweep over M (the sweep machinery: resumable store, any executor);
-            # Full+ keeps the paper's GPR for its residuals, so it is a sweep of its own.
-            beyond = [v for v in BEYOND if v != "Full+" and (name == "paper" or v not in PAPER_ONLY)]
-            groups = [(list(VARIANTS) + (beyond if name != "linearized" else []), {})]
-            if name != "linearized":
-                groups.append((["Full+"], paper_gpr))
-            rows[name] = {}
-            for k, (methods, extra) in enumerate(groups):
-                spec = _setting_spec(name, methods, ms, r, horizon, seed, {**ov, **extra})
-                table = sweep(spec, out / name / ("store" if k == 0 else "store-residual"), executor, address)
-                rows[name].update(rows_by_method_m(table))
+            rows[name] = setting_sweeps(out / name, name, ms, r, horizon, seed, ov, executor, address)
         _write_summaries(out, rows)
         figs_pred = _prediction_figure(out, runs, horizon, seed, overrides["paper"])
         v_rows, v_fig = v_sweep(
@@ -197,7 +187,7 @@ def reproduce(
         figs.update(_figures(out, setting_rows, {}, name))
     from .authors_scripts import compare, write_csv
 
-    authors_rows = compare(runs=min(runs, 4) if quick else 20, seed=seed)
+    authors_rows = compare(runs=min(runs, 4) if quick else 20, seed=seed, cache=out / "authors_scripts.json")
     write_csv(out / "authors_scripts.csv", authors_rows)
     runs_by = {name: plan[name][1] for name in plan}
     board = (lb_rows, lb_ablation, lb_runs, learned_rows)
@@ -231,6 +221,34 @@ def _fig_codesign(out: Path, rows: dict) -> dict[str, str]:
 
 
 V_GRID = (1.0, 10.0, 100.0, 1e3, 1e4, 1e5)
+
+
+def setting_sweeps(
+    out: Path,
+    name: str,
+    ms: Sequence[int],
+    runs: int,
+    horizon: int,
+    seed: int,
+    overrides: dict[str, Any],
+    executor: str = "local",
+    address: str | None = None,
+) -> dict[tuple[str, int], dict[str, Any]]:
+    """The variants (and, outside the linearized appendix, the presets beyond the paper) of one
+    setting at every M of ``ms``: a sweep over M on the resumable store ``out/store`` (a cell
+    already stored with the same inputs is kept; another horizon, seed or setting supersedes it).
+    Full+ keeps the paper's GPR for its residuals, so it is a sweep of its own (``store-residual``).
+    Returns the rows by (method, M)."""
+    beyond = [v for v in BEYOND if v != "Full+" and (name == "paper" or v not in PAPER_ONLY)]
+    groups: list[tuple[list[str], dict[str, Any]]] = [(list(VARIANTS) + (beyond if name != "linearized" else []), {})]
+    if name != "linearized":
+        groups.append((["Full+"], {k: Scenario.model_fields[k].default for k in RESIDUAL_GPR}))
+    rows: dict[tuple[str, int], dict[str, Any]] = {}
+    for k, (methods, extra) in enumerate(groups):
+        spec = _setting_spec(name, methods, ms, runs, horizon, seed, {**overrides, **extra})
+        table = sweep(spec, out / ("store" if k == 0 else "store-residual"), executor, address)
+        rows.update(rows_by_method_m(table))
+    return rows
 
 
 def v_sweep(
