@@ -170,6 +170,9 @@ def test_ci_installs_the_docs_extra() -> None:
     the `docs` extra of pyproject.toml, then builds with warnings as errors."""
     extra = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]["docs"]
     ci = (ROOT / ".ci" / "run").read_text()
-    line = next(x for x in ci.splitlines() if re.match(r"python -m pip install .*mkdocs", x))
-    assert sorted(shlex.split(line)[4:]) == sorted(extra)
-    assert re.search(r"^(\S+=\S+ )*mkdocs build --strict$", ci, flags=re.MULTILINE)
+    # Each command may run through .ci/run's timer: `step "name" command...`.
+    line = next(x for x in ci.splitlines() if re.match(r'(step "[^"]*" )?python -m pip install .*mkdocs', x))
+    words = shlex.split(line)
+    words = words[2:] if words[0] == "step" else words
+    assert sorted(words[4:]) == sorted(extra)
+    assert re.search(r'^(\S+=\S+ )*(step "[^"]*" )?mkdocs build --strict$', ci, flags=re.MULTILINE)

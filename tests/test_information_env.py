@@ -210,9 +210,10 @@ def test_train_cli_on_the_mountain_car_records_what_it_trained_on(tmp_path) -> N
 )
 def test_train_cli_rejects_bad_information_options(tmp_path, argv: list[str], match: str) -> None:
     pytest.importorskip("torch")
-    from tailwncs.cli import _train, build_parser
+    from tailwncs.cli import build_parser
+    from tailwncs.train_command import train
 
     args = build_parser().parse_args(["train", *argv, "--epochs", "1", "--out", str(tmp_path)])
     args.epochs_given = True
     with pytest.raises(InvalidInputError, match=match):
-        _train(args)
+        train(args)
