@@ -594,15 +594,16 @@ fn voi_value<'py>(
         .py_err(py)?;
         let h = horizon as usize;
         let (e, x) = (&vecs[0], &vecs[1]);
-        guarded(py, || match (d, n) {
-            (1, 1) => voi_fixed::<1, 1>(&views, e, x, h),
-            (1, 2) => voi_fixed::<1, 2>(&views, e, x, h),
-            (2, 1) => voi_fixed::<2, 1>(&views, e, x, h),
-            (2, 2) => voi_fixed::<2, 2>(&views, e, x, h),
-            (3, 1) => voi_fixed::<3, 1>(&views, e, x, h),
-            (3, 2) => voi_fixed::<3, 2>(&views, e, x, h),
-            (4, 1) => voi_fixed::<4, 1>(&views, e, x, h),
-            _ => voi_fixed::<4, 2>(&views, e, x, h),
+        guarded(py, || {
+            tailcore::dispatch_dims!(
+                (d, n),
+                voi_fixed,
+                unreachable!("checked: 1 <= D <= 4 and 1 <= N <= 2"),
+                &views,
+                e,
+                x,
+                h
+            )
         })
     })
 }
