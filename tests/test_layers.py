@@ -196,6 +196,7 @@ def test_python_lists_are_the_cores_names() -> None:
     assert list(policy.OBSERVATIONS.values()) == list(range(len(core["observation"])))
     assert set(leaderboard.HAND_RULES) | {"learned"} == set(names.SCHEDULERS)
     assert set(leaderboard.LEADERBOARD_PREDICTORS) <= set(names.PREDICTORS)
+    assert set(names.TRAINING_PREDICTORS) <= set(names.PREDICTORS)
     for scheduler in names.SCHEDULERS:  # every core scheduler is a valid method's
         sim.Method(scheduler, "none", "zero")
     for predictor in names.PREDICTORS:
@@ -251,5 +252,5 @@ def test_an_unknown_name_lists_the_core_table(kind: str) -> None:
         _tailcore.simulate(cfg)
     msg = str(err.value)
     assert kind in msg and "no_such_kind" in msg
-    for name in dict(_tailcore.names())[kind if kind != "gpr_kernel" else "gpr_kernel"]:
+    for name in dict(_tailcore.names())[kind]:
         assert f"'{name}'" in msg

@@ -29,6 +29,9 @@ LIMITS: MappingProxyType[str, int] = MappingProxyType(dict(_tailcore.limits()))
 SCHEDULERS: tuple[str, ...] = NAMES["scheduler"]
 #: The predictors: the core's kinds, and the residual GP as ``gpr_residual``.
 PREDICTORS: tuple[str, ...] = NAMES["predictor"]
+#: The predictors the training environments run between receptions (``tailwncs.rl.information``,
+#: the information stage in numpy: these four, not ARIMA); ``tailwncs train --predictor``'s choices.
+TRAINING_PREDICTORS: tuple[str, ...] = ("none", "kalman", "gpr", "gpr_residual")
 #: What a policy observes after the state, in the order of its extra inputs (0, 1, 2).
 OBSERVATION_NAMES: tuple[str, ...] = NAMES["observation"]
 

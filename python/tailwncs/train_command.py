@@ -13,10 +13,7 @@ from typing import Any
 from ._args import _check_int, _num_systems, _require, _writable_dir
 from ._command import portable_command
 from .errors import InvalidInputError
-from .names import NAMES, OBSERVATION_NAMES
-
-#: The predictors the training environments run between receptions (``tailwncs.rl.information``).
-TRAINING_PREDICTORS = ("none", "kalman", "gpr", "gpr_residual")
+from .names import NAMES, OBSERVATION_NAMES, TRAINING_PREDICTORS
 
 
 def add_train_parser(sub: Any) -> argparse.ArgumentParser:

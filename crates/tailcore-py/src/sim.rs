@@ -59,13 +59,8 @@ fn per_system(d: &Bound<'_, PyDict>, key: &str, m: usize, per: usize) -> PyResul
     Ok(v.chunks(per).map(|c| c.to_vec()).collect())
 }
 
-/// A named kind of the core (`$kind::from_name`), its error raised as the core's.
-fn kind<T>(py: Python<'_>, parsed: Result<T, Error>) -> PyResult<T> {
-    parsed.map_err(|e| to_pyerr(py, e))
-}
-
 pub(crate) fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
-    match kind(py, PolicyKind::from_name(&get::<String>(p, "kind")?))? {
+    match PolicyKind::from_name(&get::<String>(p, "kind")?).py_err(py)? {
         PolicyKind::Zero => Ok(Policy::Zero),
         PolicyKind::Linear => {
             let (k, _) = array(p, "K")?;
@@ -79,7 +74,7 @@ pub(crate) fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> 
             let input = match p.get_item("observation")? {
                 Some(o) if !o.is_none() => {
                     let name: String = o.extract()?;
-                    kind(py, PolicyInput::from_name(&name))?
+                    PolicyInput::from_name(&name).py_err(py)?
                 }
                 _ => PolicyInput::State,
             };
@@ -102,17 +97,18 @@ pub(crate) fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> 
 fn gpr_options(c: &Bound<'_, PyDict>) -> PyResult<GprOptions> {
     let py = c.py();
     Ok(GprOptions {
-        kernel: kind(py, Kernel::from_name(&get::<String>(c, "gpr_kernel")?))?,
+        kernel: Kernel::from_name(&get::<String>(c, "gpr_kernel")?).py_err(py)?,
         hyper: GprHyper {
             h: get(c, "gpr_h")?,
             l: get(c, "gpr_l")?,
             s: get(c, "gpr_s")?,
             noise: get(c, "gpr_noise")?,
         },
-        data: kind(py, GprData::from_name(&get::<String>(c, "gpr_data")?))?,
+        data: GprData::from_name(&get::<String>(c, "gpr_data")?).py_err(py)?,
         window: get(c, "gpr_window")?,
         lag: get(c, "gpr_lag")?,
-        refit: kind(py, GprRefit::from_name(&get::<String>(c, "gpr_hyper")?))? == GprRefit::PerSlot,
+        refit: GprRefit::from_name(&get::<String>(c, "gpr_hyper")?).py_err(py)?
+            == GprRefit::PerSlot,
         restarts: get(c, "gpr_restarts")?,
         bounds: RefitBounds {
             amp: get(c, "gpr_amp_bounds")?,
@@ -146,7 +142,7 @@ fn layers(py: Python<'_>, p: &Bound<'_, PyDict>, name: &str) -> PyResult<Vec<Lay
 }
 
 fn activation(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Activation> {
-    kind(py, Activation::from_name(&get::<String>(p, "activation")?))
+    Activation::from_name(&get::<String>(p, "activation")?).py_err(py)
 }
 
 /// The `learned` scheduler's network: `{"kind": "scorer", "layers", "activation", "nobody"}`.
@@ -223,10 +219,7 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
     for p in pol_list.iter() {
         policies.push(policy(py, p.cast::<PyDict>().map_err(PyErr::from)?)?);
     }
-    let scheduler = kind(
-        py,
-        SchedulerKind::from_user_name(&get::<String>(c, "scheduler")?),
-    )?;
+    let scheduler = SchedulerKind::from_user_name(&get::<String>(c, "scheduler")?).py_err(py)?;
     let shadows = get::<Vec<String>>(c, "shadow_predictors")?
         .iter()
         .map(|name| {
@@ -235,12 +228,9 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
         })
         .collect::<PyResult<Vec<_>>>()?;
     // The residual GP is the GP predictor with gpr_target = 'residual' (Scenario.gpr_target).
-    let predictor = match kind(
-        py,
-        PredictorKind::from_name(&get::<String>(c, "predictor")?),
-    )? {
+    let predictor = match PredictorKind::from_name(&get::<String>(c, "predictor")?).py_err(py)? {
         PredictorKind::Gpr
-            if kind(py, GprTarget::from_name(&get::<String>(c, "gpr_target")?))?
+            if GprTarget::from_name(&get::<String>(c, "gpr_target")?).py_err(py)?
                 == GprTarget::Residual =>
         {
             PredictorKind::GprResidual
@@ -262,13 +252,13 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
         }
         _ => None,
     };
-    let power = kind(py, PowerKind::from_name(&get::<String>(c, "power")?))?;
+    let power = PowerKind::from_name(&get::<String>(c, "power")?).py_err(py)?;
     Ok(SimConfig {
         d,
         n,
         systems,
         channel: ChannelConfig {
-            kind: kind(py, ChannelKind::from_name(&get::<String>(c, "channel")?))?,
+            kind: ChannelKind::from_name(&get::<String>(c, "channel")?).py_err(py)?,
             channels: get(c, "channels")?,
             power: PowerPolicy::new(power, get(c, "p_mw")?),
             p_max_mw: get(c, "p_max_mw")?,
@@ -277,7 +267,7 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
             gamma0: get(c, "gamma0")?,
             omega_obs: array(c, "omega")?.0,
             s_prior: array(c, "S")?.0,
-            receiver: kind(py, ReceiverKind::from_name(&get::<String>(c, "receiver")?))?,
+            receiver: ReceiverKind::from_name(&get::<String>(c, "receiver")?).py_err(py)?,
         },
         scheduler: SchedulerConfig {
             kind: scheduler,
@@ -302,7 +292,7 @@ pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<Si
                     q: order.2,
                 },
                 window: get(c, "arima_window")?,
-                data: kind(py, ArimaData::from_name(&get::<String>(c, "arima_data")?))?,
+                data: ArimaData::from_name(&get::<String>(c, "arima_data")?).py_err(py)?,
             },
             shadows,
         },

@@ -660,9 +660,6 @@ impl SimConfig {
             return Err(invalid("num_systems", "M >= 1", "0"));
         }
         self.run.validate()?;
-        if self.control.policies.is_empty() {
-            return Err(invalid("policies", "at least one policy", "none"));
-        }
         self.check_resources()?;
         self.control.validate(d, n)?;
         for (m, s) in self.systems.iter().enumerate() {

@@ -31,11 +31,12 @@ import numpy as np
 
 from .. import kernels
 from ..errors import InvalidInputError
+from ..names import TRAINING_PREDICTORS
 from ..policy import OBSERVATIONS, policy_input
 from ..reference.sim import gap_residual
 
 #: The predictors the training environments run between receptions (``predictor/*.rs``).
-PREDICTORS = ("none", "kalman", "gpr", "gpr_residual")
+PREDICTORS = TRAINING_PREDICTORS
 
 
 class _NoPrediction:
