@@ -43,7 +43,7 @@ def test_statsmodels_on_the_same_windows() -> None:
         sc, method, runs=1, horizon=K, seed=SEED, trajectories=True, shadow_predictors=("arima", "none")
     )
     tr = res.trajectories[0]
-    x0 = build_config(sc, method, 1, K, SEED)["x0"]
+    x0 = np.stack([s["x0"] for s in build_config(sc, method, 1, K, SEED)["systems"]])
     order, window = tuple(sc.arima_order), sc.arima_window
     ours, theirs, n = np.zeros(30), np.zeros(30), np.zeros(30, dtype=np.int64)
     for m in range(M):

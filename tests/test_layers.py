@@ -239,18 +239,33 @@ def test_python_limits_are_the_cores() -> None:
     assert sim.SHADOW_LIMIT == core["shadow_predictors"] and names.AGE_BINS == core["age_bins"]
 
 
-@pytest.mark.parametrize("kind", ["scheduler", "predictor", "channel", "gpr_kernel", "receiver"])
-def test_an_unknown_name_lists_the_core_table(kind: str) -> None:
-    """The core's own error for an unknown name lists its table (the bindings add nothing)."""
+@pytest.mark.parametrize(
+    ("kind", "path"),
+    [
+        ("scheduler", ("scheduler", "kind")),
+        ("predictor", ("predictor", "kind")),
+        ("channel", ("channel", "kind")),
+        ("gpr_kernel", ("predictor", "gpr", "kernel")),
+        ("receiver", ("channel", "receiver")),
+        ("plant", ("systems", 1, "plant", "model")),
+    ],
+)
+def test_an_unknown_name_lists_the_core_table(kind: str, path: tuple) -> None:
+    """The core's own error for an unknown name, at the typed boundary, names the field's path
+    and lists the core's table (the bindings add nothing)."""
     import tailwncs
     from tailwncs import _tailcore
-    from tailwncs.sim import build_config
+    from tailwncs.sim import build_config, core_input
 
-    cfg = build_config(tailwncs.Scenario.paper(2), "V1", runs=1, horizon=5, seed=0)
-    cfg[kind] = "no_such_kind"
+    cfg, _ = core_input(build_config(tailwncs.Scenario.paper(2), "V1", runs=1, horizon=5, seed=0))
+    node = cfg
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = "no_such_kind"
     with pytest.raises(tailwncs.UnknownComponentError) as err:
         _tailcore.simulate(cfg)
     msg = str(err.value)
-    assert kind in msg and "no_such_kind" in msg
+    where = ".".join(str(p) for p in path).replace(".1.", "[1].")
+    assert f"`{where}`" in msg and "no_such_kind" in msg
     for name in dict(_tailcore.names())[kind]:
         assert f"'{name}'" in msg

@@ -158,8 +158,7 @@ def test_max_age_from_the_observation_at_two_channels(overrides: dict, full: boo
 
 def _learned(scenario: Scenario, net: dict, runs: int):
     cfg = build_config(scenario, VOI, runs=runs, horizon=K, seed=3, trajectories=True)
-    cfg["scheduler"] = "learned"
-    cfg["scheduler_net"] = net
+    cfg["scheduler"] = {**cfg["scheduler"], "kind": "learned", "scorer": net}
     return result_from_raw(simulate_config(cfg), cfg)
 
 
@@ -229,8 +228,8 @@ def test_divergence_terminates_with_the_penalty() -> None:
 
 def test_learned_scheduler_needs_its_net() -> None:
     cfg = build_config(Scenario.paper(2), VOI, runs=1, horizon=5, seed=0)
-    cfg["scheduler"] = "learned"
-    with pytest.raises(InvalidInputError, match="scheduler_net"):
+    cfg["scheduler"] = {**cfg["scheduler"], "kind": "learned"}
+    with pytest.raises(InvalidInputError, match="scheduler.scorer"):
         simulate_config(cfg)
 
 

@@ -50,12 +50,14 @@ def test_paper_defaults() -> None:
 
 def test_paper_defaults_in_core_units() -> None:
     cfg = build_config(Scenario.paper(3), "Full", runs=1, horizon=10, seed=0)
-    assert cfg["p_mw"] == pytest.approx(10**2.82)
-    assert cfg["p_max_mw"] == pytest.approx(1000.0)
-    assert cfg["gamma0"] == pytest.approx(100.0)
-    assert cfg["A"].shape == (3, 2, 2) and cfg["B"].shape == (3, 2, 1)
-    np.testing.assert_array_equal(cfg["omega"], np.eye(2))
-    assert (cfg["scheduler"], cfg["predictor"]) == ("control_aware", "gpr")
+    ch = cfg["channel"]
+    assert ch["power"]["p_mw"] == pytest.approx(10**2.82)
+    assert ch["p_max_mw"] == pytest.approx(1000.0)
+    assert ch["gamma0"] == pytest.approx(100.0)
+    assert len(cfg["systems"]) == 3
+    assert all(s["a"].shape == (2, 2) and s["b"].shape == (2, 1) for s in cfg["systems"])
+    np.testing.assert_array_equal(ch["omega_obs"], np.eye(2))
+    assert (cfg["scheduler"]["kind"], cfg["predictor"]["kind"]) == ("control_aware", "gpr")
 
 
 def test_numpy_integer_num_systems() -> None:
@@ -116,12 +118,13 @@ def test_heterogeneous_fleet() -> None:
     assert sc.num_systems == 4
     assert [s.plant for s in sc.systems] == ["linear", "linear", "linear", "mountain_car"]
     cfg = build_config(sc, Method("round_robin", "kalman", "lqr"), runs=1, horizon=10, seed=0)
-    np.testing.assert_allclose(cfg["A"][2], [[1.02, 0.1], [0.0, 0.95]])
-    np.testing.assert_allclose(cfg["A"][1], [[1.012, 1.0], [0.012, 1.0]])
-    np.testing.assert_allclose(cfg["Y"][:, 0, 0], [1.0, 0.5, 1.0, 1.0])
-    np.testing.assert_allclose(cfg["x0"][2], [1.0, 0.5])
-    assert cfg["plant"] == ["linear", "linear", "linear", "mountain_car"]
-    assert len(set(cfg["policy_index"][:3])) == 3  # an LQR gain per distinct plant
+    systems = cfg["systems"]
+    np.testing.assert_allclose(systems[2]["a"], [[1.02, 0.1], [0.0, 0.95]])
+    np.testing.assert_allclose(systems[1]["a"], [[1.012, 1.0], [0.012, 1.0]])
+    np.testing.assert_allclose([s["y"][0, 0] for s in systems], [1.0, 0.5, 1.0, 1.0])
+    np.testing.assert_allclose(systems[2]["x0"], [1.0, 0.5])
+    assert [s["plant"]["model"] for s in systems] == ["linear", "linear", "linear", "mountain_car"]
+    assert len({s["policy"] for s in systems[:3]}) == 3  # an LQR gain per distinct plant
     res = tailwncs.simulate(sc, Method("round_robin", "kalman", "lqr"), runs=2, horizon=30)
     assert res.stability_cost.shape == (2, 4) and res.num_systems == 4
 

@@ -152,8 +152,9 @@ def test_db_limits_are_inclusive_and_give_finite_core_units() -> None:
 
     sc = Scenario.paper(2, p_max_dbm=3000.0, p_dbm=-3000.0, gamma0_db=-3000.0, power="fixed")
     cfg = build_config(sc, "V1", runs=1, horizon=5, seed=0)
-    for key in ("p_mw", "p_max_mw", "gamma0"):
-        assert np.isfinite(cfg[key]) and cfg[key] > 0, key
+    ch = cfg["channel"]
+    for key, v in (("p_mw", ch["power"]["p_mw"]), ("p_max_mw", ch["p_max_mw"]), ("gamma0", ch["gamma0"])):
+        assert np.isfinite(v) and v > 0, key
     res = tailwncs.simulate(sc, "V1", runs=1, horizon=5)
     assert res.stability_cost.shape == (1, 2)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numbers
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, NoReturn
 
 import numpy as np
@@ -229,3 +229,17 @@ def located(exc: errors.TailwncsError, where: str) -> errors.TailwncsError:
     (a file or other source), or ``where`` appended when the message names no field."""
     msg, n = re.subn(r"invalid `([^`]*)`:", lambda m: f"invalid `{m.group(1)}` in {where}:", str(exc))
     return type(exc)(msg if n else f"{msg} (in {where})")
+
+
+def to_wire(obj: Any) -> Any:
+    """``obj`` in the plain types the core's typed boundary (serde through pythonize) reads:
+    arrays as nested lists, numpy scalars as Python scalars, tuples as lists."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Mapping):
+        return {k: to_wire(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_wire(v) for v in obj]
+    return obj

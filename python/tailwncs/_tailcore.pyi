@@ -92,7 +92,10 @@ def control_aware_step(
 def voi_value(
     a: F64, b: F64, phi: F64, q: F64, y: F64, w: F64, eta: F64, x_hat: F64, psi: F64, v: F64, horizon: int
 ) -> float: ...
-def simulate(config: dict[str, Any]) -> dict[str, Any]: ...
+def simulate(config: dict[str, Any], injected: dict[str, F64] | None = None) -> dict[str, Any]:
+    """One simulation: ``config`` is the nested mapping of ``tailwncs.sim.build_config`` in plain
+    types (``tailwncs.sim.core_input``), deserialized into ``tailcore::config::SimConfig``."""
+
 def env_step(
     plant: str,
     alpha: float,

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels
-from ._convert import describe, f64, located
+from ._convert import describe, f64, located, to_wire
 from .errors import InvalidInputError, TailwncsError, UnknownComponentError
 from .names import OBSERVATION_NAMES
 
@@ -342,4 +342,5 @@ def _action_dim(spec: PolicySpec) -> int:
 
 
 def _core_spec(spec: PolicySpec) -> PolicySpec:
-    return {k: v for k, v in spec.items() if k != "meta"}
+    """The spec as the core's ``Policy`` deserializes it (plain lists; ``meta`` is Python's own)."""
+    return to_wire({k: v for k, v in spec.items() if k != "meta"})

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from . import _tailcore
-from ._convert import describe, f64
+from ._convert import describe, f64, to_wire
 from .errors import InvalidInputError, UnknownComponentError
 from .names import AGE_BINS, MEMORY_LIMIT_BYTES, PLANT_SLOT_LIMIT, PREDICTORS, SCHEDULERS, SHADOW_LIMIT
 from .policy import (
@@ -235,8 +235,12 @@ def build_config(
     run_offset: int = 0,
     shadow_predictors: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """The flat dict of arrays and scalars the core's ``simulate`` takes (also the input of the
-    numpy reference simulator)."""
+    """The simulation's configuration, grouped as the core's ``tailcore::config::SimConfig`` is
+    (the one typed boundary: the core deserializes exactly this mapping, field by field, and the
+    numpy reference simulator reads it too): ``d``, ``n``, ``systems`` (one mapping per system:
+    plant, matrices, tail, x0, policy index), ``channel``, ``scheduler``, ``predictor``,
+    ``control``, ``comm`` and ``run``. Beside them ``label`` (the method's name) and ``injected``
+    (the pre-drawn numbers, or None) are not part of the core's mapping."""
     if not isinstance(scenario, Scenario):
         raise InvalidInputError(f"invalid `scenario`: expected a tailwncs.Scenario, got {type(scenario).__name__}")
     meth = resolve_method(method)
@@ -256,79 +260,112 @@ def build_config(
         )
     specs, index = _policies(scenario, meth.policy)
     p_max = 10 ** (scenario.p_max_dbm / 10)
+    d_i = np.eye(d)
+    systems = [
+        {
+            "plant": {"model": s.plant, "alpha": float(s.alpha), "b": float(s.b)},
+            "a": A,
+            "b": B,
+            "w": W,
+            "w_factor": _psd_factor(W),
+            "q": Q,
+            "y": Y,
+            "eta": eta,
+            "tail": s.tail,
+            "x0": x0,
+            "policy": int(index[i]),
+        }
+        for i, (s, (A, B, W, Q, Y, eta, x0)) in enumerate(zip(scenario.systems, mats, strict=True))
+    ]
+    # The scenario's gpr_target 'residual' makes the method's GP the residual GP.
+    residual = meth.predictor == "gpr_residual" or (meth.predictor == "gpr" and scenario.gpr_target == "residual")
+    order = tuple(int(v) for v in scenario.arima_order)
     cfg: dict[str, Any] = {
         "d": d,
         "n": n,
-        "A": np.stack([m[0] for m in mats]),
-        "B": np.stack([m[1] for m in mats]),
-        "W": np.stack([m[2] for m in mats]),
-        "W_factor": np.stack([_psd_factor(m[2]) for m in mats]),
-        "Q": np.stack([m[3] for m in mats]),
-        "Y": np.stack([m[4] for m in mats]),
-        "eta": np.stack([m[5] for m in mats]),
-        "tail": [s.tail for s in scenario.systems],
-        "x0": np.stack([m[6] for m in mats]),
-        "plant": [s.plant for s in scenario.systems],
-        "plant_alpha": np.array([[s.alpha] for s in scenario.systems]),
-        "plant_b": np.array([[s.b] for s in scenario.systems]),
-        "policy_index": index,
-        "policies": specs,
-        "channel": scenario.channel,
-        "channels": scenario.channels,
-        "power": scenario.power,
-        "p_mw": 10 ** (scenario.p_dbm / 10),
-        "p_max_mw": p_max,
-        "n0": scenario.n0,
-        "bandwidth": scenario.bandwidth,
-        "gamma0": 10 ** (scenario.gamma0_db / 10),
-        "omega": np.asarray(scenario.omega, dtype=float) if scenario.omega is not None else np.eye(d),
-        "S": np.asarray(scenario.S, dtype=float) if scenario.S is not None else np.eye(d),
-        "scheduler": meth.scheduler_kind,
-        "scheduler_net": learned_scheduler_net(meth.scheduler) if meth.scheduler_kind == "learned" else None,
-        "predictor": "gpr" if meth.predictor == "gpr_residual" else meth.predictor,
-        "gpr_target": "residual" if meth.predictor == "gpr_residual" else scenario.gpr_target,
-        "gpr_h": scenario.gpr_h,
-        "gpr_l": scenario.gpr_l,
-        "gpr_s": scenario.gpr_s,
-        "gpr_noise": scenario.gpr_noise,
-        "gpr_window": scenario.gpr_window,
-        "gpr_kernel": scenario.gpr_kernel,
-        "gpr_data": scenario.gpr_data,
-        "gpr_lag": scenario.gpr_lag,
-        "gpr_hyper": scenario.gpr_hyper,
-        "gpr_restarts": scenario.gpr_restarts,
-        "gpr_amp_bounds": tuple(float(v) for v in scenario.gpr_amp_bounds),
-        "gpr_l_bounds": tuple(float(v) for v in scenario.gpr_l_bounds),
-        "arima_order": tuple(scenario.arima_order),
-        "arima_window": scenario.arima_window,
-        "arima_data": scenario.arima_data,
-        "receiver": scenario.receiver,
-        "last_system_bound": bool(scenario.last_system_bound),
-        "shadow_predictors": list(shadows),
-        "gain_window": scenario.gain_window,
-        "v": scenario.v,
-        "voi_horizon": scenario.voi_horizon,
-        "dpp_aoi_budget": float(scenario.dpp_aoi_budget or scenario.num_systems),
-        "dpp_power_budget": scenario.dpp_power_budget,
-        "psi_beta": scenario.psi_beta,
-        "psi_p": scenario.psi_p,
-        "zeta": scenario.zeta,
-        "u_min": scenario.u_min,
-        "u_max": scenario.u_max,
-        "action_scale": scenario.action_scale,
-        "warmup_slots": scenario.warmup_slots,
-        "divergence_bound": scenario.divergence_bound,
-        "horizon": int(horizon),
-        "runs": int(runs),
-        "run_offset": int(run_offset),
-        "seed": int(seed),
-        "threads": int(threads),
-        "trajectory_runs": traj,
+        "systems": systems,
+        "channel": {
+            "kind": scenario.channel,
+            "channels": scenario.channels,
+            "power": {"kind": scenario.power, "p_mw": 10 ** (scenario.p_dbm / 10)},
+            "p_max_mw": p_max,
+            "n0": scenario.n0,
+            "bandwidth": scenario.bandwidth,
+            "gamma0": 10 ** (scenario.gamma0_db / 10),
+            "omega_obs": np.asarray(scenario.omega, dtype=float) if scenario.omega is not None else d_i,
+            "s_prior": np.asarray(scenario.S, dtype=float) if scenario.S is not None else d_i,
+            "receiver": scenario.receiver,
+        },
+        "scheduler": {
+            "kind": meth.scheduler_kind,
+            "scorer": learned_scheduler_net(meth.scheduler) if meth.scheduler_kind == "learned" else None,
+            "v": scenario.v,
+            "zeta": scenario.zeta,
+            "voi_horizon": scenario.voi_horizon,
+            "dpp_aoi_budget": float(scenario.dpp_aoi_budget or scenario.num_systems),
+            "dpp_power_budget": scenario.dpp_power_budget,
+            "last_system_bound": bool(scenario.last_system_bound),
+        },
+        "predictor": {
+            "kind": "gpr_residual" if residual else meth.predictor,
+            "gpr": {
+                "kernel": scenario.gpr_kernel,
+                "hyper": {"h": scenario.gpr_h, "l": scenario.gpr_l, "s": scenario.gpr_s, "noise": scenario.gpr_noise},
+                "data": scenario.gpr_data,
+                "window": scenario.gpr_window,
+                "lag": scenario.gpr_lag,
+                "refit": scenario.gpr_hyper,
+                "restarts": scenario.gpr_restarts,
+                "bounds": {
+                    "amp": [float(v) for v in scenario.gpr_amp_bounds],
+                    "l": [float(v) for v in scenario.gpr_l_bounds],
+                },
+            },
+            "arima": {
+                "order": {"p": order[0], "d": order[1], "q": order[2]},
+                "window": scenario.arima_window,
+                "data": scenario.arima_data,
+            },
+            "shadows": list(shadows),
+        },
+        "control": {
+            "policies": [_policy_wire(p) for p in specs],
+            "u_min": scenario.u_min,
+            "u_max": scenario.u_max,
+            "action_scale": scenario.action_scale,
+            "gain_window": scenario.gain_window,
+        },
+        "comm": {"psi_beta": scenario.psi_beta, "psi_p": scenario.psi_p},
+        "run": {
+            "horizon": int(horizon),
+            "runs": int(runs),
+            "run_offset": int(run_offset),
+            "seed": int(seed),
+            "threads": int(threads),
+            "warmup_slots": scenario.warmup_slots,
+            "divergence_bound": scenario.divergence_bound,
+            "trajectory_runs": traj,
+        },
+        "label": meth.label,
         "injected": None,
-        "method_label": meth.label,
     }
     cfg["injected"] = _check_injected(injected, cfg)
     return cfg
+
+
+def _policy_wire(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """A policy spec as the core's ``Policy`` reads it (``meta`` is Python's own)."""
+    return {k: v for k, v in spec.items() if k != "meta"}
+
+
+def core_input(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
+    """The core's mapping of a config of :func:`build_config` and its injected draws."""
+    return to_wire({k: v for k, v in cfg.items() if k not in ("label", "injected")}), cfg.get("injected")
+
+
+def with_runs(cfg: Mapping[str, Any], runs: int, run_offset: int) -> dict[str, Any]:
+    """The config of runs ``run_offset .. run_offset + runs - 1`` of the same simulation."""
+    return {**cfg, "run": {**cfg["run"], "runs": int(runs), "run_offset": int(run_offset)}}
 
 
 def _check_every_run_recorded(runs: int, horizon: int, m: int, d: int, n: int, c: int = 1) -> None:
@@ -401,11 +438,12 @@ def _trajectory_runs(trajectories: Any, runs: int, run_offset: int) -> list[int]
 def injected_shapes(cfg: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
     """The shape of each array of ``injected`` (``tailwncs.reference.sim.make_injected``, draws.rs
     ``Injected``) for a config of :func:`build_config`."""
-    r, k, m, d, n = cfg["runs"], cfg["horizon"], cfg["A"].shape[0], cfg["d"], cfg["n"]
-    c = int(cfg["channels"])
-    nh, rows = (2 * d * d, 2 * d) if cfg["channel"] == "complex" else (d * d, d)
+    run, ch, gpr = cfg["run"], cfg["channel"], cfg["predictor"]["gpr"]
+    r, k, m, d, n = run["runs"], run["horizon"], len(cfg["systems"]), cfg["d"], cfg["n"]
+    c = int(ch["channels"])
+    nh, rows = (2 * d * d, 2 * d) if ch["kind"] == "complex" else (d * d, d)
     nh *= c
-    nr = d * int(cfg["gpr_restarts"]) * 2 if cfg["gpr_hyper"] == "per-slot" else 0
+    nr = d * int(gpr["restarts"]) * 2 if gpr["refit"] == "per-slot" else 0
     return {
         "plant": (r, k, m, d),
         "channel": (r, k, m, nh),
@@ -607,10 +645,10 @@ def _rmse_by_age(sq: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 def result_from_raw(raw: dict[str, Any], cfg: dict[str, Any]) -> Result:
     return Result(
-        method=cfg["method_label"],
-        num_systems=int(cfg["A"].shape[0]),
-        horizon=int(cfg["horizon"]),
-        seed=int(cfg["seed"]),
+        method=cfg["label"],
+        num_systems=len(cfg["systems"]),
+        horizon=int(cfg["run"]["horizon"]),
+        seed=int(cfg["run"]["seed"]),
         stability_cost=raw["stability_cost"],
         control_cost=raw["control_cost"],
         comm_cost=raw["comm_cost"],
@@ -626,7 +664,7 @@ def result_from_raw(raw: dict[str, Any], cfg: dict[str, Any]) -> Result:
         pred_err_sq=raw["pred_err_sq"],
         pred_err_n=raw["pred_err_n"],
         trajectories={int(k): dict(v) for k, v in raw["trajectories"].items()},
-        shadow_predictors=tuple(cfg.get("shadow_predictors", ())),
+        shadow_predictors=tuple(cfg["predictor"]["shadows"]),
         shadow_err_sq=raw.get("shadow_err_sq", np.zeros((raw["pred_err_sq"].shape[0], 0, AGE_BINS))),
         shadow_err_n=raw.get("shadow_err_n", np.zeros((raw["pred_err_n"].shape[0], 0, AGE_BINS), dtype=np.int64)),
     )
@@ -668,14 +706,13 @@ def simulate(
 
     chunk = max(1, runs // 20)
     parts = []
-    with progress_bar(f"simulate {cfg['method_label']} M={scenario.num_systems}", total=runs) as bar:
+    with progress_bar(f"simulate {cfg['label']} M={scenario.num_systems}", total=runs) as bar:
         for start in range(0, runs, chunk):
-            c = dict(cfg, runs=min(chunk, runs - start), run_offset=int(run_offset) + start)
+            c = with_runs(cfg, min(chunk, runs - start), int(run_offset) + start)
             parts.append(result_from_raw(_call(c), c))
-            bar(c["runs"])
+            bar(c["run"]["runs"])
     return Result.concat(parts)
 
 
 def _call(cfg: dict[str, Any]) -> dict[str, Any]:
-    core_cfg = {k: v for k, v in cfg.items() if k != "method_label"}
-    return _tailcore.simulate(core_cfg)
+    return _tailcore.simulate(*core_input(cfg))

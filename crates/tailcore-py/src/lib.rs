@@ -40,6 +40,22 @@ pub(crate) fn to_pyerr(py: Python<'_>, e: Error) -> PyErr {
     }
 }
 
+/// A core type deserialized from a Python mapping through serde (pythonize): the typed boundary.
+/// A failure is the core error of `tailcore::wire::boundary_error`, naming the field's path.
+pub(crate) fn from_py<T: serde::de::DeserializeOwned>(
+    py: Python<'_>,
+    obj: &Bound<'_, PyAny>,
+) -> PyResult<T> {
+    let mut de = pythonize::Depythonizer::from_object(obj);
+    serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        to_pyerr(
+            py,
+            tailcore::wire::boundary_error(&path, &e.inner().to_string()),
+        )
+    })
+}
+
 fn internal_error(py: Python<'_>, payload: Box<dyn std::any::Any + Send>) -> PyErr {
     let msg = payload
         .downcast_ref::<&str>()

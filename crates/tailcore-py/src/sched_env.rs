@@ -38,8 +38,7 @@ impl SchedulingCore {
         no_panic(py, || {
             let mut cfgs = Vec::with_capacity(configs.len());
             for c in configs.iter() {
-                let d = c.cast::<PyDict>().map_err(PyErr::from)?;
-                cfgs.push(crate::sim::build_config(py, d)?);
+                cfgs.push(crate::sim::build_config(py, &c, None)?);
             }
             let batch = guarded(py, || SchedEnvBatch::new(cfgs, max_systems))?.py_err(py)?;
             Ok(SchedulingCore {

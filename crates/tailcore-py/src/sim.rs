@@ -4,328 +4,68 @@ use crate::{no_panic, to_pyerr, IntoPy};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
-use tailcore::arima::ArimaOrder;
-use tailcore::channel::{ChannelKind, PowerKind, PowerPolicy};
-use tailcore::config::{
-    ArimaConfig, ArimaData, ChannelConfig, CommCost, ControlConfig, GprData, GprOptions, GprRefit,
-    GprTarget, Injected, PlantKind, PlantModel, PredictorConfig, PredictorKind, ReceiverKind,
-    RunConfig, SchedulerConfig, SchedulerKind, SimConfig, SystemSpec, TailKind,
-};
-use tailcore::gpr::{GprHyper, Kernel, RefitBounds};
-use tailcore::network::{Activation, Layer, Scorer};
-use tailcore::policy::{Mlp, Policy, PolicyInput, PolicyKind};
+use pyo3::types::PyDict;
+use tailcore::config::{Injected, SimConfig};
+use tailcore::policy::Policy;
 use tailcore::sim;
 use tailcore::Error;
 
-fn item<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Bound<'py, PyAny>> {
-    d.get_item(key)?.ok_or_else(|| {
-        to_pyerr(
-            d.py(),
-            Error::invalid(key, "a value in the simulation config", "missing"),
-        )
-    })
-}
-
-fn get<'py, T: FromPyObjectOwned<'py>>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<T> {
-    item(d, key)?.extract::<T>().map_err(|e| {
-        let e: PyErr = e.into();
-        to_pyerr(
-            d.py(),
-            Error::invalid(key, "a value of the right type", e.to_string()),
-        )
-    })
-}
-
-/// A float64 array flattened in row-major order, with its shape.
-fn array(d: &Bound<'_, PyDict>, key: &str) -> PyResult<(Vec<f64>, Vec<usize>)> {
-    let a: PyReadonlyArrayDyn<'_, f64> = get(d, key)?;
-    let v = a.as_array();
-    Ok((v.iter().copied().collect(), v.shape().to_vec()))
-}
-
-fn per_system(d: &Bound<'_, PyDict>, key: &str, m: usize, per: usize) -> PyResult<Vec<Vec<f64>>> {
-    let (v, shape) = array(d, key)?;
-    if shape.first() != Some(&m) || v.len() != m * per {
-        return Err(to_pyerr(
-            d.py(),
-            Error::invalid(
-                key,
-                format!("{m} systems x {per} values"),
-                format!("shape {shape:?}"),
-            ),
-        ));
-    }
-    Ok(v.chunks(per).map(|c| c.to_vec()).collect())
-}
-
-pub(crate) fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
-    match PolicyKind::from_name(&get::<String>(p, "kind")?).py_err(py)? {
-        PolicyKind::Zero => Ok(Policy::Zero),
-        PolicyKind::Linear => {
-            let (k, _) = array(p, "K")?;
-            Ok(Policy::Linear { k })
-        }
-        PolicyKind::Mlp => {
-            let layers = layers(py, p, "mlp")?;
-            let activation = activation(py, p)?;
-            let (out_scale, _) = array(p, "out_scale")?;
-            let (out_offset, _) = array(p, "out_offset")?;
-            let input = match p.get_item("observation")? {
-                Some(o) if !o.is_none() => {
-                    let name: String = o.extract()?;
-                    PolicyInput::from_name(&name).py_err(py)?
-                }
-                _ => PolicyInput::State,
-            };
-            Ok(Policy::Mlp(Mlp {
-                layers,
-                activation,
-                squash: get(p, "squash")?,
-                out_scale,
-                out_offset,
-                input,
-            }))
-        }
-        PolicyKind::Gaussian => Ok(Policy::Gaussian {
-            mean: array(p, "mean")?.0,
-            std: array(p, "std")?.0,
-        }),
-    }
-}
-
-fn gpr_options(c: &Bound<'_, PyDict>) -> PyResult<GprOptions> {
-    let py = c.py();
-    Ok(GprOptions {
-        kernel: Kernel::from_name(&get::<String>(c, "gpr_kernel")?).py_err(py)?,
-        hyper: GprHyper {
-            h: get(c, "gpr_h")?,
-            l: get(c, "gpr_l")?,
-            s: get(c, "gpr_s")?,
-            noise: get(c, "gpr_noise")?,
-        },
-        data: GprData::from_name(&get::<String>(c, "gpr_data")?).py_err(py)?,
-        window: get(c, "gpr_window")?,
-        lag: get(c, "gpr_lag")?,
-        refit: GprRefit::from_name(&get::<String>(c, "gpr_hyper")?).py_err(py)?
-            == GprRefit::PerSlot,
-        restarts: get(c, "gpr_restarts")?,
-        bounds: RefitBounds {
-            amp: get(c, "gpr_amp_bounds")?,
-            l: get(c, "gpr_l_bounds")?,
-        },
-    })
-}
-
-/// MLP layers `[{"weight": (out, in), "bias": (out,)}, ...]` of a policy or scorer dict.
-fn layers(py: Python<'_>, p: &Bound<'_, PyDict>, name: &str) -> PyResult<Vec<Layer>> {
-    let layers_obj = item(p, "layers")?;
-    let layers_list = layers_obj.cast::<PyList>().map_err(PyErr::from)?;
-    let mut layers = Vec::new();
-    for l in layers_list.iter() {
-        let ld = l.cast::<PyDict>().map_err(PyErr::from)?;
-        let (w, ws) = array(ld, "weight")?;
-        let (b, _) = array(ld, "bias")?;
-        if ws.len() != 2 {
-            return Err(to_pyerr(
-                py,
-                Error::invalid(
-                    &format!("{name}.layers.weight"),
-                    "a 2-D (out, in) array",
-                    format!("shape {ws:?}"),
-                ),
-            ));
-        }
-        layers.push(Layer::new(w, b, ws[1], ws[0]));
-    }
-    Ok(layers)
-}
-
-fn activation(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Activation> {
-    Activation::from_name(&get::<String>(p, "activation")?).py_err(py)
-}
-
-/// The `learned` scheduler's network: `{"kind": "scorer", "layers", "activation", "nobody"}`.
-fn scorer(py: Python<'_>, obj: &Bound<'_, PyAny>) -> PyResult<Scorer> {
-    let p = obj.cast::<PyDict>().map_err(|_| {
+/// A float64 array flattened in row-major order.
+fn array(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<f64>> {
+    let py = d.py();
+    let obj = d.get_item(key)?.ok_or_else(|| {
         to_pyerr(
             py,
-            Error::invalid("scheduler_net", "a scorer dict", "another object"),
+            Error::invalid(&format!("injected.{key}"), "an array of draws", "none"),
         )
     })?;
-    let kind: String = get(p, "kind")?;
-    if kind != "scorer" {
-        return Err(to_pyerr(
+    let a = obj.extract::<PyReadonlyArrayDyn<'_, f64>>().map_err(|e| {
+        to_pyerr(
             py,
-            Error::unknown("scheduler_net.kind", "'scorer'", format!("{kind:?}")),
-        ));
-    }
-    Ok(Scorer {
-        layers: layers(py, p, "scheduler_net")?,
-        activation: activation(py, p)?,
-        nobody: get(p, "nobody")?,
-    })
+            Error::invalid(&format!("injected.{key}"), "a float64 array", e.to_string()),
+        )
+    })?;
+    Ok(a.as_array().iter().copied().collect())
 }
 
-pub(crate) fn build_config(py: Python<'_>, c: &Bound<'_, PyDict>) -> PyResult<SimConfig> {
-    let d: usize = get(c, "d")?;
-    let n: usize = get(c, "n")?;
-    let m = array(c, "A")?.1.first().copied().unwrap_or(0);
-    let a = per_system(c, "A", m, d * d)?;
-    let b = per_system(c, "B", m, d * n)?;
-    let w = per_system(c, "W", m, d * d)?;
-    let wf = per_system(c, "W_factor", m, d * d)?;
-    let q = per_system(c, "Q", m, d * d)?;
-    let y = per_system(c, "Y", m, n * n)?;
-    let eta = per_system(c, "eta", m, d)?;
-    let x0 = per_system(c, "x0", m, d)?;
-    let plant_kind: Vec<String> = get(c, "plant")?;
-    let alpha = per_system(c, "plant_alpha", m, 1)?;
-    let pb = per_system(c, "plant_b", m, 1)?;
-    let pidx: Vec<usize> = get(c, "policy_index")?;
-    let tails: Vec<String> = get(c, "tail")?;
-    if plant_kind.len() != m || pidx.len() != m || tails.len() != m {
-        return Err(to_pyerr(
-            py,
-            Error::invalid(
-                "plant/policy_index/tail",
-                format!("{m} entries"),
-                format!("{} / {} / {}", plant_kind.len(), pidx.len(), tails.len()),
-            ),
-        ));
-    }
-    let mut systems = Vec::with_capacity(m);
-    for i in 0..m {
-        let model = PlantModel::from_name(&plant_kind[i])
-            .map_err(|e| to_pyerr(py, e.map_param(|p| format!("systems[{i}].{p}"))))?;
-        systems.push(SystemSpec {
-            plant: PlantKind::new(model, alpha[i][0], pb[i][0]),
-            a: a[i].clone(),
-            b: b[i].clone(),
-            w: w[i].clone(),
-            w_factor: wf[i].clone(),
-            q: q[i].clone(),
-            y: y[i].clone(),
-            eta: eta[i].clone(),
-            tail: TailKind::from_name(&tails[i])
-                .map_err(|e| to_pyerr(py, e.map_param(|p| format!("systems[{i}].{p}"))))?,
-            x0: x0[i].clone(),
-            policy: pidx[i],
+/// The policy of a policy mapping (the wire form of `tailwncs.policy`'s specs).
+pub(crate) fn policy(py: Python<'_>, p: &Bound<'_, PyDict>) -> PyResult<Policy> {
+    crate::from_py(py, p.as_any())
+}
+
+/// The whole configuration: the typed boundary (`SimConfig` deserialized from the nested
+/// mapping of `tailwncs.sim.build_config`), with the injected draws beside it as arrays.
+pub(crate) fn build_config(
+    py: Python<'_>,
+    config: &Bound<'_, PyAny>,
+    injected: Option<&Bound<'_, PyDict>>,
+) -> PyResult<SimConfig> {
+    let mut cfg: SimConfig = crate::from_py(py, config)?;
+    if let Some(inj) = injected {
+        cfg.run.injected = Some(Injected {
+            plant: array(inj, "plant")?,
+            channel: array(inj, "channel")?,
+            receiver: array(inj, "receiver")?,
+            uniform: array(inj, "uniform")?,
+            policy: array(inj, "policy")?,
+            restarts: array(inj, "restarts")?,
         });
     }
-    let pol_obj = item(c, "policies")?;
-    let pol_list = pol_obj.cast::<PyList>().map_err(PyErr::from)?;
-    let mut policies = Vec::new();
-    for p in pol_list.iter() {
-        policies.push(policy(py, p.cast::<PyDict>().map_err(PyErr::from)?)?);
-    }
-    let scheduler = SchedulerKind::from_user_name(&get::<String>(c, "scheduler")?).py_err(py)?;
-    let shadows = get::<Vec<String>>(c, "shadow_predictors")?
-        .iter()
-        .map(|name| {
-            PredictorKind::from_name(name)
-                .map_err(|e| to_pyerr(py, e.map_param(|_| "shadow_predictors".into())))
-        })
-        .collect::<PyResult<Vec<_>>>()?;
-    // The residual GP is the GP predictor with gpr_target = 'residual' (Scenario.gpr_target).
-    let predictor = match PredictorKind::from_name(&get::<String>(c, "predictor")?).py_err(py)? {
-        PredictorKind::Gpr
-            if GprTarget::from_name(&get::<String>(c, "gpr_target")?).py_err(py)?
-                == GprTarget::Residual =>
-        {
-            PredictorKind::GprResidual
-        }
-        other => other,
-    };
-    let order: (usize, usize, usize) = get(c, "arima_order")?;
-    let injected = match c.get_item("injected")? {
-        Some(obj) if !obj.is_none() => {
-            let inj = obj.cast::<PyDict>().map_err(PyErr::from)?;
-            Some(Injected {
-                plant: array(inj, "plant")?.0,
-                channel: array(inj, "channel")?.0,
-                receiver: array(inj, "receiver")?.0,
-                uniform: array(inj, "uniform")?.0,
-                policy: array(inj, "policy")?.0,
-                restarts: array(inj, "restarts")?.0,
-            })
-        }
-        _ => None,
-    };
-    let power = PowerKind::from_name(&get::<String>(c, "power")?).py_err(py)?;
-    Ok(SimConfig {
-        d,
-        n,
-        systems,
-        channel: ChannelConfig {
-            kind: ChannelKind::from_name(&get::<String>(c, "channel")?).py_err(py)?,
-            channels: get(c, "channels")?,
-            power: PowerPolicy::new(power, get(c, "p_mw")?),
-            p_max_mw: get(c, "p_max_mw")?,
-            n0: get(c, "n0")?,
-            bandwidth: get(c, "bandwidth")?,
-            gamma0: get(c, "gamma0")?,
-            omega_obs: array(c, "omega")?.0,
-            s_prior: array(c, "S")?.0,
-            receiver: ReceiverKind::from_name(&get::<String>(c, "receiver")?).py_err(py)?,
-        },
-        scheduler: SchedulerConfig {
-            kind: scheduler,
-            scorer: match scheduler {
-                SchedulerKind::Learned => Some(scorer(py, &item(c, "scheduler_net")?)?),
-                _ => None,
-            },
-            v: get(c, "v")?,
-            zeta: get(c, "zeta")?,
-            voi_horizon: get(c, "voi_horizon")?,
-            dpp_aoi_budget: get(c, "dpp_aoi_budget")?,
-            dpp_power_budget: get(c, "dpp_power_budget")?,
-            last_system_bound: get(c, "last_system_bound")?,
-        },
-        predictor: PredictorConfig {
-            kind: predictor,
-            gpr: gpr_options(c)?,
-            arima: ArimaConfig {
-                order: ArimaOrder {
-                    p: order.0,
-                    d: order.1,
-                    q: order.2,
-                },
-                window: get(c, "arima_window")?,
-                data: ArimaData::from_name(&get::<String>(c, "arima_data")?).py_err(py)?,
-            },
-            shadows,
-        },
-        control: ControlConfig {
-            policies,
-            u_min: get(c, "u_min")?,
-            u_max: get(c, "u_max")?,
-            action_scale: get(c, "action_scale")?,
-            gain_window: get(c, "gain_window")?,
-        },
-        comm: CommCost {
-            psi_beta: get(c, "psi_beta")?,
-            psi_p: get(c, "psi_p")?,
-        },
-        run: RunConfig {
-            horizon: get(c, "horizon")?,
-            runs: get(c, "runs")?,
-            run_offset: get(c, "run_offset")?,
-            seed: get(c, "seed")?,
-            threads: get(c, "threads")?,
-            warmup_slots: get(c, "warmup_slots")?,
-            divergence_bound: get(c, "divergence_bound")?,
-            trajectory_runs: get(c, "trajectory_runs")?,
-            injected,
-        },
-    })
+    Ok(cfg)
 }
 
-/// Runs a simulation described by `config` (see `tailwncs.sim` for the keys) with the GIL released.
+/// Runs a simulation described by `config` (the nested mapping of `tailwncs.sim.build_config`,
+/// deserialized into `tailcore::config::SimConfig`) with the GIL released; `injected` holds
+/// pre-drawn numbers (`tailcore::draws::Injected`'s arrays).
 #[pyfunction]
-fn simulate<'py>(py: Python<'py>, config: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+#[pyo3(signature = (config, injected = None))]
+fn simulate<'py>(
+    py: Python<'py>,
+    config: &Bound<'py, PyAny>,
+    injected: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyDict>> {
     no_panic(py, || {
-        let cfg = build_config(py, config)?;
+        let cfg = build_config(py, config, injected)?;
         let cancel = std::sync::atomic::AtomicBool::new(false);
         let outs = crate::interruptible(py, &cancel, || sim::simulate_cancellable(&cfg, &cancel))?
             .py_err(py)?;

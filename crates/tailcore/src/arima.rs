@@ -32,7 +32,8 @@ pub use lanes::{
     arima_fit_forecast_batch, arima_fit_forecast_batch_with, BatchWorkspace, Fitted, Lanes,
 };
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ArimaOrder {
     pub p: usize,
     pub d: usize,

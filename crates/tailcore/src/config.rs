@@ -15,6 +15,58 @@ use crate::error::{check_finite, check_nonnegative, check_positive, one_of, Erro
 use crate::gpr::{GprHyper, Kernel, RefitBounds, REFIT_MAX_N};
 use crate::network::Scorer;
 use crate::policy::Policy;
+use crate::wire::flat;
+use serde::{Deserialize, Deserializer};
+
+// --- The typed boundary ----------------------------------------------------------------------
+//
+// `SimConfig` deserializes (serde) from the nested mapping of `tailwncs.sim.build_config`, the
+// one boundary between Python and the core (the bindings run it through pythonize). Field names
+// are the Rust names; kinds are their names (`named_kinds!`); matrices are nested sequences,
+// flattened row-major; a wrong shape or domain is left to `validate`, which names the parameter.
+
+fn user_scheduler<'de, De: Deserializer<'de>>(
+    de: De,
+) -> std::result::Result<SchedulerKind, De::Error> {
+    let name = String::deserialize(de)?;
+    SchedulerKind::from_user_name(&name)
+        .map_err(|_| crate::wire::unknown_name(&name, &SchedulerKind::selectable()))
+}
+
+fn refit<'de, De: Deserializer<'de>>(de: De) -> std::result::Result<bool, De::Error> {
+    Ok(GprRefit::deserialize(de)? == GprRefit::PerSlot)
+}
+
+/// A plant on the wire: `{"model": <PlantModel>, "alpha": .., "b": ..}`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlantWire {
+    model: PlantModel,
+    #[serde(default)]
+    alpha: f64,
+    #[serde(default)]
+    b: f64,
+}
+
+impl From<PlantWire> for PlantKind {
+    fn from(w: PlantWire) -> Self {
+        PlantKind::new(w.model, w.alpha, w.b)
+    }
+}
+
+/// A power policy on the wire: `{"kind": <PowerKind>, "p_mw": ..}`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PowerWire {
+    kind: crate::channel::PowerKind,
+    #[serde(default)]
+    p_mw: f64,
+}
+
+fn power<'de, De: Deserializer<'de>>(de: De) -> std::result::Result<PowerPolicy, De::Error> {
+    let w = PowerWire::deserialize(de)?;
+    Ok(PowerPolicy::new(w.kind, w.p_mw))
+}
 
 // --- Limits ----------------------------------------------------------------------------------
 
@@ -66,7 +118,8 @@ named_kinds! {
 }
 
 /// A plant with its parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(from = "PlantWire")]
 pub enum PlantKind {
     Linear,
     MountainCar { alpha: f64, b: f64 },
@@ -236,23 +289,32 @@ fn invalid(param: &str, expected: impl Into<String>, got: impl Into<String>) -> 
 // --- Plants and costs, per system ------------------------------------------------------------
 
 /// One control system of the fleet: its plant and its cost weights. Matrices are row-major.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SystemSpec {
     pub plant: PlantKind,
     /// D x D; for the mountain car its Jacobian at the equilibrium (used by predictors and bounds).
+    #[serde(deserialize_with = "flat")]
     pub a: Vec<f64>,
     /// D x N.
+    #[serde(deserialize_with = "flat")]
     pub b: Vec<f64>,
     /// Plant-noise covariance W, D x D.
+    #[serde(deserialize_with = "flat")]
     pub w: Vec<f64>,
     /// A factor L with L L^T = W (D x D), so that w = L z for standard normal z.
+    #[serde(deserialize_with = "flat")]
     pub w_factor: Vec<f64>,
+    #[serde(deserialize_with = "flat")]
     pub q: Vec<f64>,
     /// Control weight Y, N x N.
+    #[serde(deserialize_with = "flat")]
     pub y: Vec<f64>,
     /// Tail thresholds eta (D); all zeros gives the classic LQR cost.
+    #[serde(deserialize_with = "flat")]
     pub eta: Vec<f64>,
     pub tail: TailKind,
+    #[serde(deserialize_with = "flat")]
     pub x0: Vec<f64>,
     /// Index into `ControlConfig::policies`.
     pub policy: usize,
@@ -311,12 +373,14 @@ impl SystemSpec {
 // --- The uplink ------------------------------------------------------------------------------
 
 /// The wireless uplink (eq. 2-5): fading, power, the SNR threshold and the receiver.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ChannelConfig {
     pub kind: ChannelKind,
     /// Orthogonal sub-channels C of the uplink, each with its own fading per system: at most C
     /// systems transmit per slot (C = 1: the paper's uplink).
     pub channels: usize,
+    #[serde(deserialize_with = "power")]
     pub power: PowerPolicy,
     pub p_max_mw: f64,
     /// Receiver noise power N0 (the plant noise is each system's W).
@@ -325,8 +389,10 @@ pub struct ChannelConfig {
     /// Linear SNR threshold gamma_0.
     pub gamma0: f64,
     /// Observation matrix Omega, D x D.
+    #[serde(deserialize_with = "flat")]
     pub omega_obs: Vec<f64>,
     /// Prior covariance S of the MMSE receiver, D x D.
+    #[serde(deserialize_with = "flat")]
     pub s_prior: Vec<f64>,
     pub receiver: ReceiverKind,
 }
@@ -379,10 +445,13 @@ impl ChannelConfig {
 // --- The scheduler ---------------------------------------------------------------------------
 
 /// The scheduler and the parameters of the rules that use them.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SchedulerConfig {
+    #[serde(deserialize_with = "user_scheduler")]
     pub kind: SchedulerKind,
     /// The network of the `Learned` scheduler.
+    #[serde(default)]
     pub scorer: Option<Scorer>,
     /// Penalty weight V of drift-plus-penalty (eq. 22, and `dpp`).
     pub v: f64,
@@ -432,7 +501,8 @@ impl SchedulerConfig {
 // --- The predictors --------------------------------------------------------------------------
 
 /// Every option of the GPR predictor.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct GprOptions {
     pub kernel: Kernel,
     /// Hyperparameters, or the first starting point of the refit (h, l) and its fixed s and noise.
@@ -440,7 +510,9 @@ pub struct GprOptions {
     pub data: GprData,
     pub window: usize,
     pub lag: usize,
-    /// Refit (h, l) by maximum likelihood each time the training window changes.
+    /// Refit (h, l) by maximum likelihood each time the training window changes (on the wire
+    /// a `GprRefit` name).
+    #[serde(deserialize_with = "refit")]
     pub refit: bool,
     /// Random starting points of each refit besides `hyper` (uniform in the log box).
     pub restarts: usize,
@@ -477,7 +549,8 @@ impl GprOptions {
 }
 
 /// The ARIMA predictor's model and data.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ArimaConfig {
     pub order: ArimaOrder,
     pub window: usize,
@@ -485,7 +558,8 @@ pub struct ArimaConfig {
 }
 
 /// The controllers' predictor, its options, and the shadow predictors that watch the loop.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PredictorConfig {
     pub kind: PredictorKind,
     pub gpr: GprOptions,
@@ -535,7 +609,8 @@ impl PredictorConfig {
 // --- The controllers -------------------------------------------------------------------------
 
 /// The controllers: their policies, the action box and scale, and the online gain fit (eq. 12).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ControlConfig {
     pub policies: Vec<Policy>,
     pub u_min: f64,
@@ -581,7 +656,8 @@ impl ControlConfig {
 
 /// Weights of the communication cost psi_beta log(1 + mean beta) + psi_p log(1 + mean p_hat)
 /// (eq. 11a); the control-aware scheduler's queues use them too.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CommCost {
     pub psi_beta: f64,
     pub psi_p: f64,
@@ -597,7 +673,8 @@ impl CommCost {
 // --- The run ---------------------------------------------------------------------------------
 
 /// How long, how many, from which seed, on how many threads, and what is recorded.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RunConfig {
     pub horizon: usize,
     pub runs: usize,
@@ -613,6 +690,9 @@ pub struct RunConfig {
     pub divergence_bound: f64,
     /// Global run indices whose trajectories are recorded.
     pub trajectory_runs: Vec<u64>,
+    /// Pre-drawn numbers (tests feed the reference the same ones): arrays, not part of the wire
+    /// mapping (the bindings take them beside it).
+    #[serde(skip)]
     pub injected: Option<Injected>,
 }
 
@@ -628,7 +708,8 @@ impl RunConfig {
 // --- Everything ------------------------------------------------------------------------------
 
 /// A whole simulation: D states and N actions for every system, then the groups.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SimConfig {
     pub d: usize,
     pub n: usize,
@@ -761,5 +842,115 @@ impl SimConfig {
             ));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::PolicyKind;
+
+    /// The paper's setting for M = 2 as `tailwncs.sim.build_config` writes it (V1 with a linear
+    /// gain), in JSON: the same mapping the bindings deserialize.
+    fn wire() -> serde_json::Value {
+        let system = serde_json::json!({
+            "plant": {"model": "mountain_car", "alpha": 0.0025, "b": 3.0},
+            "a": [[1.0, 1.0], [0.0, 1.0]], "b": [[1.0], [1.0]],
+            "w": [[1e-4, 0.0], [0.0, 1e-4]], "w_factor": [[1e-2, 0.0], [0.0, 1e-2]],
+            "q": [[1.0, 0.0], [0.0, 1.0]], "y": [[1.0]], "eta": [0.1, 0.1],
+            "tail": "any", "x0": [-1.5, 0.0], "policy": 0
+        });
+        serde_json::json!({
+            "d": 2, "n": 1, "systems": [system.clone(), system],
+            "channel": {"kind": "complex", "channels": 1, "power": {"kind": "fixed", "p_mw": 661.0},
+                "p_max_mw": 1000.0, "n0": 1e-6, "bandwidth": 1e6, "gamma0": 100.0,
+                "omega_obs": [[1.0, 0.0], [0.0, 1.0]], "s_prior": [[1.0, 0.0], [0.0, 1.0]],
+                "receiver": "mmse"},
+            "scheduler": {"kind": "round_robin", "scorer": null, "v": 1.0, "zeta": 0.9,
+                "voi_horizon": 20, "dpp_aoi_budget": 2.0, "dpp_power_budget": 100.0,
+                "last_system_bound": false},
+            "predictor": {"kind": "gpr_residual",
+                "gpr": {"kernel": "periodic", "hyper": {"h": 1.0, "l": 1.0, "s": 1.0, "noise": 0.01},
+                    "data": "receptions", "window": 10, "lag": 0, "refit": "fixed", "restarts": 0,
+                    "bounds": {"amp": [0.01, 100.0], "l": [0.01, 100.0]}},
+                "arima": {"order": {"p": 1, "d": 0, "q": 0}, "window": 10, "data": "series"},
+                "shadows": ["kalman"]},
+            "control": {"policies": [{"kind": "linear", "K": [[0.5, 1.0]]}], "u_min": -1.0,
+                "u_max": 1.0, "action_scale": 1.0, "gain_window": 10},
+            "comm": {"psi_beta": 1.0, "psi_p": 0.0},
+            "run": {"horizon": 10, "runs": 1, "run_offset": 0, "seed": 0, "threads": 1,
+                "warmup_slots": 0, "divergence_bound": 1e6, "trajectory_runs": []}
+        })
+    }
+
+    #[test]
+    fn the_wire_mapping_deserializes_into_a_valid_config() {
+        let cfg: SimConfig = serde_json::from_value(wire()).unwrap();
+        cfg.validate().unwrap();
+        assert_eq!(cfg.systems.len(), 2);
+        assert_eq!(
+            cfg.systems[0].plant,
+            PlantKind::MountainCar {
+                alpha: 0.0025,
+                b: 3.0
+            }
+        );
+        assert_eq!(cfg.systems[1].b, vec![1.0, 1.0]);
+        assert_eq!(cfg.channel.power, PowerPolicy::Fixed { p_mw: 661.0 });
+        assert_eq!(cfg.predictor.kind, PredictorKind::GprResidual);
+        assert_eq!(cfg.predictor.shadows, vec![PredictorKind::Kalman]);
+        assert!(!cfg.predictor.gpr.refit);
+        assert_eq!(
+            cfg.control.policies[0],
+            Policy::Linear { k: vec![0.5, 1.0] }
+        );
+        assert!(cfg.run.injected.is_none());
+    }
+
+    #[test]
+    fn the_wire_refuses_unknown_names_fields_and_the_external_scheduler() {
+        let mut w = wire();
+        w["scheduler"]["kind"] = "external".into();
+        let e = serde_json::from_value::<SimConfig>(w)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with(crate::wire::UNKNOWN_NAME) && e.contains("'round_robin'"),
+            "{e}"
+        );
+        let mut w = wire();
+        w["run"]["hrizon"] = 3.into();
+        let e = serde_json::from_value::<SimConfig>(w)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("unknown field `hrizon`"), "{e}");
+        let mut w = wire();
+        w["control"]["policies"][0] = serde_json::json!({"kind": "mlp", "layers": [
+            {"weight": [[1.0, 2.0], [3.0]], "bias": [0.0, 0.0]}], "activation": "tanh",
+            "squash": false, "out_scale": [1.0], "out_offset": [0.0]});
+        let e = serde_json::from_value::<SimConfig>(w)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rows of equal length"), "{e}");
+    }
+
+    #[test]
+    fn every_policy_kind_is_a_wire_tag() {
+        for name in PolicyKind::NAMES {
+            let v = match *name {
+                "zero" => serde_json::json!({"kind": "zero"}),
+                "linear" => serde_json::json!({"kind": "linear", "K": [1.0]}),
+                "gaussian" => serde_json::json!({"kind": "gaussian", "mean": [1.0], "std": [1.0]}),
+                _ => serde_json::json!({"kind": name, "layers": [], "activation": "tanh",
+                    "squash": false, "out_scale": [], "out_offset": []}),
+            };
+            let kind = match serde_json::from_value::<Policy>(v).unwrap() {
+                Policy::Zero => PolicyKind::Zero,
+                Policy::Linear { .. } => PolicyKind::Linear,
+                Policy::Mlp(_) => PolicyKind::Mlp,
+                Policy::Gaussian { .. } => PolicyKind::Gaussian,
+            };
+            assert_eq!(kind.name(), *name);
+        }
     }
 }

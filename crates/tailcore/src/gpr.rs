@@ -7,7 +7,8 @@ use crate::error::{check_finite, check_nonnegative, check_positive, Error, Resul
 use nalgebra::{allocator::Allocator, DefaultAllocator, Dim, OMatrix, OVector};
 
 /// Hyperparameters (h, l, s) of the periodic kernel and the observation-noise variance sigma_kappa^2.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct GprHyper {
     pub h: f64,
     pub l: f64,
@@ -466,7 +467,8 @@ pub fn gpr_log_marginal_likelihood(t_obs: &[f64], y: &[f64], hyper: GprHyper) ->
 }
 
 /// Box bounds of the maximum-likelihood refit: amplitude h^2 and length scale l.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RefitBounds {
     pub amp: (f64, f64),
     pub l: (f64, f64),

@@ -64,6 +64,16 @@ macro_rules! named_kinds {
                 }
             }
         }
+
+        /// A kind deserializes from its name (the typed configuration's boundary); an unknown
+        /// name is `wire::unknown_name`'s error, listing `NAMES`.
+        impl<'de> serde::Deserialize<'de> for $kind {
+            fn deserialize<De: serde::Deserializer<'de>>(de: De) -> ::std::result::Result<Self, De::Error> {
+                let name = <String as serde::Deserialize>::deserialize(de)?;
+                Self::from_name(&name)
+                    .map_err(|_| $crate::wire::unknown_name(&name, Self::NAMES))
+            }
+        }
     };
 }
 
@@ -147,5 +157,6 @@ pub mod scheduler;
 pub mod sim;
 pub mod simd;
 pub mod slot;
+pub mod wire;
 
 pub use error::{Error, Result};

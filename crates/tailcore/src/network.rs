@@ -15,7 +15,8 @@ named_kinds! {
     }
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(from = "crate::wire::LayerWire")]
 pub struct Layer {
     /// Row-major (out x in).
     pub weight: Vec<f64>,
@@ -123,7 +124,7 @@ pub fn forward_layers<'b>(
 
 /// The learned scheduler's scoring network: hidden layers with `activation`, a linear output
 /// layer of one unit (the score of a system from its features), and the score of "nobody".
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
 pub struct Scorer {
     pub layers: Vec<Layer>,
     pub activation: Activation,
@@ -146,5 +147,12 @@ impl Scorer {
     /// The score of one system from its features `f`.
     pub fn score(&self, f: &[f64], buf: &mut (Vec<f64>, Vec<f64>)) -> f64 {
         forward_layers(&self.layers, self.activation, f, buf)[0]
+    }
+}
+
+impl From<crate::wire::LayerWire> for Layer {
+    fn from(w: crate::wire::LayerWire) -> Self {
+        let (weight, n_in, n_out) = w.weight;
+        Layer::new(weight, w.bias, n_in, n_out)
     }
 }

@@ -6,18 +6,28 @@
 use crate::error::{check_finite, Error, Result};
 pub use crate::network::{check_layers, forward_layers, Activation, Layer};
 pub use crate::observation::PolicyInput;
+use crate::wire::flat;
+use serde::{Deserialize, Deserializer};
 
 /// An MLP actor: hidden layers with `activation`, a linear output layer, then optionally
 /// tanh squashing and an affine map to the action box (SAC's convention), then the clip.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct Mlp {
     pub layers: Vec<Layer>,
     pub activation: Activation,
     pub squash: bool,
+    #[serde(deserialize_with = "flat")]
     pub out_scale: Vec<f64>,
+    #[serde(deserialize_with = "flat")]
     pub out_offset: Vec<f64>,
-    /// What the first layer takes: the state, then the features of `observation`.
+    /// What the first layer takes: the state, then the features of `observation` (absent or
+    /// None on the wire: the state alone).
+    #[serde(rename = "observation", default, deserialize_with = "observation")]
     pub input: PolicyInput,
+}
+
+fn observation<'de, De: Deserializer<'de>>(de: De) -> std::result::Result<PolicyInput, De::Error> {
+    Ok(Option::<PolicyInput>::deserialize(de)?.unwrap_or_default())
 }
 
 named_kinds! {
@@ -30,17 +40,23 @@ named_kinds! {
     }
 }
 
-#[derive(Debug, Clone, PartialEq)]
+/// A policy; on the wire `{"kind": <PolicyKind name>, ...its fields}` (a test checks that the
+/// tags are `PolicyKind::NAMES`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Policy {
     Zero,
     /// u = -K x, K row-major (N x D).
     Linear {
+        #[serde(rename = "K", deserialize_with = "flat")]
         k: Vec<f64>,
     },
     Mlp(Mlp),
     /// u ~ N(W_mu x, diag(|W_sigma x| + 1e-6)^2), both row-major (N x D), no bias.
     Gaussian {
+        #[serde(deserialize_with = "flat")]
         mean: Vec<f64>,
+        #[serde(deserialize_with = "flat")]
         std: Vec<f64>,
     },
 }

@@ -81,7 +81,7 @@ class ReferenceSchedulingEnv(gym.Env):
         if env_index >= n_envs:
             raise InvalidInputError(f"invalid `env_index`: expected an index < n_envs = {n_envs}, got {env_index}")
         cfg = build_config(scenario, Method("voi", predictor, policy), runs=1, horizon=horizon, seed=seed)
-        cfg["scheduler"] = "external"
+        cfg["scheduler"] = {**cfg["scheduler"], "kind": "external"}
         self._sim = _Sim(cfg)
         self.num_systems = self._sim.m
         self.max_systems = self.num_systems if max_systems is None else integer(max_systems, "max_systems")
@@ -99,7 +99,7 @@ class ReferenceSchedulingEnv(gym.Env):
         self.base_seed, self.env_index, self.n_envs = int(seed), env_index, n_envs
         self.episode = 0  # the next episode's index j
         self.run_index = -1  # the current episode's run index
-        self._nr = _restart_draws(cfg["gpr_hyper"], cfg["gpr_restarts"], self._sim.d)
+        self._nr = _restart_draws("per-slot" if self._sim.gpr_refit else "fixed", self._sim.gpr_restarts, self._sim.d)
         self._gen: Generator[dict[str, Any], list[int], dict[str, Any]] | None = None
         self._k = -1  # the slot the next step decides
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.max_systems, ROW), np.float32)

@@ -129,13 +129,11 @@ def make_injected(scenario: Scenario, runs: int, horizon: int, seed: int) -> dic
     return {key: np.stack([p[key] for p in parts]) for key in INJECTED_KEYS}
 
 
-def _injected_run(cfg: Mapping[str, Any], r: int, nh: int, rows: int) -> dict[str, Array]:
+def _injected_run(sim: _Sim, inj: Mapping[str, Any], r: int) -> dict[str, Array]:
     """Run r (indexed from 0 within the call) of the injected draws, checked against sim.rs's sizes."""
-    inj = cfg["injected"]
-    runs, horizon, m, d = cfg["runs"], cfg["horizon"], cfg["A"].shape[0], cfg["d"]
-    nr = _restart_draws(cfg["gpr_hyper"], cfg["gpr_restarts"], d)
-    c = int(cfg["channels"])
-    per = {"plant": d, "channel": c * nh, "receiver": rows, "policy": int(cfg["n"]), "restarts": nr}
+    runs, horizon, m, d, c = int(sim.run["runs"]), sim.horizon, sim.m, sim.d, sim.c
+    nr = _restart_draws("per-slot" if sim.gpr_refit else "fixed", sim.gpr_restarts, d)
+    per = {"plant": d, "channel": c * sim.nh, "receiver": sim.rows, "policy": sim.n, "restarts": nr}
     out: dict[str, Array] = {}
     for key, w in per.items():
         a = np.asarray(inj[key], dtype=np.float64).ravel()
@@ -288,60 +286,77 @@ class _Sim:
 
     def __init__(self, cfg: Mapping[str, Any]) -> None:
         self.cfg = cfg
+        systems, ch, sc = cfg["systems"], cfg["channel"], cfg["scheduler"]
+        pr, co, run = cfg["predictor"], cfg["control"], cfg["run"]
+        self.ch, self.sc, self.pr, self.co, self.comm, self.run = ch, sc, pr, co, cfg["comm"], run
         self.d, self.n = int(cfg["d"]), int(cfg["n"])
-        self.m = int(cfg["A"].shape[0])
-        self.horizon = int(cfg["horizon"])
-        self.A, self.B, self.W = cfg["A"], cfg["B"], cfg["W"]
-        self.L, self.Q, self.Y = cfg["W_factor"], cfg["Q"], cfg["Y"]
-        self.eta, self.x0 = cfg["eta"], cfg["x0"]
-        self.plant = list(cfg["plant"])
-        self.alpha = np.asarray(cfg["plant_alpha"], dtype=np.float64).ravel()
-        self.plant_b = np.asarray(cfg["plant_b"], dtype=np.float64).ravel()
-        self.u_min, self.u_max = float(cfg["u_min"]), float(cfg["u_max"])
-        specs = [_reference_policy(p, self.d, self.n) for p in cfg["policies"]]
-        self.policy = [specs[i] for i in cfg["policy_index"]]
-        self.action_scale = float(cfg["action_scale"])
-        self.warmup = int(cfg["warmup_slots"])
-        self.tail = list(cfg["tail"])
+        self.m = len(systems)
+        self.horizon = int(run["horizon"])
+
+        def stack(key: str, shape: tuple[int, ...]) -> Array:
+            return np.stack([np.asarray(s[key], dtype=np.float64).reshape(shape) for s in systems])
+
+        d, n = self.d, self.n
+        self.A, self.B, self.W = stack("a", (d, d)), stack("b", (d, n)), stack("w", (d, d))
+        self.L, self.Q, self.Y = stack("w_factor", (d, d)), stack("q", (d, d)), stack("y", (n, n))
+        self.eta, self.x0 = stack("eta", (d,)), stack("x0", (d,))
+        self.plant = [s["plant"]["model"] for s in systems]
+        self.alpha = np.array([float(s["plant"].get("alpha", 0.0)) for s in systems])
+        self.plant_b = np.array([float(s["plant"].get("b", 0.0)) for s in systems])
+        self.u_min, self.u_max = float(co["u_min"]), float(co["u_max"])
+        index = [int(s["policy"]) for s in systems]
+        specs = [_reference_policy(p, self.d, self.n) for p in co["policies"]]
+        self.policy = [specs[i] for i in index]
+        self.action_scale = float(co["action_scale"])
+        self.warmup = int(run["warmup_slots"])
+        self.tail = [s["tail"] for s in systems]
         gains = [offline_gain(s, self.d, self.n, self.u_min, self.u_max) * self.action_scale for s in specs]
-        self.offline_gain = [gains[i] for i in cfg["policy_index"]]
-        self.S = np.asarray(cfg["S"], dtype=np.float64)
+        self.offline_gain = [gains[i] for i in index]
+        self.S = np.asarray(ch["s_prior"], dtype=np.float64).reshape(d, d)
         check_symmetric("S", self.S)
         if not is_positive_definite(self.S):
             raise NotPositiveDefiniteError("`S` is not positive definite")
-        self.omega = np.asarray(cfg["omega"], dtype=np.float64)
-        self.channel, self.power = cfg["channel"], cfg["power"]
+        self.omega = np.asarray(ch["omega_obs"], dtype=np.float64).reshape(d, d)
+        self.channel, self.power = ch["kind"], ch["power"]["kind"]
+        self.p_mw = float(ch["power"].get("p_mw", 0.0))
         self.nh, self.rows = draw_counts(self.channel, self.d)
         # Receiver noise variance per real dimension: N0/2 for the complex channel, N0 for the real one.
-        self.nv = 0.5 * cfg["n0"] if self.channel == "complex" else float(cfg["n0"])
-        self.p_max = float(cfg["p_max_mw"])
-        self.scheduler, self.predictor = cfg["scheduler"], cfg["predictor"]
-        self.c = int(cfg["channels"])
-        self.order = tuple(int(v) for v in cfg["arima_order"])
+        self.nv = 0.5 * ch["n0"] if self.channel == "complex" else float(ch["n0"])
+        self.p_max = float(ch["p_max_mw"])
+        self.scheduler = sc["kind"]
+        # The residual GP is the GP predictor over the model rollout's residuals.
+        self.residual = pr["kind"] == "gpr_residual"
+        self.predictor = "gpr" if self.residual else pr["kind"]
+        self.c = int(ch["channels"])
+        order = pr["arima"]["order"]
+        self.order = (int(order["p"]), int(order["d"]), int(order["q"]))
+        self.arima_window = int(pr["arima"]["window"])
         # The scripts' bugs (docs/model.md decision 26), each off by default.
-        self.arima_published = cfg.get("arima_data", "series") == "as_published"
-        self.receiver_published = cfg.get("receiver", "mmse") == "as_published"
-        self.last_system_bound = bool(cfg.get("last_system_bound", False))
-        if cfg.get("shadow_predictors"):
+        self.arima_published = pr["arima"]["data"] == "as_published"
+        self.receiver_published = ch["receiver"] == "as_published"
+        self.last_system_bound = bool(sc["last_system_bound"])
+        if pr["shadows"]:
             raise InvalidInputError(
                 "invalid `shadow_predictors`: the reference simulator has no shadow predictors (the core's "
                 "are checked against its own predictors on a loop they cannot change)"
             )
-        self.gpr = (cfg["gpr_h"], cfg["gpr_l"], cfg["gpr_s"], cfg["gpr_noise"])
-        self.gpr_kernel, self.gpr_data = cfg["gpr_kernel"], cfg["gpr_data"]
-        self.gpr_lag, self.gpr_refit = int(cfg["gpr_lag"]), cfg["gpr_hyper"] == "per-slot"
-        self.gpr_restarts = int(cfg["gpr_restarts"])
-        self.residual = cfg["gpr_target"] == "residual"
-        self.gpr_lo = np.log([cfg["gpr_amp_bounds"][0], cfg["gpr_l_bounds"][0]])
-        self.gpr_hi = np.log([cfg["gpr_amp_bounds"][1], cfg["gpr_l_bounds"][1]])
-        self.bound = float(cfg["divergence_bound"])
+        gp = pr["gpr"]
+        hyper = gp["hyper"]
+        self.gpr = (hyper["h"], hyper["l"], hyper["s"], hyper["noise"])
+        self.gpr_kernel, self.gpr_data = gp["kernel"], gp["data"]
+        self.gpr_window = int(gp["window"])
+        self.gpr_lag, self.gpr_refit = int(gp["lag"]), gp["refit"] == "per-slot"
+        self.gpr_restarts = int(gp["restarts"])
+        self.gpr_lo = np.log([gp["bounds"]["amp"][0], gp["bounds"]["l"][0]])
+        self.gpr_hi = np.log([gp["bounds"]["amp"][1], gp["bounds"]["l"][1]])
+        self.bound = float(run["divergence_bound"])
         # The learned scheduler's scorer (docs/model.md, decision 25) and its threshold.
-        self.scheduler_net = cfg.get("scheduler_net")
+        self.scheduler_net = sc.get("scorer")
         self.nobody = -math.inf
         if self.scheduler == "learned":
             if not isinstance(self.scheduler_net, Mapping):
                 raise InvalidInputError(
-                    f"invalid `scheduler_net`: expected a scorer dict for the learned scheduler, got "
+                    f"invalid `scheduler.scorer`: expected a scorer dict for the learned scheduler, got "
                     f"{type(self.scheduler_net).__name__}"
                 )
             self.nobody = float(self.scheduler_net.get("nobody", -math.inf))
@@ -401,7 +416,7 @@ class _Sim:
             filled = list(s.series[i])[-k:] if k else []
             return np.concatenate([np.array(filled, dtype=np.float64), np.zeros(self.horizon + 1 - len(filled))])
         # dataset[count] = systems_schedule[j, m, n, k - count] with j = D - 1 left over from a loop.
-        last = list(s.series[self.d - 1])[::-1][: int(self.cfg["arima_window"]) - 1]
+        last = list(s.series[self.d - 1])[::-1][: self.arima_window - 1]
         return np.array([0.0, *last], dtype=np.float64)
 
     def residual_gp(self, s: _System, t: float) -> tuple[Array, float]:
@@ -477,7 +492,7 @@ class _Sim:
         (X of rank below D, or not finite: then the offline fit is used too).
 
         Both cores solve the column-equilibrated normal equations (``fit_gain_normal``)."""
-        if len(s.gains) < self.cfg["gain_window"]:
+        if len(s.gains) < self.co["gain_window"]:
             return self.offline_gain[m], False
         X = np.array([x for x, _ in s.gains])
         U = np.array([u for _, u in s.gains])
@@ -500,7 +515,7 @@ class _Sim:
         """Each system's fading, power and eligibility on each of the C sub-channels, row-major
         over (system, channel), and its best channel: the eligible one of least power (ties to
         the lowest index), else the one of least power."""
-        cfg, M, C = self.cfg, self.m, self.c
+        M, C = self.m, self.c
         F, p_tx, elig = [], np.zeros(M * C), np.zeros(M * C, dtype=bool)
         best = np.zeros(M, dtype=np.int64)
         for m in range(M):
@@ -511,7 +526,7 @@ class _Sim:
                 F.append(f)
                 j = m * C + ch
                 p_tx[j], elig[j] = transmit_power(
-                    self.power, h2, cfg["gamma0"], cfg["n0"], cfg["bandwidth"], self.p_max, cfg["p_mw"]
+                    self.power, h2, self.ch["gamma0"], self.ch["n0"], self.ch["bandwidth"], self.p_max, self.p_mw
                 )
                 p, ok = float(p_tx[j]), bool(elig[j])
                 if b is None or (ok and not b[2]) or (ok == b[2] and p < b[1]):
@@ -543,7 +558,7 @@ class _Sim:
         G_l(c) (control_aware), the value of information (voi; dpp's weights), the Whittle index,
         the scorer network's output on the features of docs/model.md decision 25 (learned; ``features``
         (M, 6) also for the externally driven ``external``, whose score is None)."""
-        cfg, M, D = self.cfg, self.m, self.d
+        M, D = self.m, self.d
         out: dict[str, Any] = {"score": None, "gl": np.zeros(M), "gain_fallbacks": 0, "z_fallbacks": 0}
         if self.scheduler == "whittle":
             assert whittle is not None
@@ -572,12 +587,12 @@ class _Sim:
                 except NotSchurStableError:
                     Z = np.eye(D)
                     out["z_fallbacks"] += 1
-                ups, gam = upsilon_gamma(self.A[m], self.B[m], phi, Z, x_hat, psi, V, self.W[m], cfg["zeta"])
+                ups, gam = upsilon_gamma(self.A[m], self.B[m], phi, Z, x_hat, psi, V, self.W[m], self.sc["zeta"])
                 out["gl"][m] = g_l(ups, gam)
             else:
                 value[m] = voi_value(
                     self.A[m], self.B[m], phi, self.Q[m], self.Y[m], self.W[m], self.eta[m],
-                    x_hat, psi, V, cfg["voi_horizon"],
+                    x_hat, psi, V, self.sc["voi_horizon"],
                 )  # fmt: skip
         if self.scheduler == "control_aware" and shared is not None:
             out["gl"][:] = out["gl"][M - 1]  # m_u_sup, read after the system loop
@@ -592,7 +607,7 @@ class _Sim:
             if self.scheduler == "learned":
                 out["score"] = scorer_scores(self.scheduler_net, out["features"])
         else:
-            out["score"] = dpp_weights(dpp_z, dpp_zp, betas, up["p_hat"], value, cfg["v"])
+            out["score"] = dpp_weights(dpp_z, dpp_zp, betas, up["p_hat"], value, self.sc["v"])
         return out
 
     def assign(self, ranked: list[int], up: Mapping[str, Any]) -> list[tuple[int, int]]:
@@ -619,19 +634,17 @@ class _Sim:
 
     def initial_state(self, m: int) -> _System:
         """System m at the start of a run: x = x0, AoI 1, queues (B_max = K, 1, 1), empty windows."""
-        cfg, D = self.cfg, self.d
+        D = self.d
         x0 = np.array(self.x0[m], dtype=np.float64)
         return _System(
             x=x0.copy(),
             last_rx=x0.copy(),
             queues=np.array([float(self.horizon), 1.0, 1.0]),
-            obs_t=deque(maxlen=cfg["gpr_window"] + (self.gpr_lag if self.gpr_data == "series" else 0)),
-            obs_x=deque(maxlen=cfg["gpr_window"] + (self.gpr_lag if self.gpr_data == "series" else 0)),
+            obs_t=deque(maxlen=self.gpr_window + (self.gpr_lag if self.gpr_data == "series" else 0)),
+            obs_x=deque(maxlen=self.gpr_window + (self.gpr_lag if self.gpr_data == "series" else 0)),
             series=[
                 deque(
-                    maxlen=max(ARIMA_PUBLISHED_SWITCH, cfg["arima_window"])
-                    if self.arima_published
-                    else cfg["arima_window"]
+                    maxlen=max(ARIMA_PUBLISHED_SWITCH, self.arima_window) if self.arima_published else self.arima_window
                 )
                 for _ in range(D)
             ],
@@ -639,12 +652,12 @@ class _Sim:
             arima_sigma2=np.zeros(D),
             kx=x0.copy(),
             kp=np.zeros((D, D)),
-            res_t=deque(maxlen=cfg["gpr_window"]),
-            res_r=deque(maxlen=cfg["gpr_window"]),
+            res_t=deque(maxlen=self.gpr_window),
+            res_r=deque(maxlen=self.gpr_window),
             plain=x0.copy(),
             rx=x0.copy(),
             rp=np.zeros((D, D)),
-            gains=deque(maxlen=cfg["gain_window"]),
+            gains=deque(maxlen=self.co["gain_window"]),
         )
 
     def run_one(
@@ -682,7 +695,6 @@ class _Sim:
                 f"invalid `scheduler`: expected 'external' or 'learned' for an externally driven run, "
                 f"got {self.scheduler!r}"
             )
-        cfg = self.cfg
         M, D, N, K = self.m, self.d, self.n, self.horizon
         b_max = float(K)
         st = [self.initial_state(m) for m in range(M)]
@@ -763,7 +775,12 @@ class _Sim:
                     if self.receiver_published:
                         try:
                             est = receive_as_published(
-                                up["F"][j], self.S, p, float(cfg["n0"]), st[m_].x, draws["receiver"][k, m_][: self.d]
+                                up["F"][j],
+                                self.S,
+                                p,
+                                float(self.ch["n0"]),
+                                st[m_].x,
+                                draws["receiver"][k, m_][: self.d],
                             )
                         except np.linalg.LinAlgError:  # singular (probability zero): the MMSE estimate
                             pass
@@ -776,14 +793,14 @@ class _Sim:
                     for m in range(M):
                         st[m].queues = ca_queue_update(
                             st[m].queues, beta_now[m], p_sent[m], 1.0 if m in rx else 0.0, score["gl"][m],
-                            cfg["v"], cfg["psi_beta"], cfg["psi_p"], b_max,
+                            self.sc["v"], self.comm["psi_beta"], self.comm["psi_p"], b_max,
                         )  # fmt: skip
                 elif self.scheduler == "whittle":
                     assert whittle is not None
                     whittle.update(beta_now)
                 elif self.scheduler == "dpp":
                     dpp_z, dpp_zp = dpp_update(
-                        dpp_z, dpp_zp, beta_now, sent, p_sent, cfg["dpp_aoi_budget"], cfg["dpp_power_budget"]
+                        dpp_z, dpp_zp, beta_now, sent, p_sent, self.sc["dpp_aoi_budget"], self.sc["dpp_power_budget"]
                     )
             if traj is not None:
                 traj["scheduled"][k] = on_channel if self.c > 1 else on_channel[0]
@@ -881,7 +898,7 @@ class _Sim:
                 out["control"][m] = s.ctrl / K
                 out["aoi"][m] = s.aoi / K
                 out["power"][m] = s.pow / K
-                out["comm"][m] = cfg["psi_beta"] * math.log(1.0 + out["aoi"][m]) + cfg["psi_p"] * math.log(
+                out["comm"][m] = self.comm["psi_beta"] * math.log(1.0 + out["aoi"][m]) + self.comm["psi_p"] * math.log(
                     1.0 + out["power"][m]
                 )
         return out
@@ -925,16 +942,17 @@ def simulate_config(cfg: Mapping[str, Any], follow: Mapping[int, Mapping[str, Ar
     where round-off differences would grow chaotically (the ARIMA fit, an unstable closed loop).
     """
     sim = _Sim(cfg)
-    runs, offset = int(cfg["runs"]), int(cfg["run_offset"])
-    record = {int(i) for i in cfg["trajectory_runs"]}
+    run = cfg["run"]
+    runs, offset = int(run["runs"]), int(run["run_offset"])
+    record = {int(i) for i in run["trajectory_runs"]}
     outs = []
     for r in range(runs):
         run_index = offset + r
         if cfg.get("injected") is not None:
-            draws = _injected_run(cfg, r, sim.nh, sim.rows)
+            draws = _injected_run(sim, cfg["injected"], r)
         else:
-            rng = np.random.default_rng([int(cfg["seed"]), run_index])
-            nr = _restart_draws(cfg["gpr_hyper"], cfg["gpr_restarts"], sim.d)
+            rng = np.random.default_rng([int(run["seed"]), run_index])
+            nr = _restart_draws("per-slot" if sim.gpr_refit else "fixed", sim.gpr_restarts, sim.d)
             draws = _draw_run(rng, sim.horizon, sim.m, sim.d, sim.nh, sim.rows, sim.n, nr, sim.c)
         followed = None if follow is None else follow.get(run_index)
         outs.append(sim.run_one(r, draws, run_index in record, followed))

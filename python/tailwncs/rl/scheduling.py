@@ -33,7 +33,7 @@ from .. import _tailcore
 from .._convert import integer
 from ..errors import InvalidInputError
 from ..scenario import Scenario
-from ..sim import PREDICTORS, Method, build_config
+from ..sim import PREDICTORS, Method, build_config, core_input
 from ._vec import VecEnvAttrs
 
 #: Feature columns of an observation row, and the row with its validity flag.
@@ -111,7 +111,7 @@ class _Batch:
         cfgs = []
         for s in self.scenarios:
             if id(s) not in cache:
-                cache[id(s)] = build_config(s, self.method, runs=1, horizon=self.horizon, seed=seed)
+                cache[id(s)] = core_input(build_config(s, self.method, runs=1, horizon=self.horizon, seed=seed))[0]
             cfgs.append(cache[id(s)])
         self.core = _tailcore.SchedulingCore(cfgs, self.max_systems)
         self.systems = list(self.core.systems)
