@@ -251,11 +251,16 @@ def test_reproduce_outputs(reproduced: Path) -> None:
     assert len(board) == 2 * 2 * 2 * len(SCHEDULERS) * 3 * 2
     assert {r["scheduler"] for r in board} == set(SCHEDULERS)
     assert all(0.0 <= float(r["differs_from_max_age"]) <= 1.0 for r in board)
+    # written from the resumable store: one part (a chunk of every run) per point
+    assert len(list((out / "leaderboard" / "store").glob("part-*.parquet"))) == len(board)
     assert "## Scheduler leaderboard" in report and "fig_codesign_total_cost.png" in report
     assert "CoDesign's one-factor ablation" in report
+    for fig in ("fig_leaderboard.png", "fig_codesign_ablation.png"):
+        assert fig in report and (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     learned = _read_summary(out / "leaderboard" / "learned_by_m.csv")
     assert sorted({int(r["num_systems"]) for r in learned}) == [3, 6, 12, 21]  # --quick's M
     assert {r["scheduler"] for r in learned} == set(SCHEDULERS)
+    assert len(list((out / "leaderboard" / "store-learned").glob("part-*.parquet"))) == len(learned)
     assert "## The learned scheduler at every M" in report and "fig_learned_by_m.png" in report
     assert (out / "fig_learned_by_m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -226,7 +226,7 @@ def test_last_system_bound_prices_with_the_last_gain() -> None:
     whose loops differ (fleet3 cycled to M = 15) it changes voi's schedule (from slot 26 in this
     run), and the core's run equals the reference's. (Under the control-aware rule the bound only
     breaks ties, docs/model.md decision 24: its runs are compared above.)"""
-    from tailwncs.experiments.leaderboard import fleet_scenario
+    from tailwncs.experiments.settings import fleet_scenario
 
     own = fleet_scenario("fleet3", 15)
     method = Method("voi", "kalman", "tail_mc")

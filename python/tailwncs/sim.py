@@ -110,8 +110,10 @@ METHOD_OPTIONAL_KEYS = ("name",)
 
 
 def resolve_method(method: str | Method | dict[str, Any]) -> Method:
-    """A preset name (V1..V4, Full), a :class:`Method`, or a dict of its fields (``scheduler``,
-    ``predictor``, ``policy`` and optionally ``name``; a missing or unknown key is an error)."""
+    """A preset name (V1..V4, Full, ...), ``"scheduler+predictor+policy"`` (an unnamed
+    :class:`Method`'s label, e.g. ``"voi+kalman+aware"``), a :class:`Method`, or a dict of its
+    fields (``scheduler``, ``predictor``, ``policy`` and optionally ``name``; a missing or unknown
+    key is an error)."""
     if isinstance(method, Method):
         return method
     if isinstance(method, Mapping):
@@ -127,8 +129,14 @@ def resolve_method(method: str | Method | dict[str, Any]) -> Method:
         return Method(**{str(k): v for k, v in method.items()})
     if isinstance(method, str) and method in METHODS:
         return METHODS[method]
+    if isinstance(method, str) and method.count("+") >= 2:
+        # The label of an unnamed Method: how a sweep names a design that is no preset. The policy
+        # comes last and keeps any further "+" (a .json path may hold one).
+        scheduler, predictor, policy = method.split("+", 2)
+        return Method(scheduler, predictor, policy)
     raise UnknownComponentError(
-        f"invalid `method`: expected one of {', '.join(METHODS)} or a Method, got {describe(method)}"
+        f"invalid `method`: expected one of {', '.join(METHODS)}, 'scheduler+predictor+policy' or a Method, "
+        f"got {describe(method)}"
     )
 
 

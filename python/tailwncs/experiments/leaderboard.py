@@ -2,11 +2,17 @@
 {none, kalman, gpr_residual} x policy {tail, aware} at M in {6, 21} and C in {1, 2}, on the paper's
 mountain car and on a heterogeneous fleet of three loop classes (``data/scenarios/fleet3.toml``,
 also ``examples/fleet3.toml``), with 95% confidence intervals and the share of slots in which the
-scheduler's choice differs from max-age's; and CoDesign's one-factor ablation (each component
-put back to V1's), so that the report says how much of the gain the scheduler carries.
+scheduler's choice differs from max-age's; CoDesign's one-factor ablation (each component put
+back to V1's), so that the report says how much of the gain the scheduler carries; and the
+learned scheduler against every hand-written rule at each M.
 
-Every point is one ``tailwncs.simulate`` call (the Rust core, runs in parallel); the rows are
-written to ``leaderboard.csv`` as they finish, so an interrupted run keeps what it computed.
+Both grids are sweeps (:mod:`.sweep`) on the resumable Parquet store: the leaderboard's cells are
+(fleet, M, C) and its methods the designs ``"scheduler+predictor+policy"``, one chunk per point,
+in ``DIR/store``; the learned-by-M grid in ``DIR/store-learned``. An interrupted run resumes from
+the store, either runs on the local or the Ray executor, and pandas, pyarrow and DuckDB read each
+store as one dataset of per-run rows. ``leaderboard.csv`` and ``learned_by_m.csv`` (one row per
+point, raw costs) are written from the stores. CoDesign's ablation simulates nothing: its five
+designs are leaderboard points at C = 1.
 """
 
 from __future__ import annotations
@@ -14,16 +20,15 @@ from __future__ import annotations
 import csv
 import itertools
 import math
-from importlib import resources
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..progress import progress_bar
-from ..scenario import Scenario
-from ..sim import METHODS, SCHEDULERS, Method, simulate
-from .settings import scenario_for
+from ..sim import METHODS, SCHEDULERS, Method
+from .plot import legend_below, plot_relative
+from .sweep import sweep
 
 FLEETS = ("mountain_car", "fleet3")
 LEADERBOARD_M = (6, 21)
@@ -51,94 +56,118 @@ COLUMNS = [
 ]
 
 
-def fleet_classes() -> list[dict[str, Any]]:
-    """The three loop classes of the heterogeneous fleet (calm, the paper's, steep)."""
-    path = resources.files("tailwncs") / "data" / "scenarios" / "fleet3.toml"
-    return [s.model_dump(exclude_none=True) for s in Scenario.from_toml(str(path)).systems]
+def design(scheduler: str, predictor: str, policy: str) -> str:
+    """The sweep's name of a design that is no preset (:func:`tailwncs.sim.resolve_method` reads it)."""
+    return f"{scheduler}+{predictor}+{policy}"
 
 
-def fleet_scenario(fleet: str, num_systems: int, **overrides: Any) -> Scenario:
-    """The paper setting with M identical mountain cars (``mountain_car``), or the three classes
-    of ``fleet3`` cycled to M systems (M a multiple of 3)."""
-    base = scenario_for("paper", num_systems, **overrides)
-    if fleet == "mountain_car":
-        return base
-    classes = fleet_classes()
-    return base.replace(systems=[classes[i % len(classes)] for i in range(num_systems)])
-
-
-def _row(fleet: str, m: int, c: int, meth: Method, res: Any, horizon: int, seed: int = 0) -> dict[str, Any]:
-    ok = ~res.diverged
-    tot = res.total_cost[ok]
-    n = int(ok.sum())
-    pol = meth.policy if isinstance(meth.policy, str) else "custom"
+def leaderboard_spec(
+    runs: int,
+    horizon: int,
+    seed: int,
+    fleets: Sequence[str] = FLEETS,
+    ms: Sequence[int] = LEADERBOARD_M,
+    cs: Sequence[int] = LEADERBOARD_C,
+    schedulers: Sequence[str] = SCHEDULERS,
+    predictors: Sequence[str] = LEADERBOARD_PREDICTORS,
+    policies: Sequence[str] = LEADERBOARD_POLICIES,
+) -> dict[str, Any]:
+    """The leaderboard as a sweep: cells (fleet, M, C), every scheduler x predictor x policy as a
+    method, one chunk of ``runs`` per point (as one ``simulate`` call of ``runs`` runs computes it)."""
     return {
-        "fleet": fleet,
-        "num_systems": m,
-        "channels": c,
-        "scheduler": meth.scheduler,
-        "predictor": meth.predictor,
-        "policy": pol,
-        "runs": res.runs,
+        "base": "paper",
+        "methods": [design(*d) for d in itertools.product(schedulers, predictors, policies)],
+        "runs": runs,
         "horizon": horizon,
         "seed": seed,
-        "diverged_runs": res.runs - n,
-        "total_cost": float(tot.mean()) if n else math.nan,
-        "total_cost_ci95": float(1.96 * tot.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
-        "aoi": float(res.aoi[ok].mean()) if n else math.nan,
-        "power": float(res.power[ok].sum(axis=1).mean()) if n else math.nan,
-        "differs_from_max_age": float(np.mean(res.ca_differs) / horizon),
+        "chunk_runs": runs,
+        "axes": {"fleet": list(fleets), "num_systems": list(ms), "channels": list(cs)},
     }
 
 
-_KEY = ("fleet", "num_systems", "channels", "scheduler", "predictor", "policy", "runs", "horizon", "seed")
-_INTS = ("num_systems", "channels", "runs", "horizon", "seed", "diverged_runs")
-
-
-def _read(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
-    if rows and set(rows[0]) != set(COLUMNS):
-        return []
-    return [{k: (int(v) if k in _INTS else v if k in _KEY else float(v)) for k, v in r.items()} for r in rows]
-
-
-def leaderboard(out: Path, runs: int, horizon: int, seed: int) -> list[dict[str, Any]]:
-    """Every scheduler x predictor x policy at every (fleet, M, C); rows appended to
-    ``out/leaderboard.csv`` as they finish, and a point already there with the same runs, horizon
-    and seed is not simulated again (an interrupted leaderboard resumes)."""
-    out.mkdir(parents=True, exist_ok=True)
-    points = list(
-        itertools.product(
-            FLEETS, LEADERBOARD_M, LEADERBOARD_C, SCHEDULERS, LEADERBOARD_PREDICTORS, LEADERBOARD_POLICIES
+def board_rows(table: Any, methods: Sequence[str], horizon: int, seed: int) -> list[dict[str, Any]]:
+    """One :data:`COLUMNS` row per (cell, method) of a store's per-run rows, in the sweep's order
+    (cells, then ``methods``). Total cost, its CI, the diverged runs and ``differs_from_max_age``
+    are computed as one ``simulate`` call's result gave them, bit for bit; ``aoi`` (the mean over
+    systems and non-diverged runs) and ``power`` (summed over the systems) from the store's
+    per-run system means, equal to round-off."""
+    data = table.to_pydict()
+    groups: dict[tuple[int, str], list[int]] = {}
+    for i, (cell, meth) in enumerate(zip(data["cell"], data["method"], strict=True)):
+        groups.setdefault((cell, meth), []).append(i)
+    order = {m: k for k, m in enumerate(methods)}
+    rows = []
+    for (_, meth), idx in sorted(groups.items(), key=lambda kv: (kv[0][0], order.get(kv[0][1], len(order)))):
+        idx.sort(key=lambda i: data["run"][i])
+        col = {k: np.array([data[k][i] for i in idx]) for k in ("total_cost", "aoi", "power", "ca_differs")}
+        ok = np.array([data["diverged_slot"][i] for i in idx]) < 0
+        first = idx[0]
+        m = int(data["num_systems"][first])
+        n = int(ok.sum())
+        tot = col["total_cost"][ok]
+        sched, pred, pol = meth.split("+", 2)
+        # The store keeps each run's share of differing slots; its integer count is exact again
+        # after rint, so the mean over every run is the one the single call's counts gave.
+        counts = np.rint(col["ca_differs"] * horizon)
+        rows.append(
+            {
+                "fleet": data["fleet"][first] if "fleet" in data else "mountain_car",
+                "num_systems": m,
+                "channels": int(data["channels"][first]) if "channels" in data else 1,
+                "scheduler": sched,
+                "predictor": pred,
+                "policy": pol,
+                "runs": len(idx),
+                "horizon": horizon,
+                "seed": seed,
+                "diverged_runs": len(idx) - n,
+                "total_cost": float(tot.mean()) if n else math.nan,
+                "total_cost_ci95": float(1.96 * tot.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
+                "aoi": float(col["aoi"][ok].mean()) if n else math.nan,
+                "power": float((col["power"][ok] * m).mean()) if n else math.nan,
+                "differs_from_max_age": float(np.mean(counts) / horizon),
+            }
         )
-    )
-    path = out / "leaderboard.csv"
-    done = {tuple(r[k] for k in _KEY): r for r in _read(path)}
-    rows: list[dict[str, Any]] = []
-    keep = [r for r in done.values() if (r["runs"], r["horizon"], r["seed"]) == (runs, horizon, seed)]
-    with path.open("w", newline="") as fh, progress_bar("leaderboard", len(points)) as advance:
-        w = csv.DictWriter(fh, fieldnames=COLUMNS)
-        w.writeheader()
-        for r in keep:
-            w.writerow(r)
-        fh.flush()
-        for fleet, m, c, sched, pred, pol in points:
-            key = (fleet, m, c, sched, pred, pol, runs, horizon, seed)
-            if key in done:
-                rows.append(done[key])
-                advance(1)
-                continue
-            meth = Method(sched, pred, pol)
-            res = simulate(fleet_scenario(fleet, m, channels=c), meth, runs=runs, horizon=horizon, seed=seed)
-            row = _row(fleet, m, c, meth, res, horizon, seed)
-            rows.append(row)
-            w.writerow(row)
-            fh.flush()
-            advance(1)
     return rows
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)  # atomic: a reader never sees half a table
+
+
+def _run(
+    spec: dict[str, Any], store: Path, csv_path: Path, executor: str, address: str | None, progress: bool
+) -> list[dict[str, Any]]:
+    """The sweep ``spec`` on ``store`` (resumed), summarized to one row per point, also to ``csv_path``."""
+    table = sweep(spec, store, executor, address, progress=progress)
+    rows = board_rows(table, spec["methods"], spec["horizon"], spec["seed"])
+    _write_csv(csv_path, rows)
+    return rows
+
+
+def leaderboard(
+    out: Path,
+    runs: int,
+    horizon: int,
+    seed: int,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+    **grid: Sequence[Any],
+) -> list[dict[str, Any]]:
+    """Every scheduler x predictor x policy at every (fleet, M, C) on the store ``out/store`` (a
+    point already stored with the same runs, horizon and seed is not simulated again: an
+    interrupted leaderboard resumes); the rows also to ``out/leaderboard.csv``. ``grid`` narrows
+    the grid (the keywords of :func:`leaderboard_spec`)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    spec = leaderboard_spec(runs, horizon, seed, **grid)
+    return _run(spec, out / "store", out / "leaderboard.csv", executor, address, progress)
 
 
 #: CoDesign's components and V1's, for the one-factor ablation.
@@ -151,18 +180,22 @@ ABLATION = {
 }
 
 
-def codesign_ablation(runs: int, horizon: int, seed: int) -> list[dict[str, Any]]:
-    """CoDesign with each of its components put back to V1's, at M in {6, 21}, C = 1, on both fleets."""
-    points = list(itertools.product(FLEETS, LEADERBOARD_M, ABLATION))
-    rows = []
-    with progress_bar("CoDesign ablation", len(points)) as advance:
-        for fleet, m, name in points:
-            res = simulate(fleet_scenario(fleet, m), ABLATION[name], runs=runs, horizon=horizon, seed=seed)
-            row = _row(fleet, m, 1, ABLATION[name], res, horizon, seed)
-            row["variant"] = name
-            rows.append(row)
-            advance(1)
-    return rows
+def codesign_ablation(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """CoDesign with each of its components put back to V1's, at every (fleet, M) of the
+    leaderboard's ``rows`` at C = 1: each variant is a leaderboard design, so its row is read, not
+    simulated again (the same scenario, runs, horizon and seed give the same numbers)."""
+    by = {
+        (r["fleet"], r["num_systems"], r["scheduler"], r["predictor"], r["policy"]): r
+        for r in rows
+        if r["channels"] == 1
+    }
+    out = []
+    for fleet, m in sorted({(k[0], k[1]) for k in by}, key=lambda k: (_fleet_order(k[0]), k[1])):
+        for name, meth in ABLATION.items():
+            row = by.get((fleet, m, meth.scheduler, meth.predictor, meth.policy))
+            if row is not None:
+                out.append({**row, "variant": name})
+    return out
 
 
 def _fmt(x: float) -> str:
@@ -205,6 +238,13 @@ def leaderboard_section(
                     f"{100 * r['differs_from_max_age']:.0f}% | {r['diverged_runs']} |"
                 )
         lines.append("")
+    lines += [
+        "![leaderboard](fig_leaderboard.png)",
+        "",
+        "The figure shows each scheduler with its best predictor and policy, its total cost divided by the "
+        "best scheduler's at each point (the raw costs: `leaderboard.csv`).",
+        "",
+    ]
     lines += ["### CoDesign's one-factor ablation (C = 1)", ""]
     lines += ["| fleet | M | " + " | ".join(ABLATION) + " | share of the gain carried by the scheduler |"]
     lines += ["|---|---|" + "---|" * len(ABLATION) + "---|"]
@@ -219,6 +259,8 @@ def leaderboard_section(
         "",
         "The share is ln(round-robin variant / CoDesign) over ln(V1 / CoDesign): the part of CoDesign's "
         "(log) gain over V1 lost by putting round robin back in place of its scheduler.",
+        "",
+        "![CoDesign's ablation](fig_codesign_ablation.png)",
         "",
     ]
     return lines
@@ -238,34 +280,38 @@ HAND_RULES = tuple(s for s in SCHEDULERS if s != "learned")
 LEARNED_M = tuple(range(3, 22))
 
 
+def learned_spec(runs: int, horizon: int, seed: int, ms: Sequence[int] = LEARNED_M) -> dict[str, Any]:
+    """The learned-by-M grid as a sweep: cells M (C = 1, the paper's mountain car), the learned
+    scheduler and every hand-written rule as methods, each with V1+A's controllers."""
+    return {
+        "base": "paper",
+        "methods": [design(s, "kalman", "aware") for s in ("learned", *HAND_RULES)],
+        "runs": runs,
+        "horizon": horizon,
+        "seed": seed,
+        "chunk_runs": runs,
+        "axes": {"num_systems": list(ms)},
+    }
+
+
 def learned_by_m(
-    out: Path, runs: int, horizon: int, seed: int, ms: tuple[int, ...] = LEARNED_M
+    out: Path,
+    runs: int,
+    horizon: int,
+    seed: int,
+    ms: Sequence[int] = LEARNED_M,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = True,
 ) -> list[dict[str, Any]]:
     """The shipped learned scheduler and every hand-written rule at each M (C = 1, the paper's
     mountain car), all with the controllers it was trained with (the model predictor and the
-    age-aware policy, V1+A's); rows to ``out/learned_by_m.csv`` (a point already there with the
-    same runs, horizon and seed is kept)."""
+    age-aware policy, V1+A's), on the store ``out/store-learned`` (resumable); the rows also to
+    ``out/learned_by_m.csv``."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "learned_by_m.csv"
-    done = {tuple(r[k] for k in _KEY): r for r in _read(path)}
-    points = list(itertools.product(ms, ("learned", *HAND_RULES)))
-    rows: list[dict[str, Any]] = []
-    with path.open("w", newline="") as fh, progress_bar("learned vs hand rules", len(points)) as advance:
-        w = csv.DictWriter(fh, fieldnames=COLUMNS)
-        w.writeheader()
-        for m, sched in points:
-            meth = Method(sched, "kalman", "aware")
-            key = ("mountain_car", m, 1, sched, "kalman", "aware", runs, horizon, seed)
-            if key in done:
-                row = done[key]
-            else:
-                res = simulate(fleet_scenario("mountain_car", m), meth, runs=runs, horizon=horizon, seed=seed)
-                row = _row("mountain_car", m, 1, meth, res, horizon, seed)
-            rows.append(row)
-            w.writerow(row)
-            fh.flush()
-            advance(1)
-    return rows
+    spec = learned_spec(runs, horizon, seed, ms)
+    return _run(spec, out / "store-learned", out / "learned_by_m.csv", executor, address, progress)
 
 
 def learned_lines(rows: list[dict[str, Any]], runs: int) -> list[str]:
@@ -296,6 +342,8 @@ def learned_lines(rows: list[dict[str, Any]], runs: int) -> list[str]:
         lines.append(f"| {m} | {cell('learned')} | {cell('round_robin')} | {cell('max_age')} | {best_cell} | {ratio} |")
     lines += [
         "",
+        "The figure divides each rule's total cost by the best rule's at that M (the raw costs: `learned_by_m.csv`).",
+        "",
         "![learned scheduler](fig_learned_by_m.png)",
         "",
         "Its training (the shipped `scheduler_returns.csv`; the command and timings in `scheduler.json`'s `meta`):",
@@ -307,31 +355,100 @@ def learned_lines(rows: list[dict[str, Any]], runs: int) -> list[str]:
 
 
 def plot_learned_by_m(rows: list[dict[str, Any]], path: Path) -> Path:
-    """Total cost against M, the learned scheduler and the hand-written rules (log scale)."""
+    """The learned scheduler's and every hand-written rule's total cost over the best rule's at
+    each M (integer ticks); the raw costs are ``learned_by_m.csv``'s."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(7, 4.8))
+    series = {}
     for sched in ("learned", *HAND_RULES):
         sub = sorted((r for r in rows if r["scheduler"] == sched), key=lambda r: r["num_systems"])
-        if not sub:
-            continue
-        m = np.array([r["num_systems"] for r in sub])
-        y = np.array([r["total_cost"] for r in sub])
-        ci = np.array([r["total_cost_ci95"] for r in sub])
-        style = {"lw": 2.5, "color": "k"} if sched == "learned" else {"lw": 1.2}
-        ax.errorbar(m, y, yerr=ci, label=sched, capsize=2, **style)
-    ax.set_yscale("log")
+        if sub:
+            series[sched] = ([r["num_systems"] for r in sub], [r["total_cost"] for r in sub])
+    plot_relative(ax, series, styles={"learned": {"lw": 2.5, "color": "k"}})
     ax.set_xlabel("systems M")
-    ax.set_ylabel("total cost per system")
-    ax.set_title("Learned scheduler vs hand-written rules (V1+A controllers, C = 1)")
-    ax.legend(fontsize=8, ncol=2)
-    fig.tight_layout()
+    ax.set_ylabel("total cost / the best rule's at that M")
+    ax.set_title("Learned scheduler vs hand-written rules (V1+A controllers, C = 1)", fontsize=10)
+    legend_below(fig, ax)
     fig.savefig(path, dpi=150)
     plt.close(fig)
     return path
+
+
+def _panels(keys: list[tuple[Any, ...]], width: float = 5.0) -> tuple[Any, list[Any]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = min(2, len(keys))
+    nrows = math.ceil(len(keys) / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(width * cols, 3.6 * nrows), squeeze=False)
+    flat = list(axes.ravel())
+    for ax in flat[len(keys) :]:
+        ax.set_visible(False)
+    return fig, flat
+
+
+def plot_leaderboard(rows: list[dict[str, Any]], path: Path) -> Path:
+    """Per (fleet, C), each scheduler's best design (over predictor x policy) against M, its total
+    cost over the best scheduler's at that M; the raw costs of every design are ``leaderboard.csv``'s."""
+    import matplotlib.pyplot as plt
+
+    keys = sorted({(r["fleet"], r["channels"]) for r in rows}, key=lambda k: (_fleet_order(k[0]), k[1]))
+    fig, axes = _panels(keys)
+    for ax, (fleet, c) in zip(axes, keys, strict=False):
+        series = {}
+        for sched in SCHEDULERS:
+            best = {}
+            for r in rows:
+                if (r["fleet"], r["channels"], r["scheduler"]) == (fleet, c, sched) and math.isfinite(r["total_cost"]):
+                    m = r["num_systems"]
+                    best[m] = min(best.get(m, math.inf), r["total_cost"])
+            if best:
+                series[sched] = (sorted(best), [best[m] for m in sorted(best)])
+        plot_relative(ax, series)
+        ax.set_title(f"{fleet}, C = {c}", fontsize=9)
+        ax.set_xlabel("systems M")
+        ax.set_ylabel("best design's total cost / best's")
+    fig.suptitle("Leaderboard: each scheduler with its best predictor and policy, relative to the best", fontsize=10)
+    legend_below(fig, axes[0])
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
+def plot_codesign_ablation(ablation: list[dict[str, Any]], path: Path) -> Path:
+    """Per fleet, CoDesign and each one-factor variant against M (C = 1), total cost over the best
+    variant's at that M; the raw costs are ``leaderboard.csv``'s rows of these designs."""
+    import matplotlib.pyplot as plt
+
+    fleets = sorted({r["fleet"] for r in ablation}, key=_fleet_order)
+    fig, axes = _panels([(f,) for f in fleets])
+    for ax, fleet in zip(axes, fleets, strict=False):
+        series = {}
+        for name in ABLATION:
+            sub = sorted(
+                (r for r in ablation if (r["fleet"], r["variant"]) == (fleet, name)), key=lambda r: r["num_systems"]
+            )
+            if sub:
+                series[name] = ([r["num_systems"] for r in sub], [r["total_cost"] for r in sub])
+        plot_relative(ax, series, styles={"CoDesign": {"lw": 2.5, "color": "k"}})
+        ax.set_title(f"{fleet}, C = 1", fontsize=9)
+        ax.set_xlabel("systems M")
+        ax.set_ylabel("total cost / the best variant's")
+    fig.suptitle("CoDesign's one-factor ablation, relative to the best variant per point", fontsize=10)
+    legend_below(fig, axes[0], ncol=3)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
+def _fleet_order(fleet: str) -> int:
+    return FLEETS.index(fleet) if fleet in FLEETS else len(FLEETS)
 
 
 def plot_learning_curve(returns_csv: str | Path, out_png: str | Path) -> Path:

@@ -1,4 +1,7 @@
-"""``tailwncs plot``: the figure of any sweep store, mean and 95% CI per group.
+"""``tailwncs plot``: the figure of any sweep store, mean and 95% CI per group; and
+:func:`plot_relative`, the axes of every figure that sets rules against each other (the learned
+scheduler by M, the leaderboard, CoDesign's ablation): each rule's cost over the best rule's at
+the same point.
 
 Rows are read from the store (:func:`tailwncs.experiments.sweep.load`); runs that diverged (a
 ``diverged_slot`` >= 0) are left out, as in :func:`~tailwncs.experiments.sweep.summarize`. For
@@ -11,6 +14,7 @@ says which were pooled so that a figure never hides a dimension silently.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -90,6 +94,8 @@ def plot_store(
         ax.fill_between(xs, mean - ci, mean + ci, color=line.get_color(), alpha=0.2, linewidth=0)
     if not numeric_x:
         ax.set_xticks(range(len(labels)), [str(v) for v in labels])
+    elif all(isinstance(r[0], int) for rows in stats.values() for r in rows):
+        integer_ticks(ax, [r[0] for rows in stats.values() for r in rows])
     ax.set_xlabel(x)
     ax.set_ylabel(f"{y} (mean, 95% CI)")
     if log:
@@ -108,3 +114,82 @@ def plot_store(
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+#: How far above the best a relative axis reaches: a rule costing more is drawn on the top edge
+#: (an open triangle, labelled with its ratio), so that one diverging rule
+#: (``random``'s 1e7) does not flatten the differences between the others.
+RELATIVE_CAP = 3.0
+
+
+def integer_ticks(ax: Any, xs: Sequence[float]) -> None:
+    """Ticks at the integers ``xs`` (a system count is never 2.5), at most about a dozen labels."""
+    ticks = sorted({int(x) for x in xs})
+    step = max(1, math.ceil(len(ticks) / 12))
+    ax.set_xticks(ticks[::step] if step > 1 else ticks)
+
+
+def plot_relative(
+    ax: Any,
+    series: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+    styles: Mapping[str, dict[str, Any]] | None = None,
+    cap: float = RELATIVE_CAP,
+) -> None:
+    """Draws each ``series`` (label: (x, cost)) as its cost over the lowest finite cost of any
+    series at the same x (so the best is 1 at every point), on a log axis from 1 to at most
+    ``cap``, with the x values as integer ticks. Non-finite costs (every run diverged) are left
+    out; ratios above ``cap`` sit on the top edge, labelled with their value."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    best: dict[float, float] = {}
+    for xs, ys in series.values():
+        for x, y in zip(xs, ys, strict=True):
+            if math.isfinite(y) and y > 0:
+                best[x] = min(best.get(x, math.inf), y)
+    ratios = {
+        name: [(x, y / best[x]) for x, y in zip(xs, ys, strict=True) if math.isfinite(y) and y > 0]
+        for name, (xs, ys) in series.items()
+    }
+    top_ratio = max((r for pts in ratios.values() for _, r in pts), default=1.0)
+    top = min(cap, top_ratio) * 1.08 if top_ratio > 1.0 else 1.1
+    markers = "os^Dv<>ph*"
+    stacked: dict[float, int] = {}
+    for k, (name, pts) in enumerate(ratios.items()):
+        if not pts:
+            continue
+        x = np.array([p[0] for p in pts], dtype=float)
+        r = np.array([p[1] for p in pts])
+        over = r > cap
+        # Colour and marker by the series' place, not by the lines drawn, so that panels agree even
+        # where a rule has no finite cost.
+        style = {"color": f"C{k % 10}", "marker": markers[k % len(markers)], "markersize": 4, "lw": 1.2}
+        style.update((styles or {}).get(name, {}))
+        (line,) = ax.plot(x, np.minimum(r, cap), label=name, **style)
+        for xo, ro in zip(x[over], r[over], strict=True):
+            ax.plot([xo], [cap], "^", color=line.get_color(), mfc="none", markersize=9)
+            below = stacked.get(xo, 0)  # several rules off scale at one x: their labels one under another
+            stacked[xo] = below + 1
+            ax.annotate(f"{ro:.3g}x", (xo, cap), xytext=(0, -12 - 9 * below), textcoords="offset points",
+                        ha="center", fontsize=7, color=line.get_color())  # fmt: skip
+    ax.axhline(1.0, color="k", lw=0.8, ls=":")
+    ax.set_yscale("log")
+    ax.set_ylim(0.97, top)
+    # Ticks no closer than an eighth of the axis (in log), so that their labels never overlap.
+    gap = math.log(top / 0.97) / 8
+    ticks = [1.0]
+    for t in (1.02, 1.05, 1.1, 1.2, 1.5, 2, 3, 5, 10, 20, 50, 100):
+        if t <= top and math.log(t / ticks[-1]) >= gap:
+            ticks.append(t)
+    ax.yaxis.set_major_locator(FixedLocator(ticks))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}x"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    integer_ticks(ax, list(best))
+    ax.grid(alpha=0.3, which="major")
+
+
+def legend_below(fig: Any, ax: Any, ncol: int = 4) -> None:
+    """One legend for the figure, below its panels, so that it never hides a line."""
+    handles, labels = ax.get_legend_handles_labels()
+    rows = math.ceil(len(labels) / ncol)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.035 * rows + 0.02, 1, 1))

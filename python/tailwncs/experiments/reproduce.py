@@ -12,6 +12,7 @@ import math
 import shutil
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -166,14 +167,18 @@ def reproduce(
             executor=executor,
             address=address,
         )
-    from .leaderboard import LEARNED_M, codesign_ablation, leaderboard, learned_by_m, plot_learned_by_m
+        from .leaderboard import LEARNED_M, codesign_ablation, leaderboard, learned_by_m
 
-    lb_runs = min(runs, 4 if quick else 20)
-    lb_rows = leaderboard(out / "leaderboard", runs=lb_runs, horizon=horizon, seed=seed)
-    lb_ablation = codesign_ablation(runs=lb_runs, horizon=horizon, seed=seed)
-    learned_ms = (3, 6, 12, 21) if quick else LEARNED_M
-    learned_rows = learned_by_m(out / "leaderboard", runs=lb_runs, horizon=horizon, seed=seed, ms=learned_ms)
+        lb_runs = min(runs, 4 if quick else 20)
+        lb_rows = leaderboard(out / "leaderboard", lb_runs, horizon, seed, executor, address)
+        learned_ms = (3, 6, 12, 21) if quick else LEARNED_M
+        learned_rows = learned_by_m(out / "leaderboard", lb_runs, horizon, seed, learned_ms, executor, address)
+    lb_ablation = codesign_ablation(lb_rows)
+    from .leaderboard import plot_codesign_ablation, plot_leaderboard, plot_learned_by_m
+
     plot_learned_by_m(learned_rows, out / "fig_learned_by_m.png")
+    plot_leaderboard(lb_rows, out / "fig_leaderboard.png")
+    plot_codesign_ablation(lb_ablation, out / "fig_codesign_ablation.png")
     from ..policy import shipped_policy_path
     from .leaderboard import plot_learning_curve
 
@@ -189,12 +194,23 @@ def reproduce(
 
     authors_rows = compare(runs=min(runs, 4) if quick else 20, seed=seed, cache=out / "authors_scripts.json")
     write_csv(out / "authors_scripts.csv", authors_rows)
-    runs_by = {name: plan[name][1] for name in plan}
-    board = (lb_rows, lb_ablation, lb_runs, learned_rows)
-    report = _report(
-        out, rows, logs, figs, runs_by, horizon, quick, retrain, time.time() - t0, table, v_rows, board, authors_rows
+    data = ReportData(
+        rows_by=rows,
+        logs=logs,
+        policies={obj: (out / "policies" / f"{obj}.json") if retrain else shipped_policy_path(obj) for obj in logs},
+        figs=figs,
+        runs={name: plan[name][1] for name in plan},
+        horizon=horizon,
+        quick=quick,
+        retrain=retrain,
+        secs=time.time() - t0,
+        ablation=table,
+        v_rows=v_rows,
+        prediction=_read_prediction(out),
+        board=(lb_rows, lb_ablation, lb_runs, learned_rows),
+        authors_rows=authors_rows,
     )
-    return report
+    return _report(out, data)
 
 
 def _fig_codesign(out: Path, rows: dict) -> dict[str, str]:
@@ -528,25 +544,35 @@ def headline(rows: dict[tuple[str, int], dict[str, Any]]) -> str:
     )
 
 
-def _report(
-    out: Path,
-    rows_by: dict,
-    logs: dict,
-    figs: dict,
-    runs: dict[str, int],
-    horizon: int,
-    quick: bool,
-    retrain: bool,
-    secs: float,
-    ablation: list[dict[str, Any]],
-    v_rows: list[dict[str, Any]] | None = None,
-    board: tuple[list[dict[str, Any]], list[dict[str, Any]], int, list[dict[str, Any]]] | None = None,
-    authors_rows: list[dict[str, Any]] | None = None,
-) -> Path:
-    from .ablate import deciding_factors, report_section
+@dataclass
+class ReportData:
+    """What the report reads, each section only its part: the summary rows by (method, M) per
+    setting, the RL training logs and the policies they trained, the figures, the runs per
+    setting, the one-factor ablation's table, the V sweep's rows, the prediction error by age
+    (``prediction_error.csv``'s rows), the leaderboard's rows, CoDesign's ablation, the
+    learned-by-M rows and the comparison with the authors' scripts."""
 
-    lines = ["# tailwncs reproduction of 'Resource Optimization for Tail-Based Control in WNCS'", ""]
-    lines += [
+    rows_by: dict[str, dict[tuple[str, int], dict[str, Any]]]
+    logs: dict[str, Path]
+    policies: dict[str, Path]
+    figs: dict[str, str]
+    runs: dict[str, int]
+    horizon: int
+    quick: bool
+    retrain: bool
+    secs: float
+    ablation: list[dict[str, Any]]
+    v_rows: list[dict[str, Any]] | None = None
+    prediction: list[dict[str, str]] | None = None
+    board: tuple[list[dict[str, Any]], list[dict[str, Any]], int, list[dict[str, Any]]] | None = None
+    authors_rows: list[dict[str, Any]] | None = None
+
+
+def _intro_section(quick: bool, horizon: int, retrain: bool, secs: float, runs: dict[str, int]) -> list[str]:
+    """The title and the run's parameters."""
+    return [
+        "# tailwncs reproduction of 'Resource Optimization for Tail-Based Control in WNCS'",
+        "",
         f"{'Quick run' if quick else 'Full run'}, {horizon} slots per run, policies "
         f"{'retrained' if retrain else 'shipped with the package'}; {secs:.0f} s. Two settings side by side: "
         "the **paper as written** (its text and the project's design decisions, on the nonlinear mountain car "
@@ -556,18 +582,27 @@ def _report(
         + ", ".join(f"{SETTING_TITLE[k]} {v}" for k, v in runs.items())
         + ". All cells: `summary.csv`.",
         "",
-        "## Does the headline hold?",
-        "",
     ]
+
+
+def _headline_section(rows_by: dict[str, dict[tuple[str, int], dict[str, Any]]]) -> list[str]:
+    """Does the headline hold, per setting; then every setting's summary table."""
+    lines = ["## Does the headline hold?", ""]
     for name in ("paper", "authors"):
         lines.append(f"- **{SETTING_TITLE[name]}.** {headline(rows_by[name])}")
     lines.append("")
     for name in ("paper", "authors", "linearized"):
         lines += _summary_table(name, rows_by[name])
-    lines += ["## Figures", ""]
-    for key, name in figs.items():
-        lines.append(f"![{key}]({name})")
-    lines += ["", "## Against the paper", ""]
+    return lines
+
+
+def _figures_section(figs: dict[str, str]) -> list[str]:
+    return ["## Figures", "", *(f"![{key}]({name})" for key, name in figs.items())]
+
+
+def _paper_section(rows_by: dict[str, dict[tuple[str, int], dict[str, Any]]], logs: dict[str, Path]) -> list[str]:
+    """Each quantity the paper reports against both settings' values, and the RL convergence epochs."""
+    lines = ["", "## Against the paper", ""]
     settings = [s for s in ("paper", "authors") if rows_by[s]]
     lines.append("| quantity | paper | " + " | ".join(SETTING_TITLE[s] for s in settings) + " |")
     lines.append("|---|---|" + "---|" * len(settings))
@@ -615,9 +650,18 @@ def _report(
                 f"| convergence epoch, {obj} policy (PPO; moving average within 20% / 5% of its final value) | "
                 f"about {PAPER['convergence_epochs']} | {e20} / {e5} of {len(r)} |"
             )
-    pol = {obj: (out / "policies" / f"{obj}.json") if retrain else shipped_policy_path(obj) for obj in logs}
-    lines += ["", _gain_comparison(pol), ""]
-    lines += report_section(ablation, "ablation/fig_ablation.png")
+    return lines
+
+
+def _gain_section(policies: dict[str, Path]) -> list[str]:
+    return ["", _gain_comparison(policies), ""]
+
+
+def _ablation_section(ablation: list[dict[str, Any]]) -> list[str]:
+    """The one-factor ablation's table and figure, and the factor that decides each ranking."""
+    from .ablate import deciding_factors, report_section
+
+    lines = report_section(ablation, "ablation/fig_ablation.png")
     lines += ["## Why: what the ablation measured", ""]
     for base in ("paper", "authors"):
         for m in (6, 21):
@@ -631,14 +675,27 @@ def _report(
                 f"{_fmt(_base_ratio(ablation, base, m))} to {_fmt(top['ratio'])}"
                 + (" and the ranking reverses." if top["flips_ranking"] else ".")
             )
-    lines += ["", "## The authors' setting against the authors' scripts", ""]
+    return lines
+
+
+def _authors_section(authors_rows: list[dict[str, Any]]) -> list[str]:
     from .authors_scripts import ratio_lines, report_lines
 
-    lines += report_lines(authors_rows or [])
-    lines += ["", *ratio_lines(authors_rows or [])]
-    if v_rows:
-        lines += ["", *_v_section(v_rows, horizon)]
-    lines += ["", "## Beyond the paper: action-aware prediction and age-aware control", ""]
+    return [
+        "",
+        "## The authors' setting against the authors' scripts",
+        "",
+        *report_lines(authors_rows),
+        "",
+        *ratio_lines(authors_rows),
+    ]
+
+
+def _beyond_section(
+    rows_by: dict[str, dict[tuple[str, int], dict[str, Any]]], prediction: list[dict[str, str]] | None
+) -> list[str]:
+    """Full+, V1+K and V1+A against V1 and Full in both settings, and the prediction error by age."""
+    lines = ["", "## Beyond the paper: action-aware prediction and age-aware control", ""]
     lines += [
         "Full+ = control-aware + residual GPR (the controller rolls its model forward with the actions it "
         "applied; a GP over the model's per-step residuals corrects the rollout) + tail policy; V1+K = round robin "
@@ -676,19 +733,33 @@ def _report(
         "measures how far that loop lets the states wander. Right, *equal data*: every predictor watches V1's "
         "loop as a shadow (it predicts every slot and learns from V1's receptions and applied actions, and "
         "from its own predictions in between, but no controller acts on it), so all see the same trajectories "
-        "and the error measures the predictor alone. " + _prediction_sentence(out),
+        "and the error measures the predictor alone. " + _prediction_sentence(prediction),
         "",
-        *_arima_lines(out),
+        *_arima_lines(prediction),
     ]
-    if board is not None:
-        from .leaderboard import leaderboard_section, learned_lines
+    return lines
 
-        lb_rows, lb_ablation, lb_runs, learned_rows = board
-        lines += ["", *_codesign_lines(rows_by["paper"]), ""]
-        lines += leaderboard_section(lb_rows, lb_ablation, lb_runs)
-        lines += learned_lines(learned_rows, lb_runs)
-    lines += ["", "## Appendix: the linearized plant (eq. 31)", ""]
-    lin = rows_by["linearized"]
+
+def _board_section(
+    paper_rows: dict[tuple[str, int], dict[str, Any]],
+    board: tuple[list[dict[str, Any]], list[dict[str, Any]], int, list[dict[str, Any]]],
+) -> list[str]:
+    """CoDesign against V1, the scheduler leaderboard and the learned scheduler at every M."""
+    from .leaderboard import leaderboard_section, learned_lines
+
+    lb_rows, lb_ablation, lb_runs, learned_rows = board
+    return [
+        "",
+        *_codesign_lines(paper_rows),
+        "",
+        *leaderboard_section(lb_rows, lb_ablation, lb_runs),
+        *learned_lines(learned_rows, lb_runs),
+    ]
+
+
+def _appendix_section(lin: dict[tuple[str, int], dict[str, Any]], quick: bool) -> list[str]:
+    """The linearized plant's divergences, and the quick run's caveat."""
+    lines = ["", "## Appendix: the linearized plant (eq. 31)", ""]
     n_div = sum(int(r.get("diverged_runs", 0)) for r in lin.values())
     n_all = sum(int(r["runs"]) for r in lin.values())
     lines.append(
@@ -699,9 +770,40 @@ def _report(
     )
     if quick:
         lines += ["", "This is a --quick run: confidence intervals are wide; run without --quick for 100 runs."]
+    return lines
+
+
+def report_text(d: ReportData) -> str:
+    """The report: its sections in order, each from its own data."""
+    lines = _intro_section(d.quick, d.horizon, d.retrain, d.secs, d.runs)
+    lines += _headline_section(d.rows_by)
+    lines += _figures_section(d.figs)
+    lines += _paper_section(d.rows_by, d.logs)
+    lines += _gain_section(d.policies)
+    lines += _ablation_section(d.ablation)
+    lines += _authors_section(d.authors_rows or [])
+    if d.v_rows:
+        lines += ["", *_v_section(d.v_rows, d.horizon)]
+    lines += _beyond_section(d.rows_by, d.prediction)
+    if d.board is not None:
+        lines += _board_section(d.rows_by["paper"], d.board)
+    lines += _appendix_section(d.rows_by["linearized"], d.quick)
+    return "\n".join(lines) + "\n"
+
+
+def _read_prediction(out: Path) -> list[dict[str, str]] | None:
+    path = out / "prediction_error.csv"
+    if not path.exists():
+        return None
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def _report(out: Path, data: ReportData) -> Path:
+    """Writes ``out/report.md`` and copies the training logs beside it."""
     path = out / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    for p in logs.values():
+    path.write_text(report_text(data))
+    for p in data.logs.values():
         if p.exists() and p.parent != out:
             shutil.copy(p, out / p.name)
     return path
@@ -745,13 +847,11 @@ def _codesign_lines(rows: dict) -> list[str]:
     return lines
 
 
-def _arima_lines(out: Path) -> list[str]:
+def _arima_lines(prediction: list[dict[str, str]] | None) -> list[str]:
     """Why ARIMA predicts as it does on equal data (issue 21)."""
-    path = out / "prediction_error.csv"
-    if not path.exists():
+    if prediction is None:
         return []
-    with path.open() as fh:
-        at = {(r["view"], r["predictor"], int(r["aoi"])): float(r["rmse"]) for r in csv.DictReader(fh)}
+    at = {(r["view"], r["predictor"], int(r["aoi"])): float(r["rmse"]) for r in prediction}
     ar, none = at.get(("equal data", "arima", 2), math.nan), at.get(("equal data", "none", 2), math.nan)
     ar10, none10 = at.get(("equal data", "arima", 10), math.nan), at.get(("equal data", "none", 10), math.nan)
     return [
@@ -767,13 +867,10 @@ def _arima_lines(out: Path) -> list[str]:
     ]
 
 
-def _prediction_sentence(out: Path) -> str:
-    path = out / "prediction_error.csv"
-    if not path.exists():
+def _prediction_sentence(prediction: list[dict[str, str]] | None) -> str:
+    if prediction is None:
         return "(not computed)."
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
-    at = {(r.get("view", "own loop"), r["predictor"], int(r["aoi"])): float(r["rmse"]) for r in rows}
+    at = {(r.get("view", "own loop"), r["predictor"], int(r["aoi"])): float(r["rmse"]) for r in prediction}
     views = []
     for view in ("own loop", "equal data"):
         parts = []

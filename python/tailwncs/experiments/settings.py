@@ -12,9 +12,11 @@ the other setting's values (the one-factor ablation of ``tailwncs ablate``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from importlib import resources
 from typing import Any
 
 from ..errors import InvalidInputError
+from ..names import NAMES
 from ..scenario import AUTHORS_FIELDS, AUTHORS_SYSTEM, Scenario, SystemConfig
 
 SETTINGS = ("paper", "authors", "linearized")
@@ -152,6 +154,42 @@ def scenario_for(setting: str, num_systems: int, switched: tuple[str, ...] = (),
         _switch(_factor(name), other, fields, system)
     fields.update(overrides)
     return Scenario.paper(num_systems=num_systems, system=system, **fields)
+
+
+#: The heterogeneous fleets shipped in ``data/scenarios`` (each a ``[[systems]]`` list of loop classes).
+FLEET_FILES = ("fleet3",)
+
+
+def fleet_classes(fleet: str) -> list[dict[str, Any]]:
+    """The loop classes of the shipped fleet ``fleet`` (``data/scenarios/<fleet>.toml``)."""
+    if fleet not in FLEET_FILES:
+        raise InvalidInputError(f"invalid `fleet`: expected one of {', '.join(FLEET_FILES)}, got {fleet!r}")
+    path = resources.files("tailwncs") / "data" / "scenarios" / f"{fleet}.toml"
+    return [s.model_dump(exclude_none=True) for s in Scenario.from_toml(str(path)).systems]
+
+
+def fleet_systems(fleet: str, systems: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The systems of a scenario made a fleet: ``fleet`` a plant name keeps ``systems`` with that
+    plant (M identical loops; for the paper setting's ``mountain_car``, unchanged), a shipped fleet
+    (:data:`FLEET_FILES`) replaces them by its classes cycled to as many systems."""
+    if isinstance(fleet, str) and fleet in NAMES["plant"]:
+        return [{**s, "plant": fleet} for s in systems]
+    if not isinstance(fleet, str) or fleet not in FLEET_FILES:
+        raise InvalidInputError(
+            f"invalid `fleet`: expected a plant ({', '.join(NAMES['plant'])}) or a shipped fleet "
+            f"({', '.join(FLEET_FILES)}), got {fleet!r}"
+        )
+    classes = fleet_classes(fleet)
+    return [classes[i % len(classes)] for i in range(len(systems))]
+
+
+def fleet_scenario(fleet: str, num_systems: int, **overrides: Any) -> Scenario:
+    """The paper setting with M identical mountain cars (``mountain_car``), or the classes of a
+    shipped fleet (``fleet3``) cycled to M systems; ``overrides`` replace scenario fields."""
+    base = scenario_for("paper", num_systems, **overrides)
+    if fleet == "mountain_car":
+        return base
+    return base.replace(systems=fleet_systems(fleet, [s.model_dump() for s in base.systems]))
 
 
 def check_experiment_args(runs: int | None, horizon: int, seed: int, executor: str) -> None:

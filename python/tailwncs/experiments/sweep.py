@@ -19,7 +19,10 @@ A sweep file (TOML)::
     psi_p = [1.0, 0.5]
 
 An axis is a :class:`tailwncs.Scenario` field, a per-system field (:class:`tailwncs.SystemConfig`,
-applied to every system) or ``num_systems``. Cells are the grid's combinations times the zip's
+applied to every system), ``num_systems`` or ``fleet``: a plant name (M identical systems of that
+plant) or a shipped fleet (``fleet3``: its loop classes cycled to M systems), applied before the
+``[system]`` table (:func:`.settings.fleet_systems`). A method is a preset name (``Full``) or a
+design ``"scheduler+predictor+policy"`` (``"voi+kalman+aware"``). Cells are the grid's combinations times the zip's
 rows; each cell's runs are split into chunks of ``chunk_runs``; a chunk is a pure function of
 (cell, method, seed, run range), so the rows are bit-identical whatever the executor, the chunking
 or the order of completion. The store is a directory of Parquet files, one per chunk, written
@@ -58,7 +61,7 @@ from ..errors import InvalidInputError, StoreBusyError, TailwncsError
 from ..scenario import Scenario, SystemConfig
 from ..sim import METRICS, resolve_method
 from .executors import EXECUTORS, ROW_METRICS, Chunk, run_chunks
-from .settings import scenario_for
+from .settings import fleet_systems, scenario_for
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -69,6 +72,8 @@ else:  # pragma: no cover
 MANIFEST, LOCK, SUPERSEDED = "_sweep.json", "_sweep.lock", "_superseded"
 _SYSTEM_FIELDS = set(SystemConfig.model_fields)
 _SCENARIO_FIELDS = set(Scenario.model_fields) - {"systems"}
+#: Keys of a cell that are neither a Scenario field nor a per-system one.
+_CELL_KEYS = ("num_systems", "fleet")
 
 
 @dataclass
@@ -133,8 +138,8 @@ class SweepSpec:
                 raise bad(table, "a table of fields", getattr(self, table))
         for table in ("axes", "zip"):
             for k, vals in getattr(self, table).items():
-                if k != "num_systems" and k not in _SCENARIO_FIELDS and k not in _SYSTEM_FIELDS:
-                    raise bad(f"{table}.{k}", "a Scenario field, a SystemConfig field or num_systems", k)
+                if k not in _CELL_KEYS and k not in _SCENARIO_FIELDS and k not in _SYSTEM_FIELDS:
+                    raise bad(f"{table}.{k}", "a Scenario field, a SystemConfig field, num_systems or fleet", k)
                 if not isinstance(vals, list) or not vals:
                     raise bad(f"{table}.{k}", "a non-empty list of values", vals)
         lengths = {len(v) for v in self.zip.values()}
@@ -144,8 +149,8 @@ class SweepSpec:
         if both:
             raise bad("axes", "keys not also in [zip]", sorted(both))
         for k in self.scenario:
-            if k not in _SCENARIO_FIELDS and k != "num_systems":
-                raise bad(f"scenario.{k}", "a Scenario field", k)
+            if k not in _SCENARIO_FIELDS and k not in _CELL_KEYS:
+                raise bad(f"scenario.{k}", "a Scenario field, num_systems or fleet", k)
         for k in self.system:
             if k not in _SYSTEM_FIELDS:
                 raise bad(f"system.{k}", "a SystemConfig field", k)
@@ -170,9 +175,12 @@ class SweepSpec:
             fields = {**self.scenario}
             system = {**self.system}
             m = fields.pop("num_systems", 6)
+            fleet = fields.pop("fleet", None)
             for k, v in values.items():
                 if k == "num_systems":
                     m = v
+                elif k == "fleet":
+                    fleet = v
                 elif k in _SCENARIO_FIELDS:
                     fields[k] = v
                 else:
@@ -180,7 +188,8 @@ class SweepSpec:
             sc = scenario_for(self.base, m)
             data = sc.model_dump()
             data.update(fields)
-            data["systems"] = [{**s, **system} for s in data["systems"]]
+            systems = data["systems"] if fleet is None else fleet_systems(fleet, data["systems"])
+            data["systems"] = [{**s, **system} for s in systems]
             out.append(Scenario.build(**data))
         return out
 
