@@ -291,6 +291,25 @@ def test_reproduce_resumes(reproduced: Path) -> None:
     assert len(list((out / "paper").glob("store*/_superseded/part-*.parquet"))) == 63
 
 
+def test_leaderboard_command_resumes_reproduces_stores(reproduced: Path, tmp_path: Path) -> None:
+    """`tailwncs leaderboard` with reproduce's runs, horizon and seed finds every point in the
+    stores reproduce wrote and simulates none; its CSV and report sections are reproduce's."""
+    import shutil
+
+    out = tmp_path / "board"
+    shutil.copytree(reproduced / "leaderboard", out)
+    parts = sorted(out.glob("store*/part-*.parquet"))
+    mtimes = {p: p.stat().st_mtime_ns for p in parts}
+    assert main(["leaderboard", "--quick", "--runs", "2", "--horizon", "60", "--out", str(out)]) == 0
+    assert {p: p.stat().st_mtime_ns for p in sorted(out.glob("store*/part-*.parquet"))} == mtimes
+    for name in ("leaderboard.csv", "learned_by_m.csv"):
+        assert (out / name).read_text() == (reproduced / "leaderboard" / name).read_text()
+    report = (out / "report.md").read_text()
+    assert report.startswith("## Scheduler leaderboard") and report in (reproduced / "report.md").read_text()
+    for fig in ("fig_leaderboard.png", "fig_codesign_ablation.png", "fig_learned_by_m.png"):
+        assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 ABLATE = ["ablate", "--runs", "2", "--horizon", "20"]
 
 

@@ -143,7 +143,7 @@ def test_python_m_tailwncs_help_lists_every_command() -> None:
     r = _module("--help")
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("usage: tailwncs")
-    for cmd in ("simulate", "train", "reproduce", "ablate", "sweep", "fit-gpr", "--version"):
+    for cmd in ("simulate", "train", "reproduce", "ablate", "leaderboard", "sweep", "fit-gpr", "--version"):
         assert cmd in r.stdout
 
 

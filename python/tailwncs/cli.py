@@ -1,4 +1,4 @@
-"""The ``tailwncs`` command: simulate, train, reproduce, ablate, sweep, plot, fit-gpr.
+"""The ``tailwncs`` command: simulate, train, reproduce, ablate, leaderboard, sweep, plot, fit-gpr.
 
 Every user error (a bad option, file or value, an output that cannot be written, a missing
 optional extra) exits with status 2 and one ``error: ...`` line on stderr; Ctrl-C exits 130.
@@ -158,6 +158,15 @@ def _ablate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _leaderboard(args: argparse.Namespace) -> int:
+    from .experiments.leaderboard import board_command
+
+    report = board_command(**_experiment_args(args))
+    out = Path(args.out)
+    print(f"wrote {out / 'leaderboard.csv'}, {out / 'learned_by_m.csv'}, their stores, the figures and {report}")
+    return 0
+
+
 def _plot(args: argparse.Namespace) -> int:
     from .experiments.plot import plot_store
 
@@ -273,6 +282,19 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--executor", choices=["local", "ray"], default="local")
     a.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     a.set_defaults(func=_ablate)
+
+    lb = sub.add_parser(
+        "leaderboard",
+        help="every scheduler x predictor x policy on two fleets, and the learned scheduler at every M, on the store",
+    )
+    lb.add_argument("--quick", action="store_true", help="4 runs per point and 4 values of M")
+    lb.add_argument("--out", default="leaderboard-out", help="stores, CSV, figures and report.md (resumed)")
+    lb.add_argument("--runs", type=int, default=None, help="runs per point (default 20; 4 with --quick)")
+    lb.add_argument("--seed", type=int, default=0)
+    lb.add_argument("--horizon", type=int, default=1000, help="slots per run (default 1000, the paper's)")
+    lb.add_argument("--executor", choices=["local", "ray"], default="local")
+    lb.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
+    lb.set_defaults(func=_leaderboard)
 
     w = sub.add_parser("sweep", help="a parameter sweep (TOML file) into a resumable Parquet store, local or on Ray")
     w.add_argument("file", help="sweep TOML file")

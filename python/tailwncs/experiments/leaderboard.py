@@ -354,6 +354,67 @@ def learned_lines(rows: list[dict[str, Any]], runs: int) -> list[str]:
     return lines
 
 
+#: The M of the learned-by-M grid in a quick run.
+LEARNED_QUICK_M = (3, 6, 12, 21)
+
+
+def run_board(
+    out: Path,
+    figures: Path,
+    runs: int,
+    horizon: int,
+    seed: int,
+    quick: bool = False,
+    executor: str = "local",
+    address: str | None = None,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], int, list[dict[str, Any]]]:
+    """The leaderboard and the learned-by-M grid on their stores in ``out`` (one executor session
+    for both), CoDesign's ablation from the leaderboard, and their figures (with the shipped
+    scheduler's learning curve) into ``figures``; returns (leaderboard rows, ablation rows, runs,
+    learned-by-M rows), what :func:`leaderboard_section` and :func:`learned_lines` read."""
+    from ..policy import shipped_policy_path
+    from .executors import session
+
+    with session(executor, address):
+        rows = leaderboard(out, runs, horizon, seed, executor, address)
+        ms = LEARNED_QUICK_M if quick else LEARNED_M
+        learned = learned_by_m(out, runs, horizon, seed, ms, executor, address)
+    ablation = codesign_ablation(rows)
+    figures.mkdir(parents=True, exist_ok=True)
+    plot_learned_by_m(learned, figures / "fig_learned_by_m.png")
+    plot_leaderboard(rows, figures / "fig_leaderboard.png")
+    plot_codesign_ablation(ablation, figures / "fig_codesign_ablation.png")
+    curve = shipped_policy_path("scheduler").with_name("scheduler_returns.csv")
+    plot_learning_curve(curve, figures / "fig_scheduler_learning_curve.png")
+    return rows, ablation, runs, learned
+
+
+def board_command(
+    out: Path,
+    quick: bool = False,
+    runs: int | None = None,
+    seed: int = 0,
+    horizon: int = 1000,
+    executor: str = "local",
+    address: str | None = None,
+) -> Path:
+    """``tailwncs leaderboard``: :func:`run_board` into ``out`` (``runs`` 20 by default, 4 when
+    ``quick``) and ``out/report.md``, the report's leaderboard and learned-scheduler sections."""
+    from .settings import check_experiment_args
+
+    check_experiment_args(runs, horizon, seed, executor)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    out = Path(out)
+    runs = runs or (4 if quick else 20)
+    rows, ablation, runs, learned = run_board(out, out, runs, horizon, seed, quick, executor, address)
+    lines = leaderboard_section(rows, ablation, runs) + learned_lines(learned, runs)
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def plot_learned_by_m(rows: list[dict[str, Any]], path: Path) -> Path:
     """The learned scheduler's and every hand-written rule's total cost over the best rule's at
     each M (integer ticks); the raw costs are ``learned_by_m.csv``'s."""

@@ -167,24 +167,11 @@ def reproduce(
             executor=executor,
             address=address,
         )
-        from .leaderboard import LEARNED_M, codesign_ablation, leaderboard, learned_by_m
+        from .leaderboard import run_board
 
-        lb_runs = min(runs, 4 if quick else 20)
-        lb_rows = leaderboard(out / "leaderboard", lb_runs, horizon, seed, executor, address)
-        learned_ms = (3, 6, 12, 21) if quick else LEARNED_M
-        learned_rows = learned_by_m(out / "leaderboard", lb_runs, horizon, seed, learned_ms, executor, address)
-    lb_ablation = codesign_ablation(lb_rows)
-    from .leaderboard import plot_codesign_ablation, plot_leaderboard, plot_learned_by_m
-
-    plot_learned_by_m(learned_rows, out / "fig_learned_by_m.png")
-    plot_leaderboard(lb_rows, out / "fig_leaderboard.png")
-    plot_codesign_ablation(lb_ablation, out / "fig_codesign_ablation.png")
-    from ..policy import shipped_policy_path
-    from .leaderboard import plot_learning_curve
-
-    plot_learning_curve(
-        shipped_policy_path("scheduler").with_name("scheduler_returns.csv"), out / "fig_scheduler_learning_curve.png"
-    )
+        board = run_board(
+            out / "leaderboard", out, min(runs, 4 if quick else 20), horizon, seed, quick, executor, address
+        )
     figs = _figures(out, {}, logs, "")
     figs.update(figs_pred)
     figs.update(_fig_codesign(out, rows["paper"]))
@@ -207,7 +194,7 @@ def reproduce(
         ablation=table,
         v_rows=v_rows,
         prediction=_read_prediction(out),
-        board=(lb_rows, lb_ablation, lb_runs, learned_rows),
+        board=board,
         authors_rows=authors_rows,
     )
     return _report(out, data)
