@@ -251,11 +251,16 @@ def test_reproduce_outputs(reproduced: Path) -> None:
     assert len(board) == 2 * 2 * 2 * len(SCHEDULERS) * 3 * 2
     assert {r["scheduler"] for r in board} == set(SCHEDULERS)
     assert all(0.0 <= float(r["differs_from_max_age"]) <= 1.0 for r in board)
+    # written from the resumable store: one part (a chunk of every run) per point
+    assert len(list((out / "leaderboard" / "store").glob("part-*.parquet"))) == len(board)
     assert "## Scheduler leaderboard" in report and "fig_codesign_total_cost.png" in report
     assert "CoDesign's one-factor ablation" in report
+    for fig in ("fig_leaderboard.png", "fig_codesign_ablation.png"):
+        assert fig in report and (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     learned = _read_summary(out / "leaderboard" / "learned_by_m.csv")
     assert sorted({int(r["num_systems"]) for r in learned}) == [3, 6, 12, 21]  # --quick's M
     assert {r["scheduler"] for r in learned} == set(SCHEDULERS)
+    assert len(list((out / "leaderboard" / "store-learned").glob("part-*.parquet"))) == len(learned)
     assert "## The learned scheduler at every M" in report and "fig_learned_by_m.png" in report
     assert (out / "fig_learned_by_m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -284,6 +289,25 @@ def test_reproduce_resumes(reproduced: Path) -> None:
     assert len(rows) == 63
     assert len(list((out / "paper").glob("store*/part-*.parquet"))) == 63
     assert len(list((out / "paper").glob("store*/_superseded/part-*.parquet"))) == 63
+
+
+def test_leaderboard_command_resumes_reproduces_stores(reproduced: Path, tmp_path: Path) -> None:
+    """`tailwncs leaderboard` with reproduce's runs, horizon and seed finds every point in the
+    stores reproduce wrote and simulates none; its CSV and report sections are reproduce's."""
+    import shutil
+
+    out = tmp_path / "board"
+    shutil.copytree(reproduced / "leaderboard", out)
+    parts = sorted(out.glob("store*/part-*.parquet"))
+    mtimes = {p: p.stat().st_mtime_ns for p in parts}
+    assert main(["leaderboard", "--quick", "--runs", "2", "--horizon", "60", "--out", str(out)]) == 0
+    assert {p: p.stat().st_mtime_ns for p in sorted(out.glob("store*/part-*.parquet"))} == mtimes
+    for name in ("leaderboard.csv", "learned_by_m.csv"):
+        assert (out / name).read_text() == (reproduced / "leaderboard" / name).read_text()
+    report = (out / "report.md").read_text()
+    assert report.startswith("## Scheduler leaderboard") and report in (reproduced / "report.md").read_text()
+    for fig in ("fig_leaderboard.png", "fig_codesign_ablation.png", "fig_learned_by_m.png"):
+        assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 ABLATE = ["ablate", "--runs", "2", "--horizon", "20"]
