@@ -231,13 +231,26 @@ def located(exc: errors.TailwncsError, where: str) -> errors.TailwncsError:
     return type(exc)(msg if n else f"{msg} (in {where})")
 
 
+_PLAIN = (float, int, str, bool, type(None))
+
+
 def to_wire(obj: Any) -> Any:
     """``obj`` in the plain types the core's typed boundary (serde through pythonize) reads:
     arrays as nested lists, numpy scalars as Python scalars, tuples as lists."""
-    if isinstance(obj, np.ndarray):
+    t = type(obj)
+    # Exact types first: this walks every field of every system of a configuration.
+    if t in _PLAIN:
+        return obj
+    if t is dict:
+        return {k: to_wire(v) for k, v in obj.items()}
+    if t is np.ndarray:
         return obj.tolist()
+    if t is list or t is tuple:
+        return [to_wire(v) for v in obj]
     if isinstance(obj, np.generic):
         return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
     if isinstance(obj, Mapping):
         return {k: to_wire(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

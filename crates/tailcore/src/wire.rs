@@ -2,6 +2,7 @@
 //! sequences read as row-major matrices, and a network layer given by its rows. The bottom floor
 //! below `config`, `network` and `policy` (it imports only serde and the errors).
 
+use serde::de::{DeserializeSeed, SeqAccess, Visitor};
 use serde::{Deserialize, Deserializer};
 
 /// The prefix of the error of an unknown name; the bindings raise it as
@@ -16,23 +17,52 @@ pub fn unknown_name<E: serde::de::Error>(name: &str, names: &[&str]) -> E {
     ))
 }
 
-/// A row-major matrix (or vector) from nested sequences of any depth.
+/// A row-major matrix (or vector) from nested sequences of any depth. The values are appended
+/// as they arrive (no intermediate buffer: this runs for every matrix of every system).
 pub fn flat<'de, De: Deserializer<'de>>(de: De) -> std::result::Result<Vec<f64>, De::Error> {
-    #[derive(Deserialize)]
-    #[serde(untagged)]
-    enum Nested {
-        Value(f64),
-        Seq(Vec<Nested>),
-    }
-    fn push(n: Nested, out: &mut Vec<f64>) {
-        match n {
-            Nested::Value(v) => out.push(v),
-            Nested::Seq(items) => items.into_iter().for_each(|i| push(i, out)),
-        }
-    }
     let mut out = Vec::new();
-    push(Nested::deserialize(de)?, &mut out);
+    Flat(&mut out).deserialize(de)?;
     Ok(out)
+}
+
+/// Appends a number, or every number of a nested sequence in order, to its vector.
+struct Flat<'a>(&'a mut Vec<f64>);
+
+impl<'de> DeserializeSeed<'de> for Flat<'_> {
+    type Value = ();
+
+    fn deserialize<De: Deserializer<'de>>(self, de: De) -> std::result::Result<(), De::Error> {
+        de.deserialize_any(self)
+    }
+}
+
+impl<'de> Visitor<'de> for Flat<'_> {
+    type Value = ();
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a number or a nested sequence of numbers")
+    }
+
+    fn visit_f64<E: serde::de::Error>(self, v: f64) -> std::result::Result<(), E> {
+        self.0.push(v);
+        Ok(())
+    }
+
+    fn visit_i64<E: serde::de::Error>(self, v: i64) -> std::result::Result<(), E> {
+        self.0.push(v as f64);
+        Ok(())
+    }
+
+    fn visit_u64<E: serde::de::Error>(self, v: u64) -> std::result::Result<(), E> {
+        self.0.push(v as f64);
+        Ok(())
+    }
+
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<(), A::Error> {
+        let out = self.0;
+        while seq.next_element_seed(Flat(&mut *out))?.is_some() {}
+        Ok(())
+    }
 }
 
 /// An (out, in) matrix from its rows: the row-major values, `in` and `out`.
