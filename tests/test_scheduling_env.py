@@ -44,11 +44,28 @@ def _full_max_age(obs: np.ndarray) -> np.ndarray:
 
 
 def test_gymnasium_and_sb3_checkers() -> None:
+    """Registered with gymnasium: ``gym.make`` builds the env ``tailwncs.rl`` exports, with the
+    keyword arguments of its constructor, and the checkers pass on it."""
+    import gymnasium as gym
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
+    from tailwncs import rl
+
+    assert rl.SchedulingEnv is SchedulingEnv and rl.SchedulingVecEnv is SchedulingVecEnv
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the observation Box is unbounded
-        check_env(SchedulingEnv(num_systems=4, horizon=30), skip_render_check=True)
+        made = gym.make(rl.SCHEDULING_ENV_ID, num_systems=4, horizon=30)
+        assert isinstance(made.unwrapped, SchedulingEnv) and made.unwrapped.num_systems == 4
+        check_env(made.unwrapped, skip_render_check=True)
+        # Through gymnasium's wrappers, the episode of run 0 of seed 3 as the env itself steps it.
+        direct = SchedulingEnv(num_systems=4, horizon=30)
+        obs_m, _ = made.reset(seed=3)
+        obs_d, _ = direct.reset(seed=3)
+        for k in range(30):
+            np.testing.assert_array_equal(obs_m, obs_d)
+            obs_m, r_m, _, trunc_m, _ = made.step(k % 5)
+            obs_d, r_d, _, trunc_d, _ = direct.step(k % 5)
+            assert r_m == r_d and trunc_m == trunc_d == (k == 29)
         check_env(SchedulingEnv(Scenario.paper(5, channels=2), horizon=30), skip_render_check=True)
         sb3_check_env(SchedulingEnv(num_systems=4, horizon=30))
 
