@@ -3,6 +3,7 @@ point, and that neither simulating nor reproducing imports torch."""
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import math
@@ -15,7 +16,7 @@ import pytest
 
 import tailwncs
 from tailwncs import Method, Scenario
-from tailwncs.cli import main
+from tailwncs.cli import build_parser, main
 from tailwncs.sim import METRICS, SCHEDULERS
 
 if sys.version_info >= (3, 11):
@@ -24,6 +25,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 SIM = ["simulate", "--no-progress"]
+POLICY_DIR = Path(tailwncs.__file__).parent / "data" / "policies"
 
 
 def _entry_point() -> list[str]:
@@ -146,6 +148,67 @@ def test_argparse_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
             main(args)
         assert info.value.code == 2
         assert "Traceback" not in capsys.readouterr().err
+
+
+def _sub_parsers(parser: argparse.ArgumentParser, prefix: str = "tailwncs") -> dict[str, argparse.ArgumentParser]:
+    """The parser and every sub-command's parser, at any depth, by their command."""
+    out = {prefix: parser}
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                out.update(_sub_parsers(sub, f"{prefix} {name}"))
+    return out
+
+
+def test_every_option_of_every_command_has_help() -> None:
+    parsers = _sub_parsers(build_parser())
+    assert {"tailwncs simulate", "tailwncs train", "tailwncs methods", "tailwncs policies"} <= set(parsers)
+    missing = [
+        f"{command} {action.option_strings[0] if action.option_strings else action.dest}"
+        for command, parser in parsers.items()
+        for action in parser._actions
+        if not isinstance(action, argparse._SubParsersAction)
+        and (action.help is None or action.help == argparse.SUPPRESS or not action.help.strip())
+    ]
+    assert missing == []
+    # The sub-commands themselves are described in `tailwncs --help`.
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert all(c.help and c.help.strip() for c in sub._choices_actions)
+    assert [c.dest for c in sub._choices_actions] == list(sub.choices)
+
+
+def test_methods_lists_every_preset_with_its_components(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["methods"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = {line.split()[0]: line.split() for line in lines[1 : 1 + len(tailwncs.METHODS)]}
+    assert list(rows) == list(tailwncs.METHODS)
+    paper, authors = Scenario.paper(1), Scenario.authors(1)
+    for name, m in tailwncs.METHODS.items():
+        field = {"tail": "tail_policy", "classic": "classic_policy", "aware": "aware_policy"}.get(m.policy)
+        in_paper = getattr(paper, field) if field else m.policy
+        in_authors = getattr(authors, field) if field else m.policy
+        assert rows[name] == [name, m.scheduler_kind, m.predictor, m.policy, in_paper, in_authors], name
+
+
+def test_policies_lists_every_shipped_file_with_its_metadata(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["policies"]) == 0
+    out = capsys.readouterr().out
+    names = [line for line in out.splitlines() if line and not line.startswith(" ")]
+    shipped = sorted(p.stem for p in POLICY_DIR.glob("*.json"))
+    assert names == [*shipped, "lqr", "zero"]
+    text = out.splitlines()
+    for stem in shipped:
+        data = json.loads((POLICY_DIR / f"{stem}.json").read_text())
+        meta = data["meta"]
+        at = text.index(stem)
+        # Each block: the name, then one "  field  value" line per column (the value whole).
+        fields = {line[:25].strip(): line[25:] for line in text[at + 1 : at + 7]}
+        assert fields["kind"].startswith(data["kind"])
+        for key in ("plant", "observation", "predictor"):
+            assert fields[key] == meta[key], (stem, key)
+        age = meta["family"] if data["kind"] == "scorer" else meta["age_process"]
+        assert fields["age process or family"] == age, stem
+        assert fields["command"] == meta.get("command", f"none (source: {meta.get('source')})"), stem
 
 
 def test_entry_point() -> None:
@@ -329,8 +392,12 @@ def test_train_scheduler_writes_weights_curve_and_meta(tmp_path: Path) -> None:
     names = ["scheduler.json", "scheduler_curve.png", "scheduler_ppo.zip", "scheduler_returns.csv"]
     assert sorted(p.name for p in tmp_path.iterdir()) == names  # the metadata lives in the .json alone
     assert (tmp_path / "scheduler_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    command = json.loads((tmp_path / "scheduler.json").read_text())["meta"]["command"]
+    meta = json.loads((tmp_path / "scheduler.json").read_text())["meta"]
+    command = meta["command"]
     assert command.startswith("tailwncs train-scheduler --steps 512") and "--out DIR" in command
+    # What `tailwncs policies` lists of a scheduler: its plant, observation, predictor and family.
+    assert meta["plant"] == Scenario.paper(3).systems[0].plant and meta["predictor"] == "kalman"
+    assert meta["family"] == "M in [3, 4], dealt to the 2 environments in turn" and "AoI" in meta["observation"]
     assert str(tmp_path) not in command and "/" not in command  # no path of this machine
     # The weights run in the core as scheduler kind `learned`.
     assert main(["simulate", "--scheduler", "learned", "--systems", "3", "--runs", "2", "--horizon", "20",

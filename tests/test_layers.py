@@ -225,6 +225,10 @@ def test_python_lists_are_the_cores_names() -> None:
     assert tuple(opts["scheduler"].choices) == names.SCHEDULERS
     assert tuple(opts["predictor"].choices) == names.PREDICTORS
     assert all(m in opts["method"].help for m in sim.METHODS)
+    from tailwncs.experiments.executors import EXECUTORS
+
+    for command in ("reproduce", "ablate", "sweep"):
+        assert tuple(next(a for a in sub[command]._actions if a.dest == "executor").choices) == EXECUTORS
     train = {a.dest: a for a in sub["train"]._actions}
     assert tuple(train["observation"].choices) == tuple(core["observation"])
     assert tailwncs.names.LIMITS["age_bins"] == 30

@@ -1,4 +1,5 @@
-"""The ``tailwncs`` command: simulate, train, reproduce, ablate, sweep, plot, fit-gpr.
+"""The ``tailwncs`` command: simulate, train, reproduce, ablate, sweep, plot, fit-gpr, and the
+listings of what it runs (methods, policies).
 
 Every user error (a bad option, file or value, an output that cannot be written, a missing
 optional extra) exits with status 2 and one ``error: ...`` line on stderr; Ctrl-C exits 130.
@@ -18,6 +19,9 @@ from ._command import portable_command
 from .errors import InvalidInputError, TailwncsError
 from .names import PREDICTORS, SCHEDULERS
 from .train_command import add_train_parser
+
+#: The ``--executor`` option's help (reproduce, ablate, sweep).
+EXECUTOR_HELP = "where the chunks of runs run: this process (local, default) or Ray tasks (needs tailwncs[ray])"
 
 
 def _writable_file(path: str, option: str) -> Path:
@@ -206,7 +210,38 @@ def _fit_gpr(args: argparse.Namespace) -> int:
     return 0
 
 
+def _methods(args: argparse.Namespace) -> int:
+    from .catalog import METHOD_COLUMNS, method_rows
+
+    # Plain aligned columns, not a rich table: a table narrower than its text truncates the names.
+    rows = [dict(METHOD_COLUMNS), *method_rows()]
+    widths = {key: max(len(row[key]) for row in rows) for key in METHOD_COLUMNS}
+    for row in rows:
+        print("  ".join(f"{row[key]:<{widths[key]}}" for key in METHOD_COLUMNS).rstrip())
+    print(
+        "\ntail, classic and aware name a scenario's tail_policy, classic_policy and aware_policy: the last two\n"
+        "columns are the policies they run in Scenario.paper and Scenario.authors. The learned scheduler is the\n"
+        "shipped scorer `scheduler` (`tailwncs policies`)."
+    )
+    return 0
+
+
+def _policies(args: argparse.Namespace) -> int:
+    from .catalog import POLICY_COLUMNS, policy_rows
+
+    # One block per policy rather than a table: the plant and command texts are long, and a
+    # block keeps each of them whole on one line (greppable, copyable).
+    width = max(len(c) for c in POLICY_COLUMNS[1:])
+    for row in policy_rows():
+        print(row["name"])
+        for col in POLICY_COLUMNS[1:]:
+            print(f"  {col:<{width}}  {row[col]}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .experiments.executors import EXECUTORS
+    from .policy import NAMED_POLICIES
     from .sim import METHODS
 
     p = argparse.ArgumentParser(prog="tailwncs", description=__doc__)
@@ -214,18 +249,26 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="simulate a method on a scenario and print the summary")
-    s.add_argument("--method", default="Full", help=f"{', '.join(METHODS)} (default Full)")
-    s.add_argument("--scheduler", choices=SCHEDULERS)
-    s.add_argument("--predictor", choices=PREDICTORS)
-    s.add_argument("--policy", help="tail, classic, lqr, zero or a policy .json file")
-    s.add_argument("--systems", type=int, default=6)
-    s.add_argument("--runs", type=int, default=100)
-    s.add_argument("--horizon", type=int, default=1000)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--threads", type=int, default=0)
-    s.add_argument("--config", help="scenario TOML file")
+    s.add_argument(
+        "--method",
+        default="Full",
+        help=f"a preset: {', '.join(METHODS)} (default Full; `tailwncs methods` lists their components)",
+    )
+    s.add_argument("--scheduler", choices=SCHEDULERS, help="replace the method's scheduler")
+    s.add_argument("--predictor", choices=PREDICTORS, help="replace the method's predictor")
+    s.add_argument(
+        "--policy",
+        help=f"replace the method's policy: {', '.join(NAMED_POLICIES)} or a policy .json file "
+        "(`tailwncs policies` lists the shipped ones)",
+    )
+    s.add_argument("--systems", type=int, default=6, help="number of systems M (default 6; resizes --config's fleet)")
+    s.add_argument("--runs", type=int, default=100, help="independent runs (default 100)")
+    s.add_argument("--horizon", type=int, default=1000, help="slots per run K (default 1000, the paper's)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the runs' random streams (default 0)")
+    s.add_argument("--threads", type=int, default=0, help="worker threads of the core (default 0: every core)")
+    s.add_argument("--config", help="scenario TOML file (default: Scenario.paper with --systems)")
     s.add_argument("--out", help="write per-run, per-system results to this Parquet file")
-    s.add_argument("--no-progress", action="store_true")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(func=_simulate)
 
     add_train_parser(sub)
@@ -239,26 +282,28 @@ def build_parser() -> argparse.ArgumentParser:
         default="3,6,9,12,15,18,21",
         help="comma-separated M of the environments, dealt to them in turn (default 3,6,...,21)",
     )
-    ts.add_argument("--n-envs", type=int, default=28)
+    ts.add_argument("--n-envs", type=int, default=28, help="environments stepped together (default 28)")
     ts.add_argument("--horizon", type=int, default=200, help="slots per episode (default 200)")
     ts.add_argument("--steps", type=int, default=1_000_000, help="environment steps in all (default 1e6)")
-    ts.add_argument("--predictor", choices=PREDICTORS, default="kalman")
+    ts.add_argument(
+        "--predictor", choices=PREDICTORS, default="kalman", help="every system's predictor (default kalman)"
+    )
     ts.add_argument("--policy", default="aware", help="every controller's policy (default aware, the V1+A one)")
     ts.add_argument("--hidden", default="32,32", help="hidden widths of the scorer (default 32,32)")
-    ts.add_argument("--name", default="scheduler")
-    ts.add_argument("--seed", type=int, default=0)
-    ts.add_argument("--out", default="policies")
-    ts.add_argument("--no-progress", action="store_true")
+    ts.add_argument("--name", default="scheduler", help="file name of the scorer (default scheduler)")
+    ts.add_argument("--seed", type=int, default=0, help="seed of the environments and of PPO (default 0)")
+    ts.add_argument("--out", default="policies", help="output directory (default policies)")
+    ts.add_argument("--no-progress", action="store_true", help="no progress bar")
     ts.set_defaults(func=_train_scheduler)
 
     r = sub.add_parser("reproduce", help="the paper's experiments: figures, summary.csv, report.md")
     r.add_argument("--quick", action="store_true", help="fewer runs, about a minute")
-    r.add_argument("--out", default="reproduce-out")
+    r.add_argument("--out", default="reproduce-out", help="output directory (default reproduce-out; resumed)")
     r.add_argument("--retrain", action="store_true", help="retrain the RL policies (needs tailwncs[rl])")
     r.add_argument("--runs", type=int, default=None, help="override the number of runs")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, default=0, help="seed of the runs (default 0)")
     r.add_argument("--horizon", type=int, default=1000, help="slots per run (default 1000, the paper's)")
-    r.add_argument("--executor", choices=["local", "ray"], default="local")
+    r.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
     r.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     r.set_defaults(func=_reproduce)
 
@@ -266,18 +311,18 @@ def build_parser() -> argparse.ArgumentParser:
         "ablate", help="one-factor ablation between the paper as written and the authors' scripts (Full vs V1)"
     )
     a.add_argument("--quick", action="store_true", help="4 runs per cell, about two minutes")
-    a.add_argument("--out", default="ablate-out")
+    a.add_argument("--out", default="ablate-out", help="output directory (default ablate-out; resumed)")
     a.add_argument("--runs", type=int, default=None, help="runs per cell (default 20; 4 with --quick)")
-    a.add_argument("--seed", type=int, default=0)
+    a.add_argument("--seed", type=int, default=0, help="seed of the runs (default 0)")
     a.add_argument("--horizon", type=int, default=1000, help="slots per run (default 1000, the paper's)")
-    a.add_argument("--executor", choices=["local", "ray"], default="local")
+    a.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
     a.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     a.set_defaults(func=_ablate)
 
     w = sub.add_parser("sweep", help="a parameter sweep (TOML file) into a resumable Parquet store, local or on Ray")
     w.add_argument("file", help="sweep TOML file")
     w.add_argument("--out", required=True, help="Parquet store directory (resumed if it exists)")
-    w.add_argument("--executor", choices=["local", "ray"], default="local")
+    w.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
     w.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     w.set_defaults(func=_sweep)
 
@@ -292,8 +337,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("fit-gpr", help="choose GPR hyperparameters by maximizing the LML on pilot trajectories")
     g.add_argument("--out", default=None, help="write the TOML record here")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=int, default=0, help="seed of the pilot trajectories (default 0)")
     g.set_defaults(func=_fit_gpr)
+
+    me = sub.add_parser("methods", help="list every method preset with its scheduler, predictor and policy")
+    me.set_defaults(func=_methods)
+    po = sub.add_parser(
+        "policies",
+        help="list every shipped policy and scheduler with its metadata: plant, observation, predictor, "
+        "age process or family, and command",
+    )
+    po.set_defaults(func=_policies)
     return p
 
 

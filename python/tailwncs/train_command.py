@@ -23,17 +23,22 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
         help="train a tail or classic policy: PPO/SAC with stable-baselines3 (needs tailwncs[rl]), or eNAC "
         "(numpy) for the authors' linear-Gaussian policy",
     )
-    t.add_argument("--objective", choices=["tail", "classic"], default="tail")
+    t.add_argument(
+        "--objective",
+        choices=["tail", "classic"],
+        default="tail",
+        help="the stage cost: tail (x^T Q x only outside the tail bound eta) or classic (LQR; default tail)",
+    )
     t.add_argument(
         "--algo",
         choices=["ppo", "sac", "enac"],
         default="ppo",
         help="enac: the authors' setting (linear-Gaussian policy, their RL mountain car; --policy is ignored)",
     )
-    t.add_argument("--policy", choices=["linear", "mlp"], default="mlp")
-    t.add_argument("--epochs", type=int, default=100)
-    t.add_argument("--episodes-per-epoch", type=int, default=200)
-    t.add_argument("--n-envs", type=int, default=8)
+    t.add_argument("--policy", choices=["linear", "mlp"], default="mlp", help="the actor: linear or mlp (default mlp)")
+    t.add_argument("--epochs", type=int, default=100, help="training epochs (default 100; 30 with --algo enac)")
+    t.add_argument("--episodes-per-epoch", type=int, default=200, help="episodes per epoch (default 200)")
+    t.add_argument("--n-envs", type=int, default=8, help="environments stepped together (default 8)")
     t.add_argument("--hidden", default="16,16", help="hidden layer widths of an MLP actor (default 16,16)")
     t.add_argument(
         "--aoi-period",
@@ -59,8 +64,18 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
         help="train on what the simulator gives a controller: round robin over M systems (or M drawn per "
         "episode from LO-HI) through the paper's channel, the --predictor in between",
     )
-    t.add_argument("--predictor", choices=TRAINING_PREDICTORS, default="kalman")
-    t.add_argument("--observation", choices=OBSERVATION_NAMES, default="state")
+    t.add_argument(
+        "--predictor",
+        choices=TRAINING_PREDICTORS,
+        default="kalman",
+        help="with --num-systems: the predictor between receptions (default kalman)",
+    )
+    t.add_argument(
+        "--observation",
+        choices=OBSERVATION_NAMES,
+        default="state",
+        help="what the policy observes: the state, then ln(AoI), then ln(1 + tr Sigma) (default state)",
+    )
     t.add_argument("--horizon", type=int, help="episode length (default 50)")
     t.add_argument(
         "--start",
@@ -69,8 +84,8 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
         help="episodes start uniform in [-3, 3]^D or at the system's x0 (the simulation's start)",
     )
     t.add_argument("--name", help="file name of the policy (default: the objective)")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--out", default="policies")
+    t.add_argument("--seed", type=int, default=0, help="seed of the episodes and of the learner (default 0)")
+    t.add_argument("--out", default="policies", help="output directory (default policies)")
     t.set_defaults(func=train)
     return t
 

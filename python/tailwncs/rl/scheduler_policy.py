@@ -17,6 +17,11 @@ import numpy as np
 from ..errors import InvalidInputError
 
 FEATURES = 6  # f0..f5 (docs/model.md, decision 25); column 6 is the valid flag
+#: What the scorer observes, as a trained scheduler's ``meta`` records it.
+SCORER_OBSERVATION = (
+    "6 features per system: ln(1 + AoI), eligibility, p_hat, ln(1 + tr(Q Psi)), ln(1 + x_hat^T Q x_hat), "
+    "asinh(value of information)"
+)
 ROW = FEATURES + 1
 ELIGIBLE, VALID = 1, FEATURES  # the columns that mask a row
 MASKED_LOGIT = -1e9  # logit of an ineligible or padding row: probability 0 in float32

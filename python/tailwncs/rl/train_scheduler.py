@@ -25,7 +25,7 @@ from .._command import portable_command
 from ..errors import InvalidInputError
 from ..experiments.leaderboard import plot_learning_curve
 from ..policy import to_json
-from .scheduler_policy import export_scorer
+from .scheduler_policy import SCORER_OBSERVATION, export_scorer
 
 __all__ = ["PPO_DEFAULTS", "SchedulerTrainResult", "plot_learning_curve", "train_scheduler"]
 
@@ -274,10 +274,16 @@ def train_scheduler(
     spec = export_scorer(model)
     hyper = {k: _plain(v) for k, v in params.items()}
     hyper["policy_kwargs"] = {k: _plain(v) for k, v in policy_kwargs.items()}
+    # What the scheduler was trained on, as a policy's meta says it (``tailwncs policies``).
+    scenarios = getattr(getattr(base, "_b", None), "scenarios", None)
+    plants = sorted({s.plant for sc in scenarios for s in sc.systems}) if scenarios else []
     meta = {
         "algo": "ppo",
         "policy_class": "ScorerPolicy",
         "env": type(base).__name__,
+        "plant": ", ".join(plants) if plants else None,
+        "observation": SCORER_OBSERVATION,
+        "family": f"M in {list(ms)}, dealt to the {n_envs} environments in turn",
         "num_systems": list(ms),
         "max_systems": max(ms),
         "n_envs": n_envs,
