@@ -65,6 +65,10 @@ def test_simulate_out_parquet(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert table.num_rows == 4 * 3
     assert {"run", "system", "stability_cost", "control_cost", "comm_cost", "aoi", "power"} <= set(table.column_names)
     assert set(table.column("method").to_pylist()) == {"V1"}
+    # The file records the command that wrote it and gives back the scenario it ran.
+    command = table.schema.metadata[b"command"].decode()
+    assert command == f"tailwncs simulate --no-progress --method V1 --systems 3 --runs 4 --horizon 50 --out {out}"
+    assert tailwncs.load_result(out)[1] == Scenario.paper(3)
 
 
 def test_simulate_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

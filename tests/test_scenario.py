@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -422,3 +423,62 @@ def test_to_parquet(tmp_path: Path) -> None:
         for key in ("stability_cost", "control_cost", "comm_cost", "aoi", "power"):
             assert d[key][row] == getattr(res, key)[r, s]
         assert d["diverged_slot"][row] == res.diverged_slot[r]
+
+
+def test_result_file_round_trip(tmp_path: Path) -> None:
+    """A result file says what it is (the scenario, the method's components, the version, the
+    command) and gives back the Result and the Scenario exactly; pandas and DuckDB read it."""
+    import dataclasses
+
+    fleet = Scenario.from_toml(Path(tailwncs.__file__).parent / "data" / "scenarios" / "fleet3.toml")
+    scenario = fleet.replace(channels=2, v=50.0)
+    res = tailwncs.simulate(scenario, "Full+", runs=4, horizon=30, seed=3, shadow_predictors=["kalman", "arima"])
+    header = res.header()
+    for part in ("Full+", "scheduler=control_aware", "predictor=gpr_residual", "policy=tail", "C=2", "seed=3"):
+        assert part in header, part
+    assert "M=3 (1 x mountain_car(alpha=0.0015, noise_var=0.01) + 1 x mountain_car + " in header
+    path = tmp_path / "r.parquet"
+    res.to_parquet(path)
+    meta = {k.decode(): v.decode() for k, v in pq.read_schema(path).metadata.items()}
+    assert Scenario.from_json(meta["scenario"]) == scenario
+    assert json.loads(meta["components"]) == {
+        "name": "Full+",
+        "scheduler": "control_aware",
+        "predictor": "gpr_residual",
+        "policy": "tail",
+        "policy_runs": "tail",
+    }
+    assert meta["tailwncs_version"] == tailwncs.__version__
+
+    back, sc = tailwncs.load_result(path)
+    assert sc == scenario and back.scenario == scenario and back.header() == header
+    for f in dataclasses.fields(res):
+        want, got = getattr(res, f.name), getattr(back, f.name)
+        if isinstance(want, np.ndarray):
+            assert got.dtype == want.dtype and got.shape == want.shape, f.name
+            np.testing.assert_array_equal(got, want, err_msg=f.name)
+        elif f.name != "scenario":
+            assert got == want, f.name
+    # The default command is the Python call that gives the result back from the file's scenario.
+    again = eval(meta["command"].split("  #")[0], {"tailwncs": tailwncs, "scenario": sc})
+    np.testing.assert_array_equal(again.total_cost, res.total_cost)
+
+    import pandas as pd
+
+    df = pd.read_parquet(path)
+    assert len(df) == 4 * 3 and df["stability_cost"].sum() == pytest.approx(res.stability_cost.sum(), rel=1e-12)
+    assert len(df["pred_err_n"].iloc[0]) == tailwncs.names.AGE_BINS
+    duckdb = pytest.importorskip("duckdb")
+    rows = duckdb.connect().execute(f"SELECT count(*), sum(aoi) FROM read_parquet('{path}')").fetchone()
+    assert rows[0] == 12 and rows[1] == pytest.approx(res.aoi.sum(), rel=1e-12)
+
+
+def test_load_result_errors(tmp_path: Path) -> None:
+    with pytest.raises(InvalidInputError, match="`path`.*cannot read"):
+        tailwncs.load_result(tmp_path / "missing.parquet")
+    import pyarrow as pa
+
+    other = tmp_path / "other.parquet"
+    pq.write_table(pa.table({"run": [0]}), other)
+    with pytest.raises(InvalidInputError, match="`path`.*no `scenario`"):
+        tailwncs.load_result(other)

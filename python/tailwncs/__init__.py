@@ -20,7 +20,7 @@ from .errors import (
     UnknownComponentError,
 )
 from .scenario import Scenario, SystemConfig
-from .sim import METHODS, Method, Result, simulate
+from .sim import METHODS, Method, Result, load_result, simulate
 
 
 def simd_paths() -> dict[str, str]:
@@ -55,6 +55,7 @@ __all__ = [
     "Result",
     "Scenario",
     "SystemConfig",
+    "load_result",
     "simd_paths",
     "simulate",
     "sweep",

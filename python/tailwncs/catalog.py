@@ -4,8 +4,8 @@ policies``).
 
 The rows are read from the one source of each fact: the presets from :data:`tailwncs.sim.METHODS`,
 the policies' metadata from the ``meta`` inside each shipped ``.json`` (the package's rule: one
-metadata source per policy), the names a method's ``tail`` / ``classic`` / ``aware`` stand for
-from the scenario presets' fields.
+metadata source per policy), the policies a method's ``tail`` / ``classic`` / ``aware`` run from
+:func:`tailwncs.sim.scenario_policy` on the scenario presets.
 """
 
 from __future__ import annotations
@@ -16,10 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from .scenario import Scenario
-from .sim import METHODS, SHIPPED_SCHEDULER
-
-#: The policy names a method may give that stand for a field of its scenario.
-SCENARIO_POLICY_FIELDS = {"tail": "tail_policy", "classic": "classic_policy", "aware": "aware_policy"}
+from .sim import METHODS, SHIPPED_SCHEDULER, scenario_policy
 
 #: The policies computed, not shipped: (name, kind, plant, what it is).
 BUILT_IN_POLICIES = (
@@ -44,14 +41,6 @@ POLICY_COLUMNS = ("name", "kind", "plant", "observation", "predictor", "age proc
 def policies_dir() -> Path:
     """The directory of the shipped policies and schedulers (``tailwncs/data/policies``)."""
     return Path(str(resources.files("tailwncs") / "data" / "policies"))
-
-
-def scenario_policy(scenario: Scenario, policy: str) -> str:
-    """The policy a method's ``policy`` name runs in ``scenario``: ``tail``, ``classic`` and
-    ``aware`` name the scenario's ``tail_policy``, ``classic_policy`` and ``aware_policy``; any
-    other name is itself."""
-    field = SCENARIO_POLICY_FIELDS.get(policy)
-    return getattr(scenario, field) if field else policy
 
 
 def method_rows() -> list[dict[str, str]]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -70,7 +71,10 @@ def _simulate(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     s = res.summary()
-    table = Table(title=f"{s['method']}  M={s['num_systems']}  runs={s['runs']}  K={args.horizon}")
+    # The header above the table, not as its title: a title wraps to the table's width, and the
+    # fleet's text may hold brackets that rich would read as markup.
+    print(res.header())
+    table = Table()
     table.add_column("metric")
     table.add_column("mean", justify="right")
     table.add_column("95% CI", justify="right")
@@ -81,7 +85,7 @@ def _simulate(args: argparse.Namespace) -> int:
         slots = res.diverged_slot[res.diverged]
         Console().print(f"[yellow]{s['diverged_runs']} run(s) diverged (first at slot {int(slots.min())}); excluded.")
     if out is not None:
-        res.to_parquet(str(out))
+        res.to_parquet(out, command=shlex.join(["tailwncs", *args.argv]))
         Console().print(f"wrote {out}")
     return 0
 

@@ -7,6 +7,7 @@ mountain cars (eq. 31) sharing one Rayleigh-fading uplink. Each system may have 
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -455,6 +456,38 @@ class Scenario(BaseModel):
         data.update(fields)
         return Scenario.build(**data)
 
+    def to_json(self) -> str:
+        """JSON text of every field of the scenario (the whole fleet, one object per system), as a
+        result file's metadata carries it; :meth:`from_json` reads it back to an equal scenario."""
+        # Python's json writes inf and nan (a divergence bound may be inf), which from_json reads.
+        return json.dumps(self.model_dump(), separators=(",", ":"))
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> Scenario:
+        """The scenario of :meth:`to_json`'s text; every error is an :class:`InvalidInputError`
+        naming the field (``scenario`` when the text is not a JSON object)."""
+        try:
+            data = json.loads(text)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InvalidInputError(f"invalid `scenario`: expected JSON text of a scenario ({exc})") from None
+        if not isinstance(data, dict):
+            raise InvalidInputError(f"invalid `scenario`: expected a JSON object, got {describe(data)}")
+        return cls.build(**data)
+
+    def fleet_classes(self) -> list[tuple[int, SystemConfig]]:
+        """The fleet's distinct systems (its classes) in order of first appearance, each with its
+        count."""
+        classes: dict[str, list[Any]] = {}
+        for s in self.systems:
+            classes.setdefault(s.model_dump_json(), [0, s])[0] += 1
+        return [(n, s) for n, s in classes.values()]
+
+    def describe_fleet(self) -> str:
+        """The fleet in words: each class as ``count x plant``, then in parentheses the fields in
+        which it differs from that plant's defaults (``6 x mountain_car``, ``7 x mountain_car(alpha=0.005,
+        noise_var=0.04) + ...``)."""
+        return " + ".join(f"{n} x {_describe_system(s)}" for n, s in self.fleet_classes())
+
     def to_toml(self, path: str | Path | None = None) -> str:
         """TOML text of the scenario (written to ``path`` if given)."""
         data = self.model_dump(exclude_none=True)
@@ -549,6 +582,30 @@ AUTHORS_SYSTEM: dict[str, Any] = {
     "noise_var": 0.0,
     "tail": "directional",
 }
+
+
+#: The array fields of a SystemConfig, by their index in :meth:`SystemConfig.matrices`.
+_MATRIX_INDEX = {"A": 0, "B": 1, "W": 2, "Q": 3, "Y": 4, "eta": 5, "x0": 6}
+
+
+def _describe_system(system: SystemConfig) -> str:
+    """``plant`` and, in parentheses, the fields that differ from ``SystemConfig(plant=plant)``'s
+    (an array given equal to its default counts as the default)."""
+    base = SystemConfig(plant=system.plant)
+    mats, base_mats = system.matrices(), base.matrices()
+    diffs = []
+    for name in SystemConfig.model_fields:
+        value = getattr(system, name)
+        if name == "plant" or value is None or value == getattr(base, name):
+            continue
+        if name in _MATRIX_INDEX:
+            i = _MATRIX_INDEX[name]
+            if mats[i].shape == base_mats[i].shape and np.array_equal(mats[i], base_mats[i]):
+                continue
+            diffs.append(f"{name}={json.dumps(value, separators=(',', ':'))}")
+        else:
+            diffs.append(f"{name}={value:g}" if isinstance(value, float) else f"{name}={value}")
+    return f"{system.plant}({', '.join(diffs)})" if diffs else system.plant
 
 
 def _describe(exc: ValidationError, root: str = "scenario") -> str:

@@ -475,6 +475,12 @@ class Result:
     shadow_predictors: tuple[str, ...] = ()
     shadow_err_sq: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, AGE_BINS)))
     shadow_err_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, AGE_BINS), dtype=np.int64))
+    #: The scenario simulated (:func:`simulate` sets it; a result file carries it).
+    scenario: Scenario | None = None
+    #: What the method is made of (:func:`method_components`): ``name``, ``scheduler``,
+    #: ``predictor``, ``policy`` as the method gives them, and ``policy_runs``, the policy that
+    #: ``policy`` names in the scenario.
+    components: dict[str, Any] = field(default_factory=dict)
 
     @property
     def runs(self) -> int:
@@ -529,11 +535,30 @@ class Result:
             out[f"{m}_ci95"] = ci
         return out
 
+    def header(self) -> str:
+        """One line saying what the result is: the method and its scheduler, predictor and policy
+        (the one it ran), M and the fleet's plant classes, the channels C, the seed, the runs and
+        the horizon K (the components and the fleet when the result knows its scenario)."""
+        parts = [self.method]
+        c = self.components
+        if c:
+            parts.append(
+                f"scheduler={_scheduler_text(c['scheduler'])} predictor={c['predictor']} policy={c['policy_runs']}"
+            )
+        sc = self.scenario
+        parts.append(f"M={self.num_systems} ({sc.describe_fleet()})" if sc is not None else f"M={self.num_systems}")
+        if sc is not None:
+            parts.append(f"C={sc.channels}")
+        parts += [f"seed={self.seed}", f"runs={self.runs}", f"K={self.horizon}"]
+        return "  ".join(parts)
+
     def to_table(self) -> dict[str, np.ndarray]:
-        """Long table, one row per (run, system), for Parquet."""
+        """Long table, one row per (run, system), for Parquet: the per-system outcomes, then the
+        per-run ones repeated on each of the run's M rows (the prediction errors by age, and each
+        shadow predictor's, as rows of ``AGE_BINS`` entries: 2-D arrays)."""
         r, m = self.stability_cost.shape
         runs = np.repeat(np.arange(r), m)
-        return {
+        out = {
             "method": np.array([self.method] * (r * m)),
             "run": runs,
             "system": np.tile(np.arange(m), r),
@@ -542,16 +567,54 @@ class Result:
             "comm_cost": self.comm_cost.ravel(),
             "aoi": self.aoi.ravel(),
             "power": self.power.ravel(),
-            "diverged_slot": np.repeat(self.diverged_slot, m),
         }
+        for key in PER_RUN_FIELDS:
+            out[key] = np.repeat(getattr(self, key), m, axis=0)
+        for i, name in enumerate(self.shadow_predictors):
+            out[f"shadow_err_sq_{name}"] = np.repeat(self.shadow_err_sq[:, i], m, axis=0)
+            out[f"shadow_err_n_{name}"] = np.repeat(self.shadow_err_n[:, i], m, axis=0)
+        return out
 
-    def to_parquet(self, path: str) -> None:
+    def to_parquet(self, path: str | Path, command: str | None = None) -> None:
+        """Writes :meth:`to_table` to the Parquet file ``path`` with, in its key-value metadata:
+        ``scenario`` (:meth:`Scenario.to_json`), ``method`` and ``components`` (JSON), ``horizon``,
+        ``seed``, ``shadow_predictors`` (JSON), ``tailwncs_version`` and ``command`` (default the
+        ``tailwncs.simulate`` call that gives the result back from its scenario).
+        :func:`load_result` reads it back; the recorded trajectories are not written."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        table = pa.table(self.to_table())
-        table = table.replace_schema_metadata({"horizon": str(self.horizon), "seed": str(self.seed)})
-        pq.write_table(table, path)
+        from ._tailcore import __version__
+
+        columns = {}
+        for key, v in self.to_table().items():
+            # Rows of AGE_BINS entries as fixed-size lists: one value per row for pandas and DuckDB.
+            columns[key] = pa.FixedSizeListArray.from_arrays(v.ravel(), v.shape[1]) if v.ndim == 2 else v
+        meta = {
+            "method": self.method,
+            "horizon": str(self.horizon),
+            "seed": str(self.seed),
+            "shadow_predictors": json.dumps(list(self.shadow_predictors)),
+            "components": json.dumps(_plain(self.components)),
+            "tailwncs_version": __version__,
+            "command": command if command is not None else self._python_command(),
+        }
+        if self.scenario is not None:
+            meta["scenario"] = self.scenario.to_json()
+        pq.write_table(pa.table(columns).replace_schema_metadata(meta), str(path))
+
+    def _python_command(self) -> str:
+        """The Python call of this simulation, the scenario being the file's own."""
+        method: Any = self.method
+        given = {k: self.components[k] for k in METHOD_KEYS} if self.components else None
+        preset = METHODS.get(self.method)
+        if given is not None and (preset is None or given != {k: getattr(preset, k) for k in METHOD_KEYS}):
+            method = given
+        call = f"tailwncs.simulate(scenario, {_plain(method)!r}, runs={self.runs}, horizon={self.horizon}"
+        call += f", seed={self.seed}"
+        if self.shadow_predictors:
+            call += f", shadow_predictors={list(self.shadow_predictors)!r}"
+        return call + ")  # scenario = tailwncs.load_result(path)[1]"
 
     @staticmethod
     def concat(parts: list[Result]) -> Result:
@@ -589,7 +652,123 @@ class Result:
             trajectories=traj,
             shadow_predictors=first.shadow_predictors,
             **shadow,
+            scenario=first.scenario,
+            components=first.components,
         )
+
+
+#: The per-run fields of a :class:`Result` (arrays of shape (runs,) or (runs, AGE_BINS)).
+PER_RUN_FIELDS = (
+    "diverged_slot",
+    "diverged_system",
+    "z_fallbacks",
+    "gain_fallbacks",
+    "transmissions",
+    "successes",
+    "ca_differs",
+    "pred_err_sq",
+    "pred_err_n",
+)
+#: The per-(run, system) fields of a :class:`Result` (arrays of shape (runs, M)).
+PER_SYSTEM_FIELDS = ("stability_cost", "control_cost", "comm_cost", "aoi", "power")
+
+
+def _plain(v: Any) -> Any:
+    """``v`` as JSON-ready data (arrays as nested lists, tuples as lists)."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _scheduler_text(scheduler: Any) -> str:
+    """A scheduler of :func:`method_components` in words: its name, or ``learned`` and its file."""
+    if isinstance(scheduler, str):
+        return scheduler
+    return f"learned({scheduler['path']})" if "path" in scheduler else "learned(net)"
+
+
+def scenario_policy(scenario: Scenario, policy: str | PolicySpec) -> str:
+    """The policy a method's ``policy`` runs in ``scenario``: ``tail``, ``classic`` and ``aware``
+    name the scenario's ``tail_policy``, ``classic_policy`` and ``aware_policy``; a policy dict is
+    ``custom <kind>``; any other name or path is itself."""
+    if isinstance(policy, Mapping):
+        return f"custom {policy.get('kind', '')}".rstrip()
+    field = {"tail": "tail_policy", "classic": "classic_policy", "aware": "aware_policy"}.get(policy)
+    return getattr(scenario, field) if field else policy
+
+
+def method_components(scenario: Scenario, method: str | Method | dict[str, Any]) -> dict[str, Any]:
+    """What a method is made of, as a result records it: ``name`` (its label), ``scheduler``,
+    ``predictor`` and ``policy`` as it gives them, and ``policy_runs``, the policy it runs in
+    ``scenario`` (:func:`scenario_policy`)."""
+    meth = resolve_method(method)
+    return {
+        "name": meth.label,
+        "scheduler": meth.scheduler if isinstance(meth.scheduler, str) else _plain(dict(meth.scheduler)),
+        "predictor": meth.predictor,
+        "policy": meth.policy if isinstance(meth.policy, str) else _plain(dict(meth.policy)),
+        "policy_runs": scenario_policy(scenario, meth.policy),
+    }
+
+
+def load_result(path: str | Path) -> tuple[Result, Scenario]:
+    """The :class:`Result` and the :class:`Scenario` of a Parquet file of
+    :meth:`Result.to_parquet`: every array as written (the trajectories are not in the file),
+    the method's components, and the scenario equal to the one simulated. Every error is an
+    :class:`InvalidInputError` naming ``path``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    where = f"{str(path)!r}"
+    try:
+        table = pq.read_table(str(path))
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise InvalidInputError(f"invalid `path`: cannot read the Parquet file {where} ({exc})") from None
+    meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+    if "scenario" not in meta:
+        raise InvalidInputError(
+            f"invalid `path`: {where} is not a result file of Result.to_parquet (no `scenario` in its metadata)"
+        )
+    scenario = Scenario.from_json(meta["scenario"])
+    m = scenario.num_systems
+    # Rows in (run, system) order, whatever order a tool that rewrote the file left them in.
+    order = np.lexsort((table.column("system").to_numpy(), table.column("run").to_numpy()))
+    r = table.num_rows // m
+    if table.num_rows != r * m or r == 0:
+        raise InvalidInputError(f"invalid `path`: {where} has {table.num_rows} rows, not runs x M = runs x {m}")
+
+    def column(name: str) -> np.ndarray:
+        col = table.column(name).combine_chunks()
+        if pa.types.is_fixed_size_list(col.type):
+            return col.flatten().to_numpy().reshape(len(col), col.type.list_size)[order]
+        return col.to_numpy()[order]
+
+    shadows = tuple(json.loads(meta.get("shadow_predictors", "[]")))
+    arrays: dict[str, Any] = {k: column(k).reshape(r, m) for k in PER_SYSTEM_FIELDS}
+    arrays.update({k: column(k)[::m] for k in PER_RUN_FIELDS})
+    if shadows:
+        arrays["shadow_err_sq"] = np.stack([column(f"shadow_err_sq_{p}")[::m] for p in shadows], axis=1)
+        arrays["shadow_err_n"] = np.stack([column(f"shadow_err_n_{p}")[::m] for p in shadows], axis=1)
+    else:
+        arrays["shadow_err_sq"] = np.zeros((r, 0, AGE_BINS))
+        arrays["shadow_err_n"] = np.zeros((r, 0, AGE_BINS), dtype=np.int64)
+    res = Result(
+        method=meta["method"],
+        num_systems=m,
+        horizon=int(meta["horizon"]),
+        seed=int(meta["seed"]),
+        shadow_predictors=shadows,
+        scenario=scenario,
+        components=json.loads(meta.get("components", "{}")),
+        **arrays,
+    )
+    return res, scenario
 
 
 def _rmse_by_age(sq: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -663,17 +842,21 @@ def simulate(
         scenario, method, runs, horizon, seed, trajectories, threads, injected, int(run_offset), shadow_predictors
     )
     if not progress or injected is not None or runs < 4:
-        return result_from_raw(_call(cfg), cfg)
-    from .progress import progress_bar
+        res = result_from_raw(_call(cfg), cfg)
+    else:
+        from .progress import progress_bar
 
-    chunk = max(1, runs // 20)
-    parts = []
-    with progress_bar(f"simulate {cfg['method_label']} M={scenario.num_systems}", total=runs) as bar:
-        for start in range(0, runs, chunk):
-            c = dict(cfg, runs=min(chunk, runs - start), run_offset=int(run_offset) + start)
-            parts.append(result_from_raw(_call(c), c))
-            bar(c["runs"])
-    return Result.concat(parts)
+        chunk = max(1, runs // 20)
+        parts = []
+        with progress_bar(f"simulate {cfg['method_label']} M={scenario.num_systems}", total=runs) as bar:
+            for start in range(0, runs, chunk):
+                c = dict(cfg, runs=min(chunk, runs - start), run_offset=int(run_offset) + start)
+                parts.append(result_from_raw(_call(c), c))
+                bar(c["runs"])
+        res = Result.concat(parts)
+    res.scenario = scenario
+    res.components = method_components(scenario, method)
+    return res
 
 
 def _call(cfg: dict[str, Any]) -> dict[str, Any]:
