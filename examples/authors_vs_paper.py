@@ -10,7 +10,7 @@ the numbers. ``tailwncs ablate`` finds which of the differences decide the ratio
 The authors' Full refits its GPR by maximum likelihood every slot, so it is the slow cell
 (about 30 s at the defaults on two cores; the rest takes a second).
 
-    python examples/authors_vs_paper.py --systems 6 --runs 20 --horizon 1000 --out out/examples
+    python examples/authors_vs_paper.py --systems 6 --runs 20 --horizon 1000
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import tempfile
 from pathlib import Path
 
 import tailwncs
@@ -36,8 +37,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--horizon", type=int, default=1000, help="slots per run")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("out/examples"), help="output directory (default out/examples)")
+    p.add_argument("--out", type=Path, help="output directory (default: a new temporary directory)")
     args = p.parse_args(argv)
+    # Never into the working directory (often a checkout of the repository): a new temporary
+    # directory unless the user names one.
+    out_dir = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="tailwncs-authors_vs_paper-"))
 
     settings = {
         "paper": tailwncs.Scenario.paper(args.systems, system={"plant": "mountain_car"}),
@@ -63,8 +67,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
             f"Full/V1 = {r:.3g} ± {ci:.2g} ({'Full' if r < 1 else 'V1'} lower; paper: 0.85 at M = 6)"
         )
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "authors_vs_paper.csv"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "authors_vs_paper.csv"
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -47,8 +48,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--horizon", type=int, default=1000, help="slots per run")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("out/examples"), help="output directory (default out/examples)")
+    p.add_argument("--out", type=Path, help="output directory (default: a new temporary directory)")
     args = p.parse_args(argv)
+    # Never into the working directory (often a checkout of the repository): a new temporary
+    # directory unless the user names one.
+    out_dir = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="tailwncs-heterogeneous_fleet-"))
 
     scenario = tailwncs.Scenario.from_toml(args.config)
     stats = {}
@@ -76,8 +80,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
         rows.append(row)
     print("(* own A, B)  Full+/V1 by system: " + ", ".join(f"{r['ratio']:.3g}" for r in rows))
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "per_system.csv"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "per_system.csv"
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -47,8 +48,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     p.add_argument("--runs", type=int, default=4)
     p.add_argument("--horizon", type=int, default=300, help="slots per run")
     p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--out", type=Path, default=Path("out/examples"), help="output directory (default out/examples)")
+    p.add_argument("--out", type=Path, help="output directory (default: a new temporary directory)")
     args = p.parse_args(argv)
+    # Never into the working directory (often a checkout of the repository): a new temporary
+    # directory unless the user names one.
+    out_dir = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="tailwncs-python_scheduler-"))
     scenario = Scenario.paper(args.systems, channels=args.channels)
     runs, horizon = args.runs, args.horizon
     builtin = simulate(
@@ -74,11 +78,13 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     print(
         f"  stability + control cost per system: max-age {out['max_age']:.4g}, age x (1 + cost) {out['costly_age']:.4g}"
     )
-    args.out.mkdir(parents=True, exist_ok=True)
-    with (args.out / "python_scheduler.csv").open("w", newline="") as fh:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "python_scheduler.csv"
+    with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["rule", "stability_plus_control"])
         w.writerows(out.items())
+    print(f"wrote {path}")
     return out
 
 

@@ -6,12 +6,13 @@ power over the runs) and plots, for one system of run 0, its state components an
 against the slot, with the state the controller used (the MMSE estimate after a reception, else
 the prediction) dashed and the slots in which its state was received marked.
 
-    python examples/simulate_and_plot.py --runs 20 --horizon 500 --system 0 --out out/examples
+    python examples/simulate_and_plot.py --runs 20 --horizon 500 --system 0
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -31,8 +32,11 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--horizon", type=int, default=500, help="slots per run")
     p.add_argument("--system", type=int, default=0, help="the system whose trajectory is plotted")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("out/examples"), help="output directory (default out/examples)")
+    p.add_argument("--out", type=Path, help="output directory (default: a new temporary directory)")
     args = p.parse_args(argv)
+    # Never into the working directory (often a checkout of the repository): a new temporary
+    # directory unless the user names one.
+    out_dir = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="tailwncs-simulate_and_plot-"))
 
     scenario = tailwncs.Scenario.paper(args.systems, system={"plant": "mountain_car"})
     res = tailwncs.simulate(
@@ -65,8 +69,8 @@ def main(argv: list[str] | None = None) -> dict:
     axes[-1].set_xlabel("slot k")
     fig.suptitle(f"{res.method}, paper setting (mountain car), M = {args.systems}: system {m} of run 0", fontsize=10)
     fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    png = args.out / "trajectory.png"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    png = out_dir / "trajectory.png"
     fig.savefig(png, dpi=120)
     plt.close(fig)
     print(f"wrote {png}")

@@ -3,16 +3,17 @@
 The sweep is a dict with the keys of a sweep TOML file (see :mod:`tailwncs.experiments.sweep`):
 the paper's setting on the nonlinear mountain car, V1 and Full, a grid over ``num_systems``.
 :func:`tailwncs.sweep` runs it into a Parquet store (one file per chunk of runs; run the script
-again and the stored chunks are reused), :func:`tailwncs.experiments.sweep.summarize` gives the
+again with the same ``--out`` and the stored chunks are reused), :func:`tailwncs.experiments.sweep.summarize` gives the
 mean and 95% CI of every metric per (cell, method), and ``sweep_total_cost.png`` plots the total
 cost per system against M for each method.
 
-    python examples/small_sweep.py --runs 10 --horizon 500 --systems 3 6 9 12 --out out/examples
+    python examples/small_sweep.py --runs 10 --horizon 500 --systems 3 6 9 12
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -32,8 +33,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--horizon", type=int, default=500, help="slots per run")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("out/examples"), help="output directory (default out/examples)")
+    p.add_argument("--out", type=Path, help="output directory (default: a new temporary directory; give one to resume)")
     args = p.parse_args(argv)
+    # Never into the working directory (often a checkout of the repository): a new temporary
+    # directory unless the user names one.
+    out_dir = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="tailwncs-small_sweep-"))
 
     spec = {
         "base": "paper",  # or "authors"; a "scenario" table overrides scenario fields
@@ -45,9 +49,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "system": {"plant": "mountain_car"},
         "axes": {"num_systems": args.systems},  # any Scenario or SystemConfig field works as an axis
     }
-    table = tailwncs.sweep(spec, args.out / "sweep-store", progress=False)
+    table = tailwncs.sweep(spec, out_dir / "sweep-store", progress=False)
     rows = summarize(table)
-    print(f"{table.num_rows} rows in {args.out / 'sweep-store'}")
+    print(f"{table.num_rows} rows in {out_dir / 'sweep-store'}")
     for r in sorted(rows, key=lambda r: (r["method"], r["num_systems"])):
         print(f"{r['method']:>5} M = {r['num_systems']:>3}: total {r['total_cost']:.4g} ± {r['total_cost_ci95']:.2g}")
 
@@ -66,7 +70,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ax.legend()
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    png = args.out / "sweep_total_cost.png"
+    png = out_dir / "sweep_total_cost.png"
     fig.savefig(png, dpi=120)
     plt.close(fig)
     print(f"wrote {png}")

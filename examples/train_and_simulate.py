@@ -14,12 +14,13 @@ command line instead (needs the ``rl`` extra: ``pip install "tailwncs[rl]"``)::
 
 and pass ``policies-ppo/tail.json`` the same way.
 
-    python examples/train_and_simulate.py --epochs 30 --runs 20 --horizon 1000 --out out/examples
+    python examples/train_and_simulate.py --epochs 30 --runs 20 --horizon 1000
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -40,17 +41,20 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--horizon", type=int, default=1000, help="slots per simulated run")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("out/examples"), help="output directory (default out/examples)")
+    p.add_argument("--out", type=Path, help="output directory (default: a new temporary directory)")
     args = p.parse_args(argv)
+    # Never into the working directory (often a checkout of the repository): a new temporary
+    # directory unless the user names one.
+    out_dir = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="tailwncs-train_and_simulate-"))
 
-    args.out.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
     trained = train_gaussian(
         objective="tail",
         epochs=args.epochs,
         episodes_per_fit=args.episodes,
         eval_episodes=args.episodes,
         seed=args.seed,
-        out=args.out / "policies",
+        out=out_dir / "policies",
         progress=False,
     )
     print(
@@ -79,7 +83,7 @@ def main(argv: list[str] | None = None) -> dict:
     ax.set_title("eNAC on the tail cost (authors' RL mountain car)", fontsize=10)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    png = args.out / "enac_returns.png"
+    png = out_dir / "enac_returns.png"
     fig.savefig(png, dpi=120)
     plt.close(fig)
     print(f"wrote {png}")

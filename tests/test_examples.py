@@ -10,6 +10,8 @@ import re
 import shlex
 import subprocess
 import sys
+import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
 
@@ -35,6 +37,28 @@ def _load(name: str) -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.fixture
+def no_out(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable[[], Path]]:
+    """An example run without ``--out``, from an empty working directory, its temporary
+    directories made under ``tmp_path``: gives the function returning the one output directory
+    the example made, and checks afterwards that it wrote nothing into the working directory nor
+    into ``examples/``."""
+    cwd, tmp = tmp_path / "cwd", tmp_path / "tmp"
+    cwd.mkdir()
+    tmp.mkdir()
+    monkeypatch.chdir(cwd)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    before = sorted(EXAMPLES.iterdir())
+
+    def made() -> Path:
+        (out,) = tmp.glob("tailwncs-*")
+        return out
+
+    yield made
+    assert list(cwd.iterdir()) == []
+    assert sorted(EXAMPLES.iterdir()) == before
 
 
 def _is_png(path: Path) -> bool:
@@ -69,30 +93,28 @@ def test_the_examples_page_includes_every_example() -> None:
     assert included == {p.name for p in EXAMPLES.iterdir() if p.suffix in (".py", ".toml")}
 
 
-def test_simulate_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    out = _load("simulate_and_plot").main(["--runs", "2", "--horizon", "60", "--out", str(tmp_path)])
-    assert out["figure"] == tmp_path / "trajectory.png" and _is_png(out["figure"])
+def test_simulate_and_plot(no_out: Callable[[], Path], capsys: pytest.CaptureFixture[str]) -> None:
+    out = _load("simulate_and_plot").main(["--runs", "2", "--horizon", "60"])
+    assert out["figure"] == no_out() / "trajectory.png" and _is_png(out["figure"])
     assert out["summary"]["method"] == "Full" and out["summary"]["runs"] == 2
     printed = capsys.readouterr().out
     assert "total_cost" in printed and "trajectory.png" in printed
 
 
-def test_heterogeneous_fleet(tmp_path: Path) -> None:
-    rows = _load("heterogeneous_fleet").main(["--runs", "2", "--horizon", "60", "--out", str(tmp_path)])
+def test_heterogeneous_fleet(no_out: Callable[[], Path]) -> None:
+    rows = _load("heterogeneous_fleet").main(["--runs", "2", "--horizon", "60"])
     scenario = tailwncs.Scenario.from_toml(EXAMPLES / "fleet.toml")
     assert len(rows) == scenario.num_systems >= 3
     assert len({(s.plant, s.alpha, s.A is not None, tuple(s.x0 or ())) for s in scenario.systems}) == len(rows)
-    stored = _csv(tmp_path / "per_system.csv")
+    stored = _csv(no_out() / "per_system.csv")
     assert [int(r["system"]) for r in stored] == list(range(len(rows)))
     for r in stored:
         assert float(r["V1_total_cost"]) > 0 and float(r["Full+_total_cost"]) > 0
 
 
-def test_train_and_simulate(tmp_path: Path) -> None:
-    out = _load("train_and_simulate").main(
-        ["--epochs", "2", "--episodes", "20", "--runs", "2", "--horizon", "60", "--out", str(tmp_path)]
-    )
-    assert out["policy"] == tmp_path / "policies" / "tail.json" and out["policy"].is_file()
+def test_train_and_simulate(no_out: Callable[[], Path]) -> None:
+    out = _load("train_and_simulate").main(["--epochs", "2", "--episodes", "20", "--runs", "2", "--horizon", "60"])
+    assert out["policy"] == no_out() / "policies" / "tail.json" and out["policy"].is_file()
     assert len(_csv(out["log"])) == 2
     assert _is_png(out["figure"])
     for s in out["summaries"].values():
@@ -101,6 +123,7 @@ def test_train_and_simulate(tmp_path: Path) -> None:
 
 
 def test_small_sweep(tmp_path: Path) -> None:
+    # A directory the user gives (the other examples run without one), so the second run resumes.
     args = ["--systems", "2", "3", "--runs", "2", "--horizon", "40", "--out", str(tmp_path)]
     rows = _load("small_sweep").main(args)
     assert sorted((r["method"], r["num_systems"]) for r in rows) == [("Full", 2), ("Full", 3), ("V1", 2), ("V1", 3)]
@@ -110,18 +133,18 @@ def test_small_sweep(tmp_path: Path) -> None:
     assert [r["total_cost"] for r in again] == [r["total_cost"] for r in rows]
 
 
-def test_python_scheduler(tmp_path: Path) -> None:
+def test_python_scheduler(no_out: Callable[[], Path]) -> None:
     """The Python max-age makes the built-in's decisions (the script checks it slot by slot and
     exits otherwise) on two channels, and gives its costs."""
-    out = _load("python_scheduler").main(["--runs", "2", "--horizon", "50", "--out", str(tmp_path)])
+    out = _load("python_scheduler").main(["--runs", "2", "--horizon", "50"])
     assert out["max_age"] == out["builtin_max_age"] and math.isfinite(out["costly_age"])
-    assert len(_csv(tmp_path / "python_scheduler.csv")) == 3
+    assert len(_csv(no_out() / "python_scheduler.csv")) == 3
 
 
-def test_authors_vs_paper(tmp_path: Path) -> None:
-    rows = _load("authors_vs_paper").main(["--runs", "2", "--horizon", "40", "--out", str(tmp_path)])
+def test_authors_vs_paper(no_out: Callable[[], Path]) -> None:
+    rows = _load("authors_vs_paper").main(["--runs", "2", "--horizon", "40"])
     assert [r["setting"] for r in rows] == ["paper", "authors"]
-    stored = _csv(tmp_path / "authors_vs_paper.csv")
+    stored = _csv(no_out() / "authors_vs_paper.csv")
     for r, s in zip(rows, stored, strict=True):
         assert math.isclose(float(s["full_over_v1"]), r["Full_total"] / r["V1_total"])
 
