@@ -544,9 +544,9 @@ def part_f(q: bool) -> list[dict[str, Any]]:
     return out
 
 
-#: The plant of every scenario (``--plant``): the paper's default (the linearized plant of eq. 31,
-#: docs/model.md "Plants"), or the nonlinear mountain car,
-#: whose runs do not diverge (so every nominal plant-slot is simulated).
+#: The plant of every scenario (``--plant``): the nonlinear mountain car (``Scenario.paper``'s
+#: default), whose runs do not diverge (so every nominal plant-slot is simulated), or the
+#: linearized plant of eq. 31 (docs/model.md "Plants").
 PLANT = "mountain_car"
 
 

@@ -1,7 +1,7 @@
 """The paper as written against the authors' published scripts: Full / V1 in each setting.
 
-``Scenario.paper(M, system={"plant": "mountain_car"})`` is the paper's text on the nonlinear
-mountain car of its Section V; ``Scenario.authors(M)`` is the setting of the authors' scripts
+``Scenario.paper(M)`` is the paper's text on the nonlinear mountain car of its Section V, with
+the policies trained on it; ``Scenario.authors(M)`` is the setting of the authors' scripts
 (``docs/model.md`` lists every difference). The paper's headline is Full 15% below V1 at M = 6
 (Full/V1 = 0.85). This simulates both methods in both settings on the same seed and prints each
 total cost and the Full/V1 ratio with its 95% CI (delta method); ``authors_vs_paper.csv`` holds
@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     out_dir = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="tailwncs-authors_vs_paper-"))
 
     settings = {
-        "paper": tailwncs.Scenario.paper(args.systems, system={"plant": "mountain_car"}),
+        "paper": tailwncs.Scenario.paper(args.systems),
         "authors": tailwncs.Scenario.authors(args.systems),
     }
     rows = []

@@ -1,7 +1,7 @@
 """Simulate a preset method and plot one system's trajectory.
 
-Runs ``Full`` (control-aware scheduler, GPR prediction, tail policy) on the paper's setting with
-the nonlinear mountain car, prints the summary (mean and 95% CI of every cost, the AoI and the
+Runs ``Full`` (control-aware scheduler, GPR prediction, the tail policy trained on the plant) on
+the paper's setting, the nonlinear mountain car, prints the summary (mean and 95% CI of every cost, the AoI and the
 power over the runs) and plots, for one system of run 0, its state components and its action
 against the slot, with the state the controller used (the MMSE estimate after a reception, else
 the prediction) dashed and the slots in which its state was received marked.
@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> dict:
     # directory unless the user names one.
     out_dir = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="tailwncs-simulate_and_plot-"))
 
-    scenario = tailwncs.Scenario.paper(args.systems, system={"plant": "mountain_car"})
+    scenario = tailwncs.Scenario.paper(args.systems)  # the nonlinear mountain car
     res = tailwncs.simulate(
         scenario, args.method, runs=args.runs, horizon=args.horizon, seed=args.seed, trajectories=[0]
     )

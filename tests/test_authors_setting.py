@@ -525,7 +525,7 @@ def test_validation_errors() -> None:
     with pytest.raises(tailwncs.InvalidInputError, match="directional"):
         SystemConfig(**lin3, tail="directional")
     with pytest.raises(tailwncs.InvalidInputError, match="directional"):
-        Scenario.paper(2, system={**lin3, "tail": "directional"})
+        Scenario.paper(2, system={**lin3, "tail": "directional"}, plant="linear")
     SystemConfig(**lin3, tail="position")  # position and any work for any D
     bad = {
         "gpr_amp_bounds": (2.0, 1.0),
@@ -540,11 +540,11 @@ def test_validation_errors() -> None:
     }
     for key, value in bad.items():
         with pytest.raises(tailwncs.InvalidInputError, match=key):
-            Scenario.paper(2, **{key: value})
+            Scenario.paper(2, **{key: value}, plant="linear")
     with pytest.raises(tailwncs.InvalidInputError, match="gpr_window"):
-        Scenario.paper(2, gpr_hyper="per-slot", gpr_window=40)
-    Scenario.paper(2, gpr_hyper="per-slot", gpr_window=32)
-    Scenario.paper(2, gpr_hyper="fixed", gpr_window=40)
+        Scenario.paper(2, gpr_hyper="per-slot", gpr_window=40, plant="linear")
+    Scenario.paper(2, gpr_hyper="per-slot", gpr_window=32, plant="linear")
+    Scenario.paper(2, gpr_hyper="fixed", gpr_window=40, plant="linear")
     with pytest.raises(tailwncs.InvalidInputError, match="gpr_amp_bounds"):
         Scenario.authors(2).replace(gpr_amp_bounds=(2.0, 1.0))
     with pytest.raises(tailwncs.InvalidInputError):

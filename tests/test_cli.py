@@ -97,6 +97,16 @@ def test_simulate_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert "M=3" in capsys.readouterr().out
 
 
+def test_simulate_plant(capsys: pytest.CaptureFixture[str]) -> None:
+    """Without --config, simulate runs Scenario.paper: the mountain car, or --plant's plant."""
+    assert main([*SIM, "--plant", "linear", "--method", "V1", "--systems", "2", "--runs", "2", "--horizon", "20"]) == 0
+    out = capsys.readouterr().out
+    s = tailwncs.simulate(Scenario.paper(2, plant="linear"), "V1", runs=2, horizon=20).summary()
+    assert "(2 x linear)" in out and "policy=tail " in out and f"{s['total_cost']:.6g}" in out
+    assert main([*SIM, "--plant", "linear", "--config", "x.toml", "--runs", "2", "--horizon", "20"]) == 2
+    assert capsys.readouterr().err.startswith("error: invalid `--plant`")
+
+
 def test_simulate_components(capsys: pytest.CaptureFixture[str]) -> None:
     args = ["--scheduler", "max_age", "--predictor", "kalman", "--policy", "lqr"]
     assert main([*SIM, *args, "--systems", "3", "--runs", "3", "--horizon", "40"]) == 0
@@ -184,14 +194,16 @@ def test_every_option_of_every_command_has_help() -> None:
 def test_methods_lists_every_preset_with_its_components(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["methods"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    rows = {line.split()[0]: line.split() for line in lines[1 : 1 + len(tailwncs.METHODS)]}
-    assert list(rows) == list(tailwncs.METHODS)
-    paper, authors = Scenario.paper(1), Scenario.authors(1)
-    for name, m in tailwncs.METHODS.items():
-        field = {"tail": "tail_policy", "classic": "classic_policy", "aware": "aware_policy"}.get(m.policy)
-        in_paper = getattr(paper, field) if field else m.policy
-        in_authors = getattr(authors, field) if field else m.policy
-        assert rows[name] == [name, m.scheduler_kind, m.predictor, m.policy, in_paper, in_authors], name
+    # The policy each role runs per setting: the shipped one trained on the setting's plant.
+    runs = {
+        "tail": ("tail_mc", "tail", "authors_tail"),
+        "classic": ("classic_mc", "classic", "authors_classic"),
+        "aware": ("tail_age", "none trained on linear", "tail_age"),
+    }
+    assert [line.split()[0] for line in lines[1 : 1 + len(tailwncs.METHODS)]] == list(tailwncs.METHODS)
+    for line, (name, m) in zip(lines[1:], tailwncs.METHODS.items(), strict=False):
+        cells = [c for c in line.split("  ") if c.strip()]
+        assert [c.strip() for c in cells] == [name, m.scheduler_kind, m.predictor, m.policy, *runs[m.policy]], name
 
 
 def test_policies_lists_every_shipped_file_with_its_metadata(capsys: pytest.CaptureFixture[str]) -> None:

@@ -499,7 +499,11 @@ def fuzz_scenario(max_examples: int) -> None:
 
 
 def fuzz_simulate(max_examples: int) -> None:
-    scenarios = [Scenario.paper(2), Scenario.paper(2, system={"plant": "mountain_car"}), Scenario.authors(2)]
+    scenarios = [
+        Scenario.paper(2, plant="linear"),
+        Scenario.paper(2, system={"plant": "mountain_car"}),
+        Scenario.authors(2),
+    ]
 
     @settings(SETTINGS, max_examples=max_examples)
     @given(st.sampled_from(scenarios), method_arg(), simulate_kwargs())
@@ -607,6 +611,9 @@ sys.path.insert(0, {str(Path(__file__).parent)!r})
 import warnings
 import test_fuzz
 warnings.simplefilter("error")  # a warning (ComplexWarning, RuntimeWarning) is a failure too
+# ... but the one tailwncs gives on purpose: a named policy trained on another plant runs, warned.
+from tailwncs.errors import PlantMismatchWarning
+warnings.simplefilter("ignore", PlantMismatchWarning)
 target, n = sys.argv[1], int(sys.argv[2])
 if target == "abort":
     import os

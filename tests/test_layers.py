@@ -250,7 +250,7 @@ def test_an_unknown_name_lists_the_core_table(kind: str) -> None:
     from tailwncs import _tailcore
     from tailwncs.sim import build_config
 
-    cfg = build_config(tailwncs.Scenario.paper(2), "V1", runs=1, horizon=5, seed=0)
+    cfg = build_config(tailwncs.Scenario.paper(2, plant="linear"), "V1", runs=1, horizon=5, seed=0)
     cfg[kind] = "no_such_kind"
     with pytest.raises(tailwncs.UnknownComponentError) as err:
         _tailcore.simulate(cfg)

@@ -80,7 +80,10 @@ def test_check_env() -> None:
         warnings.simplefilter("ignore")  # gymnasium warns about the unbounded Box
         check_env(ReferenceSchedulingEnv(num_systems=3, max_systems=4, horizon=30), skip_render_check=True)
         check_env(
-            ReferenceSchedulingEnv(Scenario.paper(3, channels=2), max_systems=5, horizon=30), skip_render_check=True
+            ReferenceSchedulingEnv(
+                Scenario.paper(3, channels=2, plant="linear", aware_policy="tail_age"), max_systems=5, horizon=30
+            ),
+            skip_render_check=True,
         )
 
 
@@ -92,7 +95,9 @@ def test_spaces_and_observation() -> None:
     assert obs.dtype == np.float32 and obs.shape == (5, 7)
     assert np.all(obs[:3, 6] == 1.0) and np.all(obs[3:] == 0.0)
     assert np.allclose(obs[:3, 0], math.log(2.0))  # AoI 1 before the first slot
-    multi = ReferenceSchedulingEnv(Scenario.paper(3, channels=2), max_systems=4, horizon=30)
+    multi = ReferenceSchedulingEnv(
+        Scenario.paper(3, channels=2, plant="linear", aware_policy="tail_age"), max_systems=4, horizon=30
+    )
     assert list(multi.action_space.nvec) == [5, 5]
     with pytest.raises(InvalidInputError):
         ReferenceSchedulingEnv(num_systems=3, max_systems=2)
@@ -110,10 +115,14 @@ def test_injected_decisions_reproduce_the_simulator() -> None:
     scheduler's decisions of the reference simulation, gives its costs exactly and schedules as
     it did."""
     m = 4
-    res = ref.simulate(Scenario.paper(m), VOI, runs=3, horizon=K, seed=3, trajectories=True)
+    res = ref.simulate(
+        Scenario.paper(m, plant="linear", aware_policy="tail_age"), VOI, runs=3, horizon=K, seed=3, trajectories=True
+    )
     assert not res.diverged.any()
     for r in range(2):
-        env = ReferenceSchedulingEnv(num_systems=m, horizon=K, seed=3, env_index=r, n_envs=2)
+        env = ReferenceSchedulingEnv(
+            Scenario.paper(m, plant="linear", aware_policy="tail_age"), horizon=K, seed=3, env_index=r, n_envs=2
+        )
         for run in range(r, 3, 2):
             sched = res.trajectories[run]["scheduled"]
             steps = _episode(env, lambda obs, k, s=sched: int(s[k]) if s[k] >= 0 else m)
@@ -124,7 +133,9 @@ def test_injected_decisions_reproduce_the_simulator() -> None:
                 assert s[4]["success"].tolist() == [res.trajectories[run]["success"][k]]
     # A seed given to reset restarts the episode count.
     first, _ = env.reset(seed=3)
-    again, _ = ReferenceSchedulingEnv(num_systems=m, horizon=K, seed=3, env_index=1, n_envs=2).reset()
+    again, _ = ReferenceSchedulingEnv(
+        Scenario.paper(m, plant="linear", aware_policy="tail_age"), horizon=K, seed=3, env_index=1, n_envs=2
+    ).reset()
     assert env.run_index == 1 and np.array_equal(first, again)
 
 
@@ -144,7 +155,7 @@ def test_max_age_from_the_observation_at_two_channels(overrides: dict, full: boo
     reproduces the reference simulation of ``max_age``; with channel inversion a pick is often
     passed over, and the whole ranking is needed."""
     m, c = 5, 2
-    sc = Scenario.paper(m, channels=c, **overrides)
+    sc = Scenario.paper(m, channels=c, **overrides, plant="linear", aware_policy="tail_age")
     res = ref.simulate(sc, Method("max_age", "kalman", "aware"), runs=1, horizon=K, seed=3, trajectories=True)
     assert not res.diverged.any()
     env = ReferenceSchedulingEnv(sc, horizon=K, seed=3)
@@ -171,10 +182,12 @@ def test_learned_scheduler_is_the_scorer_on_the_observation(activation: str) -> 
     base = _scorer(5, activation=activation)
     probe = scorer_scores(base, np.zeros((1, 6)))[0]
     net = dict(base, nobody=float(probe))  # a threshold that the scores cross both ways
-    res = _learned(Scenario.paper(m), net, runs=2)
+    res = _learned(Scenario.paper(m, plant="linear", aware_policy="tail_age"), net, runs=2)
     nobody_slots = 0
     for r in range(2):
-        env = ReferenceSchedulingEnv(num_systems=m, horizon=K, seed=3, env_index=r, n_envs=2)
+        env = ReferenceSchedulingEnv(
+            Scenario.paper(m, plant="linear", aware_policy="tail_age"), horizon=K, seed=3, env_index=r, n_envs=2
+        )
 
         def decide(obs: np.ndarray, k: int) -> int:
             s = scorer_scores(net, obs[:m, :6].astype(np.float64))
@@ -193,7 +206,7 @@ def test_learned_scheduler_is_the_scorer_on_the_observation(activation: str) -> 
 def test_learned_scheduler_at_two_channels() -> None:
     """C > 1: every eligible system above ``nobody`` is ranked (best first) before assignment."""
     m, c = 5, 2
-    sc = Scenario.paper(m, channels=c, power="inversion", gamma0_db=33.0)
+    sc = Scenario.paper(m, channels=c, power="inversion", gamma0_db=33.0, plant="linear", aware_policy="tail_age")
     net = _scorer(7)
     res = _learned(sc, net, runs=1)
     env = ReferenceSchedulingEnv(sc, horizon=K, seed=3)
@@ -213,7 +226,9 @@ def test_divergence_terminates_with_the_penalty() -> None:
     """Nobody ever transmits and a plant leaves a tight bound: terminated, the slot's reward is
     -(horizon - k) times its mean cost, the observation zeros; then step refuses."""
     m = 2
-    env = ReferenceSchedulingEnv(Scenario.paper(m, divergence_bound=2.0), horizon=K, seed=0)
+    env = ReferenceSchedulingEnv(
+        Scenario.paper(m, divergence_bound=2.0, plant="linear", aware_policy="tail_age"), horizon=K, seed=0
+    )
     steps = _episode(env, lambda obs, k: m)
     k = len(steps) - 1
     assert 0 < k < K - 1
@@ -228,7 +243,7 @@ def test_divergence_terminates_with_the_penalty() -> None:
 
 
 def test_learned_scheduler_needs_its_net() -> None:
-    cfg = build_config(Scenario.paper(2), VOI, runs=1, horizon=5, seed=0)
+    cfg = build_config(Scenario.paper(2, plant="linear", aware_policy="tail_age"), VOI, runs=1, horizon=5, seed=0)
     cfg["scheduler"] = "learned"
     with pytest.raises(InvalidInputError, match="scheduler_net"):
         simulate_config(cfg)

@@ -12,7 +12,7 @@ from tailwncs import InvalidInputError, Scenario, reference
 from tailwncs.reference.sim import make_injected
 
 MC = Scenario.paper(3, system={"plant": "mountain_car"})
-LIN = Scenario.paper(2, system={"noise_var": 0.01})
+LIN = Scenario.paper(2, system={"noise_var": 0.01}, plant="linear")
 # Fixed-hyperparameter GP and model rollouts: both cores evaluate the same formulas in the same
 # order up to BLAS round-off, which a well-behaved closed loop keeps at ~1e-12 over 80 slots.
 TOL = 1e-9
@@ -102,9 +102,9 @@ def test_presets_and_validation() -> None:
     assert tailwncs.METHODS["Full+"].predictor == "gpr_residual"
     assert tailwncs.METHODS["V1+K"].scheduler == "round_robin"
     with pytest.raises(InvalidInputError, match="gpr_target"):
-        Scenario.paper(2, gpr_target="residual", gpr_hyper="per-slot")
+        Scenario.paper(2, gpr_target="residual", gpr_hyper="per-slot", plant="linear")
     with pytest.raises(InvalidInputError, match="gpr_target"):
-        Scenario.paper(2, gpr_target="residual", gpr_data="series")
+        Scenario.paper(2, gpr_target="residual", gpr_data="series", plant="linear")
     # the scenario field selects the residual target for plain "gpr" methods too
     a = tailwncs.simulate(MC.replace(gpr_target="residual"), "Full", runs=1, horizon=60, seed=0)
     b = tailwncs.simulate(MC, "Full+", runs=1, horizon=60, seed=0)

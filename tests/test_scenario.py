@@ -27,7 +27,7 @@ INF = float("inf")
 
 
 def test_paper_defaults() -> None:
-    sc = Scenario.paper()
+    sc = Scenario.paper(plant="linear")
     assert sc.num_systems == 6 and sc.state_dim == 2 and sc.action_dim == 1
     assert sc.p_max_dbm == 30.0 and sc.p_dbm == 28.2
     assert sc.n0 == 1.0 and sc.bandwidth == 1.0
@@ -50,7 +50,7 @@ def test_paper_defaults() -> None:
 
 
 def test_paper_defaults_in_core_units() -> None:
-    cfg = build_config(Scenario.paper(3), "Full", runs=1, horizon=10, seed=0)
+    cfg = build_config(Scenario.paper(3, plant="linear"), "Full", runs=1, horizon=10, seed=0)
     assert cfg["p_mw"] == pytest.approx(10**2.82)
     assert cfg["p_max_mw"] == pytest.approx(1000.0)
     assert cfg["gamma0"] == pytest.approx(100.0)
@@ -67,7 +67,7 @@ def test_numpy_integer_num_systems() -> None:
 
 
 def test_overrides() -> None:
-    sc = Scenario.paper(4, v=500.0, zeta=0.5, p_dbm=25.0, gamma0_db=10.0, channel="real", gpr_window=5)
+    sc = Scenario.paper(4, v=500.0, zeta=0.5, p_dbm=25.0, gamma0_db=10.0, channel="real", gpr_window=5, plant="linear")
     assert (sc.num_systems, sc.v, sc.zeta, sc.p_dbm, sc.gamma0_db, sc.channel, sc.gpr_window) == (
         4,
         500.0,
@@ -77,7 +77,7 @@ def test_overrides() -> None:
         "real",
         5,
     )
-    sc = Scenario.paper(2, system={"noise_var": 0.05, "x0": [1.0, -1.0], "eta": [0.0, 0.2]})
+    sc = Scenario.paper(2, system={"noise_var": 0.05, "x0": [1.0, -1.0], "eta": [0.0, 0.2]}, plant="linear")
     _, _, W, _, _, eta, x0 = sc.systems[1].matrices()
     np.testing.assert_allclose(W, 0.05 * np.eye(2))
     np.testing.assert_array_equal(x0, [1.0, -1.0])
@@ -88,7 +88,7 @@ def test_overrides() -> None:
 
 
 def test_replace_validates() -> None:
-    sc = Scenario.paper(3)
+    sc = Scenario.paper(3, plant="linear")
     sc2 = sc.replace(v=10.0)
     assert sc2.v == 10.0 and sc.v == 1000.0 and sc2.systems == sc.systems
     with pytest.raises(InvalidInputError, match="`v`"):
@@ -98,7 +98,7 @@ def test_replace_validates() -> None:
 
 
 def test_scenario_is_frozen() -> None:
-    sc = Scenario.paper(2)
+    sc = Scenario.paper(2, plant="linear")
     with pytest.raises(Exception):  # noqa: B017 - pydantic's frozen-instance error
         sc.v = 3.0  # type: ignore[misc]
 
@@ -138,8 +138,15 @@ def test_fleet_from_dicts() -> None:
 @pytest.mark.parametrize(
     "scenario",
     [
-        Scenario.paper(),
-        Scenario.paper(3, v=200.0, omega=[[1.0, 0.2], [0.2, 1.0]], S=[[2.0, 0.0], [0.0, 1.0]], arima_order=(2, 1, 1)),
+        Scenario.paper(plant="linear"),
+        Scenario.paper(
+            3,
+            v=200.0,
+            omega=[[1.0, 0.2], [0.2, 1.0]],
+            S=[[2.0, 0.0], [0.0, 1.0]],
+            arima_order=(2, 1, 1),
+            plant="linear",
+        ),
         Scenario.paper(systems=_fleet(), power="inversion", channel="real"),
     ],
     ids=["paper", "overrides", "fleet"],
@@ -194,7 +201,7 @@ def test_toml_errors(tmp_path: Path) -> None:
 
 
 def _paper(**kw: Any) -> Callable[[], object]:
-    return lambda: Scenario.paper(2, **kw)
+    return lambda: Scenario.paper(2, **kw, plant="linear")
 
 
 def _system(**kw: Any) -> Callable[[], object]:
@@ -203,7 +210,7 @@ def _system(**kw: Any) -> Callable[[], object]:
 
 def _sim(scenario: Scenario | None = None, method: Any = "Full", **kw: Any) -> Callable[[], object]:
     args = {"runs": 1, "horizon": 5} | kw
-    return lambda: tailwncs.simulate(scenario or Scenario.paper(2), method, **args)
+    return lambda: tailwncs.simulate(scenario or Scenario.paper(2, plant="linear"), method, **args)
 
 
 # (case id, callable, the parameter name the message must contain)
@@ -368,7 +375,7 @@ def _mixed_divergence() -> tailwncs.Result:
     """A simulation in which some runs, not all, leave the divergence bound."""
     for bound in (10.0, 20.0, 5.0, 50.0):
         for seed in range(3):
-            sc = Scenario.paper(3, divergence_bound=bound, system={"noise_var": 0.2})
+            sc = Scenario.paper(3, divergence_bound=bound, system={"noise_var": 0.2}, plant="linear")
             res = tailwncs.simulate(sc, "Full", runs=8, horizon=200, seed=seed)
             if 0 < res.diverged.sum() < res.runs:
                 return res
@@ -397,7 +404,9 @@ def test_divergence_is_reported() -> None:
 
 
 def test_all_runs_diverge_at_slot_zero() -> None:
-    res = tailwncs.simulate(Scenario.paper(3, divergence_bound=1.0), "V1", runs=3, horizon=50)  # |x0| = 1.5 > 1
+    res = tailwncs.simulate(
+        Scenario.paper(3, divergence_bound=1.0, plant="linear"), "V1", runs=3, horizon=50
+    )  # |x0| = 1.5 > 1
     np.testing.assert_array_equal(res.diverged_slot, [0, 0, 0])
     s = res.summary()
     assert s["diverged_runs"] == 3
@@ -406,7 +415,7 @@ def test_all_runs_diverge_at_slot_zero() -> None:
 
 def test_to_parquet(tmp_path: Path) -> None:
     runs, m, horizon = 5, 3, 40
-    res = tailwncs.simulate(Scenario.paper(m), "V2", runs=runs, horizon=horizon, seed=7)
+    res = tailwncs.simulate(Scenario.paper(m, plant="linear"), "V2", runs=runs, horizon=horizon, seed=7)
     path = tmp_path / "r.parquet"
     res.to_parquet(str(path))
     table = pq.read_table(path)
@@ -434,7 +443,7 @@ def test_result_file_round_trip(tmp_path: Path) -> None:
     scenario = fleet.replace(channels=2, v=50.0)
     res = tailwncs.simulate(scenario, "Full+", runs=4, horizon=30, seed=3, shadow_predictors=["kalman", "arima"])
     header = res.header()
-    for part in ("Full+", "scheduler=control_aware", "predictor=gpr_residual", "policy=tail", "C=2", "seed=3"):
+    for part in ("Full+", "scheduler=control_aware", "predictor=gpr_residual", "policy=tail_mc", "C=2", "seed=3"):
         assert part in header, part
     assert "M=3 (1 x mountain_car(alpha=0.0015, noise_var=0.01) + 1 x mountain_car + " in header
     path = tmp_path / "r.parquet"
@@ -446,7 +455,7 @@ def test_result_file_round_trip(tmp_path: Path) -> None:
         "scheduler": "control_aware",
         "predictor": "gpr_residual",
         "policy": "tail",
-        "policy_runs": "tail",
+        "policy_runs": "tail_mc",
     }
     assert meta["tailwncs_version"] == tailwncs.__version__
 
@@ -482,3 +491,71 @@ def test_load_result_errors(tmp_path: Path) -> None:
     pq.write_table(pa.table({"run": [0]}), other)
     with pytest.raises(InvalidInputError, match="`path`.*no `scenario`"):
         tailwncs.load_result(other)
+
+
+# --- the paper as written: the mountain car and the policies trained on each plant ------------------
+
+
+def test_paper_is_the_reports_paper_setting(tmp_path: Path) -> None:
+    """``Scenario.paper(M)`` is the report's "paper as written" (the nonlinear mountain car, the
+    policies trained on it): the same scenario, and V1 gives the report's paper cell run for run."""
+    from tailwncs.experiments.reproduce import _setting_spec
+    from tailwncs.experiments.settings import scenario_for
+
+    assert Scenario.paper(6) == scenario_for("paper", 6)
+    assert {s.plant for s in Scenario.paper(6).systems} == {"mountain_car"}
+    res = tailwncs.simulate(Scenario.paper(6), "V1", runs=4, horizon=60, seed=2)
+    table = tailwncs.sweep(_setting_spec("paper", ["V1"], (6,), 4, 60, 2, {}), tmp_path, progress=False)
+    rows = sorted(table.to_pylist(), key=lambda r: r["run"])
+    assert [r["run"] for r in rows] == [0, 1, 2, 3]
+    assert [r["total_cost"] for r in rows] == res.total_cost.tolist()
+    assert res.components["policy_runs"] == "tail_mc"
+
+
+def test_methods_resolve_their_policies_for_the_plant() -> None:
+    import warnings
+
+    from tailwncs.errors import PlantMismatchWarning
+    from tailwncs.policy import load_policy
+
+    def policies(sc: Scenario, method: Any) -> list[Any]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", PlantMismatchWarning)  # none unless a policy is named
+            cfg = build_config(sc, method, runs=1, horizon=5, seed=0)
+        return [cfg["policies"][i]["meta"] for i in cfg["policy_index"]]
+
+    def command(name: str) -> dict[str, Any]:
+        return load_policy(name)["meta"]
+
+    assert policies(Scenario.paper(2), "V1") == [command("tail_mc")] * 2
+    assert policies(Scenario.paper(2), "V4") == [command("classic_mc")] * 2
+    assert policies(Scenario.paper(2), "V1+A") == [command("tail_age")] * 2
+    assert policies(Scenario.paper(2, plant="linear"), "V3") == [command("classic")] * 2
+    # A mixed fleet: each system the policy trained on its plant.
+    mixed = Scenario.paper(systems=[{"plant": "linear"}, {}])
+    assert policies(mixed, "Full") == [command("tail"), command("tail_mc")]
+    assert tailwncs.simulate(mixed, "V1", runs=1, horizon=5).components["policy_runs"] == "tail, tail_mc"
+    # None trained on the plant: an error naming the field, until one is named.
+    with pytest.raises(InvalidInputError, match="`aware_policy`.*linear"):
+        build_config(Scenario.paper(2, plant="linear"), "V1+A", runs=1, horizon=5, seed=0)
+    # A policy of another plant runs when named, with a warning; one of its own plant without.
+    for sc, method in [
+        (Scenario.paper(2, plant="linear", aware_policy="tail_age"), "V1+A"),
+        (Scenario.paper(2, tail_policy="tail"), "V1"),  # the field names the file: the linear plant's
+        (Scenario.paper(2, tail_policy="classic"), "V1"),
+    ]:
+        with pytest.warns(PlantMismatchWarning, match="trained on the"):
+            build_config(sc, method, runs=1, horizon=5, seed=0)
+    assert policies(Scenario.paper(2), Method("round_robin", "none", "tail_mc")) == [command("tail_mc")] * 2
+    assert policies(Scenario.authors(2), "V1") == [command("authors_tail")] * 2  # named, of its plant
+
+
+def test_paper_plant_argument() -> None:
+    assert Scenario.paper(2, plant="linear") == Scenario.paper(2, system={"plant": "linear"})
+    # A system given by its own matrices is linear, the paper's defaults otherwise.
+    assert Scenario.paper(1, system={"A": [[1.0, 0.1], [0.0, 1.0]], "B": [[0.0], [1.0]]}).systems[0].plant == "linear"
+    assert Scenario.paper(1, system={"noise_var": 0.01}).systems[0].plant == "mountain_car"
+    with pytest.raises(UnknownComponentError, match="`plant`"):
+        Scenario.paper(2, plant="pendulum")
+    with pytest.raises(InvalidInputError, match="`plant`.*contradicts"):
+        Scenario.paper(2, plant="linear", system={"plant": "mountain_car"})

@@ -197,7 +197,7 @@ def _schedule(scenario: Scenario, method: Method, horizon: int = 300) -> np.ndar
 
 
 def test_whittle_is_max_age_on_identical_loops_and_not_on_a_fleet() -> None:
-    same = Scenario.paper(6)
+    same = Scenario.paper(6, plant="linear")
     assert np.array_equal(
         _schedule(same, Method("whittle", "kalman", "tail")), _schedule(same, Method("max_age", "kalman", "tail"))
     )
@@ -212,14 +212,16 @@ def test_whittle_is_max_age_on_identical_loops_and_not_on_a_fleet() -> None:
 
 
 def test_voi_departs_from_max_age() -> None:
-    r = tailwncs.simulate(Scenario.paper(6), Method("voi", "kalman", "tail"), runs=2, horizon=300, seed=3)
+    r = tailwncs.simulate(
+        Scenario.paper(6, plant="linear"), Method("voi", "kalman", "tail"), runs=2, horizon=300, seed=3
+    )
     assert np.all(r.ca_differs > 0)
 
 
 def test_dpp_trades_control_cost_for_power_along_v() -> None:
     """Small V: the budgets rule, and the mean power meets the power budget; large V: the value of
     information rules, more slots are used (the power budget is exceeded) and the AoI falls."""
-    scenario = Scenario.paper(6, dpp_power_budget=0.3, dpp_aoi_budget=50.0)
+    scenario = Scenario.paper(6, dpp_power_budget=0.3, dpp_aoi_budget=50.0, plant="linear")
     res = {
         v: tailwncs.simulate(scenario.replace(v=v), Method("dpp", "kalman", "tail"), runs=4, horizon=600, seed=5)
         for v in (1e-3, 1e3)
@@ -234,18 +236,18 @@ def test_dpp_trades_control_cost_for_power_along_v() -> None:
 
 def test_bad_scheduler_parameters_name_themselves() -> None:
     with pytest.raises(InvalidInputError, match="voi_horizon"):
-        Scenario.paper(3, voi_horizon=0)
+        Scenario.paper(3, voi_horizon=0, plant="linear")
     with pytest.raises(InvalidInputError, match="dpp_aoi_budget"):
-        Scenario.paper(3, dpp_aoi_budget=-1.0)
+        Scenario.paper(3, dpp_aoi_budget=-1.0, plant="linear")
     with pytest.raises(InvalidInputError, match="dpp_power_budget"):
-        Scenario.paper(3, dpp_power_budget=0.0)
+        Scenario.paper(3, dpp_power_budget=0.0, plant="linear")
 
 
 # -- the multi-channel uplink -------------------------------------------------------------------
 
 #: sha256 digests (first 32 hex digits) of results and trajectories recorded with the
 #: single-channel slot loop before the uplink had sub-channels (commit a1cda41), for
-#: Scenario.paper(4, power="inversion", gamma0_db=33), tail_mc, 2 runs x 200 slots, seed 19.
+#: Scenario.paper(4, power="inversion", gamma0_db=33, plant="linear"), tail_mc, 2 runs x 200 slots, seed 19.
 SINGLE_CHANNEL_DIGESTS = {
     "round_robin+none": "40c18b6511f929534001752f4b3f25ab",
     "round_robin+kalman": "19211d89f4753c16c4c7882165e7b411",
@@ -281,7 +283,7 @@ def _digest(r: tailwncs.Result) -> str:
 @pytest.mark.parametrize("case", sorted(SINGLE_CHANNEL_DIGESTS))
 def test_one_channel_is_the_single_channel_loop_bit_for_bit(case: str) -> None:
     sched, pred = case.split("+")
-    sc = Scenario.paper(4, power="inversion", gamma0_db=33.0)
+    sc = Scenario.paper(4, power="inversion", gamma0_db=33.0, plant="linear")
     r = tailwncs.simulate(sc, Method(sched, pred, "tail_mc"), runs=2, horizon=200, seed=19, trajectories=True)
     assert _digest(r) == SINGLE_CHANNEL_DIGESTS[case]
 
@@ -309,7 +311,7 @@ def test_channels_on_a_heterogeneous_fleet_match_the_reference(scheduler: str) -
 
 
 def test_more_channels_serve_more_systems() -> None:
-    sc = Scenario.paper(6)
+    sc = Scenario.paper(6, plant="linear")
     one = tailwncs.simulate(sc, Method("round_robin", "kalman", "tail"), runs=2, horizon=300, seed=3, trajectories=True)
     two = tailwncs.simulate(
         sc.replace(channels=2), Method("round_robin", "kalman", "tail"), runs=2, horizon=300, seed=3, trajectories=True
@@ -326,6 +328,6 @@ def test_more_channels_serve_more_systems() -> None:
 
 def test_channels_are_validated() -> None:
     with pytest.raises(InvalidInputError, match="channels"):
-        Scenario.paper(3, channels=0)
+        Scenario.paper(3, channels=0, plant="linear")
     with pytest.raises(InvalidInputError, match="channels"):
-        Scenario.paper(3, channels=65)
+        Scenario.paper(3, channels=65, plant="linear")

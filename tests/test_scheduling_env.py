@@ -66,7 +66,10 @@ def test_gymnasium_and_sb3_checkers() -> None:
             obs_m, r_m, _, trunc_m, _ = made.step(k % 5)
             obs_d, r_d, _, trunc_d, _ = direct.step(k % 5)
             assert r_m == r_d and trunc_m == trunc_d == (k == 29)
-        check_env(SchedulingEnv(Scenario.paper(5, channels=2), horizon=30), skip_render_check=True)
+        check_env(
+            SchedulingEnv(Scenario.paper(5, channels=2, plant="linear", aware_policy="tail_age"), horizon=30),
+            skip_render_check=True,
+        )
         sb3_check_env(SchedulingEnv(num_systems=4, horizon=30))
 
 
@@ -102,7 +105,7 @@ def test_ppo_runs_on_the_vec_env() -> None:
 
 @pytest.mark.parametrize("scheduler", ["voi", "round_robin", "whittle", "control_aware"])
 def test_decisions_injected_reproduce_simulate(scheduler: str) -> None:
-    sc = Scenario.paper(4)
+    sc = Scenario.paper(4, plant="linear", aware_policy="tail_age")
     res = simulate(sc, Method(scheduler, "kalman", "aware"), runs=3, horizon=K, seed=3, trajectories=True)
     env = SchedulingVecEnv(n_envs=3, seed=3, scenario=sc, horizon=K)
     k = [0]
@@ -120,7 +123,7 @@ def test_decisions_injected_reproduce_simulate(scheduler: str) -> None:
 
 
 def test_python_max_age_on_two_channels_is_the_builtin() -> None:
-    sc = Scenario.paper(5, channels=2)
+    sc = Scenario.paper(5, channels=2, plant="linear", aware_policy="tail_age")
     res = simulate(sc, Method("max_age", "kalman", "aware"), runs=2, horizon=K, seed=11, trajectories=True)
     out = rollout(SchedulingVecEnv(n_envs=2, seed=11, scenario=sc, horizon=K), _full_max_age)
     for r in range(2):
@@ -131,7 +134,7 @@ def test_python_max_age_on_two_channels_is_the_builtin() -> None:
 
 def test_learned_scheduler_in_simulate_is_its_greedy_policy_in_the_env() -> None:
     net = _net(4)
-    sc = Scenario.paper(5)
+    sc = Scenario.paper(5, plant="linear", aware_policy="tail_age")
     res = simulate(sc, Method({"kind": "learned", "net": net}, "kalman", "aware"), runs=2, horizon=K, seed=5,
                    trajectories=True)  # fmt: skip
     env = SchedulingVecEnv(n_envs=2, seed=5, scenario=sc, horizon=K)
@@ -147,7 +150,7 @@ def test_learned_scheduler_in_simulate_is_its_greedy_policy_in_the_env() -> None
 def test_learned_scheduler_against_the_reference() -> None:
     from tailwncs.reference.sim import make_injected
 
-    sc = Scenario.paper(4, channels=2)
+    sc = Scenario.paper(4, channels=2, plant="linear", aware_policy="tail_age")
     meth = Method({"kind": "learned", "net": _net(9, nobody=-2.0)}, "kalman", "aware")
     inj = make_injected(sc, 2, K, 2)
     core = simulate(sc, meth, runs=2, horizon=K, seed=2, injected=inj, trajectories=True)
@@ -168,7 +171,12 @@ def test_learned_scheduler_errors() -> None:
     bad = _net(1)
     bad["layers"][1]["weight"] = [[1.0, 2.0]]
     with pytest.raises(InvalidInputError, match="scorer.layers"):
-        simulate(Scenario.paper(3), Method({"kind": "learned", "net": bad}, "kalman", "aware"), runs=1, horizon=5)
+        simulate(
+            Scenario.paper(3, plant="linear", aware_policy="tail_age"),
+            Method({"kind": "learned", "net": bad}, "kalman", "aware"),
+            runs=1,
+            horizon=5,
+        )
 
 
 def test_single_env_follows_the_vec_env() -> None:

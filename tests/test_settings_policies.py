@@ -9,14 +9,19 @@ import pytest
 
 from tailwncs.experiments.settings import FACTORS, scenario_for, switch_overrides
 from tailwncs.policy import shipped_policy_path
-from tailwncs.sim import METHODS
+from tailwncs.sim import METHODS, scenario_policy
 
 
 def test_paper_setting_runs_the_mountain_car_policies() -> None:
     sc = scenario_for("paper", 6)
-    assert (sc.tail_policy, sc.classic_policy, sc.aware_policy) == ("tail_mc", "classic_mc", "tail_age")
-    assert scenario_for("linearized", 6).tail_policy == "tail"
-    assert scenario_for("authors", 6).tail_policy == "authors_tail"
+    assert tuple(scenario_policy(sc, role) for role in ("tail", "classic", "aware")) == (
+        "tail_mc",
+        "classic_mc",
+        "tail_age",
+    )
+    linearized = scenario_for("linearized", 6)
+    assert (scenario_policy(linearized, "tail"), scenario_policy(linearized, "classic")) == ("tail", "classic")
+    assert scenario_policy(scenario_for("authors", 6), "tail") == "authors_tail"
 
 
 @pytest.mark.parametrize("base", ["paper", "authors"])

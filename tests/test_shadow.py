@@ -24,9 +24,9 @@ SHADOWED = ("arima", "gpr", "gpr_residual", "kalman", "none")
 @pytest.mark.parametrize(
     "scenario",
     [
-        Scenario.paper(4, arima_window=12),
+        Scenario.paper(4, arima_window=12, plant="linear"),
         Scenario.authors(3, arima_data="as_published"),
-        Scenario.paper(3, gpr_hyper="per-slot", gpr_restarts=2, channels=2),
+        Scenario.paper(3, gpr_hyper="per-slot", gpr_restarts=2, channels=2, plant="linear"),
     ],
     ids=["paper", "authors_published_arima", "per_slot_gpr_c2"],
 )
@@ -51,7 +51,7 @@ def test_a_shadow_equals_the_predictor_in_control(scenario: Scenario) -> None:
 @pytest.mark.parametrize("setting", ["paper", "authors"])
 def test_shadows_do_not_change_the_loop(method: str, setting: str) -> None:
     """Also with a GPR refit shadow, which draws random restarts (from its own stream)."""
-    sc = Scenario.paper(3) if setting == "paper" else Scenario.authors(3)
+    sc = Scenario.paper(3, plant="linear") if setting == "paper" else Scenario.authors(3)
     kw = {"runs": 2, "horizon": 40, "seed": 2, "trajectories": True}
     a = tailwncs.simulate(sc, method, **kw)
     b = tailwncs.simulate(sc, method, shadow_predictors=("kalman", "arima", "gpr"), **kw)
@@ -63,7 +63,7 @@ def test_shadows_do_not_change_the_loop(method: str, setting: str) -> None:
 
 
 def test_shadows_in_chunks_and_errors() -> None:
-    sc = Scenario.paper(3)
+    sc = Scenario.paper(3, plant="linear")
     whole = tailwncs.simulate(sc, "V1", runs=8, horizon=30, seed=1, shadow_predictors=("kalman",))
     chunked = tailwncs.simulate(sc, "V1", runs=8, horizon=30, seed=1, shadow_predictors=("kalman",), progress=True)
     np.testing.assert_array_equal(whole.shadow_err_sq, chunked.shadow_err_sq)

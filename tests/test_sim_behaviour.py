@@ -93,7 +93,7 @@ def test_costs_are_time_averages_of_the_trajectory(simulate: Simulate) -> None:
 
 
 def test_classic_cost_with_eta_zero(simulate: Simulate) -> None:
-    scenario = Scenario.paper(3, system={**TAME, "eta": [0.0, 0.0], "Q": [[2.0, 0.5], [0.5, 1.0]]})
+    scenario = Scenario.paper(3, system={**TAME, "eta": [0.0, 0.0], "Q": [[2.0, 0.5], [0.5, 1.0]]}, plant="linear")
     res = _run(simulate, scenario, Method("round_robin", "none", "lqr"))
     Q = np.array([[2.0, 0.5], [0.5, 1.0]])
     for r, tr in res.trajectories.items():
@@ -116,7 +116,7 @@ def test_predictor_none_applies_zero_without_a_fresh_state(simulate: Simulate) -
 
 
 def test_actions_are_clipped_and_zero_policy_is_zero(simulate: Simulate) -> None:
-    scenario = Scenario.paper(3, u_min=-0.5, u_max=0.3)
+    scenario = Scenario.paper(3, u_min=-0.5, u_max=0.3, plant="linear")
     res = _run(simulate, scenario, Method("round_robin", "kalman", "lqr"))
     for tr in res.trajectories.values():
         assert tr["u"].min() >= -0.5 and tr["u"].max() <= 0.3
@@ -158,7 +158,7 @@ def test_mountain_car_jacobian_is_the_linearization() -> None:
     h = 1e-6
     J = np.column_stack([(step(h * e, 0.0) - step(-h * e, 0.0)) / (2 * h) for e in np.eye(2)])
     Bj = (step(np.zeros(2), h) - step(np.zeros(2), -h)) / (2 * h)
-    A, B = Scenario.paper(1).systems[0].matrices()[:2]
+    A, B = Scenario.paper(1, plant="linear").systems[0].matrices()[:2]
     np.testing.assert_allclose(J, A, atol=1e-9)
     np.testing.assert_allclose(Bj, B[:, 0], atol=1e-9)
 
@@ -198,7 +198,7 @@ def test_fixed_power_is_normalized(simulate: Simulate) -> None:
 
 
 def test_divergence_stops_the_run(simulate: Simulate) -> None:
-    res = _run(simulate, Scenario.paper(3, divergence_bound=3.0), Method("round_robin", "none", "zero"))
+    res = _run(simulate, Scenario.paper(3, divergence_bound=3.0, plant="linear"), Method("round_robin", "none", "zero"))
     assert np.all(res.diverged)
     for key in ("stability_cost", "control_cost", "comm_cost", "aoi", "power"):
         assert np.all(np.isnan(getattr(res, key)))

@@ -310,7 +310,7 @@ def test_heterogeneous_fleet_of_linear_plants() -> None:
 def test_divergence() -> None:
     """A tiny divergence bound: both cores stop the run at the same slot and system, report NaN costs
     and keep the whole slots simulated before it."""
-    scenario = Scenario.paper(3, divergence_bound=4.0)
+    scenario = Scenario.paper(3, divergence_bound=4.0, plant="linear")
     for method in (Method("round_robin", "none", "zero"), Method("control_aware", "gpr", "zero")):
         rust, ref = check(scenario, method)
         assert np.all(rust.diverged) and np.all(ref.diverged)

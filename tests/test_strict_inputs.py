@@ -27,7 +27,7 @@ from tailwncs.experiments.sweep import SweepSpec
 from tailwncs.policy import from_json, load_policy, mlp_policy, to_json
 from tailwncs.reference.sim import make_injected
 
-SC2 = Scenario.paper(2)
+SC2 = Scenario.paper(2, plant="linear")
 I2 = np.eye(2)
 UG = dict(
     A=np.array([[1.0075, 1.0], [0.0075, 1.0]]),
@@ -83,7 +83,7 @@ def _raises(call: Callable[[], object], name: str, cls: type[Exception] = Invali
     ],
 )
 def test_scenario_refuses_non_numbers(field: str, value: Any) -> None:
-    msg = _raises(lambda: Scenario.paper(2, **{field: value}), f"`{field}")
+    msg = _raises(lambda: Scenario.paper(2, **{field: value}, plant="linear"), f"`{field}")
     assert msg.startswith(f"invalid `{field}"), msg
 
 
@@ -143,14 +143,14 @@ def test_toml_ints_for_floats(tmp_path: Path) -> None:
     [("gamma0_db", 4000.0), ("p_max_dbm", 1e5), ("p_dbm", -3001.0), ("gamma0_db", -1e4), ("p_max_dbm", 10**400)],
 )
 def test_db_fields_whose_linear_value_overflows(field: str, value: float) -> None:
-    msg = _raises(lambda: Scenario.paper(2, **{field: value}), f"`{field}`")
+    msg = _raises(lambda: Scenario.paper(2, **{field: value}, plant="linear"), f"`{field}`")
     assert "3000" in msg or "float range" in msg
 
 
 def test_db_limits_are_inclusive_and_give_finite_core_units() -> None:
     from tailwncs.sim import build_config
 
-    sc = Scenario.paper(2, p_max_dbm=3000.0, p_dbm=-3000.0, gamma0_db=-3000.0, power="fixed")
+    sc = Scenario.paper(2, p_max_dbm=3000.0, p_dbm=-3000.0, gamma0_db=-3000.0, power="fixed", plant="linear")
     cfg = build_config(sc, "V1", runs=1, horizon=5, seed=0)
     for key in ("p_mw", "p_max_mw", "gamma0"):
         assert np.isfinite(cfg[key]) and cfg[key] > 0, key

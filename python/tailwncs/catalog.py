@@ -31,6 +31,7 @@ METHOD_COLUMNS = {
     "predictor": "predictor",
     "policy": "policy",
     "paper": "policy in paper",
+    "linear": "policy in paper (linear)",
     "authors": "policy in authors",
 }
 
@@ -45,9 +46,9 @@ def policies_dir() -> Path:
 
 def method_rows() -> list[dict[str, str]]:
     """Every preset of :data:`tailwncs.METHODS`: its scheduler (``learned`` runs the shipped
-    scorer), predictor and policy, and the policy that name runs in ``Scenario.paper`` and in
-    ``Scenario.authors``."""
-    settings = {"paper": Scenario.paper(1), "authors": Scenario.authors(1)}
+    scorer), predictor and policy, and the policy that name runs in ``Scenario.paper`` (the
+    mountain car), ``Scenario.paper(plant="linear")`` and ``Scenario.authors``."""
+    settings = {"paper": Scenario.paper(1), "linear": Scenario.paper(1, plant="linear"), "authors": Scenario.authors(1)}
     rows = []
     for name, m in METHODS.items():
         policy = m.policy if isinstance(m.policy, str) else str(m.policy.get("kind", "custom"))

@@ -18,7 +18,7 @@ from . import __version__
 from ._args import EXTRAS, _check_int, _require, _writable_dir
 from ._command import portable_command
 from .errors import InvalidInputError, TailwncsError
-from .names import PREDICTORS, SCHEDULERS
+from .names import NAMES, PREDICTORS, SCHEDULERS
 from .train_command import add_train_parser
 
 #: The ``--executor`` option's help (reproduce, ablate, sweep).
@@ -46,7 +46,12 @@ def _simulate(args: argparse.Namespace) -> int:
     from .sim import METRICS, simulate
 
     out = _writable_file(args.out, "--out") if args.out is not None else None
-    scenario = Scenario.from_toml(Path(args.config)) if args.config else Scenario.paper(num_systems=args.systems)
+    if args.config and args.plant is not None:
+        raise InvalidInputError("invalid `--plant`: expected it without --config (the scenario file names its plants)")
+    if args.config:
+        scenario = Scenario.from_toml(Path(args.config))
+    else:
+        scenario = Scenario.paper(num_systems=args.systems, plant=args.plant)
     if args.config and args.systems_given:
         scenario = Scenario.paper(num_systems=args.systems, system=scenario.systems[0]).replace(
             **{k: v for k, v in scenario.model_dump().items() if k != "systems"}
@@ -223,9 +228,10 @@ def _methods(args: argparse.Namespace) -> int:
     for row in rows:
         print("  ".join(f"{row[key]:<{widths[key]}}" for key in METHOD_COLUMNS).rstrip())
     print(
-        "\ntail, classic and aware name a scenario's tail_policy, classic_policy and aware_policy: the last two\n"
-        "columns are the policies they run in Scenario.paper and Scenario.authors. The learned scheduler is the\n"
-        "shipped scorer `scheduler` (`tailwncs policies`)."
+        "\ntail, classic and aware name a scenario's tail_policy, classic_policy and aware_policy, by default the\n"
+        "shipped policy of that role trained on each system's plant: the last three columns are the policies\n"
+        "they run in Scenario.paper (the mountain car), Scenario.paper(plant='linear') and Scenario.authors.\n"
+        "The learned scheduler is the shipped scorer `scheduler` (`tailwncs policies`)."
     )
     return 0
 
@@ -270,7 +276,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--horizon", type=int, default=1000, help="slots per run K (default 1000, the paper's)")
     s.add_argument("--seed", type=int, default=0, help="seed of the runs' random streams (default 0)")
     s.add_argument("--threads", type=int, default=0, help="worker threads of the core (default 0: every core)")
-    s.add_argument("--config", help="scenario TOML file (default: Scenario.paper with --systems)")
+    s.add_argument(
+        "--plant",
+        choices=NAMES["plant"],
+        help="without --config: the plant of Scenario.paper (default mountain_car, the paper as written; "
+        "linear: the linearization of eq. 31), each system controlled by the policies trained on it",
+    )
+    s.add_argument("--config", help="scenario TOML file (default: Scenario.paper with --systems and --plant)")
     s.add_argument("--out", help="write per-run, per-system results to this Parquet file")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(func=_simulate)

@@ -1,4 +1,4 @@
-"""The tailwncs exception hierarchy.
+"""The tailwncs exception hierarchy, and its one warning (:class:`PlantMismatchWarning`).
 
 Every error the package raises derives from :class:`TailwncsError`. Bad input is an
 :class:`InvalidInputError` (a ``ValueError``); numerical failure (a matrix that is not positive
@@ -75,3 +75,8 @@ __all__ = [
     "TailwncsError",
     "UnknownComponentError",
 ]
+
+
+class PlantMismatchWarning(UserWarning):
+    """A policy runs on a plant other than the one it was trained on (its ``meta`` says which): it
+    runs because it was named (a method's policy, a scenario's ``*_policy`` field), not by default."""

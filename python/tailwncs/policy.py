@@ -9,12 +9,14 @@ the authors' published eNAC tail policy (the weights their notebook logs) and
 ``authors_classic`` its classic-cost counterpart rebuilt with ``tailwncs train-gaussian``. ``lqr``
 is the DARE gain of each system's (A, B, Q, Y).
 
-Trained on the nonlinear mountain car (each file's ``meta`` records plant, observation,
+``ROLE_POLICIES`` says which of them a method's ``tail``, ``classic`` and ``aware`` run on each
+plant by default. Trained on the nonlinear mountain car (each file's ``meta`` records plant, observation,
 predictor, age process and command): ``tail_mc`` and ``classic_mc`` (Algorithm 1 on the exact
 state; the paper setting's policies), ``tail_rr`` (the state a round-robin controller with the
 Kalman predictor has, M drawn per episode) and ``tail_age`` (the same information, observing also
 ln beta and ln(1 + tr Sigma): the age-aware policy of the ``V1+A`` preset). In a method, ``tail``,
-``classic`` and ``aware`` name the scenario's ``tail_policy``, ``classic_policy`` and ``aware_policy``.
+``classic`` and ``aware`` name the scenario's ``tail_policy``, ``classic_policy`` and ``aware_policy``,
+or when those are None the policy of ``ROLE_POLICIES`` for each system's plant.
 """
 
 from __future__ import annotations
@@ -48,6 +50,18 @@ NAMED_POLICIES = (
     "lqr",
     "zero",
 )
+#: The shipped policy of each role a method names (``tail``, ``classic``, ``aware``) for each
+#: plant it was trained on: what a scenario's ``*_policy`` field left at None runs on a system
+#: of that plant. No age-aware policy was trained on the linear plant (``aware`` there has to be
+#: named).
+ROLE_POLICIES: dict[str, dict[str, str]] = {
+    "tail": {"mountain_car": "tail_mc", "linear": "tail"},
+    "classic": {"mountain_car": "classic_mc", "linear": "classic"},
+    "aware": {"mountain_car": "tail_age"},
+}
+#: The scenario field of each role.
+ROLE_FIELDS = {"tail": "tail_policy", "classic": "classic_policy", "aware": "aware_policy"}
+
 #: What a policy may observe (``observation.rs``), with the count of its extra inputs after the D
 #: state entries.
 OBSERVATIONS = {name: extra for extra, name in enumerate(OBSERVATION_NAMES)}
@@ -287,6 +301,21 @@ def load_policy_shared(name_or_path: str | Path) -> PolicySpec:
 
 #: Parsed policy files, keyed by (path, mtime, size, content hash); see :func:`load_policy_shared`.
 _LOADED: dict[tuple[str, int, int, int], PolicySpec] = {}
+
+
+def trained_plant(spec: PolicySpec) -> str | None:
+    """The plant a policy was trained on, read from its ``meta["plant"]`` (``linear``,
+    ``mountain_car``; the authors' RL mountain car is a ``mountain_car``), or None when its meta
+    does not say (a policy built in code, the ``lqr`` and ``zero`` laws)."""
+    text = (spec.get("meta") or {}).get("plant")
+    if not isinstance(text, str):
+        return None
+    # Shipped metas say "linear (the linearized mountain car ...)" or "mountain_car" or "the
+    # authors' RL mountain car (...)": the first word decides, then the words "mountain car".
+    head = text.strip().split(" ", 1)[0]
+    if head in ("linear", "mountain_car"):
+        return head
+    return "mountain_car" if "mountain car" in text or "mountain_car" in text else None
 
 
 def policy_input(observation: str, x: Any, beta: Any = 1.0, cov_trace: Any = 0.0) -> np.ndarray:

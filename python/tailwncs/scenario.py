@@ -1,8 +1,10 @@
 """Scenario: every parameter of a WNCS simulation, validated, with the paper's defaults.
 
-``Scenario.paper(num_systems=M, **overrides)`` gives the setting of Section V: M linearized
-mountain cars (eq. 31) sharing one Rayleigh-fading uplink. Each system may have its own plant
-(heterogeneous fleets). Scenarios load from and save to TOML.
+``Scenario.paper(num_systems=M, **overrides)`` gives the setting of Section V as the paper writes
+it: M nonlinear mountain cars sharing one Rayleigh-fading uplink, controlled by the policies
+trained on that plant; ``Scenario.paper(M, plant="linear")`` the linearized plant of eq. (31)
+with its own policies. Each system may have its own plant (heterogeneous fleets). Scenarios load
+from and save to TOML and JSON.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ import tomli_w
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError, model_validator
 
 from ._convert import DB_LIMIT, ORDER_MAX, describe, located
-from .errors import InvalidInputError, ResourceLimitError, TailwncsError
+from .errors import InvalidInputError, ResourceLimitError, TailwncsError, UnknownComponentError
+from .names import NAMES
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -307,10 +310,12 @@ class Scenario(BaseModel):
     #: authors' "training samples"); the scheduler's queues start after them.
     warmup_slots: Annotated[Int, Field(ge=0)] = 0
     #: Policies used where a method names ``tail`` / ``classic`` / ``aware`` (the age-aware policy
-    #: of ``V1+A``): a shipped name or a JSON path.
-    tail_policy: Name = "tail"
-    classic_policy: Name = "classic"
-    aware_policy: Name = "tail_age"
+    #: of ``V1+A``): a shipped name or a JSON path, or None (the default): for each system the
+    #: shipped policy of that role trained on its plant (``tailwncs.policy.ROLE_POLICIES``). A
+    #: policy named here that was trained on another plant runs with a ``PlantMismatchWarning``.
+    tail_policy: Name | None = None
+    classic_policy: Name | None = None
+    aware_policy: Name | None = None
     divergence_bound: Annotated[Real, Field(gt=0)] = 1e6
 
     def __init__(self, **data: Any) -> None:
@@ -361,17 +366,25 @@ class Scenario(BaseModel):
         return self.systems[0].matrices()[1].shape[1]
 
     @classmethod
-    def paper(cls, num_systems: int | None = None, **overrides: Any) -> Scenario:
-        """The paper's Section V setting with M = ``num_systems`` (default 6) identical linearized
-        mountain cars.
+    def paper(cls, num_systems: int | None = None, plant: str | None = None, **overrides: Any) -> Scenario:
+        """The paper's Section V setting as written, with M = ``num_systems`` (default 6)
+        identical systems: the nonlinear mountain car (``plant="mountain_car"``, the default) or
+        the linearized plant of eq. (31) (``plant="linear"``), each controlled by the shipped
+        policies trained on its plant (the ``*_policy`` fields' default).
 
         ``overrides`` replace any field; ``system`` (a dict or SystemConfig) replaces the per-system
-        defaults of every system, ``systems`` gives the whole (possibly heterogeneous) fleet. Giving
-        ``systems`` together with ``system``, or with a ``num_systems`` other than its length, is
-        an :class:`InvalidInputError` (one of them would be ignored).
+        defaults of every system, ``systems`` gives the whole (possibly heterogeneous) fleet. A
+        system given as a dict without a ``plant`` (a scenario file's table) gets ``plant``, or
+        when ``plant`` is not given the mountain car unless the dict gives its own ``A`` / ``B``
+        (then it is linear); a SystemConfig keeps its own. Giving ``systems`` together with
+        ``system``, or with a ``num_systems`` other than its length, or ``plant`` and a system
+        naming another plant, is an :class:`InvalidInputError` (one of them would be ignored).
         """
         if num_systems is not None:
             _check_num_systems(num_systems)
+        if plant is not None and plant not in PLANTS:
+            raise UnknownComponentError(f"invalid `plant`: expected one of {', '.join(PLANTS)}, got {describe(plant)}")
+        default_plant = plant if plant is not None else PAPER_PLANT
         system = overrides.pop("system", None)
         if "systems" in overrides:
             fleet = overrides["systems"]
@@ -385,6 +398,11 @@ class Scenario(BaseModel):
                     "invalid `systems`: expected the whole fleet alone (`system` and `num_systems` would be "
                     f"ignored), got it {' and '.join(conflicts)}"
                 )
+            if isinstance(fleet, Sequence) and not isinstance(fleet, (str, bytes)):
+                overrides["systems"] = [
+                    _with_plant(s, default_plant, plant, f"systems[{i}]") if isinstance(s, Mapping) else s
+                    for i, s in enumerate(fleet)
+                ]
             return cls.build(**overrides)
         if system is not None and not isinstance(system, (SystemConfig, Mapping)):
             raise InvalidInputError(
@@ -392,7 +410,14 @@ class Scenario(BaseModel):
             )
         if isinstance(system, Mapping) and not all(isinstance(k, str) for k in system):
             raise InvalidInputError(f"invalid `system`: expected field names (str) as keys, got {list(system)!r}")
-        sys_cfg = system if isinstance(system, SystemConfig) else SystemConfig(**dict(system or {}))
+        if isinstance(system, SystemConfig):
+            if plant is not None and system.plant != plant:
+                raise InvalidInputError(
+                    f"invalid `plant`: {plant!r} contradicts the given system's plant {system.plant!r}"
+                )
+            sys_cfg = system
+        else:
+            sys_cfg = SystemConfig(**_with_plant(system or {}, default_plant, plant, "system"))
         overrides["systems"] = [sys_cfg] * (6 if num_systems is None else int(num_systems))
         return cls.build(**overrides)
 
@@ -526,6 +551,27 @@ class Scenario(BaseModel):
             return cls.paper(**data)
         except TailwncsError as exc:
             raise located(exc, where) from None
+
+
+#: The plant of :meth:`Scenario.paper`'s systems unless told otherwise: the paper's Section V
+#: simulates Moore's nonlinear mountain car (eq. 31 is its linearization).
+PAPER_PLANT = "mountain_car"
+#: The plants a system may have (the core's names).
+PLANTS: tuple[str, ...] = NAMES["plant"]
+
+
+def _with_plant(system: Mapping[str, Any], default: str, given: str | None, where: str) -> dict[str, Any]:
+    """A system dict with ``plant`` filled in: ``given`` (the caller's explicit ``plant``, which
+    must not contradict one the dict names), else ``default`` unless the dict gives its own ``A``
+    or ``B`` (a plant given by its matrices is linear, SystemConfig's default)."""
+    out = dict(system)
+    if given is not None and "plant" in out and out["plant"] != given:
+        raise InvalidInputError(f"invalid `plant`: {given!r} contradicts `{where}.plant` = {out['plant']!r}")
+    if given is not None:
+        out.setdefault("plant", given)
+    elif "A" not in out and "B" not in out:
+        out.setdefault("plant", default)
+    return out
 
 
 #: Scenario fields of :meth:`Scenario.authors` (the published scripts), beside the paper's.

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -16,15 +17,18 @@ import numpy as np
 
 from . import _tailcore
 from ._convert import describe, f64
-from .errors import InvalidInputError, UnknownComponentError
+from .errors import InvalidInputError, PlantMismatchWarning, UnknownComponentError
 from .names import AGE_BINS, MEMORY_LIMIT_BYTES, PLANT_SLOT_LIMIT, PREDICTORS, SCHEDULERS, SHADOW_LIMIT
 from .policy import (
     NAMED_POLICIES,
+    ROLE_FIELDS,
+    ROLE_POLICIES,
     PolicySpec,
     from_dict,
     load_policy_shared,
     lqr_policy,
     shipped_policy_path,
+    trained_plant,
     zero_policy,
 )
 from .scenario import Scenario
@@ -185,33 +189,69 @@ def learned_scheduler_net(scheduler: str | Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def role_policy_names(scenario: Scenario, policy: str) -> tuple[list[str], bool]:
+    """Each system's policy name for a method's ``policy``, and whether it was named (rather than
+    chosen for the plant). ``tail`` / ``classic`` / ``aware`` name the scenario's ``tail_policy`` /
+    ``classic_policy`` / ``aware_policy``, or, where that field is None, the shipped policy of the
+    role trained on each system's plant (:data:`tailwncs.policy.ROLE_POLICIES`; an
+    :class:`InvalidInputError` naming the field when none was trained on it). Any other name
+    is every system's."""
+    if policy not in ROLE_FIELDS:
+        return [policy] * scenario.num_systems, True
+    field = ROLE_FIELDS[policy]
+    named = getattr(scenario, field)
+    if named is not None:
+        return [named] * scenario.num_systems, True
+    table = ROLE_POLICIES[policy]
+    names = []
+    for s in scenario.systems:
+        if s.plant not in table:
+            trained = ", ".join(f"{name!r} ({plant})" for plant, name in table.items())
+            raise InvalidInputError(
+                f"invalid `{field}`: expected a policy name for the {s.plant} plant, on which no shipped "
+                f"{policy!r} policy was trained; name one (shipped: {trained}; a policy trained on another "
+                "plant runs with a warning)"
+            )
+        names.append(table[s.plant])
+    return names, False
+
+
 def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[PolicySpec], list[int]]:
-    """Policy specs and each system's index into them; ``tail`` / ``classic`` name the scenario's
-    ``tail_policy`` / ``classic_policy``, ``aware`` its ``aware_policy``."""
+    """Policy specs and each system's index into them (:func:`role_policy_names`). A named policy
+    whose metadata says it was trained on another plant than a system's runs with a
+    :class:`PlantMismatchWarning`."""
     m = scenario.num_systems
-    if policy == "tail":
-        policy = scenario.tail_policy
-    elif policy == "classic":
-        policy = scenario.classic_policy
-    elif policy == "aware":
-        policy = scenario.aware_policy
     if isinstance(policy, Mapping):
         return [from_dict(policy, "the method's policy dict")], [0] * m
-    if policy == "zero":
-        return [zero_policy()], [0] * m
-    if policy == "lqr":
-        specs: list[PolicySpec] = []
-        index: list[int] = []
-        cache: dict[int, int] = {}
-        for s in scenario.systems:
-            key = id(s)
-            if key not in cache:
+    names, named = role_policy_names(scenario, policy)
+    specs: list[PolicySpec] = []
+    index: list[int] = []
+    cache: dict[Any, int] = {}
+    warned: set[tuple[str, str]] = set()
+    for s, name in zip(scenario.systems, names, strict=True):
+        # lqr is each system's own gain; any other policy is shared by the systems that name it.
+        key: Any = ("lqr", id(s)) if name == "lqr" else name
+        if key not in cache:
+            cache[key] = len(specs)
+            if name == "zero":
+                specs.append(zero_policy())
+            elif name == "lqr":
                 A, B, _, Q, Y, _, _ = s.matrices()
-                cache[key] = len(specs)
                 specs.append(lqr_policy(A, B, Q, Y))
-            index.append(cache[key])
-        return specs, index
-    return [load_policy_shared(policy)], [0] * m
+            else:
+                specs.append(load_policy_shared(name))
+        spec = specs[cache[key]]
+        trained = trained_plant(spec)
+        if named and trained is not None and trained != s.plant and (name, s.plant) not in warned:
+            warned.add((name, s.plant))
+            warnings.warn(
+                f"policy {name!r} was trained on the {trained} plant and runs on a {s.plant} system "
+                "because it was named; the policies trained on each plant are tailwncs.policy.ROLE_POLICIES",
+                PlantMismatchWarning,
+                stacklevel=4,
+            )
+        index.append(cache[key])
+    return specs, index
 
 
 def _psd_factor(W: np.ndarray) -> np.ndarray:
@@ -694,13 +734,17 @@ def _scheduler_text(scheduler: Any) -> str:
 
 
 def scenario_policy(scenario: Scenario, policy: str | PolicySpec) -> str:
-    """The policy a method's ``policy`` runs in ``scenario``: ``tail``, ``classic`` and ``aware``
-    name the scenario's ``tail_policy``, ``classic_policy`` and ``aware_policy``; a policy dict is
-    ``custom <kind>``; any other name or path is itself."""
+    """The policy a method's ``policy`` runs in ``scenario`` (:func:`role_policy_names`): one
+    name, or the distinct names of a fleet joined by ``", "``; a policy dict is ``custom
+    <kind>``; a role with no policy for a plant reads ``none trained on <plant>``."""
     if isinstance(policy, Mapping):
         return f"custom {policy.get('kind', '')}".rstrip()
-    field = {"tail": "tail_policy", "classic": "classic_policy", "aware": "aware_policy"}.get(policy)
-    return getattr(scenario, field) if field else policy
+    try:
+        names, _ = role_policy_names(scenario, policy)
+    except InvalidInputError:
+        missing = sorted({s.plant for s in scenario.systems} - set(ROLE_POLICIES[policy]))
+        return f"none trained on {', '.join(missing)}"
+    return ", ".join(dict.fromkeys(names))
 
 
 def method_components(scenario: Scenario, method: str | Method | dict[str, Any]) -> dict[str, Any]:

@@ -1,7 +1,8 @@
 """Choose the GPR hyperparameters (h, l, s, sigma_kappa^2) by maximizing the log marginal
 likelihood (Rust kernel and its analytic gradient) on pilot trajectories (docs/model.md "GPR", decision 5).
 
-Pilot: the paper's scenario (M = 6) under round robin with the Kalman predictor and the shipped
+Pilot: the paper's scenario on the linearized plant of eq. (31) (M = 6; the shipped defaults
+were fitted on it) under round robin with the Kalman predictor and the shipped
 tail policy; the data are windows of ``window`` consecutive receptions of each system, exactly
 what the GPR predictor sees. The objective is the summed LML over windows and state dimensions,
 maximized by Adam in log-parameter space.
@@ -24,7 +25,8 @@ def pilot_windows(
     runs: int = 4, horizon: int = 400, window: int = 10, seed: int = 0
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     policy = "tail" if shipped_policy_path("tail").exists() else "lqr"
-    res = simulate(Scenario.paper(6), Method("round_robin", "kalman", policy), runs, horizon, seed, trajectories=True)
+    scenario = Scenario.paper(6, plant="linear")
+    res = simulate(scenario, Method("round_robin", "kalman", policy), runs, horizon, seed, trajectories=True)
     out = []
     for tr in res.trajectories.values():
         sched, ok, xu = tr["scheduled"], tr["success"], tr["x_used"]

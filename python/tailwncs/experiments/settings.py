@@ -93,9 +93,10 @@ FACTORS: dict[str, Factor] = {
 BUG_FACTORS = ("published_arima", "published_receiver", "last_system_bound", "sine_coefficient")
 
 PAPER_SYSTEM: dict[str, Any] = {"plant": "mountain_car"}
-#: The paper setting runs the RL policies trained on the plant it controls, the nonlinear
-#: mountain car (``tail_mc``, ``classic_mc``); ``linearized_policy`` switches to the eq. (31) ones.
-PAPER_FIELDS: dict[str, Any] = {"tail_policy": "tail_mc", "classic_policy": "classic_mc"}
+#: The paper setting is ``Scenario.paper(M)`` itself: it runs the RL policies trained on the plant
+#: it controls, the nonlinear mountain car (``tail_mc``, ``classic_mc``: the policy fields left at
+#: None resolve per plant); ``linearized_policy`` names the eq. (31) ones instead.
+PAPER_FIELDS: dict[str, Any] = {}
 
 
 def _factor(name: str) -> Factor:
@@ -138,7 +139,7 @@ def scenario_for(setting: str, num_systems: int, switched: tuple[str, ...] = (),
     if setting == "linearized":
         if switched:
             raise InvalidInputError("invalid `switched`: expected no factors, the linearized setting has no ablation")
-        return Scenario.paper(num_systems=num_systems, **overrides)
+        return Scenario.paper(num_systems=num_systems, plant="linear", **overrides)
     paper_fields, paper_system = _defaults()
     if setting == "paper":
         own, other = (paper_fields, paper_system), (AUTHORS_FIELDS, AUTHORS_SYSTEM)
