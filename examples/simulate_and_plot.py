@@ -1,17 +1,18 @@
 """Simulate a preset method and plot one system's trajectory.
 
-Runs ``Full`` (control-aware scheduler, GPR prediction, tail policy) on the paper's setting with
-the nonlinear mountain car, prints the summary (mean and 95% CI of every cost, the AoI and the
+Runs ``Full`` (control-aware scheduler, GPR prediction, the tail policy trained on the plant) on
+the paper's setting, the nonlinear mountain car, prints the summary (mean and 95% CI of every cost, the AoI and the
 power over the runs) and plots, for one system of run 0, its state components and its action
 against the slot, with the state the controller used (the MMSE estimate after a reception, else
 the prediction) dashed and the slots in which its state was received marked.
 
-    python examples/simulate_and_plot.py --runs 20 --horizon 500 --system 0 --out out/examples
+    python examples/simulate_and_plot.py --runs 20 --horizon 500 --system 0
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -31,10 +32,13 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--horizon", type=int, default=500, help="slots per run")
     p.add_argument("--system", type=int, default=0, help="the system whose trajectory is plotted")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("out/examples"), help="output directory (default out/examples)")
+    p.add_argument("--out", type=Path, help="output directory (default: a new temporary directory)")
     args = p.parse_args(argv)
+    # Never into the working directory (often a checkout of the repository): a new temporary
+    # directory unless the user names one.
+    out_dir = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="tailwncs-simulate_and_plot-"))
 
-    scenario = tailwncs.Scenario.paper(args.systems, system={"plant": "mountain_car"})
+    scenario = tailwncs.Scenario.paper(args.systems)  # the nonlinear mountain car
     res = tailwncs.simulate(
         scenario, args.method, runs=args.runs, horizon=args.horizon, seed=args.seed, trajectories=[0]
     )
@@ -65,8 +69,8 @@ def main(argv: list[str] | None = None) -> dict:
     axes[-1].set_xlabel("slot k")
     fig.suptitle(f"{res.method}, paper setting (mountain car), M = {args.systems}: system {m} of run 0", fontsize=10)
     fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    png = args.out / "trajectory.png"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    png = out_dir / "trajectory.png"
     fig.savefig(png, dpi=120)
     plt.close(fig)
     print(f"wrote {png}")

@@ -3,6 +3,7 @@ point, and that neither simulating nor reproducing imports torch."""
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import math
@@ -15,7 +16,7 @@ import pytest
 
 import tailwncs
 from tailwncs import Method, Scenario
-from tailwncs.cli import main
+from tailwncs.cli import build_parser, main
 from tailwncs.sim import METRICS, SCHEDULERS
 
 if sys.version_info >= (3, 11):
@@ -24,6 +25,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 SIM = ["simulate", "--no-progress"]
+POLICY_DIR = Path(tailwncs.__file__).parent / "data" / "policies"
 
 
 def _entry_point() -> list[str]:
@@ -63,6 +65,10 @@ def test_simulate_out_parquet(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert table.num_rows == 4 * 3
     assert {"run", "system", "stability_cost", "control_cost", "comm_cost", "aoi", "power"} <= set(table.column_names)
     assert set(table.column("method").to_pylist()) == {"V1"}
+    # The file records the command that wrote it and gives back the scenario it ran.
+    command = table.schema.metadata[b"command"].decode()
+    assert command == f"tailwncs simulate --no-progress --method V1 --systems 3 --runs 4 --horizon 50 --out {out}"
+    assert tailwncs.load_result(out)[1] == Scenario.paper(3)
 
 
 def test_simulate_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -89,6 +95,16 @@ def test_simulate_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     Scenario.paper(3, zeta=0.2).to_toml(full)
     assert main([*SIM, "--config", str(full), "--runs", "2", "--horizon", "20"]) == 0
     assert "M=3" in capsys.readouterr().out
+
+
+def test_simulate_plant(capsys: pytest.CaptureFixture[str]) -> None:
+    """Without --config, simulate runs Scenario.paper: the mountain car, or --plant's plant."""
+    assert main([*SIM, "--plant", "linear", "--method", "V1", "--systems", "2", "--runs", "2", "--horizon", "20"]) == 0
+    out = capsys.readouterr().out
+    s = tailwncs.simulate(Scenario.paper(2, plant="linear"), "V1", runs=2, horizon=20).summary()
+    assert "(2 x linear)" in out and "policy=tail " in out and f"{s['total_cost']:.6g}" in out
+    assert main([*SIM, "--plant", "linear", "--config", "x.toml", "--runs", "2", "--horizon", "20"]) == 2
+    assert capsys.readouterr().err.startswith("error: invalid `--plant`")
 
 
 def test_simulate_components(capsys: pytest.CaptureFixture[str]) -> None:
@@ -146,6 +162,69 @@ def test_argparse_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
             main(args)
         assert info.value.code == 2
         assert "Traceback" not in capsys.readouterr().err
+
+
+def _sub_parsers(parser: argparse.ArgumentParser, prefix: str = "tailwncs") -> dict[str, argparse.ArgumentParser]:
+    """The parser and every sub-command's parser, at any depth, by their command."""
+    out = {prefix: parser}
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                out.update(_sub_parsers(sub, f"{prefix} {name}"))
+    return out
+
+
+def test_every_option_of_every_command_has_help() -> None:
+    parsers = _sub_parsers(build_parser())
+    assert {"tailwncs simulate", "tailwncs train", "tailwncs methods", "tailwncs policies"} <= set(parsers)
+    missing = [
+        f"{command} {action.option_strings[0] if action.option_strings else action.dest}"
+        for command, parser in parsers.items()
+        for action in parser._actions
+        if not isinstance(action, argparse._SubParsersAction)
+        and (action.help is None or action.help == argparse.SUPPRESS or not action.help.strip())
+    ]
+    assert missing == []
+    # The sub-commands themselves are described in `tailwncs --help`.
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert all(c.help and c.help.strip() for c in sub._choices_actions)
+    assert [c.dest for c in sub._choices_actions] == list(sub.choices)
+
+
+def test_methods_lists_every_preset_with_its_components(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["methods"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    # The policy each role runs per setting: the shipped one trained on the setting's plant.
+    runs = {
+        "tail": ("tail_mc", "tail", "authors_tail"),
+        "classic": ("classic_mc", "classic", "authors_classic"),
+        "aware": ("tail_age", "none trained on linear", "tail_age"),
+    }
+    assert [line.split()[0] for line in lines[1 : 1 + len(tailwncs.METHODS)]] == list(tailwncs.METHODS)
+    for line, (name, m) in zip(lines[1:], tailwncs.METHODS.items(), strict=False):
+        cells = [c for c in line.split("  ") if c.strip()]
+        assert [c.strip() for c in cells] == [name, m.scheduler_kind, m.predictor, m.policy, *runs[m.policy]], name
+
+
+def test_policies_lists_every_shipped_file_with_its_metadata(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["policies"]) == 0
+    out = capsys.readouterr().out
+    names = [line for line in out.splitlines() if line and not line.startswith(" ")]
+    shipped = sorted(p.stem for p in POLICY_DIR.glob("*.json"))
+    assert names == [*shipped, "lqr", "zero"]
+    text = out.splitlines()
+    for stem in shipped:
+        data = json.loads((POLICY_DIR / f"{stem}.json").read_text())
+        meta = data["meta"]
+        at = text.index(stem)
+        # Each block: the name, then one "  field  value" line per column (the value whole).
+        fields = {line[:25].strip(): line[25:] for line in text[at + 1 : at + 7]}
+        assert fields["kind"].startswith(data["kind"])
+        for key in ("plant", "observation", "predictor"):
+            assert fields[key] == meta[key], (stem, key)
+        age = meta["family"] if data["kind"] == "scorer" else meta["age_process"]
+        assert fields["age process or family"] == age, stem
+        assert fields["command"] == meta.get("command", f"none (source: {meta.get('source')})"), stem
 
 
 def test_entry_point() -> None:
@@ -353,8 +432,12 @@ def test_train_scheduler_writes_weights_curve_and_meta(tmp_path: Path) -> None:
     names = ["scheduler.json", "scheduler_curve.png", "scheduler_ppo.zip", "scheduler_returns.csv"]
     assert sorted(p.name for p in tmp_path.iterdir()) == names  # the metadata lives in the .json alone
     assert (tmp_path / "scheduler_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    command = json.loads((tmp_path / "scheduler.json").read_text())["meta"]["command"]
+    meta = json.loads((tmp_path / "scheduler.json").read_text())["meta"]
+    command = meta["command"]
     assert command.startswith("tailwncs train-scheduler --steps 512") and "--out DIR" in command
+    # What `tailwncs policies` lists of a scheduler: its plant, observation, predictor and family.
+    assert meta["plant"] == Scenario.paper(3).systems[0].plant and meta["predictor"] == "kalman"
+    assert meta["family"] == "M in [3, 4], dealt to the 2 environments in turn" and "AoI" in meta["observation"]
     assert str(tmp_path) not in command and "/" not in command  # no path of this machine
     # The weights run in the core as scheduler kind `learned`.
     assert main(["simulate", "--scheduler", "learned", "--systems", "3", "--runs", "2", "--horizon", "20",

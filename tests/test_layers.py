@@ -225,6 +225,10 @@ def test_python_lists_are_the_cores_names() -> None:
     assert tuple(opts["scheduler"].choices) == names.SCHEDULERS
     assert tuple(opts["predictor"].choices) == names.PREDICTORS
     assert all(m in opts["method"].help for m in sim.METHODS)
+    from tailwncs.experiments.executors import EXECUTORS
+
+    for command in ("reproduce", "ablate", "sweep"):
+        assert tuple(next(a for a in sub[command]._actions if a.dest == "executor").choices) == EXECUTORS
     train = {a.dest: a for a in sub["train"]._actions}
     assert tuple(train["observation"].choices) == tuple(core["observation"])
     assert tailwncs.names.LIMITS["age_bins"] == 30
@@ -257,7 +261,7 @@ def test_an_unknown_name_lists_the_core_table(kind: str, path: tuple) -> None:
     from tailwncs import _tailcore
     from tailwncs.sim import build_config, core_input
 
-    cfg, _ = core_input(build_config(tailwncs.Scenario.paper(2), "V1", runs=1, horizon=5, seed=0))
+    cfg, _ = core_input(build_config(tailwncs.Scenario.paper(2, plant="linear"), "V1", runs=1, horizon=5, seed=0))
     node = cfg
     for key in path[:-1]:
         node = node[key]

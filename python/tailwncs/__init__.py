@@ -14,13 +14,14 @@ from .errors import (
     NotPositiveDefiniteError,
     NotSchurStableError,
     NumericalError,
+    PlantMismatchWarning,
     ResourceLimitError,
     SingularMatrixError,
     TailwncsError,
     UnknownComponentError,
 )
 from .scenario import Scenario, SystemConfig
-from .sim import METHODS, Method, Result, simulate
+from .sim import METHODS, Method, Result, load_result, simulate
 
 
 def simd_paths() -> dict[str, str]:
@@ -55,6 +56,7 @@ __all__ = [
     "Result",
     "Scenario",
     "SystemConfig",
+    "load_result",
     "simd_paths",
     "simulate",
     "sweep",
@@ -64,6 +66,7 @@ __all__ = [
     "NotPositiveDefiniteError",
     "NotSchurStableError",
     "NumericalError",
+    "PlantMismatchWarning",
     "ResourceLimitError",
     "SingularMatrixError",
     "TailwncsError",
