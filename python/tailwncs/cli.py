@@ -351,9 +351,9 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--quick", action="store_true", help="4 runs per point and 4 values of M")
     lb.add_argument("--out", default="leaderboard-out", help="stores, CSV, figures and report.md (resumed)")
     lb.add_argument("--runs", type=int, default=None, help="runs per point (default 20; 4 with --quick)")
-    lb.add_argument("--seed", type=int, default=0)
+    lb.add_argument("--seed", type=int, default=0, help="seed of the runs (default 0)")
     lb.add_argument("--horizon", type=int, default=1000, help="slots per run (default 1000, the paper's)")
-    lb.add_argument("--executor", choices=["local", "ray"], default="local")
+    lb.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
     lb.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     lb.set_defaults(func=_leaderboard)
 
