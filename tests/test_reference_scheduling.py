@@ -355,3 +355,51 @@ def test_rank_learned() -> None:
     assert rank("learned", 0, 1, z, z, np.zeros(5, dtype=bool), score, z) == []
     inf = np.array([-math.inf, -1.0, 0.0, 0.0, 0.0])
     assert rank("learned", 0, 3, z, z, np.ones(5, dtype=bool), inf, z) == [2, 3, 4, 1]
+
+
+# -- the core's environment against this one ----------------------------------------------------
+
+
+@pytest.mark.parametrize("plant", ["mountain_car", "linear"])
+def test_core_env_equals_the_reference_env_on_the_same_draws(plant: str) -> None:
+    """The core's scheduling environment and this one, fed the same draws, give the same
+    observations (every feature, asinh(VoI) included), rewards and uplink outcomes slot by slot.
+
+    Unseeded alike they differ in f5 = asinh(VoI) from the first decision on (by up to 0.89 on
+    ``Scenario.paper(3)``) while f0..f4 agree: the VoI prices this slot's channel (the MMSE
+    covariance V of its fading), and the two draw it from different generators (the core's own
+    stream, numpy's ``default_rng([seed, run])``); f0..f4 do not depend on this slot's fading under
+    fixed power. Tolerances: the cores agree to ``TOL`` (1e-9) in float64, and an observation is
+    float32, so one float32 rounding step (relative 2^-23) on top."""
+    from tailwncs import _tailcore
+    from tailwncs.reference.sim import make_injected
+    from tailwncs.sim import core_input
+
+    sc = Scenario.paper(3, plant=plant, aware_policy="tail_age")
+    horizon, seed = 30, 4
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # tail_age on the linear plant is named on purpose
+        cfg = build_config(sc, Method("voi", "kalman", "aware"), runs=1, horizon=horizon, seed=seed)
+        env = ReferenceSchedulingEnv(sc, horizon=horizon, seed=seed)
+    inj = make_injected(sc, 1, horizon, seed)  # run 0 of default_rng([seed, 0]): the env's episode 0
+    core = _tailcore.SchedulingCore([core_input(cfg)[0]], 3, [inj])
+    obs, _ = env.reset()
+    got = core.reset()[0]
+    tol = {"rtol": 2.0**-23 + 1e-9, "atol": 1e-9}
+    np.testing.assert_allclose(got.astype(np.float32), obs, **tol)
+    # On its own stream the core agrees in every feature but the one that prices this slot's fading.
+    own = _tailcore.SchedulingCore([core_input(cfg)[0]], 3).reset()[0].astype(np.float32)
+    np.testing.assert_allclose(np.delete(own, 5, axis=1), np.delete(obs, 5, axis=1), **tol)
+    assert np.all(own[:, 5] != obs[:, 5])
+    for k in range(horizon - sc.warmup_slots):
+        action = (k * 2) % 4  # every system and "nobody" in turn
+        obs, reward, terminated, truncated, info = env.step(action)
+        out = core.step(np.array([[action]], dtype=np.int64))
+        assert out["reward"][0] == pytest.approx(reward, rel=1e-9, abs=1e-9)
+        assert out["scheduled"][0, :1].tolist() == info["scheduled"].tolist()
+        assert out["success"][0, :1].tolist() == info["success"].tolist()
+        assert bool(out["terminated"][0]) == terminated and bool(out["truncated"][0]) == truncated
+        if terminated or truncated:
+            break
+        np.testing.assert_allclose(out["obs"][0].astype(np.float32), obs, err_msg=f"slot {k}", **tol)
+    assert truncated

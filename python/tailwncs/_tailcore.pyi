@@ -119,7 +119,9 @@ def policy_offline_gain(spec: dict[str, Any], d: int, n: int, u_min: float, u_ma
 class SchedulingCore:
     """A batch of scheduling environments stepped in the core (``tailwncs.rl.scheduling``)."""
 
-    def __init__(self, configs: list[dict[str, Any]], max_systems: int) -> None: ...
+    def __init__(
+        self, configs: list[dict[str, Any]], max_systems: int, injected: list[dict[str, F64] | None] | None = None
+    ) -> None: ...
     @property
     def n_envs(self) -> int: ...
     @property

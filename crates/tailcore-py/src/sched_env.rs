@@ -31,14 +31,44 @@ impl SchedulingCore {
 
 #[pymethods]
 impl SchedulingCore {
-    /// Environments from simulation config dicts (`tailwncs.sim.build_config`), one each;
-    /// observations padded to `max_systems` rows.
+    /// Environments from simulation configs (`tailwncs.sim.core_input` of `build_config`), one
+    /// each; observations padded to `max_systems` rows. `injected` (tests): per environment its
+    /// injected draws or None; episode r of an environment then draws run r mod R of them.
     #[new]
-    fn new(py: Python<'_>, configs: &Bound<'_, PyList>, max_systems: usize) -> PyResult<Self> {
+    #[pyo3(signature = (configs, max_systems, injected = None))]
+    fn new(
+        py: Python<'_>,
+        configs: &Bound<'_, PyList>,
+        max_systems: usize,
+        injected: Option<&Bound<'_, PyList>>,
+    ) -> PyResult<Self> {
         no_panic(py, || {
+            if let Some(inj) = injected {
+                if inj.len() != configs.len() {
+                    return Err(to_pyerr(
+                        py,
+                        Error::invalid(
+                            "injected",
+                            format!("one entry per environment ({})", configs.len()),
+                            format!("{}", inj.len()),
+                        ),
+                    ));
+                }
+            }
             let mut cfgs = Vec::with_capacity(configs.len());
-            for c in configs.iter() {
-                cfgs.push(crate::sim::build_config(py, &c, None)?);
+            for (i, c) in configs.iter().enumerate() {
+                let inj = match injected {
+                    Some(list) => {
+                        let item = list.get_item(i)?;
+                        if item.is_none() {
+                            None
+                        } else {
+                            Some(item.cast_into::<PyDict>().map_err(PyErr::from)?)
+                        }
+                    }
+                    None => None,
+                };
+                cfgs.push(crate::sim::build_config(py, &c, inj.as_ref())?);
             }
             let batch = guarded(py, || SchedEnvBatch::new(cfgs, max_systems))?.py_err(py)?;
             Ok(SchedulingCore {

@@ -28,10 +28,27 @@ pub enum Source {
     Restarts,
 }
 
+/// Injected draws borrowed for one call (`simulate`) or shared by an environment that outlives
+/// its config's borrow (the scheduling environment).
+#[derive(Clone)]
+pub enum InjectedRef<'a> {
+    Borrowed(&'a Injected),
+    Shared(std::sync::Arc<Injected>),
+}
+
+impl InjectedRef<'_> {
+    fn get(&self) -> &Injected {
+        match self {
+            InjectedRef::Borrowed(i) => i,
+            InjectedRef::Shared(i) => i,
+        }
+    }
+}
+
 /// Source of a run's random draws: the run's own stream, or injected arrays.
 pub struct Draws<'a> {
     rng: Rng,
-    inj: Option<(&'a Injected, usize)>,
+    inj: Option<(InjectedRef<'a>, usize)>,
     systems: usize,
     horizon: usize,
     channels: usize,
@@ -40,7 +57,7 @@ pub struct Draws<'a> {
 impl<'a> Draws<'a> {
     pub fn new(
         rng: Rng,
-        inj: Option<(&'a Injected, usize)>,
+        inj: Option<(InjectedRef<'a>, usize)>,
         systems: usize,
         horizon: usize,
         channels: usize,
@@ -54,23 +71,26 @@ impl<'a> Draws<'a> {
         }
     }
 
-    fn injected(&self, src: Source) -> Option<(&'a [f64], usize)> {
-        self.inj.map(|(inj, r)| {
-            let a: &'a [f64] = match src {
+    fn injected(&self, src: Source) -> Option<(&[f64], usize)> {
+        self.inj.as_ref().map(|(inj, r)| {
+            let inj = inj.get();
+            let a: &[f64] = match src {
                 Source::Plant => &inj.plant,
                 Source::Channel => &inj.channel,
                 Source::Receiver => &inj.receiver,
                 Source::Policy => &inj.policy,
                 Source::Restarts => &inj.restarts,
             };
-            (a, r)
+            (a, *r)
         })
     }
 
     /// Slot k's `out.len()` standard normals of system m (for `Restarts`: uniforms in [0, 1)):
-    /// the run's stream, or the injected array laid out as (run, slot, system, draw).
+    /// the run's stream, or the injected array laid out as (run, slot, system, draw). A slot past
+    /// the injected horizon (only the scheduling environment's look at the slot after its last,
+    /// for the terminal observation) draws from the stream.
     pub fn fill(&mut self, src: Source, k: usize, m: usize, out: &mut [f64]) {
-        match self.injected(src) {
+        match self.injected(src).filter(|_| k < self.horizon) {
             Some((a, r)) => {
                 let per = out.len();
                 let off = ((r * self.horizon + k) * self.systems + m) * per;
@@ -83,9 +103,11 @@ impl<'a> Draws<'a> {
 
     /// The slot's i-th uniform, i < C (the random scheduler).
     pub fn uniform(&mut self, k: usize, i: usize) -> f64 {
-        match self.inj {
-            Some((inj, r)) => inj.uniform[(r * self.horizon + k) * self.channels + i],
-            None => self.rng.uniform(),
+        match &self.inj {
+            Some((inj, r)) if k < self.horizon => {
+                inj.get().uniform[(r * self.horizon + k) * self.channels + i]
+            }
+            _ => self.rng.uniform(),
         }
     }
 }

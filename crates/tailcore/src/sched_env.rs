@@ -14,6 +14,7 @@
 //! ending early never pays).
 
 use crate::config::{SchedulerKind, SimConfig};
+use crate::draws::InjectedRef;
 use crate::error::{Error, Result};
 use crate::prepared::Prepared;
 use crate::scheduler::learned::{features, FEATURES};
@@ -52,6 +53,8 @@ trait OneEnv: Send {
 
 struct Env<const D: usize, const N: usize> {
     ctx: Arc<(SimConfig, Prepared<D, N>)>,
+    /// The config's injected draws (tests): the episode of run index r draws run r mod R of them.
+    injected: Option<Arc<crate::draws::Injected>>,
     run: Option<RunState<'static, D, N, Arc<(SimConfig, Prepared<D, N>)>>>,
     k: usize,
     index: u64,
@@ -100,9 +103,13 @@ impl<const D: usize, const N: usize> OneEnv for Env<D, N> {
         let cfg = &self.ctx.0;
         let r = self.index + self.episode * self.n_envs;
         self.episode += 1;
+        let r = match &self.injected {
+            Some(_) => r % cfg.run.runs as u64,
+            None => r,
+        };
         let mut run = RunState::new(
             self.ctx.clone(),
-            None,
+            self.injected.clone().map(InjectedRef::Shared),
             r as usize,
             Scheduler::from_config(cfg),
         );
@@ -171,14 +178,16 @@ pub struct SchedEnvBatch {
 }
 
 fn build<const D: usize, const N: usize>(
-    cfg: SimConfig,
+    mut cfg: SimConfig,
     index: u64,
     n_envs: u64,
 ) -> Result<Box<dyn OneEnv>> {
     let prep = Prepared::<D, N>::new(&cfg, Scheduler::from_config(&cfg).pricing())?;
     let m = cfg.systems.len();
+    let injected = cfg.run.injected.take().map(Arc::new);
     Ok(Box::new(Env::<D, N> {
         ctx: Arc::new((cfg, prep)),
+        injected,
         run: None,
         k: 0,
         index,
@@ -190,7 +199,8 @@ fn build<const D: usize, const N: usize>(
 
 impl SchedEnvBatch {
     /// Environments from their configs (the scheduler of each is replaced by `External`); each
-    /// config's seed, run offset and horizon are its environment's. `max_systems` pads the
+    /// config's seed, run offset and horizon are its environment's, and its injected draws, if
+    /// any (tests feed the reference environment the same ones), replace its stream. `max_systems` pads the
     /// observations (at least every config's M).
     pub fn new(cfgs: Vec<SimConfig>, max_systems: usize) -> Result<Self> {
         if cfgs.is_empty() {
@@ -202,7 +212,6 @@ impl SchedEnvBatch {
         for (i, mut cfg) in cfgs.into_iter().enumerate() {
             cfg.scheduler.kind = SchedulerKind::External;
             cfg.run.trajectory_runs.clear();
-            cfg.run.injected = None;
             cfg.validate()
                 .map_err(|e| e.map_param(|p| format!("envs[{i}].{p}")))?;
             if cfg.systems.len() > max_systems {

@@ -13,9 +13,9 @@
 //! only; with C = 1 every stage does what the single-channel loop did, bit for bit.
 
 use crate::channel::{channel_from_normals, mmse_cov_info, receive_as_published, transmit_power};
-use crate::config::{Injected, ReceiverKind, SimConfig, AGE_BINS};
+use crate::config::{ReceiverKind, SimConfig, AGE_BINS};
 use crate::cost::stage_cost;
-use crate::draws::{Draws, Source};
+use crate::draws::{Draws, InjectedRef, Source};
 use crate::lyapunov::{dlyap_fixed, g_l, upsilon_gamma};
 use crate::observation;
 use crate::output::{RunOutput, Trajectory};
@@ -198,7 +198,7 @@ pub(crate) fn run_one<const D: usize, const N: usize>(
     let cfg = ctx.cfg;
     let mut run = RunState::new(
         ctx,
-        cfg.run.injected.as_ref(),
+        cfg.run.injected.as_ref().map(InjectedRef::Borrowed),
         r,
         Scheduler::from_config(cfg),
     );
@@ -221,7 +221,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
     /// `injected` (run r of it) when given, else from the run's own stream.
     pub(crate) fn new(
         ctx: S,
-        injected: Option<&'d Injected>,
+        injected: Option<InjectedRef<'d>>,
         r: usize,
         mut scheduler: Scheduler,
     ) -> Self {
@@ -233,7 +233,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         let run_index = cfg.run.run_offset + r as u64;
         let draws = Draws::new(
             Rng::for_run(cfg.run.seed, run_index),
-            injected.map(|i| (i, r)),
+            injected.clone().map(|i| (i, r)),
             mm,
             kk,
             c,
