@@ -391,6 +391,10 @@ def test_core_env_equals_the_reference_env_on_the_same_draws(plant: str) -> None
     own = _tailcore.SchedulingCore([core_input(cfg)[0]], 3).reset()[0].astype(np.float32)
     np.testing.assert_allclose(np.delete(own, 5, axis=1), np.delete(obs, 5, axis=1), **tol)
     assert np.all(own[:, 5] != obs[:, 5])
+    with pytest.raises(InvalidInputError, match="`injected`"):
+        _tailcore.SchedulingCore([core_input(cfg)[0]], 3, [inj, inj])
+    with pytest.raises(InvalidInputError, match="injected.plant"):
+        _tailcore.SchedulingCore([core_input(cfg)[0]], 3, [{**inj, "plant": inj["plant"][:, :2]}])
     for k in range(horizon - sc.warmup_slots):
         action = (k * 2) % 4  # every system and "nobody" in turn
         obs, reward, terminated, truncated, info = env.step(action)
