@@ -7,20 +7,32 @@ predictor, the age-aware input), side by side in one run:
   the single environment gets;
 
 and a short PPO training run (the shipped ``tail_age`` settings) with where its time goes.
+``--before REV`` also times the vector environment of revision REV's Python package (its tree
+from git, on this build's extension) against this tree's, alternating in fresh processes, best of
+3 rounds: the before/after of a change to the environments' Python side.
 
     python benches/bench_train.py            # ~1 min on 2 cores
     python benches/bench_train.py --quick
+    python benches/bench_train.py --before d59ea91 --quick
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
+import os
+import shutil
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+import tailwncs
 from _common import environment, table
 from tailwncs.rl.env import TailControlEnv, TailControlVecEnv
 from tailwncs.scenario import SystemConfig
@@ -46,16 +58,62 @@ def _rate(env, n_envs: int, steps: int) -> float:
     return n_envs * steps / (time.perf_counter() - t)
 
 
+ENVS = (1, 8, 64)
+
+
+def _vec_rates(steps: int) -> dict[str, float]:
+    rates = {}
+    for n in ENVS:
+        s = max(steps // n, 20) if n > 8 else steps
+        rates[str(n)] = _rate(TailControlVecEnv(n_envs=n, seed=0, **KW), n, s)
+    return rates
+
+
+def _before_and_now(rev: str, steps: int, rounds: int = 3) -> dict[str, dict[str, float]]:
+    """The vector env's env-steps/s at `rev`'s Python package and at this tree's, each in a fresh
+    process on this build's extension, alternating, best of `rounds`."""
+    root = Path(__file__).resolve().parents[1]
+    ext = next(p for p in Path(tailwncs.__file__).parent.glob("_tailcore.*") if p.suffix in (".so", ".pyd"))
+    best: dict[str, dict[str, float]] = {"before": {}, "now": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        tree = subprocess.run(["git", "-C", str(root), "archive", rev, "python"], check=True, capture_output=True)
+        tarfile.open(fileobj=io.BytesIO(tree.stdout)).extractall(tmp, filter="data")
+        shutil.copy(ext, Path(tmp) / "python" / "tailwncs")
+        for _ in range(rounds):
+            for label, path in (("before", Path(tmp) / "python"), ("now", root / "python")):
+                env = {**os.environ, "PYTHONPATH": str(path)}
+                cmd = [sys.executable, __file__, "--vec-rates", str(steps)]
+                out = json.loads(subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout)
+                assert out["package"].startswith(str(path)), out["package"]  # the tree meant
+                for n, r in out["rates"].items():
+                    best[label][n] = max(best[label].get(n, 0.0), r)
+    return best
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--before", metavar="REV", help="also time REV's Python package's vector env")
+    ap.add_argument("--vec-rates", type=int, metavar="STEPS", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.vec_rates:  # a child of --before: this process's package, as JSON
+        print(json.dumps({"package": tailwncs.__file__, "rates": _vec_rates(args.vec_rates)}))
+        return
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     steps = 300 if args.quick else 3000
     rows, out = [], {"environment": environment(), "env_steps_per_s": {}}
-    for n in (1, 8, 64):
+    if args.before:
+        both = _before_and_now(args.before, steps)
+        out["before_and_now"] = {"before": args.before, **both}
+        rows_b = [
+            [n, f"{both['before'][n]:,.0f}", f"{both['now'][n]:,.0f}", f"{both['now'][n] / both['before'][n]:.2f}"]
+            for n in both["now"]
+        ]
+        heads = ["envs", f"TailControlVecEnv at {args.before} steps/s", "now steps/s", "ratio"]
+        print(table(heads, rows_b, "rrrr") + "\n")
+    for n in ENVS:
         vec = TailControlVecEnv(n_envs=n, seed=0, **KW)
         dummy = DummyVecEnv([lambda: TailControlEnv(**KW) for _ in range(n)])
         dummy.seed(0)

@@ -1,6 +1,7 @@
 """The house's floors: no import circle in the Rust core or in the Python package, no component
-of the core imports the driver (``sim.rs``), nothing imports the command line, and every list of
-names on the Python side is the core's.
+of the core imports the driver (``sim.rs``), nothing imports the command line, shipped code
+imports nothing from the numpy reference, and every list of names on the Python side is the
+core's.
 
 The imports are parsed from the sources (``use crate::..`` and ``crate::..`` paths in Rust, every
 ``import`` statement in Python, lazy ones inside functions included), so a new module that closes
@@ -179,6 +180,16 @@ def test_nothing_imports_the_command_line() -> None:
     assert sorted(m for m, deps in graph.items() if "tailwncs.cli" in deps and m != "tailwncs.__main__") == []
 
 
+def test_shipped_code_imports_nothing_from_the_reference() -> None:
+    """The numpy reference is for the tests: no module outside it imports it (issue 28)."""
+    graph = _python_graph()
+    ref = "tailwncs.reference"
+    inside = {m for m in graph if m == ref or m.startswith(ref + ".")}
+    assert len(inside) > 5  # the parser sees the reference's modules
+    importers = {m: sorted(d & inside) for m, d in graph.items() if m not in inside and d & inside}
+    assert importers == {}
+
+
 # --- names from the core ---------------------------------------------------------------------------
 
 
@@ -196,6 +207,7 @@ def test_python_lists_are_the_cores_names() -> None:
     assert list(policy.OBSERVATIONS.values()) == list(range(len(core["observation"])))
     assert set(leaderboard.HAND_RULES) | {"learned"} == set(names.SCHEDULERS)
     assert set(leaderboard.LEADERBOARD_PREDICTORS) <= set(names.PREDICTORS)
+    assert names.TRAINING_PREDICTORS == tuple(core["training_predictor"])
     assert set(names.TRAINING_PREDICTORS) <= set(names.PREDICTORS)
     for scheduler in names.SCHEDULERS:  # every core scheduler is a valid method's
         sim.Method(scheduler, "none", "zero")

@@ -10,6 +10,7 @@ F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
 __version__: str
+GAUSSIAN_STD_EPS: float
 
 def mmse(f: F64, s: F64, p: float, n0: float) -> tuple[F64, F64]: ...
 def mmse_batch(f: F64, s: F64, p: F64, n0: float) -> tuple[F64, F64]: ...
@@ -112,6 +113,49 @@ def env_step(
 ) -> tuple[F64, F64, F64]: ...
 def policy_actions(spec: dict[str, Any], x: F64, n: int, u_min: float, u_max: float) -> F64: ...
 def policy_offline_gain(spec: dict[str, Any], d: int, n: int, u_min: float, u_max: float) -> F64: ...
+
+class InformationCore:
+    """The training environments' information stage with their plants (``tailwncs.rl.information``)."""
+
+    def __init__(
+        self,
+        n_envs: int,
+        plant: str,
+        alpha: float,
+        b_freq: float,
+        a: F64,
+        b: F64,
+        w: F64,
+        w_factor: F64,
+        q: F64,
+        y: F64,
+        eta: F64,
+        tail: str,
+        u_min: float,
+        u_max: float,
+        predictor: str,
+        observation: str,
+        gpr_kernel: str,
+        gpr_hyper: tuple[float, float, float, float],
+        gpr_window: int,
+        channel: str,
+        power: str,
+        p: float,
+        p_max: float,
+        n0: float,
+        bandwidth: float,
+        gamma0: float,
+        omega: F64,
+        s: F64,
+    ) -> None: ...
+    @property
+    def n_envs(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def link_draws(self) -> int: ...
+    def reset(self, envs: list[int], x0: F64, scheduled: NDArray[np.bool_], link: F64) -> dict[str, NDArray[Any]]: ...
+    def step(self, x: F64, u: F64, z: F64, scheduled: NDArray[np.bool_], link: F64) -> dict[str, NDArray[Any]]: ...
 
 class SchedulingCore:
     """A batch of scheduling environments stepped in the core (``tailwncs.rl.scheduling``)."""

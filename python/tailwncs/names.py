@@ -14,7 +14,8 @@ from . import _tailcore
 
 #: Every table of names, by kind: ``scheduler``, ``predictor``, ``plant``, ``tail``, ``channel``,
 #: ``power``, ``receiver``, ``arima_data``, ``gpr_data``, ``gpr_hyper``, ``gpr_kernel``,
-#: ``gpr_target``, ``observation``, ``activation``, ``policy_kind``.
+#: ``gpr_target``, ``observation``, ``activation``, ``policy_kind``, ``training_predictor`` (the
+#: predictors the training environments run).
 NAMES: MappingProxyType[str, tuple[str, ...]] = MappingProxyType(
     {kind: tuple(values) for kind, values in _tailcore.names()}
 )
@@ -30,8 +31,8 @@ SCHEDULERS: tuple[str, ...] = NAMES["scheduler"]
 #: The predictors: the core's kinds, and the residual GP as ``gpr_residual``.
 PREDICTORS: tuple[str, ...] = NAMES["predictor"]
 #: The predictors the training environments run between receptions (``tailwncs.rl.information``,
-#: the information stage in numpy: these four, not ARIMA); ``tailwncs train --predictor``'s choices.
-TRAINING_PREDICTORS: tuple[str, ...] = ("none", "kalman", "gpr", "gpr_residual")
+#: the core's ``information.rs``: these four, not ARIMA); ``tailwncs train --predictor``'s choices.
+TRAINING_PREDICTORS: tuple[str, ...] = NAMES["training_predictor"]
 #: What a policy observes after the state, in the order of its extra inputs (0, 1, 2).
 OBSERVATION_NAMES: tuple[str, ...] = NAMES["observation"]
 

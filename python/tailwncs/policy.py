@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from . import kernels
+from . import _tailcore, kernels
 from ._convert import describe, f64, located
 from .errors import InvalidInputError, TailwncsError, UnknownComponentError
 from .names import OBSERVATION_NAMES
@@ -51,6 +51,8 @@ NAMED_POLICIES = (
 #: What a policy may observe (``observation.rs``), with the count of its extra inputs after the D
 #: state entries.
 OBSERVATIONS = {name: extra for extra, name in enumerate(OBSERVATION_NAMES)}
+#: Floor of the linear-Gaussian policy's standard deviation (``policy.rs``, MushroomRL's ``eps``).
+GAUSSIAN_STD_EPS: float = _tailcore.GAUSSIAN_STD_EPS
 
 
 def zero_policy() -> PolicySpec:

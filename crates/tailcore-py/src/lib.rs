@@ -201,10 +201,17 @@ fn simd_paths(py: Python<'_>) -> PyResult<Vec<(&'static str, String)>> {
 }
 
 /// The core's tables of names (`tailcore::config::names`): schedulers, predictors, plants, ...,
-/// every list Python, the command line and error messages show.
+/// every list Python, the command line and error messages show; and the predictors the training
+/// environments run (`tailcore::information`).
 #[pyfunction]
 fn names() -> Vec<(&'static str, Vec<&'static str>)> {
-    tailcore::config::names()
+    let mut names = tailcore::config::names();
+    let training = tailcore::information::TRAINING_PREDICTORS;
+    names.push((
+        "training_predictor",
+        training.iter().map(|k| k.name()).collect(),
+    ));
+    names
 }
 
 /// The core's limits and sizes (`tailcore::config::limits`), by name.
@@ -227,5 +234,7 @@ fn _tailcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     control_env::register(m)?;
     sched_env::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // The floor of the linear-Gaussian policy's standard deviation (policy.rs), one constant.
+    m.add("GAUSSIAN_STD_EPS", tailcore::policy::GAUSSIAN_STD_EPS)?;
     Ok(())
 }

@@ -178,6 +178,47 @@ pub fn transmit_power(
     }
 }
 
+/// F^T F of the real-composite channel `f` (row-major, `rows` x D), accumulated row by row.
+#[inline]
+pub fn gram<const D: usize>(f: &[f64], rows: usize) -> SMatrix<f64, D, D> {
+    let mut g = SMatrix::<f64, D, D>::zeros();
+    for row in 0..rows {
+        for i in 0..D {
+            for j in 0..D {
+                g[(i, j)] += f[row * D + i] * f[row * D + j];
+            }
+        }
+    }
+    g
+}
+
+/// The MMSE estimate of eq. (4) in information form, x_tilde = (sqrt(p) / nv) V F^T y, of the
+/// reception y = sqrt(p) F x + sqrt(nv) n of the state `x` through `f` (row-major, `rows` x D),
+/// `noise` holding the `rows` standard normals n and `v` the covariance of `mmse_cov_info`.
+#[inline]
+pub fn mmse_estimate<const D: usize>(
+    f: &[f64],
+    rows: usize,
+    v: &SMatrix<f64, D, D>,
+    x: &SVector<f64, D>,
+    noise: &[f64],
+    p: f64,
+    nv: f64,
+) -> SVector<f64, D> {
+    // F^T y with y = sqrt(p) F x + n.
+    let mut fty = SVector::<f64, D>::zeros();
+    for row in 0..rows {
+        let mut yr = noise[row] * nv.sqrt();
+        for j in 0..D {
+            yr += p.sqrt() * f[row * D + j] * x[j];
+        }
+        for i in 0..D {
+            fty[i] += f[row * D + i] * yr;
+        }
+    }
+    v * fty * (p.sqrt() / nv)
+}
+
 /// MMSE error covariance in information form: V = (S^-1 + (p / n0) F^T F)^-1.
 ///
 /// Equal to eq. (5), V = S - G sqrt(p) F S, by the matrix inversion lemma, and costs one D x D

@@ -133,6 +133,7 @@ pub mod draws;
 pub mod error;
 pub mod fastmath;
 pub mod gpr;
+pub mod information;
 pub mod lyapunov;
 pub mod network;
 pub mod observation;

@@ -12,7 +12,9 @@
 //! Draws are consumed in this order, system by system, so a run depends on (seed, run index)
 //! only; with C = 1 every stage does what the single-channel loop did, bit for bit.
 
-use crate::channel::{channel_from_normals, mmse_cov_info, receive_as_published, transmit_power};
+use crate::channel::{
+    channel_from_normals, gram, mmse_cov_info, mmse_estimate, receive_as_published, transmit_power,
+};
 use crate::config::{Injected, ReceiverKind, SimConfig, AGE_BINS};
 use crate::cost::stage_cost;
 use crate::draws::{Draws, Source};
@@ -538,15 +540,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     &cfg.channel.omega_obs,
                     f,
                 );
-                let mut g = SMatrix::<f64, D, D>::zeros();
-                for row in 0..rows {
-                    for i in 0..D {
-                        for jj in 0..D {
-                            g[(i, jj)] += f[row * D + i] * f[row * D + jj];
-                        }
-                    }
-                }
-                up.ftf[j] = g;
+                up.ftf[j] = gram::<D>(f, rows);
                 let (p, ok) = transmit_power(
                     cfg.channel.power,
                     h2,
@@ -741,18 +735,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             self.draws.fill(Source::Receiver, k, m, &mut up.rxbuf);
             let f = &up.fs[j * up.rows * D..(j + 1) * up.rows * D];
             let x = self.st[m].x;
-            // F^T y with y = sqrt(p) F x + n.
-            let mut fty = SVector::<f64, D>::zeros();
-            for row in 0..up.rows {
-                let mut yr = up.rxbuf[row] * up.nv.sqrt();
-                for jj in 0..D {
-                    yr += p.sqrt() * f[row * D + jj] * x[jj];
-                }
-                for i in 0..D {
-                    fty[i] += f[row * D + i] * yr;
-                }
-            }
-            let mmse = v * fty * (p.sqrt() / up.nv);
+            let mmse = mmse_estimate(f, up.rows, &v, &x, &up.rxbuf, p, up.nv);
             let xt = match ctx.cfg().channel.receiver {
                 ReceiverKind::Mmse => mmse,
                 // A singular system (probability zero) falls back to the MMSE estimate.

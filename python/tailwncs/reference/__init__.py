@@ -8,7 +8,8 @@ Kronecker vectorization, gain fit by ``lstsq``); the ARIMA fit is the exception 
 Rust algorithm step by step, since an iterative fit is reproducible only that way.
 
 ``simulate`` (the reference of the whole-horizon simulator, in ``reference/sim.py``) is imported
-lazily on first use. ``tailwncs.reference.policy`` holds the reference evaluation of the policies.
+lazily on first use. ``tailwncs.reference.policy`` holds the reference evaluation of the policies,
+``tailwncs.reference.information`` the training environments' information stage.
 """
 
 from __future__ import annotations

@@ -42,8 +42,7 @@ import numpy as np
 
 from .._command import OUT_PLACEHOLDER
 from ..errors import InvalidInputError
-from ..policy import PolicySpec, gaussian_policy, to_json
-from ..reference.policy import GAUSSIAN_STD_EPS
+from ..policy import GAUSSIAN_STD_EPS, PolicySpec, gaussian_policy, to_json
 from ..scenario import SystemConfig
 from .env import OBJECTIVES, _Plant
 from .train import TrainResult

@@ -1,8 +1,9 @@
 """Gymnasium environments of Algorithm 1, step 1: one plant, reward -J (eq. 7, 27).
 
 ``TailControlEnv`` is a single plant (any linear or mountain-car system of the simulator);
-``TailControlVecEnv`` steps N plants in one call into the Rust core and implements
-stable-baselines3's ``VecEnv`` contract. Both draw the same random numbers in the same order from
+``TailControlVecEnv`` steps N plants (with ``num_systems``, and their information stage,
+``information.py``) in one call into the Rust core and implements stable-baselines3's ``VecEnv``
+contract. Both draw the same random numbers in the same order from
 per-environment generators, so N single envs seeded alike reproduce the vector env exactly.
 """
 
@@ -17,7 +18,7 @@ from .. import _tailcore
 from ..errors import InvalidInputError
 from ..scenario import Scenario, SystemConfig
 from ._vec import VecEnvAttrs
-from .information import Information, Uplink, check_num_systems, gpr_settings
+from .information import Information, OneInformation, check_num_systems
 
 OBJECTIVES = ("tail", "classic")
 
@@ -41,10 +42,6 @@ class _Plant:
             self.L = vec @ np.diag(np.sqrt(np.clip(lam, 0.0, None)))
         self.d, self.n = B.shape
         self.u_min, self.u_max = float(u_min), float(u_max)
-
-    def clip(self, u: np.ndarray) -> np.ndarray:
-        """The applied action (what ``env_step`` applies)."""
-        return np.clip(np.asarray(u, dtype=np.float64), self.u_min, self.u_max)
 
     def step(self, x: np.ndarray, u: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = self.system
@@ -73,8 +70,10 @@ def _information(
     predictor: str,
     observation: str,
     scenario: Scenario | None,
+    n_envs: int,
 ) -> Information | None:
-    """The simulator's information process (``information.py``), or None: the exact state."""
+    """The simulator's information process of `n_envs` environments (``information.py``), or
+    None: the exact state."""
     if num_systems is None:
         if observation != "state":
             raise InvalidInputError(
@@ -82,16 +81,7 @@ def _information(
             )
         return None
     sc = scenario if scenario is not None else Scenario.paper(1, system=plant.system)
-    return Information(
-        plant.A,
-        plant.B,
-        plant.W,
-        Uplink(sc, plant.d),
-        predictor,
-        observation,
-        check_num_systems(num_systems),
-        gpr_settings(sc, predictor),
-    )
+    return Information(plant, sc, predictor, observation, check_num_systems(num_systems), n_envs)
 
 
 def _init_state(init_state: Any, d: int) -> np.ndarray | None:
@@ -137,7 +127,8 @@ class TailControlEnv(gym.Env):
             raise InvalidInputError(f"invalid `horizon`: expected >= 1, got {horizon}")
         self.plant = _Plant(system, objective, u_min, u_max)
         self.horizon, self.discount, self.init_range = int(horizon), float(discount), float(init_range)
-        self.info = _information(self.plant, num_systems, predictor, observation, scenario)
+        batch = _information(self.plant, num_systems, predictor, observation, scenario, 1)
+        self.info = OneInformation(batch) if batch is not None else None
         self.init_state = _init_state(init_state, self.plant.d)
         d, n = self.plant.d, self.plant.n
         obs_dim = self.info.obs_dim if self.info else d
@@ -159,20 +150,21 @@ class TailControlEnv(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         u = np.asarray(action, dtype=np.float64).reshape(1, self.plant.n)
-        if self.info and not self.info.acts:
-            u = np.zeros_like(u)  # no fresh state and no predictor: the controller applies 0
-        z = self.np_random.standard_normal(self.plant.d)
-        xn, stab, ctrl = self.plant.step(self._x[None, :], u, z[None, :])
-        self._x = xn[0]
-        self._t += 1
-        reward = -float(stab[0] + ctrl[0])
-        truncated = self._t >= self.horizon
-        info: dict[str, Any] = {"stability_cost": float(stab[0]), "control_cost": float(ctrl[0])}
         if self.info:
-            obs = self.info.step(self.plant.clip(u[0]), self._x, self.np_random)
-            info["aoi"] = self.info.beta
+            # The plant and the next slot's information in one core call (no fresh state and no
+            # predictor: the controller applies 0).
+            self._x, stab, ctrl, obs = self.info.step(self._x, u, self.np_random)
         else:
+            z = self.np_random.standard_normal(self.plant.d)
+            xn, stabs, ctrls = self.plant.step(self._x[None, :], u, z[None, :])
+            self._x, stab, ctrl = xn[0], float(stabs[0]), float(ctrls[0])
             obs = self._x
+        self._t += 1
+        reward = -(stab + ctrl)
+        truncated = self._t >= self.horizon
+        info: dict[str, Any] = {"stability_cost": stab, "control_cost": ctrl}
+        if self.info:
+            info["aoi"] = self.info.beta
         return obs.astype(np.float32), reward, False, truncated, info
 
 
@@ -233,14 +225,10 @@ if _VecEnvBase is not None:
                 )
             # With `num_systems`, environment i sees what the simulator gives system `index` of
             # M (information.py), as a TailControlEnv with the same arguments does.
-            self.infos = [_information(self.plant, num_systems, predictor, observation, scenario)]
-            if self.infos[0] is not None:
-                self.infos += [
-                    _information(self.plant, num_systems, predictor, observation, scenario) for _ in range(n_envs - 1)
-                ]
+            self.info = _information(self.plant, num_systems, predictor, observation, scenario, n_envs)
             self.init_state = _init_state(init_state, self.plant.d)
             d, n = self.plant.d, self.plant.n
-            obs_dim = self.infos[0].obs_dim if self.infos[0] is not None else d
+            obs_dim = self.info.obs_dim if self.info is not None else d
             self._obs = np.zeros((n_envs, obs_dim))
             obs_space = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
             act_space = gym.spaces.Box(np.float32(u_min), np.float32(u_max), shape=(n,), dtype=np.float32)
@@ -258,23 +246,26 @@ if _VecEnvBase is not None:
             self.episode_returns: list[float] = []
             self.episode_discounted_returns: list[float] = []
 
-        def _reset_one(self, i: int) -> None:
-            if self.init_state is not None:
-                self._x[i] = self.init_state
+        def _reset_some(self, envs: np.ndarray) -> None:
+            """New episodes of environments `envs` (their information in one core call)."""
+            for i in envs:
+                if self.init_state is not None:
+                    self._x[i] = self.init_state
+                else:
+                    self._x[i] = self.rngs[i].uniform(-self.init_range, self.init_range, size=self.plant.d)
+                if self.aoi_period > 1:  # drawn only then, so the default stream is unchanged
+                    self._phase[i] = int(self.rngs[i].integers(self.aoi_period))
+                self._seen[i] = self._x[i]
+            if self.info is None:
+                self._obs[envs] = self._seen[envs]
             else:
-                self._x[i] = self.rngs[i].uniform(-self.init_range, self.init_range, size=self.plant.d)
-            if self.aoi_period > 1:  # drawn only then, so the default stream is unchanged
-                self._phase[i] = int(self.rngs[i].integers(self.aoi_period))
-            self._seen[i] = self._x[i]
-            info = self.infos[0] if self.infos[0] is None else self.infos[i]
-            self._obs[i] = self._seen[i] if info is None else info.reset(self._x[i].copy(), self.rngs[i])
-            self._t[i] = 0
-            self._ret[i] = 0.0
-            self._disc_ret[i] = 0.0
+                self._obs[envs] = self.info.reset(envs, self._x[envs], [self.rngs[i] for i in envs])
+            self._t[envs] = 0
+            self._ret[envs] = 0.0
+            self._disc_ret[envs] = 0.0
 
         def reset(self) -> np.ndarray:
-            for i in range(self.num_envs):
-                self._reset_one(i)
+            self._reset_some(np.arange(self.num_envs))
             return self._obs.astype(np.float32)
 
         def _observe(self, u: np.ndarray) -> None:
@@ -295,24 +286,19 @@ if _VecEnvBase is not None:
             self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.plant.n)
 
         def step_wait(self):  # noqa: ANN201 - SB3's VecEnvStepReturn
-            z = np.stack([r.standard_normal(self.plant.d) for r in self.rngs])
-            tracked = self.infos[0] is not None
-            u = self._actions
-            if tracked:
-                # No fresh state and no predictor: the controller applies 0 (V1).
-                idle = np.array([not info.acts for info in self.infos])
-                u = np.where(idle[:, None], 0.0, u)
-            xn, stab, ctrl = self.plant.step(self._x, u, z)
+            if self.info is not None:
+                # The plants and the next slot's information in one core call (no fresh state
+                # and no predictor: the controller applies 0, V1).
+                xn, stab, ctrl, self._obs[:] = self.info.step(self._x, self._actions, self.rngs)
+            else:
+                z = np.stack([r.standard_normal(self.plant.d) for r in self.rngs])
+                xn, stab, ctrl = self.plant.step(self._x, self._actions, z)
             rewards = -(stab + ctrl)
             self._disc_ret += self.discount**self._t * rewards
             self._ret += rewards
             self._t += 1
             self._x = xn
-            if tracked:
-                uc = self.plant.clip(u)
-                for i, info in enumerate(self.infos):
-                    self._obs[i] = info.step(uc[i], xn[i], self.rngs[i])
-            else:
+            if self.info is None:
                 self._observe(self._actions)
                 self._obs = self._seen.copy()
             dones = self._t >= self.horizon
@@ -320,14 +306,16 @@ if _VecEnvBase is not None:
             infos: list[dict[str, Any]] = [
                 {"stability_cost": float(stab[i]), "control_cost": float(ctrl[i])} for i in range(self.num_envs)
             ]
-            for i in np.flatnonzero(dones):
+            done = np.flatnonzero(dones)
+            for i in done:
                 infos[i]["terminal_observation"] = obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = True
                 infos[i]["episode"] = {"r": float(self._ret[i]), "l": int(self._t[i])}
                 self.episode_returns.append(float(self._ret[i]))
                 self.episode_discounted_returns.append(float(self._disc_ret[i]))
-                self._reset_one(i)
-                obs[i] = self._obs[i].astype(np.float32)
+            if done.size:
+                self._reset_some(done)
+                obs[done] = self._obs[done].astype(np.float32)
             return obs, rewards.astype(np.float32), dones, infos
 
         def seed(self, seed: int | None = None) -> list[int | None]:
