@@ -10,7 +10,7 @@ from pathlib import Path
 from .errors import InvalidInputError
 
 #: The optional extras, by the top-level modules they provide.
-EXTRAS = {"torch": "rl", "stable_baselines3": "rl", "gymnasium": "rl", "ray": "ray"}
+EXTRAS = {"torch": "rl", "stable_baselines3": "rl", "gymnasium": "rl", "ray": "ray", "control": "control"}
 
 
 class MissingExtraError(InvalidInputError):

@@ -20,6 +20,8 @@ import numpy as np
 import tomli_w
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError, model_validator
 
+from . import statespace
+from ._args import MissingExtraError
 from ._convert import DB_LIMIT, ORDER_MAX, describe, located
 from .errors import InvalidInputError, ResourceLimitError, TailwncsError, UnknownComponentError
 from .names import NAMES
@@ -156,7 +158,13 @@ def _psd(name: str, a: np.ndarray) -> None:
 
 class SystemConfig(BaseModel):
     """One plant of the fleet with its cost weights. ``A``, ``B`` are the model the controller and
-    scheduler use; for ``mountain_car`` they must be its linearization (the default)."""
+    scheduler use; for ``mountain_car`` they must be its linearization (the default).
+
+    A linear plant may instead be given in continuous time, dx/dt = Ac x + Bc u, by ``Ac``, ``Bc``
+    and the slot length ``dt``: (A, B) are then ``control.c2d`` of it with ``discretization``
+    (zero-order hold by default; needs the ``control`` extra), computed once per distinct model.
+    :meth:`from_control` builds one from a python-control ``StateSpace``; docs/own_plant.md
+    describes the fields."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -176,21 +184,64 @@ class SystemConfig(BaseModel):
     #: toward the origin).
     tail: Literal["any", "position", "directional"] = "any"
     x0: Vector | None = None
+    #: A continuous-time linear plant dx/dt = Ac x + Bc u (instead of ``A``, ``B``), sampled at
+    #: ``dt`` with ``discretization``.
+    Ac: Matrix | None = None
+    Bc: Matrix | None = None
+    #: The slot length (in the model's time unit): required with ``Ac``, ``Bc``; with ``A``, ``B``
+    #: the sampling time they were computed at (recorded only). Every system giving one must give
+    #: the same: the fleet shares the uplink's slots.
+    dt: Annotated[Real, Field(gt=0, allow_inf_nan=False)] | None = None
+    #: A method of ``control.c2d`` (``statespace.DISCRETIZATIONS``); ``zoh`` when ``Ac`` is given
+    #: without one.
+    discretization: Literal["zoh", "euler", "tustin", "backward_diff", "foh", "impulse"] | None = None
 
     def __init__(self, **data: Any) -> None:
         try:
             super().__init__(**data)
         except ValidationError as exc:
+            _raise_missing_extra(exc)
             raise InvalidInputError(_describe(exc, "system")) from None
+
+    @classmethod
+    def from_control(cls, sys: Any, dt: float | None = None, *, method: str = "zoh", **fields: Any) -> SystemConfig:
+        """The system of a python-control ``StateSpace`` (needs the ``control`` extra).
+
+        A continuous model (``sys.dt == 0``) is kept as ``Ac``, ``Bc`` and sampled at the slot
+        length ``dt`` with ``control.c2d``'s ``method`` (zero-order hold by default); a discrete
+        one gives ``A``, ``B`` and its own sampling time as ``dt`` (a different ``dt`` is an
+        error). The model's C and D are not used: the uplink carries the whole state, and the
+        stability cost weighs it by ``Q`` (``Q = C^T C`` weighs the outputs). ``fields`` are the
+        other SystemConfig fields (``W`` or ``noise_var``, ``Q``, ``Y``, ``eta``, ``x0``,
+        ``tail``), defaulted as for any linear plant."""
+        taken = sorted(set(fields) & {"plant", "A", "B", "Ac", "Bc", "dt", "discretization", "alpha", "b"})
+        if taken:
+            raise InvalidInputError(
+                f"invalid `{taken[0]}`: expected it from the model `sys`, got it given too (fields: {taken})"
+            )
+        return cls(**statespace.from_statespace(sys, dt, method), **fields)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_discretization(cls, data: Any) -> Any:
+        # A continuous model without a method is zero-order held: written out, so that a system
+        # read back from its own dump (or given "zoh" explicitly) is the same system.
+        if isinstance(data, Mapping) and data.get("Ac") is not None and data.get("discretization") is None:
+            data = {**data, "discretization": "zoh"}
+        return data
 
     @model_validator(mode="after")
     def _check(self) -> SystemConfig:
+        self._check_continuous()
         A, B = self.matrices()[:2]
         d, n = B.shape
         if A.shape != (d, d):
             raise ValueError(f"`A` must be square with as many rows as `B`: got A {A.shape}, B {B.shape}")
         if self.plant == "mountain_car" and (d, n) != (2, 1):
             raise ValueError(f"the mountain car has D = 2, N = 1: got A {A.shape}, B {B.shape}")
+        if self.plant == "mountain_car" and self.dt is not None:
+            raise ValueError("`dt` is for a linear plant: the mountain car is a map of one slot, without a time unit")
+        statespace.check_dims(d, n, "the plant")
         _, _, W, Q, Y, eta, x0 = self.matrices()
         for name, m, shape in (("W", W, (d, d)), ("Q", Q, (d, d)), ("Y", Y, (n, n))):
             if m.shape != shape:
@@ -207,13 +258,46 @@ class SystemConfig(BaseModel):
             raise ValueError("`eta` must be >= 0")
         if self.tail == "directional" and d != 2:
             raise ValueError(f"`tail` = 'directional' needs D = 2 (position, velocity), got D = {d}")
-        _finite("A", A)
-        _finite("B", B)
+        if self.Ac is None:
+            _finite("A", A)
+            _finite("B", B)
+        statespace.check_step(A, B, _array("Ac", self.Ac) if self.Ac is not None else None, self.dt)
         return self
 
+    def _check_continuous(self) -> None:
+        """The continuous model's fields: all of (``Ac``, ``Bc``, ``dt``), on a linear plant
+        without ``A``, ``B``; shapes and values checked before they are sampled."""
+        if self.Ac is None and self.Bc is None:
+            if self.discretization is not None:
+                raise ValueError("`discretization` is for a continuous model: give `Ac`, `Bc` and `dt` with it")
+            return
+        if self.Ac is None or self.Bc is None:
+            raise ValueError("give both `Ac` and `Bc` (a continuous model), or neither")
+        if self.A is not None or self.B is not None:
+            raise ValueError("give the discrete `A`, `B` or the continuous `Ac`, `Bc` with `dt`, not both")
+        if self.plant != "linear":
+            raise ValueError(f"`Ac`, `Bc` are a linear plant's, got plant = {self.plant!r}")
+        if self.dt is None:
+            raise ValueError("a continuous model (`Ac`, `Bc`) needs `dt`, the slot length it is sampled at")
+        Ac, Bc = _array("Ac", self.Ac), _array("Bc", self.Bc)
+        if Ac.ndim != 2 or Bc.ndim != 2:
+            raise ValueError(f"`Ac` and `Bc` must be matrices, got shapes {Ac.shape}, {Bc.shape}")
+        if Ac.shape[0] != Ac.shape[1]:
+            raise ValueError(f"`Ac` must be square, got shape {Ac.shape}")
+        if Bc.shape[0] != Ac.shape[0]:
+            raise ValueError(f"`Bc` must have as many rows as `Ac` (D = {Ac.shape[0]}), got shape {Bc.shape}")
+        statespace.check_dims(Ac.shape[0], Bc.shape[1], "the plant")
+        _finite("Ac", Ac)
+        _finite("Bc", Bc)
+
     def matrices(self) -> tuple[np.ndarray, ...]:
-        """(A, B, W, Q, Y, eta, x0) as arrays, defaults filled in."""
-        if self.A is None and self.B is None:
+        """(A, B, W, Q, Y, eta, x0) as arrays, defaults filled in; a continuous model's (A, B) are
+        its sampling at ``dt`` (:func:`tailwncs.statespace.discretize`)."""
+        if self.Ac is not None and self.Bc is not None and self.dt is not None:
+            a0, b0 = statespace.discretize(
+                _array("Ac", self.Ac), _array("Bc", self.Bc), self.dt, self.discretization or "zoh"
+            )
+        elif self.A is None and self.B is None:
             a0, b0 = mountain_car_linearization(self.alpha, self.b)
         else:
             if self.A is None or self.B is None:
@@ -322,6 +406,7 @@ class Scenario(BaseModel):
         try:
             super().__init__(**data)
         except ValidationError as exc:
+            _raise_missing_extra(exc)
             raise InvalidInputError(_describe(exc)) from None
 
     @model_validator(mode="after")
@@ -329,6 +414,13 @@ class Scenario(BaseModel):
         dims = {s.matrices()[1].shape for s in self.systems}
         if len(dims) != 1:
             raise ValueError(f"all systems must share the state and action dimensions, got (D, N) in {sorted(dims)}")
+        given = [(i, s.dt) for i, s in enumerate(self.systems) if s.dt is not None]
+        other = next(((i, dt) for i, dt in given if dt != given[0][1]), None)
+        if other is not None:
+            raise ValueError(
+                "the systems share the uplink's slots, so their `dt` must agree: "
+                f"systems[{given[0][0]}].dt = {given[0][1]:g}, systems[{other[0]}].dt = {other[1]:g}"
+            )
         if self.power == "fixed" and self.p_dbm > self.p_max_dbm:
             raise ValueError(f"`p_dbm` must satisfy 0 < p <= P_max = {self.p_max_dbm} dBm, got {self.p_dbm}")
         if not self.u_min <= self.u_max:  # also rejects NaN
@@ -364,6 +456,41 @@ class Scenario(BaseModel):
     @property
     def action_dim(self) -> int:
         return self.systems[0].matrices()[1].shape[1]
+
+    @property
+    def dt(self) -> float | None:
+        """The slot length, in the models' time unit: the ``dt`` the systems that give one share
+        (None when none does)."""
+        return next((s.dt for s in self.systems if s.dt is not None), None)
+
+    @classmethod
+    def from_control(
+        cls,
+        sys: Any,
+        dt: float | None = None,
+        num_systems: int | None = None,
+        *,
+        method: str = "zoh",
+        **fields: Any,
+    ) -> Scenario:
+        """M = ``num_systems`` (default 6) identical plants from a python-control ``StateSpace``
+        sharing the paper's uplink (needs the ``control`` extra; :meth:`SystemConfig.from_control`
+        says how the model is read: a continuous one is sampled at the slot length ``dt`` with
+        ``control.c2d``'s ``method``, a discrete one keeps its own sampling time).
+
+        ``fields`` are SystemConfig fields (``W`` or ``noise_var``, ``Q``, ``Y``, ``eta``, ``x0``,
+        ``tail``), which go to the system, and Scenario fields (``u_max``, ``channels``, ...), which
+        go to :meth:`paper` (the two sets of names are disjoint). The shipped policies were trained
+        on the mountain car: a method's policy on such a plant is ``lqr`` or one trained on it."""
+        system = {k: fields.pop(k) for k in list(fields) if k in SystemConfig.model_fields}
+        if "system" in fields or "systems" in fields:
+            raise InvalidInputError(
+                "invalid `system`: expected the model `sys` and SystemConfig fields as keywords, got "
+                f"`{'system' if 'system' in fields else 'systems'}` too"
+            )
+        return cls.paper(
+            num_systems=num_systems, system=SystemConfig.from_control(sys, dt, method=method, **system), **fields
+        )
 
     @classmethod
     def paper(cls, num_systems: int | None = None, plant: str | None = None, **overrides: Any) -> Scenario:
@@ -473,6 +600,7 @@ class Scenario(BaseModel):
         try:
             return cls(**fields)
         except ValidationError as exc:
+            _raise_missing_extra(exc)
             raise InvalidInputError(_describe(exc)) from None
 
     def replace(self, **fields: Any) -> Scenario:
@@ -563,13 +691,14 @@ PLANTS: tuple[str, ...] = NAMES["plant"]
 def _with_plant(system: Mapping[str, Any], default: str, given: str | None, where: str) -> dict[str, Any]:
     """A system dict with ``plant`` filled in: ``given`` (the caller's explicit ``plant``, which
     must not contradict one the dict names), else ``default`` unless the dict gives its own ``A``
-    or ``B`` (a plant given by its matrices is linear, SystemConfig's default)."""
+    or ``B`` (or continuous ``Ac``, ``Bc``: a plant given by its matrices is linear, SystemConfig's
+    default)."""
     out = dict(system)
     if given is not None and "plant" in out and out["plant"] != given:
         raise InvalidInputError(f"invalid `plant`: {given!r} contradicts `{where}.plant` = {out['plant']!r}")
     if given is not None:
         out.setdefault("plant", given)
-    elif "A" not in out and "B" not in out:
+    elif not {"A", "B", "Ac", "Bc"} & set(out):
         out.setdefault("plant", default)
     return out
 
@@ -649,9 +778,21 @@ def _describe_system(system: SystemConfig) -> str:
             if mats[i].shape == base_mats[i].shape and np.array_equal(mats[i], base_mats[i]):
                 continue
             diffs.append(f"{name}={json.dumps(value, separators=(',', ':'))}")
+        elif isinstance(value, list):  # the continuous model's matrices
+            diffs.append(f"{name}={json.dumps(value, separators=(',', ':'))}")
         else:
             diffs.append(f"{name}={value:g}" if isinstance(value, float) else f"{name}={value}")
     return f"{system.plant}({', '.join(diffs)})" if diffs else system.plant
+
+
+def _raise_missing_extra(exc: ValidationError) -> None:
+    """Re-raise a missing optional dependency met while validating (a continuous model without
+    python-control) as itself, located at its field, rather than as one more invalid value."""
+    for err in exc.errors():
+        cause = (err.get("ctx") or {}).get("error")
+        if isinstance(cause, MissingExtraError):
+            loc = ".".join(str(x) for x in err["loc"])
+            raise MissingExtraError(f"invalid `{loc}`: {cause}" if loc else str(cause)) from None
 
 
 def _describe(exc: ValidationError, root: str = "scenario") -> str:
