@@ -27,6 +27,7 @@ nav:
   - The model: model.md
   - Design: design.md
   - Examples: examples.md
+  - Your own plant: own_plant.md
   - Command line: cli.md
   - API reference:
       - tailwncs: api/tailwncs.md

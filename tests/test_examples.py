@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import json
 import math
 import re
 import shlex
@@ -74,6 +75,7 @@ def test_every_example_has_a_docstring_and_main() -> None:
     scripts = sorted(p.stem for p in EXAMPLES.glob("*.py"))
     assert scripts == [
         "authors_vs_paper",
+        "from_python_control",
         "heterogeneous_fleet",
         "python_scheduler",
         "simulate_and_plot",
@@ -147,6 +149,23 @@ def test_authors_vs_paper(no_out: Callable[[], Path]) -> None:
     stored = _csv(no_out() / "authors_vs_paper.csv")
     for r, s in zip(rows, stored, strict=True):
         assert math.isclose(float(s["full_over_v1"]), r["Full_total"] / r["V1_total"])
+
+
+def test_from_python_control(no_out: Callable[[], Path]) -> None:
+    """The motors tailwncs samples are control.c2d's; both plants simulate every method without
+    diverging; the fleet file written holds the continuous models and reads back."""
+    pytest.importorskip("control")
+    out = _load("from_python_control").main(["--systems", "3", "--runs", "2", "--horizon", "40"])
+    assert out["c2d_gap"] <= 1e-12
+    assert out["csv"] == no_out() / "from_python_control.csv"
+    stored = _csv(out["csv"])
+    assert [(r["plant"], r["method"]) for r in stored] == [(r["plant"], r["method"]) for r in out["rows"]]
+    assert {r["plant"] for r in stored} == {"dc_motors", "quadrotor"} and len(stored) == 6
+    for r in stored:
+        assert int(r["diverged_runs"]) == 0 and math.isfinite(float(r["total_cost"])) and float(r["dt"]) == 0.01
+    fleet = tailwncs.Scenario.from_toml(out["toml"])
+    assert fleet.num_systems == 3 and fleet.dt == 0.01 and all(s.Ac is not None for s in fleet.systems)
+    assert len({json.dumps(s.Ac) for s in fleet.systems}) == 3  # three inertias
 
 
 # --- python -m tailwncs, --version --------------------------------------------------------------

@@ -214,7 +214,9 @@ class SystemConfig(BaseModel):
         stability cost weighs it by ``Q`` (``Q = C^T C`` weighs the outputs). ``fields`` are the
         other SystemConfig fields (``W`` or ``noise_var``, ``Q``, ``Y``, ``eta``, ``x0``,
         ``tail``), defaulted as for any linear plant."""
-        taken = sorted(set(fields) & {"plant", "A", "B", "Ac", "Bc", "dt", "discretization", "alpha", "b"})
+        if "discretization" in fields:
+            raise InvalidInputError("invalid `discretization`: name control.c2d's method as `method` here")
+        taken = sorted(set(fields) & {"plant", "A", "B", "Ac", "Bc", "alpha", "b"})
         if taken:
             raise InvalidInputError(
                 f"invalid `{taken[0]}`: expected it from the model `sys`, got it given too (fields: {taken})"
