@@ -154,7 +154,6 @@ def test_authors_vs_paper(no_out: Callable[[], Path]) -> None:
 def test_from_python_control(no_out: Callable[[], Path]) -> None:
     """The motors tailwncs samples are control.c2d's; both plants simulate every method without
     diverging; the fleet file written holds the continuous models and reads back."""
-    pytest.importorskip("control")
     out = _load("from_python_control").main(["--systems", "3", "--runs", "2", "--horizon", "40"])
     assert out["c2d_gap"] <= 1e-12
     assert out["csv"] == no_out() / "from_python_control.csv"

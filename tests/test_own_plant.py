@@ -7,6 +7,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import control  # the test extra installs python-control
 import numpy as np
 import pytest
 import scipy.linalg
@@ -15,8 +16,6 @@ import tailwncs
 from tailwncs import InvalidInputError, Scenario, SystemConfig
 from tailwncs._args import MissingExtraError
 from tailwncs.statespace import DISCRETIZATIONS, NORM_LIMIT
-
-control = pytest.importorskip("control")
 
 DT = 0.01
 
@@ -186,6 +185,14 @@ def test_other_bad_fields_name_themselves() -> None:
     with pytest.raises(InvalidInputError, match=r"D = 5 states"):
         SystemConfig(A=np.eye(5), B=np.ones((5, 1)))
     SystemConfig(A=[[1.0, 0.1], [0.0, 1.0]], B=[[0.0], [0.1]], dt=0.1)  # a discrete model's dt is recorded
+
+
+@pytest.mark.parametrize(("method", "pole"), [("tustin", 20.0), ("backward_diff", 10.0)])
+def test_an_implicit_method_at_its_singular_slot_is_refused(method: str, pole: float) -> None:
+    """tustin and backward_diff invert I - a dt Ac: at a pole 1 / (a dt) the sampling does not exist."""
+    with pytest.raises(InvalidInputError, match=rf"`discretization` = '{method}' cannot sample `Ac` at `dt` = 0.1"):
+        SystemConfig(Ac=[[pole]], Bc=[[1.0]], dt=0.1, discretization=method)
+    SystemConfig(Ac=[[pole]], Bc=[[1.0]], dt=0.1)  # zero-order hold samples it
 
 
 def test_a_slot_too_long_for_the_plant_is_refused() -> None:

@@ -72,8 +72,16 @@ def _c2d(
     control = import_control()
     A, B = np.array(ac), np.array(bc)
     d, n = B.shape
-    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported by the caller's check
-        sysd = control.c2d(control.ss(A, B, np.eye(d), np.zeros((d, n))), dt, method=method)
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported by the caller's check
+            sysd = control.c2d(control.ss(A, B, np.eye(d), np.zeros((d, n))), dt, method=method)
+    except np.linalg.LinAlgError:
+        # The implicit methods invert I - a dt Ac (a = 1/2 for tustin, 1 for backward_diff): singular
+        # when Ac has the eigenvalue 1 / (a dt).
+        raise ValueError(
+            f"`discretization` = {method!r} cannot sample `Ac` at `dt` = {dt:g}: I - a dt Ac is singular "
+            "(Ac has an eigenvalue 1 / (a dt)); take another `dt` or method"
+        ) from None
     return _key(sysd.A), _key(sysd.B)
 
 
