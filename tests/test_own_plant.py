@@ -4,6 +4,8 @@ of bad models; the ``control`` extra's error without python-control."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import subprocess
 import sys
 
@@ -261,3 +263,17 @@ def test_import_tailwncs_needs_no_python_control() -> None:
     for code in (lazy, blocked):
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
+
+
+def test_sweep_stores_written_before_the_continuous_fields_keep_their_hash() -> None:
+    """A discrete plant's scenario hashes as before ``Ac``, ``Bc``, ``dt``, ``discretization``
+    existed (its store resumes); a continuous model's fields are hashed."""
+    from tailwncs.experiments.sweep import scenario_hash
+
+    sc = Scenario.paper(3)
+    data = sc.model_dump(mode="json")
+    for s in data["systems"]:
+        for k in ("Ac", "Bc", "dt", "discretization"):
+            del s[k]
+    assert scenario_hash(sc) == hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+    assert scenario_hash(Scenario.paper(2, system=GOOD)) != scenario_hash(Scenario.paper(2, system={**GOOD, "dt": 0.2}))

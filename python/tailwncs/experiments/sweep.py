@@ -202,8 +202,17 @@ class SweepSpec:
         return out
 
 
+#: System fields added after stores were written: left out of the hash when None (a discrete or
+#: mountain-car plant), so that a store written before them resumes rather than recomputes.
+_LATER_SYSTEM_FIELDS = ("Ac", "Bc", "dt", "discretization")
+
+
 def scenario_hash(scenario: Scenario) -> str:
-    text = json.dumps(scenario.model_dump(mode="json"), sort_keys=True)
+    data = scenario.model_dump(mode="json")
+    data["systems"] = [
+        {k: v for k, v in s.items() if not (k in _LATER_SYSTEM_FIELDS and v is None)} for s in data["systems"]
+    ]
+    text = json.dumps(data, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
