@@ -8,6 +8,7 @@ import hashlib
 import json
 import subprocess
 import sys
+import typing
 
 import control  # the test extra installs python-control
 import numpy as np
@@ -70,6 +71,11 @@ def test_the_named_method_is_control_c2d_s(method: str) -> None:
     direct = control.c2d(motor, DT, method=method)
     np.testing.assert_allclose(A, direct.A, rtol=0, atol=1e-12)
     np.testing.assert_allclose(B, direct.B, rtol=0, atol=1e-12)
+
+
+def test_the_field_accepts_exactly_the_methods() -> None:
+    literal, none = typing.get_args(SystemConfig.model_fields["discretization"].annotation)
+    assert typing.get_args(literal) == DISCRETIZATIONS and none is type(None)
 
 
 def test_a_discrete_model_brings_its_own_slot() -> None:
