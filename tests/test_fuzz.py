@@ -288,6 +288,10 @@ def good_field(name: str, default: Any) -> st.SearchStrategy[Any]:
         return st.floats(-20.0, 40.0)
     if name == "channels":
         return st.integers(1, 4)
+    if name == "fading_rho":
+        return st.one_of(st.just(0.0), st.floats(0.0, 0.999))
+    if name == "path_loss_db":
+        return st.floats(-10.0, 200.0)  # up to every packet lost
     if default is None:  # an optional number (dpp_aoi_budget)
         return st.one_of(st.none(), st.floats(0.5, 30.0), st.integers(1, 30))
     if isinstance(default, int):

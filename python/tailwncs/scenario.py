@@ -156,6 +156,31 @@ def _psd(name: str, a: np.ndarray) -> None:
         raise ValueError(f"`{name}` must be positive semidefinite (smallest eigenvalue {lam.min():.3g})")
 
 
+def jakes_rho(doppler_hz: float, slot_s: float) -> float:
+    """Jakes' slot-to-slot correlation of a fading coefficient, rho = J0(2 pi f_d T), for a
+    maximum Doppler shift ``doppler_hz`` and a slot of ``slot_s`` seconds (Jakes, "Microwave
+    Mobile Communications", 1974; the first-order Gauss-Markov channel of ``fading_rho``).
+
+    J0(x) = (1/pi) int_0^pi cos(x sin t) dt, by the trapezoid rule on 256 points: the integrand
+    is smooth and pi-periodic, so the rule converges geometrically (to round-off for x < 100).
+    Refused when rho would be negative (f_d T beyond J0's first zero, 0.383): then the fading
+    decorrelates within a slot and ``fading_rho = 0`` is the model."""
+    for name, v in (("doppler_hz", doppler_hz), ("slot_s", slot_s)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise InvalidInputError(f"invalid `{name}`: expected a finite number >= 0, got {v!r}")
+    x = 2.0 * math.pi * float(doppler_hz) * float(slot_s)
+    if x > 100.0:
+        raise InvalidInputError(f"invalid `doppler_hz`: 2 pi f_d T = {x:g} decorrelates the fading within a slot")
+    t = np.pi * np.arange(256) / 256
+    rho = float(np.mean(np.cos(x * np.sin(t))))
+    if rho < 0:
+        raise InvalidInputError(
+            f"invalid `doppler_hz`: J0(2 pi f_d T) = {rho:.3f} < 0 (f_d T = {x / (2 * math.pi):.3f} beyond J0's "
+            "first zero): use fading_rho = 0"
+        )
+    return rho if rho < 1.0 else 1.0 - 2.0**-52  # f_d T = 0: static, the closest rho below 1
+
+
 class SystemConfig(BaseModel):
     """One plant of the fleet with its cost weights. ``A``, ``B`` are the model the controller and
     scheduler use; for ``mountain_car`` they must be its linearization (the default).
@@ -195,6 +220,10 @@ class SystemConfig(BaseModel):
     #: A method of ``control.c2d`` (``statespace.DISCRETIZATIONS``); ``zoh`` when ``Ac`` is given
     #: without one.
     discretization: Literal["zoh", "euler", "tustin", "backward_diff", "foh", "impulse"] | None = None
+    #: Mean path loss of the system's uplink in dB (its sensor's distance from the base station):
+    #: the fading's mean power gain is 10^(-path_loss_db / 10) (0: the paper's channel;
+    #: docs/model.md, "Channel"). Under fixed power a loss below gamma_0 is a lost packet.
+    path_loss_db: Db = 0.0
 
     def __init__(self, **data: Any) -> None:
         try:
@@ -384,6 +413,10 @@ class Scenario(BaseModel):
     #: ``as_published``, the scripts' (H^T for the conjugate transpose, real receiver noise of
     #: standard deviation N0/2; docs/model.md decision 26).
     receiver: Literal["mmse", "as_published"] = "mmse"
+    #: Correlation rho of every fading coefficient from slot to slot, in [0, 1): a first-order
+    #: Gauss-Markov channel h(k+1) = rho h(k) + sqrt(1 - rho^2) w(k) (0: i.i.d. block fading, the
+    #: paper's; :func:`jakes_rho` gives Jakes' rho = J0(2 pi f_d T); docs/model.md, "Channel").
+    fading_rho: Annotated[Real, Field(ge=0, lt=1)] = 0.0
     #: Every system's stability bound G_l (and, for the schedulers that price a reception, its
     #: gain) is the last system's, as in ``Proposed.py`` and ``LQR.py`` (docs/model.md decision 26).
     last_system_bound: Annotated[bool, Strict()] = False

@@ -322,6 +322,7 @@ def build_config(
             "tail": s.tail,
             "x0": x0,
             "policy": int(index[i]),
+            "gain": 10 ** (-s.path_loss_db / 10),
         }
         for i, (s, (A, B, W, Q, Y, eta, x0)) in enumerate(zip(scenario.systems, mats, strict=True))
     ]
@@ -343,6 +344,7 @@ def build_config(
             "omega_obs": np.asarray(scenario.omega, dtype=float) if scenario.omega is not None else d_i,
             "s_prior": np.asarray(scenario.S, dtype=float) if scenario.S is not None else d_i,
             "receiver": scenario.receiver,
+            "fading_rho": float(scenario.fading_rho),
         },
         "scheduler": {
             "kind": meth.scheduler_kind,

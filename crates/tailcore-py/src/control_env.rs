@@ -395,6 +395,8 @@ impl InformationCore {
                     omega_obs: flat(&omega),
                     s_prior: flat(&s),
                     receiver: ReceiverKind::Mmse,
+                    // The training environments' uplink is i.i.d. block fading (eq. 2).
+                    fading_rho: 0.0,
                 },
             };
             let batch = guarded(py, || InfoBatch::new(spec, n_envs))?.py_err(py)?;

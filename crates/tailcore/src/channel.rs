@@ -125,6 +125,63 @@ pub fn snr(p_mw: f64, h_fro2: f64, n0: f64, bandwidth: f64) -> f64 {
     p_mw * h_fro2 / (n0 * bandwidth)
 }
 
+/// The fading of every (system, sub-channel) over a run: a first-order Gauss-Markov process of
+/// each standard normal of the channel draw, h(k+1) = rho h(k) + sqrt(1 - rho^2) w(k) with h
+/// starting stationary (h = w at its first slot), scaled by the square root of each system's mean
+/// channel power gain (its path loss), so that E|h_ij|^2 is that gain (docs/model.md, "Channel").
+/// With rho = 0 and unit gains it leaves the draws untouched: the i.i.d. block fading of eq. (2).
+pub struct Fading {
+    rho: f64,
+    innov: f64,
+    /// sqrt(gain) per system.
+    amp: Vec<f64>,
+    /// The last slot's h per system, `per` values each (its C sub-channels' normals).
+    state: Vec<f64>,
+    per: usize,
+    started: Vec<bool>,
+}
+
+impl Fading {
+    /// The fading of systems with mean channel power gains `gains`, correlation `rho` in
+    /// [0, 1) from slot to slot, and `per` normals per system and slot.
+    pub fn new(rho: f64, gains: &[f64], per: usize) -> Self {
+        let correlated = rho != 0.0;
+        Fading {
+            rho,
+            innov: (1.0 - rho * rho).sqrt(),
+            amp: gains.iter().map(|g| g.sqrt()).collect(),
+            state: if correlated {
+                vec![0.0; gains.len() * per]
+            } else {
+                Vec::new()
+            },
+            per,
+            started: vec![false; if correlated { gains.len() } else { 0 }],
+        }
+    }
+
+    /// System m's channel normals `z` of this slot (drawn i.i.d.) turned into its fading.
+    #[inline]
+    pub fn apply(&mut self, m: usize, z: &mut [f64]) {
+        if self.rho != 0.0 {
+            let h = &mut self.state[m * self.per..(m + 1) * self.per];
+            if self.started[m] {
+                for (h, z) in h.iter_mut().zip(z.iter_mut()) {
+                    *h = self.rho * *h + self.innov * *z;
+                    *z = *h;
+                }
+            } else {
+                h.copy_from_slice(z);
+                self.started[m] = true;
+            }
+        }
+        let a = self.amp[m];
+        if a != 1.0 {
+            z.iter_mut().for_each(|v| *v *= a);
+        }
+    }
+}
+
 /// Transmit power policy.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PowerPolicy {

@@ -318,6 +318,14 @@ pub struct SystemSpec {
     pub x0: Vec<f64>,
     /// Index into `ControlConfig::policies`.
     pub policy: usize,
+    /// Mean channel power gain of the system's uplink (linear; 1: the paper's channel), e.g.
+    /// 10^(-path loss / 10): its sensor's distance from the base station.
+    #[serde(default = "unit")]
+    pub gain: f64,
+}
+
+fn unit() -> f64 {
+    1.0
 }
 
 impl SystemSpec {
@@ -347,6 +355,13 @@ impl SystemSpec {
                 &format!("systems[{m}].tail"),
                 "D = 2 (position, velocity) for the directional tail indicator",
                 format!("D = {d}"),
+            ));
+        }
+        if !(self.gain.is_finite() && self.gain > 0.0) {
+            return Err(invalid(
+                &format!("systems[{m}].gain"),
+                "a finite mean channel power gain > 0",
+                format!("{}", self.gain),
             ));
         }
         if self.policy >= policies {
@@ -395,6 +410,10 @@ pub struct ChannelConfig {
     #[serde(deserialize_with = "flat")]
     pub s_prior: Vec<f64>,
     pub receiver: ReceiverKind,
+    /// Correlation rho in [0, 1) of each fading coefficient from slot to slot (first-order
+    /// Gauss-Markov; 0: i.i.d. block fading).
+    #[serde(default)]
+    pub fading_rho: f64,
 }
 
 impl ChannelConfig {
@@ -431,6 +450,13 @@ impl ChannelConfig {
             ));
         }
         check_finite("omega", self.omega_obs.iter())?;
+        if !(0.0..1.0).contains(&self.fading_rho) {
+            return Err(invalid(
+                "fading_rho",
+                "0 <= rho < 1",
+                format!("{}", self.fading_rho),
+            ));
+        }
         if self.s_prior.len() != d * d {
             return Err(invalid(
                 "S",

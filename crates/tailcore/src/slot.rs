@@ -14,6 +14,7 @@
 
 use crate::channel::{
     channel_from_normals, gram, mmse_cov_info, mmse_estimate, receive_as_published, transmit_power,
+    Fading,
 };
 use crate::config::{ReceiverKind, SimConfig, AGE_BINS};
 use crate::cost::stage_cost;
@@ -109,6 +110,7 @@ struct Uplink<const D: usize> {
     p_hat: Vec<f64>,
     elig_any: Vec<bool>,
     rxbuf: Vec<f64>,
+    fading: Fading,
 }
 
 /// The scheduler's view of slot k: the uplink's state, the AoIs, the bounds and the priced loops.
@@ -338,6 +340,11 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 p_hat: vec![0.0; mm],
                 elig_any: vec![false; mm],
                 rxbuf: vec![0.0; rows],
+                fading: Fading::new(
+                    cfg.channel.fading_rho,
+                    &cfg.systems.iter().map(|s| s.gain).collect::<Vec<_>>(),
+                    c * cfg.channel.kind.normals_per_draw(D),
+                ),
             },
             sch: Schedule {
                 ranked: Vec::with_capacity(mm),
@@ -529,6 +536,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         let nh = up.zbuf.len() / c;
         for m in 0..self.st.len() {
             self.draws.fill(Source::Channel, k, m, &mut up.zbuf);
+            up.fading.apply(m, &mut up.zbuf);
             let mut best: Option<(usize, f64, bool)> = None;
             for ch in 0..c {
                 let j = m * c + ch;

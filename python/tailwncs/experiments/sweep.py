@@ -205,13 +205,23 @@ class SweepSpec:
 #: System fields added after stores were written: left out of the hash when None (a discrete or
 #: mountain-car plant), so that a store written before them resumes rather than recomputes.
 _LATER_SYSTEM_FIELDS = ("Ac", "Bc", "dt", "discretization")
+#: Fields added later, left out of the hash at their default so the stores written before them
+#: resume: per system, and of the scenario.
+_LATER_SYSTEM_DEFAULTS = {"path_loss_db": 0.0}
+_LATER_DEFAULTS = {"fading_rho": 0.0}
 
 
 def scenario_hash(scenario: Scenario) -> str:
     data = scenario.model_dump(mode="json")
     data["systems"] = [
-        {k: v for k, v in s.items() if not (k in _LATER_SYSTEM_FIELDS and v is None)} for s in data["systems"]
+        {
+            k: v
+            for k, v in s.items()
+            if not (k in _LATER_SYSTEM_FIELDS and v is None) and not (_LATER_SYSTEM_DEFAULTS.get(k, ()) == v)
+        }
+        for s in data["systems"]
     ]
+    data = {k: v for k, v in data.items() if _LATER_DEFAULTS.get(k, ()) != v}
     text = json.dumps(data, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

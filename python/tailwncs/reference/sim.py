@@ -323,6 +323,11 @@ class _Sim:
         # Receiver noise variance per real dimension: N0/2 for the complex channel, N0 for the real one.
         self.nv = 0.5 * ch["n0"] if self.channel == "complex" else float(ch["n0"])
         self.p_max = float(ch["p_max_mw"])
+        # The fading (channel.rs `Fading`): Gauss-Markov in time, scaled by each path loss.
+        self.fading_rho = float(ch.get("fading_rho", 0.0))
+        self.fading_innov = math.sqrt(1.0 - self.fading_rho * self.fading_rho)
+        self.amp = [math.sqrt(float(s.get("gain", 1.0))) for s in systems]
+        self._fade: list[Array | None] = [None] * self.m
         self.scheduler = sc["kind"]
         # The residual GP is the GP predictor over the model rollout's residuals.
         self.residual = pr["kind"] == "gpr_residual"
@@ -511,6 +516,17 @@ class _Sim:
 
     # -- the slot's stages (slot.rs) ------------------------------------------------------------
 
+    def fading(self, m: int, z: Array) -> Array:
+        """System m's channel normals of this slot turned into its fading: h = rho h_prev +
+        sqrt(1 - rho^2) z (h = z at the first slot drawn), times sqrt(gain)."""
+        if self.fading_rho != 0.0:
+            prev = self._fade[m]
+            h = z.copy() if prev is None else self.fading_rho * prev + self.fading_innov * z
+            self._fade[m] = h
+            z = h
+        a = self.amp[m]
+        return z * a if a != 1.0 else z
+
     def channels_stage(self, k: int, draws: Mapping[str, Array]) -> dict[str, Any]:
         """Each system's fading, power and eligibility on each of the C sub-channels, row-major
         over (system, channel), and its best channel: the eligible one of least power (ties to
@@ -519,7 +535,7 @@ class _Sim:
         F, p_tx, elig = [], np.zeros(M * C), np.zeros(M * C, dtype=bool)
         best = np.zeros(M, dtype=np.int64)
         for m in range(M):
-            z = np.asarray(draws["channel"][k, m]).reshape(C, -1)
+            z = self.fading(m, np.asarray(draws["channel"][k, m], dtype=np.float64)).reshape(C, -1)
             b: tuple[int, float, bool] | None = None
             for ch in range(C):
                 f, h2 = channel_from_normals(self.channel, z[ch], self.omega)
@@ -698,6 +714,7 @@ class _Sim:
         M, D, N, K = self.m, self.d, self.n, self.horizon
         b_max = float(K)
         st = [self.initial_state(m) for m in range(M)]
+        self._fade = [None] * M
         traj = None
         if record:
             traj = {
