@@ -573,6 +573,7 @@ fn slot_config(
         tail: TailKind::Any,
         x0: vec![-1.5, 0.0],
         policy: 0,
+        gain: 1.0,
     };
     SimConfig {
         d: D,
@@ -591,6 +592,7 @@ fn slot_config(
             omega_obs: vec![1.0, 0.0, 0.0, 1.0],
             s_prior: vec![1.0, 0.0, 0.0, 1.0],
             receiver: ReceiverKind::Mmse,
+            fading_rho: 0.0,
         },
         scheduler: SchedulerConfig {
             kind: scheduler,
@@ -697,6 +699,36 @@ fn bench_slot_loop(c: &mut Criterion) {
         g.bench_function(format!("{name}_kalman_m21_c2_k1000"), |b| {
             b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
         });
+    }
+    g.finish();
+}
+
+/// The slot with correlated fading and path losses against the paper's i.i.d. uplink, side by
+/// side: max-age + kalman at M = 21, C = 1 and 2, 1000 slots (issue 29: at most 1.1x).
+fn bench_fading(c: &mut Criterion) {
+    use tailcore::config::{PredictorKind, SchedulerKind};
+    use tailcore::sim::simulate;
+    let mut g = c.benchmark_group("fading");
+    g.sample_size(20);
+    for channels in [1usize, 2] {
+        for (name, rho, spread_db) in [("iid", 0.0, 0.0), ("gauss_markov_pathloss", 0.9, 6.0)] {
+            let mut cfg = slot_config(
+                21,
+                1000,
+                SchedulerKind::MaxAge,
+                PredictorKind::Kalman,
+                channels,
+            );
+            cfg.channel.fading_rho = rho;
+            for (i, s) in cfg.systems.iter_mut().enumerate() {
+                s.gain = 10f64.powf(-spread_db * (i % 3) as f64 / 30.0);
+            }
+            whole_horizon(&cfg);
+            g.bench_function(
+                format!("{name}_max_age_kalman_m21_c{channels}_k1000"),
+                |b| b.iter(|| simulate(black_box(&cfg)).expect("simulate")),
+            );
+        }
     }
     g.finish();
 }
@@ -818,6 +850,6 @@ criterion_group! {
     name = benches;
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
-        bench_policy, bench_rng, bench_slot_loop, bench_sched_env, bench_published
+        bench_policy, bench_rng, bench_slot_loop, bench_fading, bench_sched_env, bench_published
 }
 criterion_main!(benches);

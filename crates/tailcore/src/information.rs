@@ -599,6 +599,7 @@ mod tests {
                 omega_obs: EYE.to_vec(),
                 s_prior: EYE.to_vec(),
                 receiver: ReceiverKind::Mmse,
+                fading_rho: 0.0,
             },
         }
     }
