@@ -275,10 +275,16 @@ def v_sweep(
     for ax, m in zip(axes, (6, 21), strict=True):
         rs = sorted((r for r in rows if r["num_systems"] == m), key=lambda r: r["v"])
         v = np.array([r["v"] for r in rs])
-        for key, marker in (("total_cost", "o"), ("stability_cost", "s"), ("comm_cost", "^")):
+        # The total last, dashed and hollow: where the communication cost is negligible it lies on
+        # the stability cost and would hide under it.
+        for key, marker, style in (
+            ("stability_cost", "s", {}),
+            ("comm_cost", "^", {}),
+            ("total_cost", "o", {"ls": "--", "mfc": "none", "ms": 9}),
+        ):
             y = np.array([r[key] for r in rs])
             ci = np.nan_to_num(np.array([r[key + "_ci95"] for r in rs]))
-            ax.errorbar(v, y, yerr=ci, marker=marker, capsize=2, label=key.replace("_", " "))
+            ax.errorbar(v, y, yerr=ci, marker=marker, capsize=2, label=key.replace("_", " "), **style)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("Lyapunov trade-off V")
@@ -288,8 +294,9 @@ def v_sweep(
         tw.set_ylabel("fraction of slots CA != max-age")
         tw.set_ylim(0, 1)
         ax.set_title(f"Full, {SETTING_TITLE['paper']}, M = {m}", fontsize=9)
-        ax.legend(fontsize=7, loc="upper left")
-        tw.legend(fontsize=7, loc="upper right")
+        # The middle of the log axis is empty between the cost curves (top) and the comm cost.
+        ax.legend(fontsize=7, loc="center left")
+        tw.legend(fontsize=7, loc="center right")
         ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     fig.savefig(out.parent / "fig_v_sweep.png", dpi=150)
