@@ -131,6 +131,7 @@ macro_rules! predictors {
             Gpr gpr::GprPredictor "gpr",
             GprResidual residual::ResidualGpr "gpr_residual",
             Kalman kalman::KalmanPredictor "kalman",
+            Ekf ekf::EkfPredictor "ekf",
         }
     };
 }

@@ -3,7 +3,7 @@
 //! policy's offline gain, the receiver's prior, and the look-aheads of the schedulers that price a
 //! reception. Also the online gain fit of eq. (12), which reads the offline gains.
 
-use crate::config::SimConfig;
+use crate::config::{PlantKind, SimConfig};
 use crate::error::{Error, Result};
 use crate::lyapunov::fit_gain_normal;
 use crate::predictor::Model;
@@ -12,6 +12,7 @@ use nalgebra::{Cholesky, SMatrix, SVector};
 use std::collections::VecDeque;
 
 pub(crate) struct Prepared<const D: usize, const N: usize> {
+    pub(crate) plant: Vec<PlantKind>,
     pub(crate) a: Vec<SMatrix<f64, D, D>>,
     pub(crate) b: Vec<SMatrix<f64, D, N>>,
     pub(crate) w: Vec<SMatrix<f64, D, D>>,
@@ -29,6 +30,7 @@ pub(crate) struct Prepared<const D: usize, const N: usize> {
 impl<const D: usize, const N: usize> Prepared<D, N> {
     pub(crate) fn model(&self, m: usize) -> Model<'_, D, N> {
         Model {
+            plant: self.plant[m],
             a: &self.a[m],
             b: &self.b[m],
             w: &self.w[m],
@@ -56,6 +58,7 @@ impl<const D: usize, const N: usize> Prepared<D, N> {
             .map(|p| mat::<N, D>(&p.offline_gain(D, N, ctl.u_min, ctl.u_max)) * ctl.action_scale)
             .collect();
         Ok(Prepared::<D, N> {
+            plant: cfg.systems.iter().map(|s| s.plant).collect(),
             a: cfg.systems.iter().map(|s| mat(&s.a)).collect(),
             b: cfg.systems.iter().map(|s| mat(&s.b)).collect(),
             w: cfg.systems.iter().map(|s| mat(&s.w)).collect(),

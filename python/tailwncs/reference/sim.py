@@ -228,7 +228,7 @@ class _System:
     series: list[deque[float]] = field(default_factory=list)
     arima_params: list[Array | None] = field(default_factory=list)
     arima_sigma2: Array = field(default_factory=lambda: np.zeros(0))
-    # Kalman predictor.
+    # Kalman and EKF predictors: the rolled-forward mean and covariance.
     kx: Array = field(default_factory=lambda: np.zeros(0))
     kp: Array = field(default_factory=lambda: np.zeros((0, 0)))
     # (used state, action) pairs of the online gain fit, eq. (12).
@@ -373,7 +373,7 @@ class _Sim:
         W = self.W[m]
         if self.predictor == "none":
             return s.last_rx.copy(), W.copy()
-        if self.predictor == "kalman":
+        if self.predictor in ("kalman", "ekf"):  # both roll (kx, kp) forward in update_predictor
             return s.kx.copy(), s.kp.copy()
         if self.predictor == "gpr" and self.residual:
             _, var = self.residual_gp(s, float(k))
@@ -856,13 +856,7 @@ class _Sim:
                     s.gains.append((used.copy(), u.copy()))
                 self.update_predictor(s, m, k, fresh, used, u, psi)
                 # Plant step.
-                w = mm(self.L[m], draws["plant"][k, m])
-                if self.plant[m] == "mountain_car":
-                    v_next = x[1] + u[0] + self.alpha[m] * math.sin(self.plant_b[m] * x[0]) + w[1]
-                    d_next = x[0] + v_next + w[0]
-                    s.x = np.array([d_next, v_next])
-                else:
-                    s.x = mm(self.A[m], x) + mm(self.B[m], u) + w
+                s.x = self.step_plant(m, x, u, mm(self.L[m], draws["plant"][k, m]))
                 if not np.all(np.isfinite(s.x)) or np.any(np.abs(s.x) > self.bound):
                     diverged = (k, m)
                     break
@@ -903,6 +897,27 @@ class _Sim:
                 )
         return out
 
+    def step_plant(self, m: int, x: Array, u: Array, w: Array) -> Array:
+        """System m's plant transition (``plant::step_plant``): eq. (1), or the mountain car of
+        Section V, v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1."""
+        if self.plant[m] == "mountain_car":
+            v_next = x[1] + u[0] + self.alpha[m] * math.sin(self.plant_b[m] * x[0]) + w[1]
+            d_next = x[0] + v_next + w[0]
+            return np.array([d_next, v_next])
+        return mm(self.A[m], x) + mm(self.B[m], u) + w
+
+    def ekf_step(self, m: int, x: Array, P: Array, u: Array) -> tuple[Array, Array]:
+        """predictor/ekf.rs ``ekf_step``: the plant's noise-free map and F P F^T + G W G^T with the
+        Jacobians at x; on a linear plant ``kalman``'s step (A x + B u, A P A^T + W)."""
+        A, W = self.A[m], self.W[m]
+        if self.plant[m] != "mountain_car":
+            return mm(A, x) + mm(self.B[m], u), mm(mm(A, P), A.T) + W
+        # F = df/dx at x, G = df/dw (w_2 enters delta' through v').
+        c = self.alpha[m] * self.plant_b[m] * math.cos(self.plant_b[m] * x[0])
+        F = np.array([[1.0 + c, 1.0], [c, 1.0]])
+        G = np.array([[1.0, 1.0], [0.0, 1.0]])
+        return self.step_plant(m, x, u, np.zeros(2)), mm(mm(F, P), F.T) + mm(mm(G, W), G.T)
+
     def update_predictor(
         self, s: _System, m: int, k: int, fresh: tuple[Array, Array] | None, used: Array, u: Array, psi: Array
     ) -> None:
@@ -928,6 +943,9 @@ class _Sim:
             base, P = fresh if fresh is not None else (s.kx, psi)
             s.kx = mm(self.A[m], base) + mm(self.B[m], u)
             s.kp = mm(mm(self.A[m], P), self.A[m].T) + self.W[m]
+        elif self.predictor == "ekf":
+            base, P = fresh if fresh is not None else (s.kx, psi)
+            s.kx, s.kp = self.ekf_step(m, base, P, u)
 
 
 def simulate_config(cfg: Mapping[str, Any], follow: Mapping[int, Mapping[str, Array]] | None = None) -> dict[str, Any]:

@@ -34,7 +34,21 @@ impl<const D: usize, const N: usize> Predict<D, N> for KalmanPredictor<D> {
             Some((xt, v)) => (xt, v),
             None => (self.x, obs.psi),
         };
-        self.x = model.a * base + model.b * obs.u;
-        self.p = model.a * p * model.a.transpose() + model.w;
+        (self.x, self.p) = linear_step(model, &base, &p, &obs.u);
     }
+}
+
+/// One step of the linear model from (x, P) with action u: (A x + B u, A P A^T + W). Shared with
+/// `ekf` on a linear plant, so that the two are the same operations and agree bit for bit.
+#[inline]
+pub(crate) fn linear_step<const D: usize, const N: usize>(
+    model: &Model<'_, D, N>,
+    x: &SVector<f64, D>,
+    p: &SMatrix<f64, D, D>,
+    u: &SVector<f64, N>,
+) -> (SVector<f64, D>, SMatrix<f64, D, D>) {
+    (
+        model.a * x + model.b * u,
+        model.a * p * model.a.transpose() + model.w,
+    )
 }

@@ -3,12 +3,14 @@
 //! `predict(k) -> (x_hat, Psi)` before the slot's reception, `observe(..)` after the slot.
 
 use crate::arima::ArimaWorkspace;
-use crate::config::{PredictorKind, SimConfig};
+use crate::config::{PlantKind, PredictorKind, SimConfig};
 use crate::draws::Draws;
 use nalgebra::{SMatrix, SVector};
 
-/// The controller's model of its plant (for the mountain car, its linearization).
+/// The controller's model of its plant: `a`, `b` its linear model (for the mountain car, the
+/// linearization at the equilibrium), `plant` the plant's own map (the `ekf` predictor rolls it).
 pub struct Model<'a, const D: usize, const N: usize> {
+    pub plant: PlantKind,
     pub a: &'a SMatrix<f64, D, D>,
     pub b: &'a SMatrix<f64, D, N>,
     /// Plant-noise covariance W.

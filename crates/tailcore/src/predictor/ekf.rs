@@ -1,0 +1,191 @@
+//! Extended-Kalman open-loop predictor (issue 29): rolls the plant's own noise-free map forward
+//! with the applied actions from the last reception, x_hat' = f(x_hat, u), and propagates the
+//! covariance with the map's Jacobians at the point each step starts from,
+//! P' = F P F^T + G W G^T (F = df/dx, G = df/dw). It restarts from (x_tilde, V) at a reception
+//! without fusing the prior, and P_0 = 0 since x_0 is known, as `kalman` does.
+//!
+//! - Linear plant (eq. 1): f(x, u) = A x + B u, F = A, G = I: `kalman`'s step itself
+//!   (`kalman::linear_step`), so the two agree bit for bit.
+//! - Mountain car (Section V, deviation coordinates x = [delta, v]):
+//!   v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1, so with
+//!   c = alpha b cos(b delta),
+//!   F = [[1 + c, 1], [c, 1]] (at delta = 0 the system's A, the linearization `kalman` rolls),
+//!   G = [[1, 1], [0, 1]] (w_2 enters delta' through v').
+//!
+//! Why Jacobians rather than an unscented transform (docs/model.md, the predictor's entry): the
+//! map's only nonlinearity is one sine of one coordinate, smooth on the scale of the covariance
+//! (b^2 P_delta is small after a reception), so a first-order covariance is accurate where the
+//! covariance is small; an unscented transform costs 2D + 1 = 5 evaluations of the map per step,
+//! against the 2x `kalman` budget, and on a linear plant it would not be `kalman` bit for bit.
+
+use super::kalman::linear_step;
+use super::{Context, Model, Observation, Predict, PredictionOut};
+use crate::config::{PlantKind, SimConfig};
+use crate::plant::step_plant;
+use nalgebra::{SMatrix, SVector};
+
+pub struct EkfPredictor<const D: usize> {
+    x: SVector<f64, D>,
+    p: SMatrix<f64, D, D>,
+}
+
+impl<const D: usize> EkfPredictor<D> {
+    pub fn new(x0: SVector<f64, D>) -> Self {
+        EkfPredictor {
+            x: x0,
+            p: SMatrix::zeros(),
+        }
+    }
+}
+
+/// One step of the plant's noise-free map from (x, P) with action u, and the covariance
+/// F P F^T + G W G^T with the Jacobians at x (see the module documentation).
+#[inline]
+pub fn ekf_step<const D: usize, const N: usize>(
+    model: &Model<'_, D, N>,
+    x: &SVector<f64, D>,
+    p: &SMatrix<f64, D, D>,
+    u: &SVector<f64, N>,
+) -> (SVector<f64, D>, SMatrix<f64, D, D>) {
+    match model.plant {
+        PlantKind::Linear => linear_step(model, x, p, u),
+        PlantKind::MountainCar { alpha, b } => {
+            // The plant's own map with zero noise (a validated config has D = 2, N = 1 here).
+            let xn = step_plant(model.plant, model.a, model.b, x, u, &SVector::zeros());
+            let mut f = SMatrix::<f64, D, D>::identity();
+            let mut g = SMatrix::<f64, D, D>::identity();
+            if D == 2 {
+                let c = alpha * b * (b * x[0]).cos();
+                f[(0, 0)] = 1.0 + c;
+                f[(0, 1)] = 1.0;
+                f[(1, 0)] = c;
+                g[(0, 1)] = 1.0;
+            }
+            (
+                xn,
+                f * p * f.transpose() + g * model.w * g.transpose(),
+            )
+        }
+    }
+}
+
+impl<const D: usize, const N: usize> Predict<D, N> for EkfPredictor<D> {
+    fn from_config(_cfg: &SimConfig, x0: SVector<f64, D>) -> Self {
+        EkfPredictor::new(x0)
+    }
+
+    fn predict(&mut self, _k: usize, _ctx: &mut Context<'_, '_, D, N>) -> PredictionOut<D> {
+        (self.x, self.p)
+    }
+
+    fn observe(&mut self, obs: &Observation<D, N>, model: &Model<'_, D, N>) {
+        let (base, p) = match obs.fresh {
+            Some((xt, v)) => (xt, v),
+            None => (self.x, obs.psi),
+        };
+        (self.x, self.p) = ekf_step(model, &base, &p, &obs.u);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Matrix2x1, Vector1, Vector2};
+
+    const ALPHA: f64 = 0.0025;
+    const B: f64 = 3.0;
+
+    fn car() -> (Matrix2<f64>, Matrix2x1<f64>, Matrix2<f64>) {
+        let ab = ALPHA * B;
+        (
+            Matrix2::new(1.0 + ab, 1.0, ab, 1.0),
+            Matrix2x1::new(1.0, 1.0),
+            Matrix2::new(0.02, 0.0, 0.0, 0.02),
+        )
+    }
+
+    /// The Jacobians against central differences of the plant's own map, in x and in w.
+    #[test]
+    fn jacobians_match_finite_differences_of_the_plant() {
+        let (a, bm, w) = car();
+        let plant = PlantKind::MountainCar { alpha: ALPHA, b: B };
+        let model = Model {
+            plant,
+            a: &a,
+            b: &bm,
+            w: &w,
+        };
+        let u = Vector1::new(0.7);
+        let h = 1e-6;
+        for x in [Vector2::new(0.0, 0.0), Vector2::new(0.4, -0.1), Vector2::new(-1.5, 0.3)] {
+            let fd = |dx: Vector2<f64>, dw: Vector2<f64>| {
+                let up = step_plant(plant, &a, &bm, &(x + dx), &u, &dw);
+                let dn = step_plant(plant, &a, &bm, &(x - dx), &u, &(-dw));
+                (up - dn) / (2.0 * h)
+            };
+            let mut f_num = Matrix2::zeros();
+            let mut g_num = Matrix2::zeros();
+            for j in 0..2 {
+                let mut e = Vector2::zeros();
+                e[j] = h;
+                f_num.set_column(j, &fd(e, Vector2::zeros()));
+                g_num.set_column(j, &fd(Vector2::zeros(), e));
+            }
+            // P = E_jj picks column j of F: F E_jj F^T = f_j f_j^T; the noise term is G W G^T.
+            let zero = Matrix2::zeros();
+            let (_, p0) = ekf_step(&model, &x, &zero, &u);
+            let gwg = g_num * w * g_num.transpose();
+            // Central differences of a map with third derivative <= alpha b^3: error ~ h^2.
+            assert!((p0 - gwg).abs().max() < 1e-9, "{p0} vs {gwg}");
+            for j in 0..2 {
+                let mut p = Matrix2::zeros();
+                p[(j, j)] = 1.0;
+                let (_, pj) = ekf_step(&model, &x, &p, &u);
+                let col = f_num.column(j);
+                let want = col * col.transpose() + gwg;
+                assert!((pj - want).abs().max() < 1e-8, "{pj} vs {want}");
+            }
+        }
+    }
+
+    /// At delta = 0 the Jacobian is the system's A (the linearization): the covariance step
+    /// equals A P A^T + G W G^T there.
+    #[test]
+    fn jacobian_at_the_equilibrium_is_the_linearization() {
+        let (a, bm, w) = car();
+        let model = Model {
+            plant: PlantKind::MountainCar { alpha: ALPHA, b: B },
+            a: &a,
+            b: &bm,
+            w: &w,
+        };
+        let p = Matrix2::new(0.3, 0.1, 0.1, 0.2);
+        let x = Vector2::new(0.0, 0.25);
+        let (xn, pn) = ekf_step(&model, &x, &p, &Vector1::new(-0.4));
+        let g = Matrix2::new(1.0, 1.0, 0.0, 1.0);
+        let want = a * p * a.transpose() + g * w * g.transpose();
+        assert!((pn - want).abs().max() < 1e-15);
+        // sin(0) = 0: the mean step is the linear one too, up to round-off.
+        assert!((xn - (a * x + bm * Vector1::new(-0.4))).abs().max() < 1e-15);
+    }
+
+    /// On a linear plant `ekf` is `kalman`'s step, bit for bit.
+    #[test]
+    fn linear_plant_is_the_kalman_step() {
+        let a = Matrix2::new(1.02, 0.1, 0.0, 0.95);
+        let bm = Matrix2x1::new(0.0, 0.5);
+        let w = Matrix2::new(0.02, 0.001, 0.001, 0.03);
+        let model = Model {
+            plant: PlantKind::Linear,
+            a: &a,
+            b: &bm,
+            w: &w,
+        };
+        let x = Vector2::new(-1.5, 0.5);
+        let p = Matrix2::new(0.3, 0.1, 0.1, 0.2);
+        let u = Vector1::new(0.3);
+        let (xe, pe) = ekf_step(&model, &x, &p, &u);
+        assert_eq!(xe, a * x + bm * u);
+        assert_eq!(pe, a * p * a.transpose() + w);
+    }
+}
