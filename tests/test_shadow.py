@@ -18,7 +18,7 @@ from tailwncs import InvalidInputError, Scenario
 from tailwncs.reference.sim import make_injected
 from tailwncs.sim import Method
 
-SHADOWED = ("arima", "gpr", "gpr_residual", "kalman", "none")
+SHADOWED = ("arima", "gpr", "gpr_residual", "kalman", "ekf", "none")
 
 
 @pytest.mark.parametrize(

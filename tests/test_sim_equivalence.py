@@ -280,6 +280,27 @@ def test_mountain_car() -> None:
     check(inversion, Method("control_aware", "kalman", "lqr"))
 
 
+def _cov_aware_mlp() -> dict:
+    """A small tanh MLP on (x, ln beta, ln(1 + tr Psi)): its actions read the predictor's covariance."""
+    rng = np.random.default_rng(3)
+    layers = [
+        (0.3 * rng.standard_normal((8, 4)), 0.1 * rng.standard_normal(8)),
+        (0.3 * rng.standard_normal((1, 8)), [0.0]),
+    ]
+    return mlp_policy(layers, "tanh", observation="state+age+cov")
+
+
+@pytest.mark.parametrize("scheduler", ["control_aware", "voi"])
+@pytest.mark.parametrize("policy", ["lqr", "cov_aware"])
+def test_ekf_on_the_mountain_car(scheduler: str, policy: str) -> None:
+    """The plant's own map and its Jacobians (predictor/ekf.rs) against the reference's on the
+    nonlinear plant (the parametrized tests above run ekf on a linear plant only); the actions of
+    the covariance-aware policy read its covariance."""
+    scenario = Scenario.paper(3, system={"plant": "mountain_car", "x0": [-0.5, 0.0]})
+    rust, _ = check(scenario, Method(scheduler, "ekf", _cov_aware_mlp() if policy == "cov_aware" else policy))
+    assert np.all(rust.transmissions > 0)
+
+
 @pytest.mark.simd
 def test_heterogeneous_fleet_of_mountain_cars() -> None:
     cars = BASE.replace(

@@ -701,6 +701,64 @@ fn bench_slot_loop(c: &mut Criterion) {
     g.finish();
 }
 
+/// One predictor step (predict, then observe the slot) of `kalman` and `ekf` on the mountain car
+/// (D = 2, N = 1), side by side (issue 29: `ekf` at most 2x `kalman` per predicted slot). Through
+/// the `Predictor` enum as the slot loop calls it; one iteration is V1's age cycle at M = 30, a
+/// reception then 29 slots rolled forward, and its time / 30 is the cost per predicted slot.
+fn bench_predictor(c: &mut Criterion) {
+    use tailcore::config::{PlantKind, PredictorKind, SchedulerKind};
+    use tailcore::draws::Draws;
+    use tailcore::predictor::{Context, Model, Observation, Predictor, Scratch};
+    let cfg = slot_config(1, 30, SchedulerKind::RoundRobin, PredictorKind::Kalman, 1);
+    let (a, b) = mountain_car();
+    let w = Matrix2::identity() * 0.01;
+    let model = || Model {
+        plant: PlantKind::MountainCar {
+            alpha: 0.0025,
+            b: 3.0,
+        },
+        a: &a,
+        b: &b,
+        w: &w,
+    };
+    let x0 = Vector2::new(-1.5, 0.0);
+    let rx = (Vector2::new(-0.5, 0.1), Matrix2::identity() * 0.01);
+    let u = Matrix1::new(0.05);
+    let mut g = c.benchmark_group("predictor");
+    for (name, kind) in [
+        ("kalman", PredictorKind::Kalman),
+        ("ekf", PredictorKind::Ekf),
+    ] {
+        let mut pred = Predictor::<D, 1>::from_config(&cfg, kind, x0);
+        let mut draws = Draws::new(Rng::for_run(3, 0), None, 1, 30, 1);
+        let mut scratch = Scratch::default();
+        g.bench_function(format!("{name}_mountain_car_30_slots"), |bch| {
+            bch.iter(|| {
+                for k in 0..30 {
+                    let mut ctx = Context {
+                        model: model(),
+                        m: 0,
+                        last_rx: rx.0,
+                        draws: &mut draws,
+                        scratch: &mut scratch,
+                    };
+                    let (x_hat, psi) = black_box(pred.predict(k, &mut ctx));
+                    let fresh = (k == 0).then_some(rx);
+                    let obs = Observation {
+                        k,
+                        fresh,
+                        used: fresh.map_or(x_hat, |f| f.0),
+                        u: black_box(u),
+                        psi,
+                    };
+                    pred.observe(&obs, &model());
+                }
+            })
+        });
+    }
+    g.finish();
+}
+
 /// A scorer of the shipped learned scheduler's shape (6 -> 32 -> 32 -> 1, tanh), fixed weights.
 fn scorer() -> tailcore::network::Scorer {
     use tailcore::network::{Activation, Layer};
@@ -818,6 +876,6 @@ criterion_group! {
     name = benches;
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
-        bench_policy, bench_rng, bench_slot_loop, bench_sched_env, bench_published
+        bench_policy, bench_rng, bench_slot_loop, bench_sched_env, bench_published, bench_predictor
 }
 criterion_main!(benches);

@@ -1,5 +1,5 @@
 """The scheduler leaderboard of ``tailwncs reproduce`` (issue 19): every scheduler x predictor
-{none, kalman, gpr_residual} x policy {tail, aware} at M in {6, 21} and C in {1, 2}, on the paper's
+{none, kalman, ekf, gpr_residual} x policy {tail, aware} at M in {6, 21} and C in {1, 2}, on the paper's
 mountain car and on a heterogeneous fleet of three loop classes (``data/scenarios/fleet3.toml``,
 also ``examples/fleet3.toml``), with 95% confidence intervals and the share of slots in which the
 scheduler's choice differs from max-age's; CoDesign's one-factor ablation (each component put
@@ -33,9 +33,10 @@ from .sweep import sweep
 FLEETS = ("mountain_car", "fleet3")
 LEADERBOARD_M = (6, 21)
 LEADERBOARD_C = (1, 2)
-#: The predictors of the grid: holding the last reception and the two model predictors (ARIMA and
-#: the state GP lose to holding on equal data, docs/model.md decision 27, and cost most).
-LEADERBOARD_PREDICTORS = ("none", "kalman", "gpr_residual")
+#: The predictors of the grid: holding the last reception and the model predictors (the linearized
+#: rollout, the plant's own map, decision 28, and the residual GP; ARIMA and the state GP lose to
+#: holding on equal data, docs/model.md decision 27, and cost most).
+LEADERBOARD_PREDICTORS = ("none", "kalman", "ekf", "gpr_residual")
 LEADERBOARD_POLICIES = ("tail", "aware")
 COLUMNS = [
     "fleet",
@@ -213,8 +214,8 @@ def leaderboard_section(
     lines = [
         "## Scheduler leaderboard",
         "",
-        f"Every scheduler x predictor {{none, kalman, gpr_residual}} x policy {{tail, aware}}, {runs} runs each "
-        "(`leaderboard.csv` has every row). Total cost per system with its 95% CI; `differs` is the "
+        f"Every scheduler x predictor {{{', '.join(LEADERBOARD_PREDICTORS)}}} x policy {{tail, aware}}, "
+        f"{runs} runs each (`leaderboard.csv` has every row). Total cost per system with its 95% CI; `differs` is the "
         "share of slots in which the scheduler sent another set of systems than max-age would. "
         f"CoDesign = {cd.scheduler} + {cd.predictor} + {cd.policy} (chosen on seed 1, never reported).",
         "",

@@ -46,7 +46,7 @@ PAPER_ONLY = ("V1+A", "CoDesign")
 # The residual GP of Full+ keeps the paper's GPR (periodic kernel, fixed ML hyperparameters, the
 # last receptions) in both settings: the authors' per-slot series refit models states, not residuals.
 RESIDUAL_GPR = ("gpr_kernel", "gpr_hyper", "gpr_h", "gpr_l", "gpr_s", "gpr_noise", "gpr_data", "gpr_window", "gpr_lag")
-PREDICTORS_FIG = ("none", "arima", "gpr", "gpr_residual", "kalman")
+PREDICTORS_FIG = ("none", "arima", "gpr", "gpr_residual", "kalman", "ekf")
 PAPER = {
     "reduction_vs_V1": {6: 0.15, 21: 0.22},
     "control_ratio_M6": {"V1": 4.3, "V2": 2.8},
