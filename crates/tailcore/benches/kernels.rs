@@ -702,9 +702,12 @@ fn bench_slot_loop(c: &mut Criterion) {
 }
 
 /// One predictor step (predict, then observe the slot) of `kalman` and `ekf` on the mountain car
-/// (D = 2, N = 1), side by side (issue 29: `ekf` at most 2x `kalman` per predicted slot). Through
-/// the `Predictor` enum as the slot loop calls it; one iteration is V1's age cycle at M = 30, a
-/// reception then 29 slots rolled forward, and its time / 30 is the cost per predicted slot.
+/// (D = 2, N = 1), side by side (issue 29: `ekf` at most 2x `kalman` per predicted slot), through
+/// the `Predictor` enum as the slot loop calls it; time / 30 is the cost per predicted slot.
+/// `_30_slots`: one predictor over V1's age cycle at M = 30 (a reception, then 29 slots rolled
+/// forward), each step waiting for the last (its latency); `_30_systems`: one slot of 30
+/// independent predictors, one of them receiving, as the slot loop steps a slot's systems (their
+/// throughput: a predictor's next step comes a whole slot of other work later).
 fn bench_predictor(c: &mut Criterion) {
     use tailcore::config::{PlantKind, PredictorKind, SchedulerKind};
     use tailcore::draws::Draws;
@@ -753,6 +756,34 @@ fn bench_predictor(c: &mut Criterion) {
                     };
                     pred.observe(&obs, &model());
                 }
+            })
+        });
+        let mut preds: Vec<_> = (0..30)
+            .map(|_| Predictor::<D, 1>::from_config(&cfg, kind, x0))
+            .collect();
+        let mut k = 0usize;
+        g.bench_function(format!("{name}_mountain_car_30_systems"), |bch| {
+            bch.iter(|| {
+                for (m, pred) in preds.iter_mut().enumerate() {
+                    let mut ctx = Context {
+                        model: model(),
+                        m,
+                        last_rx: rx.0,
+                        draws: &mut draws,
+                        scratch: &mut scratch,
+                    };
+                    let (x_hat, psi) = black_box(pred.predict(k, &mut ctx));
+                    let fresh = (k % 30 == m).then_some(rx);
+                    let obs = Observation {
+                        k,
+                        fresh,
+                        used: fresh.map_or(x_hat, |f| f.0),
+                        u: black_box(u),
+                        psi,
+                    };
+                    pred.observe(&obs, &model());
+                }
+                k += 1;
             })
         });
     }

@@ -912,11 +912,16 @@ class _Sim:
         A, W = self.A[m], self.W[m]
         if self.plant[m] != "mountain_car":
             return mm(A, x) + mm(self.B[m], u), mm(mm(A, P), A.T) + W
-        # F = df/dx at x, G = df/dw (w_2 enters delta' through v').
+        # F = df/dx at x; G W G^T with G = df/dw = [[1, 1], [0, 1]] (w_2 enters delta' through v').
         c = self.alpha[m] * self.plant_b[m] * math.cos(self.plant_b[m] * x[0])
         F = np.array([[1.0 + c, 1.0], [c, 1.0]])
-        G = np.array([[1.0, 1.0], [0.0, 1.0]])
-        return self.step_plant(m, x, u, np.zeros(2)), mm(mm(F, P), F.T) + mm(mm(G, W), G.T)
+        gwg = np.array(
+            [
+                [(W[0, 0] + W[1, 0]) + (W[0, 1] + W[1, 1]), W[0, 1] + W[1, 1]],
+                [W[1, 0] + W[1, 1], W[1, 1]],
+            ]
+        )
+        return self.step_plant(m, x, u, np.zeros(2)), mm(mm(F, P), F.T) + gwg
 
     def update_predictor(
         self, s: _System, m: int, k: int, fresh: tuple[Array, Array] | None, used: Array, u: Array, psi: Array

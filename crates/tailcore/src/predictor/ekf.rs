@@ -7,7 +7,8 @@
 //! - Linear plant (eq. 1): f(x, u) = A x + B u, F = A, G = I: `kalman`'s step itself
 //!   (`kalman::linear_step`), so the two agree bit for bit.
 //! - Mountain car (Section V, deviation coordinates x = [delta, v]):
-//!   v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1, so with
+//!   v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1 (`plant::step_plant`; here
+//!   with w = 0 and one branch-free sin/cos of b delta for the map and its Jacobian), so with
 //!   c = alpha b cos(b delta),
 //!   F = [[1 + c, 1], [c, 1]] (at delta = 0 the system's A, the linearization `kalman` rolls),
 //!   G = [[1, 1], [0, 1]] (w_2 enters delta' through v').
@@ -21,8 +22,11 @@
 use super::kalman::linear_step;
 use super::{Context, Model, Observation, Predict, PredictionOut};
 use crate::config::{PlantKind, SimConfig};
-use crate::plant::step_plant;
+use crate::fastmath::sin_cos_turns;
 use nalgebra::{SMatrix, SVector};
+
+/// 1 / (2 pi): the angle b delta in turns.
+const FRAC_1_TAU: f64 = 0.5 / std::f64::consts::PI;
 
 pub struct EkfPredictor<const D: usize> {
     x: SVector<f64, D>,
@@ -49,23 +53,30 @@ pub fn ekf_step<const D: usize, const N: usize>(
 ) -> (SVector<f64, D>, SMatrix<f64, D, D>) {
     match model.plant {
         PlantKind::Linear => linear_step(model, x, p, u),
-        PlantKind::MountainCar { alpha, b } => {
-            // The plant's own map with zero noise (a validated config has D = 2, N = 1 here).
-            let xn = step_plant(model.plant, model.a, model.b, x, u, &SVector::zeros());
+        // A validated config has D = 2, N = 1 for the mountain car.
+        PlantKind::MountainCar { alpha, b } if D == 2 => {
+            // sin and cos of one angle in one branch-free evaluation: two libm calls would cost
+            // the predictor 3x `kalman` per slot (benches/README.md). Within ~1e-16 max(1, |b
+            // delta|) of libm's (the angle's rounding to turns), i.e. the plant's map
+            // (`plant::step_plant`, w = 0) to round-off.
+            let (sin, cos) = sin_cos_turns(b * x[0] * FRAC_1_TAU);
+            let mut xn = *x;
+            xn[1] = x[1] + u[0] + alpha * sin;
+            xn[0] = x[0] + xn[1];
+            let c = alpha * b * cos;
             let mut f = SMatrix::<f64, D, D>::identity();
-            let mut g = SMatrix::<f64, D, D>::identity();
-            if D == 2 {
-                let c = alpha * b * (b * x[0]).cos();
-                f[(0, 0)] = 1.0 + c;
-                f[(0, 1)] = 1.0;
-                f[(1, 0)] = c;
-                g[(0, 1)] = 1.0;
-            }
-            (
-                xn,
-                f * p * f.transpose() + g * model.w * g.transpose(),
-            )
+            f[(0, 0)] = 1.0 + c;
+            f[(0, 1)] = 1.0;
+            f[(1, 0)] = c;
+            // G W G^T with G = [[1, 1], [0, 1]], written out (4 additions, not two products).
+            let w = model.w;
+            let mut gwg = *w;
+            gwg[(0, 0)] = (w[(0, 0)] + w[(1, 0)]) + (w[(0, 1)] + w[(1, 1)]);
+            gwg[(0, 1)] = w[(0, 1)] + w[(1, 1)];
+            gwg[(1, 0)] = w[(1, 0)] + w[(1, 1)];
+            (xn, f * p * f.transpose() + gwg)
         }
+        PlantKind::MountainCar { .. } => unreachable!("the mountain car is validated to D = 2"),
     }
 }
 
@@ -90,6 +101,7 @@ impl<const D: usize, const N: usize> Predict<D, N> for EkfPredictor<D> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plant::step_plant;
     use nalgebra::{Matrix2, Matrix2x1, Vector1, Vector2};
 
     const ALPHA: f64 = 0.0025;
@@ -145,6 +157,42 @@ mod tests {
                 let want = col * col.transpose() + gwg;
                 assert!((pj - want).abs().max() < 1e-8, "{pj} vs {want}");
             }
+        }
+    }
+
+    /// The branch-free sin/cos of the angle in turns against libm's at negative and large
+    /// angles too: the kernel's 1e-15 plus the angle's rounding to turns, eps |theta|.
+    #[test]
+    fn sin_cos_in_turns_is_libm_to_round_off() {
+        for i in -200_000..=200_000 {
+            let theta = i as f64 * 0.005_123;
+            let (s, c) = sin_cos_turns(theta * FRAC_1_TAU);
+            let tol = 1e-15 + f64::EPSILON * theta.abs();
+            assert!((s - theta.sin()).abs() <= tol, "sin {theta}: {s} vs {}", theta.sin());
+            assert!((c - theta.cos()).abs() <= tol, "cos {theta}: {c} vs {}", theta.cos());
+        }
+    }
+
+    /// The mean step is the plant's map with zero noise to that round-off (alpha times the sine's
+    /// error, plus one rounding of each sum).
+    #[test]
+    fn mean_is_the_plant_map_without_noise() {
+        let (a, bm, w) = car();
+        let plant = PlantKind::MountainCar { alpha: ALPHA, b: B };
+        let model = Model {
+            plant,
+            a: &a,
+            b: &bm,
+            w: &w,
+        };
+        for i in -400..=400 {
+            let x = Vector2::new(i as f64 * 0.731, 0.01 * i as f64);
+            let u = Vector1::new(0.3);
+            let (xn, _) = ekf_step(&model, &x, &Matrix2::zeros(), &u);
+            let want = step_plant(plant, &a, &bm, &x, &u, &Vector2::zeros());
+            let sin_err = 1e-15 + f64::EPSILON * (B * x[0]).abs();
+            let tol = ALPHA * sin_err + 2.0 * f64::EPSILON * (xn[0].abs() + xn[1].abs());
+            assert!((xn - want).abs().max() <= tol, "{xn} vs {want}");
         }
     }
 
