@@ -17,6 +17,7 @@ import pytest
 import tailwncs
 from tailwncs import Method, Scenario
 from tailwncs.cli import build_parser, main
+from tailwncs.experiments.leaderboard import LEADERBOARD_PREDICTORS
 from tailwncs.sim import METRICS, SCHEDULERS
 
 if sys.version_info >= (3, 11):
@@ -326,8 +327,9 @@ def test_reproduce_outputs(reproduced: Path) -> None:
     pred = _read_summary(out / "prediction_error.csv")
     assert {r["view"] for r in pred} == {"own loop", "equal data"}
     board = _read_summary(out / "leaderboard" / "leaderboard.csv")
-    # (mountain car, fleet) x M in (6, 21) x C in (1, 2) x every scheduler x 3 predictors x 2 policies
-    assert len(board) == 2 * 2 * 2 * len(SCHEDULERS) * 3 * 2
+    # (mountain car, fleet) x M in (6, 21) x C in (1, 2) x every scheduler x the grid's predictors x 2 policies
+    assert len(board) == 2 * 2 * 2 * len(SCHEDULERS) * len(LEADERBOARD_PREDICTORS) * 2
+    assert {r["predictor"] for r in board} == set(LEADERBOARD_PREDICTORS) >= {"kalman", "ekf"}
     assert {r["scheduler"] for r in board} == set(SCHEDULERS)
     assert all(0.0 <= float(r["differs_from_max_age"]) <= 1.0 for r in board)
     # written from the resumable store: one part (a chunk of every run) per point
