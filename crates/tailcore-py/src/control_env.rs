@@ -378,6 +378,7 @@ impl InformationCore {
                 n,
                 a: plant_arrays.a.clone(),
                 b: plant_arrays.b.clone(),
+                plant: plant_arrays.kind,
                 w: flat(&w),
                 predictor: PredictorKind::from_name(predictor).py_err(py)?,
                 gpr_kernel: Kernel::from_name(gpr_kernel).py_err(py)?,

@@ -19,7 +19,7 @@
 //! the system), so the environments keep their own generators' streams.
 
 use crate::channel::{channel_from_normals, gram, mmse_cov_info, mmse_estimate, transmit_power};
-use crate::config::{ChannelConfig, GprData, GprOptions, PredictorKind, MAX_ACTION_DIM};
+use crate::config::{ChannelConfig, GprData, GprOptions, PlantKind, PredictorKind, MAX_ACTION_DIM};
 use crate::draws::Draws;
 use crate::error::{check_finite, Error, Result};
 use crate::gpr::{GprHyper, Kernel, RefitBounds};
@@ -49,6 +49,8 @@ pub struct InfoSpec {
     pub a: Vec<f64>,
     pub b: Vec<f64>,
     pub w: Vec<f64>,
+    /// The plant, whose own map the `ekf` predictor rolls forward.
+    pub plant: PlantKind,
     pub predictor: PredictorKind,
     /// The GPR predictors' kernel, fixed hyperparameters and window of receptions.
     pub gpr_kernel: Kernel,
@@ -131,6 +133,7 @@ struct Batch<const D: usize, const N: usize> {
     a: SMatrix<f64, D, D>,
     b: SMatrix<f64, D, N>,
     w: SMatrix<f64, D, D>,
+    plant: PlantKind,
     kind: PredictorKind,
     gpr: GprOptions,
     input: PolicyInput,
@@ -180,6 +183,7 @@ impl<const D: usize, const N: usize> Batch<D, N> {
             a: mat(&spec.a),
             b: SMatrix::<f64, D, N>::from_row_slice(&spec.b),
             w: mat(&spec.w),
+            plant: spec.plant,
             kind: spec.predictor,
             gpr: GprOptions {
                 kernel: spec.gpr_kernel,
@@ -223,7 +227,8 @@ impl<const D: usize, const N: usize> Batch<D, N> {
                 Predictor::GprResidual(ResidualGpr::new(g.kernel, g.hyper, g.window, x0))
             }
             PredictorKind::None => Predictor::None(NoPrediction),
-            PredictorKind::Arima => unreachable!("refused by InfoBatch::new"),
+            // Not yet a training predictor: the reference's information stage has no plant map.
+            PredictorKind::Arima | PredictorKind::Ekf => unreachable!("refused by InfoBatch::new"),
         }
     }
 
@@ -243,6 +248,7 @@ impl<const D: usize, const N: usize> Batch<D, N> {
                 a: &self.a,
                 b: &self.b,
                 w: &self.w,
+                plant: self.plant,
             },
             m: 0,
             last_rx: e.last_rx,
@@ -324,6 +330,7 @@ impl<const D: usize, const N: usize> Stage for Batch<D, N> {
             a: &self.a,
             b: &self.b,
             w: &self.w,
+            plant: self.plant,
         };
         e.predictor.observe(&obs, &model);
         if let Some((xt, _)) = e.fresh {
@@ -563,7 +570,7 @@ impl InfoBatch {
 mod tests {
     use super::*;
     use crate::channel::{ChannelKind, PowerPolicy};
-    use crate::config::{PlantKind, ReceiverKind, TailKind};
+    use crate::config::{ReceiverKind, TailKind};
 
     const A: [f64; 4] = [1.0075, 1.0, 0.0075, 1.0];
     const B: [f64; 2] = [1.0, 1.0];
@@ -578,6 +585,7 @@ mod tests {
             a: A.to_vec(),
             b: B.to_vec(),
             w: W.to_vec(),
+            plant: PlantKind::Linear,
             predictor,
             gpr_kernel: Kernel::Periodic,
             gpr_hyper: GprHyper {
