@@ -711,25 +711,7 @@ class Result:
     def concat(parts: list[Result]) -> Result:
         """Joins the results of consecutive run chunks of one simulation."""
         first = parts[0]
-        cat = {
-            k: np.concatenate([getattr(p, k) for p in parts])
-            for k in (
-                "stability_cost",
-                "control_cost",
-                "comm_cost",
-                "aoi",
-                "power",
-                "diverged_slot",
-                "diverged_system",
-                "z_fallbacks",
-                "gain_fallbacks",
-                "transmissions",
-                "successes",
-                "ca_differs",
-                "pred_err_sq",
-                "pred_err_n",
-            )
-        }
+        cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in (*PER_SYSTEM_FIELDS, *PER_RUN_FIELDS)}
         traj: dict[int, dict[str, np.ndarray]] = {}
         for p in parts:
             traj.update(p.trajectories)
