@@ -169,3 +169,28 @@ def test_recorded_training_commands_use_placeholders() -> None:
     ]
     assert portable_argv(["--out", "relative/dir"]) == ["--out", "DIR"]
     assert not MACHINE_PATH.search(portable_command(argv))
+
+
+def test_no_tracked_file_points_outside_the_repository() -> None:
+    """No tracked text file names the design notes kept outside the repository, nor this
+    checkout's or this user's absolute path (the checks above cover package data by pattern;
+    this one covers the docs, the code, the tools and the examples too)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    files = subprocess.run(["git", "ls-files"], cwd=root, capture_output=True, text=True, check=True).stdout.split()
+    outside = ["DESIGN" + ".md", "STYLE" + ".md", str(root) + "/"]
+    if len(Path.home().parts) > 1:  # a home of "/" would match every URL
+        outside.append(str(Path.home()) + "/")
+    found = []
+    for name in files:
+        path = root / name
+        # This file holds machine paths on purpose: the detector's examples above.
+        if name == "tests/test_package_data.py" or path.suffix in {".png", ".so", ".parquet"} or not path.is_file():
+            continue
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            continue
+        found += [f"{name}: {s}" for s in outside if s in text]
+    assert found == []
