@@ -262,6 +262,7 @@ CHOICES = {
     "arima_data": ["series", "as_published"],
     "receiver": ["mmse", "as_published"],
     "last_system_bound": [False, True],
+    "loss_aware": [False, True],
     "tail_policy": ["tail", "classic", "lqr", "zero", "authors_tail", "tail_stale21", "tail_mc", "tail_age"],
     "classic_policy": ["tail", "classic", "lqr", "zero", "authors_classic", "classic_mc"],
     "aware_policy": ["tail_age", "tail_rr", "tail", "lqr", "zero"],

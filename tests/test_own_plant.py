@@ -273,8 +273,9 @@ def test_import_tailwncs_needs_no_python_control() -> None:
 
 def test_sweep_stores_written_before_the_continuous_fields_keep_their_hash() -> None:
     """A discrete plant's scenario hashes as before ``Ac``, ``Bc``, ``dt``, ``discretization``,
-    ``path_loss_db`` and ``fading_rho`` existed (its store resumes); a continuous model's fields,
-    and a path loss or a fading correlation that is not the default, are hashed."""
+    ``path_loss_db``, ``fading_rho`` and ``loss_aware`` existed (its store resumes); a continuous
+    model's fields, and a path loss, a fading correlation or loss-aware pricing that is not the
+    default, are hashed."""
     from tailwncs.experiments.sweep import scenario_hash
 
     sc = Scenario.paper(3)
@@ -282,9 +283,10 @@ def test_sweep_stores_written_before_the_continuous_fields_keep_their_hash() -> 
     for s in data["systems"]:
         for k in ("Ac", "Bc", "dt", "discretization", "path_loss_db"):
             del s[k]
-    del data["fading_rho"]
+    del data["fading_rho"], data["loss_aware"]
     assert scenario_hash(sc) == hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
     assert scenario_hash(Scenario.paper(2, system=GOOD)) != scenario_hash(Scenario.paper(2, system={**GOOD, "dt": 0.2}))
     assert scenario_hash(sc) != scenario_hash(sc.replace(fading_rho=0.5))
+    assert scenario_hash(sc) != scenario_hash(sc.replace(loss_aware=True))
     far = sc.replace(systems=[{**sc.systems[0].model_dump(), "path_loss_db": 3.0}] * 3)
     assert scenario_hash(sc) != scenario_hash(far)

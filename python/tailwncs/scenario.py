@@ -417,6 +417,11 @@ class Scenario(BaseModel):
     #: Gauss-Markov channel h(k+1) = rho h(k) + sqrt(1 - rho^2) w(k) (0: i.i.d. block fading, the
     #: paper's; :func:`jakes_rho` gives Jakes' rho = J0(2 pi f_d T); docs/model.md, "Channel").
     fading_rho: Annotated[Real, Field(ge=0, lt=1)] = 0.0
+    #: ``whittle``, ``voi`` and ``dpp`` price each system's success probability, the chance that
+    #: its channel reaches gamma_0 in a slot at its path loss (closed form; docs/model.md decision
+    #: 30): the Whittle index for a channel known before scheduling, and the value of
+    #: information over the expected wait for the next reachable slot.
+    loss_aware: Annotated[bool, Strict()] = False
     #: Every system's stability bound G_l (and, for the schedulers that price a reception, its
     #: gain) is the last system's, as in ``Proposed.py`` and ``LQR.py`` (docs/model.md decision 26).
     last_system_bound: Annotated[bool, Strict()] = False

@@ -355,6 +355,7 @@ def build_config(
             "dpp_aoi_budget": float(scenario.dpp_aoi_budget or scenario.num_systems),
             "dpp_power_budget": scenario.dpp_power_budget,
             "last_system_bound": bool(scenario.last_system_bound),
+            "loss_aware": bool(scenario.loss_aware),
         },
         "predictor": {
             "kind": "gpr_residual" if residual else meth.predictor,

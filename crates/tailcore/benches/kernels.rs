@@ -603,6 +603,7 @@ fn slot_config(
             dpp_aoi_budget: m as f64,
             dpp_power_budget: 0.5,
             last_system_bound: false,
+            loss_aware: false,
         },
         predictor: PredictorConfig {
             kind: predictor,

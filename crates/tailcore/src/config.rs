@@ -492,6 +492,12 @@ pub struct SchedulerConfig {
     /// gain) is the last system's, as `Proposed.py` and `LQR.py` compute it (`m_u_sup` and the
     /// gain read after their system loops).
     pub last_system_bound: bool,
+    /// `whittle`, `voi` and `dpp` price each system's success probability, the chance that its
+    /// channel reaches gamma_0 in a slot (`channel::success_probability`; docs/model.md decision
+    /// 30). Off: the rules of decisions 21-23, which take a scheduled eligible system as received
+    /// and say nothing of how rarely a far sensor is eligible.
+    #[serde(default)]
+    pub loss_aware: bool,
 }
 
 impl SchedulerConfig {

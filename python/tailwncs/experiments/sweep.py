@@ -208,7 +208,7 @@ _LATER_SYSTEM_FIELDS = ("Ac", "Bc", "dt", "discretization")
 #: Fields added later, left out of the hash at their default so the stores written before them
 #: resume: per system, and of the scenario.
 _LATER_SYSTEM_DEFAULTS = {"path_loss_db": 0.0}
-_LATER_DEFAULTS = {"fading_rho": 0.0}
+_LATER_DEFAULTS = {"fading_rho": 0.0, "loss_aware": False}
 
 
 def scenario_hash(scenario: Scenario) -> str:

@@ -29,7 +29,9 @@ __all__ = [
     "mmse",
     "mw_to_dbm",
     "snr",
+    "success_probability",
     "transmit_power",
+    "upper_gamma_regularized",
 ]
 
 
@@ -280,3 +282,48 @@ def receive_as_published(F: ArrayLike, S: ArrayLike, p: float, n0: float, x: Arr
     if not np.all(np.isfinite(out)):
         raise np.linalg.LinAlgError("non-finite estimate")
     return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Success probability given the CSI (channel.rs ``success_probability``, docs/model.md decision 30).
+# ----------------------------------------------------------------------------------------------
+
+
+def upper_gamma_regularized(twice_a: int, x: float) -> float:
+    """``Q(a, x)`` for ``a = twice_a / 2`` an integer or half-integer: ``e^-x sum_{j<n} x^j / j!``
+    and ``erfc(sqrt x) + e^-x sum_{j<n} x^(j+1/2) / Gamma(j + 3/2)`` (Abramowitz and Stegun 6.5.13,
+    6.5.18), with the terms in channel.rs's order."""
+    from .scheduler import erfc
+
+    if x <= 0.0:
+        return 1.0
+    n, half = twice_a // 2, twice_a % 2 == 1
+    if half:
+        term, base = math.sqrt(x) / (0.5 * math.sqrt(math.pi)), erfc(math.sqrt(x))
+    else:
+        term, base = 1.0, 0.0
+    a0 = 1.5 if half else 1.0
+    total = 0.0
+    for j in range(n):
+        if j > 0:
+            term *= x / (j - 1.0 + a0)
+        total += term
+    return min(max(base + math.exp(-x) * total, 0.0), 1.0)
+
+
+def success_probability(channel: dict, d: int, gain: float) -> float:
+    """The probability that a system of mean channel power gain ``gain`` reaches gamma_0 on at
+    least one of the ``channel["channels"]`` sub-channels in a slot: ``||H||_F^2 / gain`` is
+    Gamma(D^2, 1) (complex) or chi-square with D^2 degrees (real), and the threshold is
+    ``t = gamma_0 N0 omega / p`` with p the fixed power or P_max (truncated inversion)."""
+    pw = channel["power"]
+    p = float(pw["p_mw"]) if pw["kind"] == "fixed" else float(channel["p_max_mw"])
+    t = float(channel["gamma0"]) * float(channel["n0"]) * float(channel["bandwidth"]) / (p * float(gain))
+    if channel["kind"] == "complex":
+        q = upper_gamma_regularized(2 * d * d, t)
+    else:
+        q = upper_gamma_regularized(d * d, 0.5 * t)
+    if not math.isfinite(q):
+        return 0.0
+    c = int(channel["channels"])
+    return q if c == 1 else 1.0 - (1.0 - q) ** c

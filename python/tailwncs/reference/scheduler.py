@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._convert import boolean_array, integer, scalar
 from ._linalg import mm, trace
+from ..errors import NotSchurStableError
 from .channel import array_nd, check_finite, check_nonnegative, check_positive, invalid
 
 Array = NDArray[np.float64]
@@ -202,6 +203,25 @@ def rank(
     if scheduler == "max_age":
         return top_by(beta, eligible, want, lambda a, b: a > b)
     assert score is not None
+    if scheduler == "whittle" and any(float(x) == math.inf for x in np.asarray(score)):
+        # Loops past their critical loss rate first, oldest first (whittle.rs ``choose``).
+        sc_, el_ = [float(x) for x in np.asarray(score)], [bool(x) for x in np.asarray(eligible)]
+        out_: list[int] = []
+        for _ in range(want):
+            best_: int | None = None
+            for m_ in range(m):
+                if not el_[m_] or m_ in out_:
+                    continue
+                if best_ is None:
+                    best_ = m_
+                    continue
+                a_, b_ = sc_[m_], sc_[best_]
+                if (beta[m_] > beta[best_]) if (a_ == math.inf and b_ == math.inf) else (a_ > b_ or math.isnan(b_)):
+                    best_ = m_
+            if best_ is None:
+                break
+            out_.append(best_)
+        return out_
     if scheduler in ("voi", "whittle"):
         return top_by(score, eligible, want, lambda a, b: a > b or math.isnan(b))
     if scheduler == "learned":
@@ -460,40 +480,80 @@ def voi_value(
 class WhittleIndex:
     """The Whittle index ``W(h) = h f(h+1) - sum_{j=1..h} f(j)`` with ``f(h) = tr(Q E_h)``,
     ``E_h = sum_{j<h} A^j W A^j^T`` (Tripathi and Modiano, Allerton 2019), per system, carried
-    incrementally and reset on a reception."""
+    incrementally and reset on a reception. With success probabilities ``p`` (``loss_aware``,
+    whittle.rs): ``W_p(h) = p G(h+1) (h - 1 + 1/p) - S(h-1) - G(h)``, ``G(h) = tr(P E_h) +
+    ((1-p)/p) tr(P W)``, ``P = Q + (1-p) A^T P A``; +inf past the critical loss rate
+    ``(1-p) rho(A)^2 >= 1``; Tripathi and Modiano's where ``p = 1``."""
 
-    def __init__(self, A: list[Array], W: list[Array], Q: list[Array]) -> None:
+    def __init__(self, A: list[Array], W: list[Array], Q: list[Array], p: list[float] | None = None) -> None:
+        from .lyapunov import dlyap
+
         self.A = [np.asarray(a, dtype=np.float64) for a in A]
         self.W = [np.asarray(w, dtype=np.float64) for w in W]
         self.Q = [np.asarray(q, dtype=np.float64) for q in Q]
         m = len(self.A)
         self.e_next: list[Array] = [np.zeros_like(a) for a in self.A]
         self.f_next, self.f_sum, self.index = np.zeros(m), np.zeros(m), np.zeros(m)
+        self.p = None if p is None else [float(x) for x in p]
+        self.P: list[Array | None] = [None] * m
+        self.g0 = np.zeros(m)
+        self.s_prev, self.g_cur, self.g_next = np.zeros(m), np.zeros(m), np.zeros(m)
+        if self.p is not None:
+            for i, pi in enumerate(self.p):
+                if pi >= 1.0:
+                    continue
+                try:
+                    if not pi > 0.0:
+                        raise NotSchurStableError("never reachable")
+                    self.P[i] = dlyap(math.sqrt(1.0 - pi) * self.A[i], self.Q[i])
+                    self.g0[i] = (1.0 - pi) / pi * self._tr_of(self.P[i], self.W[i])
+                except NotSchurStableError:
+                    self.g0[i] = math.inf
         for i in range(m):
             self.reset(i)
 
-    def _tr(self, i: int, e: Array) -> float:
-        q, d = self.Q[i], e.shape[0]
+    @staticmethod
+    def _tr_of(q: Array, e: Array) -> float:
+        d = e.shape[0]
         t = 0.0
         for r in range(d):
             for c in range(d):
                 t += float(q[r, c]) * float(e[c, r])
         return t
 
+    def _tr(self, i: int, e: Array) -> float:
+        return self._tr_of(self.Q[i], e)
+
+    def _lossy(self, i: int, h: float) -> float | None:
+        if self.p is None or (self.P[i] is None and self.g0[i] != math.inf):
+            return None
+        if self.P[i] is None:
+            return math.inf
+        p, g0 = self.p[i], float(self.g0[i])
+        return p * (float(self.g_next[i]) + g0) * (h - 1.0 + 1.0 / p) - float(self.s_prev[i]) - (float(self.g_cur[i]) + g0)
+
     def reset(self, i: int) -> None:
         """Age 1: sum f(1), E_2 = A W A^T + W, f_next = f(2)."""
         self.e_next[i] = self.W[i].copy()
         self.f_sum[i] = 0.0
         self.f_next[i] = self._tr(i, self.e_next[i])
+        P = self.P[i]
+        self.g_next[i] = 0.0 if P is None else self._tr_of(P, self.e_next[i])
         self.advance(i)
-        self.index[i] = self.f_next[i] - self.f_sum[i]
+        lossy = self._lossy(i, 1.0)
+        self.index[i] = self.f_next[i] - self.f_sum[i] if lossy is None else lossy
 
     def advance(self, i: int) -> None:
         """Age h to h + 1: f_sum += f(h+1), E_{h+2} = A E_{h+1} A^T + W."""
+        self.s_prev[i] = self.f_sum[i]
+        self.g_cur[i] = self.g_next[i]
         self.f_sum[i] += self.f_next[i]
         a = self.A[i]
         self.e_next[i] = mm(mm(a, self.e_next[i]), a.T) + self.W[i]
         self.f_next[i] = self._tr(i, self.e_next[i])
+        P = self.P[i]
+        if P is not None:
+            self.g_next[i] = self._tr_of(P, self.e_next[i])
 
     def update(self, beta_now: ArrayLike) -> None:
         """After a slot, with every system's AoI beta(k)."""
@@ -502,7 +562,8 @@ class WhittleIndex:
                 self.reset(i)
             else:
                 self.advance(i)
-                self.index[i] = float(b) * self.f_next[i] - self.f_sum[i]
+                lossy = self._lossy(i, float(b))
+                self.index[i] = float(b) * self.f_next[i] - self.f_sum[i] if lossy is None else lossy
 
 
 # -- drift-plus-penalty on the control cost (dpp.rs) --------------------------------------------

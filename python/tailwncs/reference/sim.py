@@ -45,6 +45,7 @@ from .channel import (
     is_positive_definite,
     mmse,
     receive_as_published,
+    success_probability,
     transmit_power,
 )
 from .gpr import _fit_ml, posterior
@@ -327,6 +328,12 @@ class _Sim:
         self.fading_rho = float(ch.get("fading_rho", 0.0))
         self.fading_innov = math.sqrt(1.0 - self.fading_rho * self.fading_rho)
         self.amp = [math.sqrt(float(s.get("gain", 1.0))) for s in systems]
+        # With ``loss_aware``, every system's success probability (docs/model.md decision 30).
+        self.success = (
+            [success_probability(ch, self.d, float(s.get("gain", 1.0))) for s in systems]
+            if sc.get("loss_aware", False)
+            else None
+        )
         self._fade: list[Array | None] = [None] * self.m
         self.scheduler = sc["kind"]
         # The residual GP is the GP predictor over the model rollout's residuals.
@@ -612,6 +619,9 @@ class _Sim:
                 )  # fmt: skip
         if self.scheduler == "control_aware" and shared is not None:
             out["gl"][:] = out["gl"][M - 1]  # m_u_sup, read after the system loop
+        if self.success is not None and self.scheduler in ("voi", "dpp"):
+            # VoI_m / p_m (voi.rs ``weigh``).
+            value = np.array([float(value[m]) * (1.0 / p if (p := self.success[m]) > 0.0 else math.inf) for m in range(M)])
         if self.scheduler == "control_aware":
             out["score"] = ca_weights(np.array([s.queues for s in st]), betas, up["p_hat"])
         elif self.scheduler == "voi":
@@ -730,7 +740,7 @@ class _Sim:
         diverged: tuple[int, int] | None = None
 
         ca_differs = 0
-        whittle = WhittleIndex(self.A, self.W, self.Q) if self.scheduler == "whittle" else None
+        whittle = WhittleIndex(self.A, self.W, self.Q, self.success) if self.scheduler == "whittle" else None
         dpp_z, dpp_zp = np.zeros(M), 0.0
         pred_err_sq, pred_err_n = np.zeros(AGE_BINS), np.zeros(AGE_BINS, dtype=np.int64)
         for k in range(K):

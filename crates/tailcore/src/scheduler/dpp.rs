@@ -15,6 +15,7 @@
 //! minimised by the eligible system of least weight if that weight is negative, else by silence
 //! (on C sub-channels, by the C least negative).
 //! Large V favours the control cost; small V the budgets, so V moves along a cost/AoI/power curve.
+//! With `loss_aware` the value is VoI_m / p_m, as in voi.rs.
 
 use super::{want, Outcome, Schedule, SlotView};
 use crate::config::SimConfig;
@@ -28,6 +29,8 @@ pub struct Dpp {
     pub z_age: Vec<f64>,
     pub z_power: f64,
     weights: Vec<f64>,
+    /// 1/p_m per system, with `loss_aware` (voi.rs).
+    pub inv_success: Option<Vec<f64>>,
 }
 
 impl Dpp {
@@ -40,6 +43,7 @@ impl Dpp {
             z_age: vec![0.0; systems],
             z_power: 0.0,
             weights: vec![0.0; systems],
+            inv_success: None,
         }
     }
 }
@@ -47,13 +51,15 @@ impl Dpp {
 impl Schedule for Dpp {
     fn from_config(cfg: &SimConfig) -> Self {
         let sc = &cfg.scheduler;
-        Dpp::new(
+        let mut dpp = Dpp::new(
             sc.v,
             sc.voi_horizon,
             sc.dpp_aoi_budget,
             sc.dpp_power_budget,
             cfg.systems.len(),
-        )
+        );
+        dpp.inv_success = super::voi::inverse_success(cfg);
+        dpp
     }
 
     fn pricing(&self) -> Option<usize> {
@@ -63,7 +69,10 @@ impl Schedule for Dpp {
     fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
         let value = view.loops.map(|l| l.value.as_slice()).unwrap_or(&[]);
         for (m, w) in self.weights.iter_mut().enumerate() {
-            let voi = value.get(m).copied().unwrap_or(0.0);
+            let mut voi = value.get(m).copied().unwrap_or(0.0);
+            if let Some(w) = &self.inv_success {
+                voi *= w[m];
+            }
             *w = self.z_power * view.p_hat[m] - self.z_age[m] * view.beta[m] - self.v * voi;
         }
         super::least_negative(&self.weights, view.eligible, want(view), out);

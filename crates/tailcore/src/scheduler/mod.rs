@@ -163,6 +163,37 @@ pub fn top_by(
     }
 }
 
+/// Up to `count` eligible systems in order of `better(i, j)` (system i ranks before j; ties to
+/// the lowest index), by repeated selection: `top_by` for orders that need more than a score.
+pub fn top_by_key(
+    eligible: &[bool],
+    count: usize,
+    out: &mut Vec<usize>,
+    better: impl Fn(usize, usize) -> bool,
+) {
+    let mut taken = vec![false; eligible.len()];
+    for &m in out.iter() {
+        if let Some(t) = taken.get_mut(m) {
+            *t = true;
+        }
+    }
+    for _ in 0..count {
+        let mut best: Option<usize> = None;
+        for (m, &ok) in eligible.iter().enumerate() {
+            if ok && !taken[m] && best.is_none_or(|b| better(m, b)) {
+                best = Some(m);
+            }
+        }
+        match best {
+            Some(m) => {
+                taken[m] = true;
+                out.push(m);
+            }
+            None => break,
+        }
+    }
+}
+
 impl Scheduler {
     pub fn needs_bound(&mut self) -> bool {
         self.inner().needs_bound()

@@ -25,14 +25,47 @@ use nalgebra::{SMatrix, SVector};
 /// The VoI rule: the eligible system of largest `SlotView::loops.value` transmits (ties to the
 /// lowest index; C of them on C sub-channels); a slot is never left idle while someone is
 /// eligible (transmitting is free).
+///
+/// With `loss_aware` (docs/model.md decision 30) the value of system m is weighed by 1/p_m, its
+/// success probability's inverse: a reception passed over now is next possible after a
+/// Geometric(p_m) wait for a channel that reaches gamma_0, so deferring m costs about VoI_m / p_m
+/// of slots of its value where deferring an always-reachable loop costs one (the known-CSI
+/// Whittle index scales the same way against the blind one, whittle.rs).
 pub struct Voi {
     pub horizon: usize,
+    /// 1/p_m per system, with `loss_aware`.
+    pub inv_success: Option<Vec<f64>>,
+    scaled: Vec<f64>,
+}
+
+/// 1/p_m of every system of `cfg` if its scheduler is loss-aware (`channel::success_probability`).
+pub fn inverse_success(cfg: &SimConfig) -> Option<Vec<f64>> {
+    cfg.scheduler.loss_aware.then(|| {
+        cfg.systems
+            .iter()
+            .map(|s| 1.0 / crate::channel::success_probability(&cfg.channel, cfg.d, s.gain))
+            .collect()
+    })
+}
+
+/// `value` weighed by `inv_success` into `scaled` (module docs); `value` itself without it.
+pub fn weigh<'a>(value: &'a [f64], inv_success: Option<&[f64]>, scaled: &'a mut Vec<f64>) -> &'a [f64] {
+    match inv_success {
+        None => value,
+        Some(w) => {
+            scaled.clear();
+            scaled.extend(value.iter().zip(w).map(|(v, w)| v * w));
+            scaled
+        }
+    }
 }
 
 impl Schedule for Voi {
     fn from_config(cfg: &SimConfig) -> Self {
         Voi {
             horizon: cfg.scheduler.voi_horizon,
+            inv_success: inverse_success(cfg),
+            scaled: Vec::new(),
         }
     }
 
@@ -42,6 +75,7 @@ impl Schedule for Voi {
 
     fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
         let value = view.loops.map(|l| l.value.as_slice()).unwrap_or(&[]);
+        let value = weigh(value, self.inv_success.as_deref(), &mut self.scaled);
         top_largest(value, view.eligible, want(view), out);
     }
 }
