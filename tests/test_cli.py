@@ -344,6 +344,19 @@ def test_reproduce_outputs(reproduced: Path) -> None:
     assert len(list((out / "leaderboard" / "store-learned").glob("part-*.parquet"))) == len(learned)
     assert "## The learned scheduler at every M" in report and "fig_learned_by_m.png" in report
     assert (out / "fig_learned_by_m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The lossy leaderboard at --quick's points, on the choice seed and the report's.
+    from tailwncs.experiments.leaderboard import LOSSY_QUICK, choice_seed
+
+    for name in ("lossy.csv", "lossy_choice.csv"):
+        lossy = _read_summary(out / "leaderboard" / name)
+        designs = len(SCHEDULERS) * len(LOSSY_QUICK["predictors"]) * 2
+        assert len(lossy) == len(LOSSY_QUICK["ms"]) * len(LOSSY_QUICK["cs"]) * designs
+        assert {r["fleet"] for r in lossy} == {"lossy"}
+    (seed,) = {int(r["seed"]) for r in _read_summary(out / "leaderboard" / "lossy.csv")}
+    assert {int(r["seed"]) for r in _read_summary(out / "leaderboard" / "lossy_choice.csv")} == {choice_seed(seed)}
+    assert choice_seed(seed) != seed
+    assert "## Where the scheduler matters: a lossy uplink" in report and "fig_lossy.png" in report
+    assert (out / "fig_lossy.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_reproduce_resumes(reproduced: Path) -> None:

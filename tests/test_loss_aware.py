@@ -119,3 +119,27 @@ def test_a_sensor_never_in_reach_is_defined(scheduler: str) -> None:
     r = tailwncs.simulate(sc, Method(scheduler, "kalman", "lqr"), runs=1, horizon=100, seed=1, trajectories=True)
     sched = r.trajectories[0]["scheduled"]
     assert not np.any(sched == 0) and np.any(sched == 1) and np.any(sched == 2)
+
+
+def test_lossy_board_reports_on_another_seed_the_design_chosen_on_one() -> None:
+    from tailwncs.experiments.leaderboard import choice_seed, lossy_points
+
+    def row(seed: int, sched: str, pred: str, cost: float) -> dict[str, object]:
+        return {
+            "num_systems": 21, "channels": 1, "scheduler": sched, "predictor": pred, "policy": "aware",
+            "total_cost": cost, "total_cost_ci95": 0.1, "diverged_runs": 0, "seed": seed,
+        }  # fmt: skip
+
+    choice = [row(1, "whittle", "kalman", 10.0), row(1, "voi", "kalman", 12.0), row(1, "round_robin", "kalman", 40.0)]
+    report = [
+        row(0, "whittle", "kalman", 11.0),
+        row(0, "voi", "kalman", 9.0),
+        row(0, "round_robin", "kalman", 44.0),
+        row(0, "max_age", "kalman", 20.0),
+        row(0, "max_age", "none", math.nan),
+    ]
+    (p,) = lossy_points(choice, report)
+    assert (p["design"], p["cost"], p["round_robin"], p["max_age"]) == ("whittle+kalman+aware", 11.0, 44.0, 20.0)
+    assert p["carried"] == pytest.approx(0.75)
+    assert (p["lowest"], p["lowest_cost"]) == ("voi+kalman+aware", 9.0)
+    assert choice_seed(0) == 1 and choice_seed(1) == 2

@@ -731,6 +731,27 @@ fn bench_fading(c: &mut Criterion) {
             );
         }
     }
+    // The rules that price the success probability (docs/model.md decision 30) against the same
+    // rules without it, on the lossy uplink: the index's extra trace per system and slot, the
+    // value's one multiply.
+    for (name, kind) in [
+        ("whittle", SchedulerKind::Whittle),
+        ("voi", SchedulerKind::Voi),
+    ] {
+        for aware in [false, true] {
+            let mut cfg = slot_config(21, 1000, kind, PredictorKind::Kalman, 1);
+            cfg.channel.fading_rho = 0.9;
+            for (i, s) in cfg.systems.iter_mut().enumerate() {
+                s.gain = 10f64.powf(-6.0 * (i % 3) as f64 / 30.0);
+            }
+            cfg.scheduler.loss_aware = aware;
+            whole_horizon(&cfg);
+            let tag = if aware { "loss_aware" } else { "loss_blind" };
+            g.bench_function(format!("{tag}_{name}_kalman_m21_c1_k1000"), |b| {
+                b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+            });
+        }
+    }
     g.finish();
 }
 

@@ -531,8 +531,8 @@ mod tests {
     /// Numerical Recipes' fit, fractional error below 1.2e-7).
     #[test]
     fn upper_gamma_closed_forms() {
-        for &x in &[1e-3, 0.15, 1.0, 3.7, 20.0] {
-            let e = (-x as f64).exp();
+        for x in [1e-3f64, 0.15, 1.0, 3.7, 20.0] {
+            let e = (-x).exp();
             let rel = |a: f64, b: f64| (a - b).abs() / b;
             assert!(rel(upper_gamma_regularized(2, x), e) < 1e-15);
             assert!(rel(upper_gamma_regularized(4, x), e * (1.0 + x)) < 1e-15);

@@ -274,6 +274,143 @@ def _scheduler_share(by: dict[str, float]) -> str:
     return f"{100 * math.log(rr / cd) / math.log(v1 / cd):.0f}%"
 
 
+# -- the lossy leaderboard: where the scheduler matters (issue 29, item 5) --------------------------
+
+#: Its points and predictors: fleet ``lossy`` (fleet3's classes at path losses spread over 0-15 dB,
+#: correlated fading; :data:`.settings.LOSSY_FLEET`) with the loss-aware rules (``loss_aware``,
+#: docs/model.md decision 30), every scheduler x these predictors x {tail, aware}.
+LOSSY_M = (6, 12, 21)
+LOSSY_C = (1, 2)
+LOSSY_PREDICTORS = ("none", "kalman", "ekf")
+#: What ``--quick`` keeps of it.
+LOSSY_QUICK: dict[str, tuple[Any, ...]] = {"ms": (6, 21), "cs": (1,), "predictors": ("none", "kalman")}
+#: The seed each point's design is chosen on; the report's seed is another one.
+CHOICE_SEED = 1
+
+
+def lossy_spec(
+    runs: int,
+    horizon: int,
+    seed: int,
+    ms: Sequence[int] = LOSSY_M,
+    cs: Sequence[int] = LOSSY_C,
+    predictors: Sequence[str] = LOSSY_PREDICTORS,
+) -> dict[str, Any]:
+    """The lossy leaderboard as a sweep: the leaderboard's designs on fleet ``lossy`` with
+    correlated fading and the loss-aware rules."""
+    from .settings import LOSSY_FADING_RHO, LOSSY_FLEET
+
+    spec = leaderboard_spec(runs, horizon, seed, fleets=(LOSSY_FLEET,), ms=ms, cs=cs, predictors=predictors)
+    spec["scenario"] = {"fading_rho": LOSSY_FADING_RHO, "loss_aware": True}
+    return spec
+
+
+def choice_seed(seed: int) -> int:
+    """The seed the lossy board chooses its designs on: :data:`CHOICE_SEED`, or the next one when
+    the report's seed is that one."""
+    return CHOICE_SEED if seed != CHOICE_SEED else CHOICE_SEED + 1
+
+
+def lossy_board(
+    out: Path,
+    runs: int,
+    horizon: int,
+    seed: int,
+    quick: bool = False,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], int]:
+    """The lossy leaderboard on the choice seed (``out/store-lossy-choice``, ``lossy_choice.csv``)
+    and on the report's ``seed`` (``out/store-lossy``, ``lossy.csv``), both resumable; returns
+    (choice rows, report rows, choice seed)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    grid = LOSSY_QUICK if quick else {}
+    cseed = choice_seed(seed)
+    choice = _run(
+        lossy_spec(runs, horizon, cseed, **grid), out / "store-lossy-choice", out / "lossy_choice.csv",
+        executor, address, progress,
+    )  # fmt: skip
+    spec = lossy_spec(runs, horizon, seed, **grid)
+    report = _run(spec, out / "store-lossy", out / "lossy.csv", executor, address, progress)
+    return choice, report, cseed
+
+
+def _key(r: dict[str, Any]) -> tuple[str, str, str]:
+    return (r["scheduler"], r["predictor"], r["policy"])
+
+
+def lossy_points(choice: list[dict[str, Any]], report: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (M, C): the design of least total cost on the choice seed, its cost on the report's
+    seed, the same design's with round robin and with max-age instead of its scheduler, what the
+    scheduler carries (1 - design / round robin's), and the lowest design on the report's seed."""
+    out = []
+    for m, c in sorted({(r["num_systems"], r["channels"]) for r in report}):
+        here = [r for r in choice if (r["num_systems"], r["channels"]) == (m, c) and math.isfinite(r["total_cost"])]
+        rep = {_key(r): r for r in report if (r["num_systems"], r["channels"]) == (m, c)}
+        if not here:
+            continue
+        chosen = min(here, key=lambda r: r["total_cost"])
+        sched, pred, pol = _key(chosen)
+        got, rr, ma = rep.get((sched, pred, pol)), rep.get(("round_robin", pred, pol)), rep.get(("max_age", pred, pol))
+        finite = [r for r in rep.values() if math.isfinite(r["total_cost"])]
+        lowest = min(finite, key=lambda r: r["total_cost"]) if finite else None
+        cost = got["total_cost"] if got else math.nan
+        rr_cost = rr["total_cost"] if rr else math.nan
+        out.append(
+            {
+                "num_systems": m,
+                "channels": c,
+                "design": design(sched, pred, pol),
+                "cost": cost,
+                "ci95": got["total_cost_ci95"] if got else math.nan,
+                "diverged": got["diverged_runs"] if got else 0,
+                "round_robin": rr_cost,
+                "rr_diverged": rr["diverged_runs"] if rr else 0,
+                "max_age": ma["total_cost"] if ma else math.nan,
+                "carried": 1.0 - cost / rr_cost if math.isfinite(cost) and math.isfinite(rr_cost) else math.nan,
+                "lowest": design(*_key(lowest)) if lowest else "n/a",
+                "lowest_cost": lowest["total_cost"] if lowest else math.nan,
+            }
+        )
+    return out
+
+
+def lossy_lines(choice: list[dict[str, Any]], report: list[dict[str, Any]], cseed: int, runs: int) -> list[str]:
+    """The report's section on the lossy leaderboard (:func:`lossy_points`)."""
+    from .settings import LOSSY_FADING_RHO, LOSSY_PATH_LOSS_DB
+
+    seed = report[0]["seed"] if report else "?"
+    preds = sorted({r["predictor"] for r in report}, key=lambda p: LOSSY_PREDICTORS.index(p))
+    lines = [
+        "## Where the scheduler matters: a lossy uplink",
+        "",
+        f"fleet3's classes cycled to M systems, system m of M at {LOSSY_PATH_LOSS_DB:g} m/(M-1) dB of path loss "
+        f"beyond the paper's channel, fading correlated from slot to slot (rho = {LOSSY_FADING_RHO:g}), the paper's "
+        "fixed 28.2 dBm uplink: the far sensors reach gamma_0 in as few as 30% of their slots on one sub-channel. "
+        "whittle, voi and dpp price each sensor's success probability (`loss_aware`, docs/model.md decision 30). "
+        f"Every scheduler x predictor {{{', '.join(preds)}}} x policy {{tail, aware}}, {runs} runs each. Each point's "
+        f"design is the cheapest on seed {cseed} (`lossy_choice.csv`); its cost is reported on seed {seed} "
+        "(`lossy.csv`), beside the same predictor and policy with round robin and with max-age. "
+        "'carried' = 1 - design / round robin's: the share of the cost the scheduler removes.",
+        "",
+        "| M | C | design (chosen) | total cost | 95% CI | with round robin | carried | with max-age | lowest here |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for p in lossy_points(choice, report):
+        div = f" ({p['diverged']} diverged)" if p["diverged"] else ""
+        rr_div = f" ({p['rr_diverged']} diverged)" if p["rr_diverged"] else ""
+        carried = f"{100 * p['carried']:.0f}%" if math.isfinite(p["carried"]) else "n/a"
+        lines.append(
+            f"| {p['num_systems']} | {p['channels']} | {p['design']} | {_fmt(p['cost'])}{div} | {_fmt(p['ci95'])} | "
+            f"{_fmt(p['round_robin'])}{rr_div} | {carried} | {_fmt(p['max_age'])} | "
+            f"{p['lowest']} {_fmt(p['lowest_cost'])} |"
+        )
+    lines += ["", "![lossy leaderboard](fig_lossy.png)", ""]
+    return lines
+
+
 # -- the learned scheduler against the hand-written rules at every M (issue 20) ---------------------
 
 #: The rules the learned scheduler is compared with, each with the shipped scorer's controllers.
@@ -359,6 +496,16 @@ def learned_lines(rows: list[dict[str, Any]], runs: int) -> list[str]:
 LEARNED_QUICK_M = (3, 6, 12, 21)
 
 
+#: What :func:`run_board` returns.
+Board = tuple[
+    list[dict[str, Any]],
+    list[dict[str, Any]],
+    int,
+    list[dict[str, Any]],
+    tuple[list[dict[str, Any]], list[dict[str, Any]], int],
+]
+
+
 def run_board(
     out: Path,
     figures: Path,
@@ -368,11 +515,12 @@ def run_board(
     quick: bool = False,
     executor: str = "local",
     address: str | None = None,
-) -> tuple[list[dict[str, Any]], list[dict[str, Any]], int, list[dict[str, Any]]]:
-    """The leaderboard and the learned-by-M grid on their stores in ``out`` (one executor session
-    for both), CoDesign's ablation from the leaderboard, and their figures (with the shipped
-    scheduler's learning curve) into ``figures``; returns (leaderboard rows, ablation rows, runs,
-    learned-by-M rows), what :func:`leaderboard_section` and :func:`learned_lines` read."""
+) -> Board:
+    """The leaderboard, the learned-by-M grid and the lossy leaderboard on their stores in ``out``
+    (one executor session for all), CoDesign's ablation from the leaderboard, and their figures
+    (with the shipped scheduler's learning curve) into ``figures``; returns (leaderboard rows,
+    ablation rows, runs, learned-by-M rows, :func:`lossy_board`'s), what :func:`leaderboard_section`,
+    :func:`learned_lines` and :func:`lossy_lines` read."""
     from ..policy import shipped_policy_path
     from .executors import session
 
@@ -380,14 +528,16 @@ def run_board(
         rows = leaderboard(out, runs, horizon, seed, executor, address)
         ms = LEARNED_QUICK_M if quick else LEARNED_M
         learned = learned_by_m(out, runs, horizon, seed, ms, executor, address)
+        lossy = lossy_board(out, runs, horizon, seed, quick, executor, address)
     ablation = codesign_ablation(rows)
     figures.mkdir(parents=True, exist_ok=True)
     plot_learned_by_m(learned, figures / "fig_learned_by_m.png")
     plot_leaderboard(rows, figures / "fig_leaderboard.png")
+    plot_leaderboard(lossy[1], figures / "fig_lossy.png")
     plot_codesign_ablation(ablation, figures / "fig_codesign_ablation.png")
     curve = shipped_policy_path("scheduler").with_name("scheduler_returns.csv")
     plot_learning_curve(curve, figures / "fig_scheduler_learning_curve.png")
-    return rows, ablation, runs, learned
+    return rows, ablation, runs, learned, lossy
 
 
 def board_command(
@@ -400,7 +550,8 @@ def board_command(
     address: str | None = None,
 ) -> Path:
     """``tailwncs leaderboard``: :func:`run_board` into ``out`` (``runs`` 20 by default, 4 when
-    ``quick``) and ``out/report.md``, the report's leaderboard and learned-scheduler sections."""
+    ``quick``) and ``out/report.md``, the report's leaderboard, learned-scheduler and lossy
+    sections."""
     from .settings import check_experiment_args
 
     check_experiment_args(runs, horizon, seed, executor)
@@ -409,8 +560,8 @@ def board_command(
     matplotlib.use("Agg")
     out = Path(out)
     runs = runs or (4 if quick else 20)
-    rows, ablation, runs, learned = run_board(out, out, runs, horizon, seed, quick, executor, address)
-    lines = leaderboard_section(rows, ablation, runs) + learned_lines(learned, runs)
+    rows, ablation, runs, learned, lossy = run_board(out, out, runs, horizon, seed, quick, executor, address)
+    lines = leaderboard_section(rows, ablation, runs) + learned_lines(learned, runs) + lossy_lines(*lossy, runs)
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -22,6 +22,7 @@ from ..policy import shipped_policy_path
 from ..scenario import Scenario
 from ..sim import METRICS, simulate
 from .executors import session
+from .leaderboard import Board
 from .settings import FACTORS, SETTING_TITLE, check_experiment_args, scenario_for
 from .sweep import rows_by_method_m, summarize, sweep
 
@@ -558,7 +559,7 @@ class ReportData:
     ablation: list[dict[str, Any]]
     v_rows: list[dict[str, Any]] | None = None
     prediction: list[dict[str, str]] | None = None
-    board: tuple[list[dict[str, Any]], list[dict[str, Any]], int, list[dict[str, Any]]] | None = None
+    board: Board | None = None
     authors_rows: list[dict[str, Any]] | None = None
 
 
@@ -736,18 +737,19 @@ def _beyond_section(
 
 def _board_section(
     paper_rows: dict[tuple[str, int], dict[str, Any]],
-    board: tuple[list[dict[str, Any]], list[dict[str, Any]], int, list[dict[str, Any]]],
+    board: Board,
 ) -> list[str]:
     """CoDesign against V1, the scheduler leaderboard and the learned scheduler at every M."""
-    from .leaderboard import leaderboard_section, learned_lines
+    from .leaderboard import leaderboard_section, learned_lines, lossy_lines
 
-    lb_rows, lb_ablation, lb_runs, learned_rows = board
+    lb_rows, lb_ablation, lb_runs, learned_rows, lossy = board
     return [
         "",
         *_codesign_lines(paper_rows),
         "",
         *leaderboard_section(lb_rows, lb_ablation, lb_runs),
         *learned_lines(learned_rows, lb_runs),
+        *lossy_lines(*lossy, lb_runs),
     ]
 
 

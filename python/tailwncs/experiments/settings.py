@@ -159,6 +159,15 @@ def scenario_for(setting: str, num_systems: int, switched: tuple[str, ...] = (),
 
 #: The heterogeneous fleets shipped in ``data/scenarios`` (each a ``[[systems]]`` list of loop classes).
 FLEET_FILES = ("fleet3",)
+#: The lossy fleet (issue 29, fixed before any run): ``fleet3``'s classes cycled to M systems,
+#: system m of M at a path loss of LOSSY_PATH_LOSS_DB * m / (M - 1) dB beyond the paper's channel
+#: (evenly spread: sensors up to 2.4 times as far for a path-loss exponent of 4), on a channel
+#: whose fading keeps LOSSY_FADING_RHO from slot to slot (Jakes' J0(2 pi f_d T) at f_d T = 0.1).
+#: On the paper's fixed 28.2 dBm uplink the farthest sensor reaches gamma_0 in 30% of its slots
+#: on one sub-channel (above every class's critical rate, 12-21%), the nearer half in over 99%.
+LOSSY_FLEET = "lossy"
+LOSSY_PATH_LOSS_DB = 15.0
+LOSSY_FADING_RHO = 0.9
 
 
 def fleet_classes(fleet: str) -> list[dict[str, Any]]:
@@ -172,13 +181,17 @@ def fleet_classes(fleet: str) -> list[dict[str, Any]]:
 def fleet_systems(fleet: str, systems: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The systems of a scenario made a fleet: ``fleet`` a plant name keeps ``systems`` with that
     plant (M identical loops; for the paper setting's ``mountain_car``, unchanged), a shipped fleet
-    (:data:`FLEET_FILES`) replaces them by its classes cycled to as many systems."""
+    (:data:`FLEET_FILES`) replaces them by its classes cycled to as many systems, and ``lossy``
+    (:data:`LOSSY_FLEET`) by ``fleet3``'s classes at path losses spread over the systems."""
     if isinstance(fleet, str) and fleet in NAMES["plant"]:
         return [{**s, "plant": fleet} for s in systems]
+    if fleet == LOSSY_FLEET:
+        classes, n = fleet_classes("fleet3"), len(systems)
+        return [{**classes[i % len(classes)], "path_loss_db": LOSSY_PATH_LOSS_DB * i / max(n - 1, 1)} for i in range(n)]
     if not isinstance(fleet, str) or fleet not in FLEET_FILES:
         raise InvalidInputError(
             f"invalid `fleet`: expected a plant ({', '.join(NAMES['plant'])}) or a shipped fleet "
-            f"({', '.join(FLEET_FILES)}), got {fleet!r}"
+            f"({', '.join((*FLEET_FILES, LOSSY_FLEET))}), got {fleet!r}"
         )
     classes = fleet_classes(fleet)
     return [classes[i % len(classes)] for i in range(len(systems))]

@@ -16,8 +16,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._convert import boolean_array, integer, scalar
-from ._linalg import mm, trace
 from ..errors import NotSchurStableError
+from ._linalg import mm, trace
 from .channel import array_nd, check_finite, check_nonnegative, check_positive, invalid
 
 Array = NDArray[np.float64]
@@ -530,7 +530,8 @@ class WhittleIndex:
         if self.P[i] is None:
             return math.inf
         p, g0 = self.p[i], float(self.g0[i])
-        return p * (float(self.g_next[i]) + g0) * (h - 1.0 + 1.0 / p) - float(self.s_prev[i]) - (float(self.g_cur[i]) + g0)
+        g_next, g_cur = float(self.g_next[i]) + g0, float(self.g_cur[i]) + g0
+        return p * g_next * (h - 1.0 + 1.0 / p) - float(self.s_prev[i]) - g_cur
 
     def reset(self, i: int) -> None:
         """Age 1: sum f(1), E_2 = A W A^T + W, f_next = f(2)."""

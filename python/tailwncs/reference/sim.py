@@ -621,7 +621,8 @@ class _Sim:
             out["gl"][:] = out["gl"][M - 1]  # m_u_sup, read after the system loop
         if self.success is not None and self.scheduler in ("voi", "dpp"):
             # VoI_m / p_m (voi.rs ``weigh``).
-            value = np.array([float(value[m]) * (1.0 / p if (p := self.success[m]) > 0.0 else math.inf) for m in range(M)])
+            inv = [1.0 / p if p > 0.0 else math.inf for p in self.success]
+            value = np.array([float(value[m]) * inv[m] for m in range(M)])
         if self.scheduler == "control_aware":
             out["score"] = ca_weights(np.array([s.queues for s in st]), betas, up["p_hat"])
         elif self.scheduler == "voi":

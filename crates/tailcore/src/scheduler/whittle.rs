@@ -252,7 +252,7 @@ impl Schedule for Whittle {
     }
 
     fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
-        if self.index.iter().any(|x| *x == f64::INFINITY) {
+        if self.index.contains(&f64::INFINITY) {
             // Loops past their critical loss rate first, oldest first, then the finite indices.
             super::top_by_key(view.eligible, want(view), out, |i, j| {
                 let (a, b) = (self.index[i], self.index[j]);
