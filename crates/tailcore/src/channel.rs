@@ -186,7 +186,7 @@ impl Fading {
 /// shape a = `twice_a` / 2 that is an integer or a half-integer (the chi-square laws of a
 /// channel's power): Q(n, x) = e^-x sum_{j<n} x^j / j! and
 /// Q(n + 1/2, x) = erfc(sqrt x) + e^-x sum_{j<n} x^(j+1/2) / Gamma(j + 3/2) (Abramowitz and
-/// Stegun 6.5.13 and 6.5.18 with 26.4.4), erfc by `voi::erfc` (fractional error below 1.2e-7).
+/// Stegun 6.5.13 and 6.5.18 with 26.4.4), erfc by `fastmath::erfc` (fractional error below 1.2e-7).
 /// The terms are formed by the recurrence t_j = t_{j-1} x / (j + a0), in this order, in the
 /// reference too.
 pub fn upper_gamma_regularized(twice_a: usize, x: f64) -> f64 {
@@ -197,7 +197,7 @@ pub fn upper_gamma_regularized(twice_a: usize, x: f64) -> f64 {
     let (mut term, mut sum, base) = if half {
         // x^(1/2) / Gamma(3/2).
         let t = x.sqrt() / (0.5 * std::f64::consts::PI.sqrt());
-        (t, 0.0, crate::scheduler::voi::erfc(x.sqrt()))
+        (t, 0.0, crate::fastmath::erfc(x.sqrt()))
     } else {
         (1.0, 0.0, 0.0)
     };
@@ -209,32 +209,6 @@ pub fn upper_gamma_regularized(twice_a: usize, x: f64) -> f64 {
         sum += term;
     }
     (base + (-x).exp() * sum).clamp(0.0, 1.0)
-}
-
-/// The probability that a system of mean channel power gain `gain` can reach gamma_0 in a slot
-/// on at least one of its `channels` sub-channels: its success probability given the CSI, since an
-/// eligible system that transmits is received (docs/model.md decision 30). ||H||_F^2 / gain is
-/// Gamma(D^2, 1) for the complex channel (D^2 exponentials) and chi-square with D^2 degrees for
-/// the real one, so one channel reaches gamma_0 with Q(k, t / theta), t = gamma_0 N0 omega / p
-/// (p the fixed power, or P_max under truncated inversion), and C independent channels with
-/// 1 - (1 - q)^C. Correlated fading (rho > 0) keeps these marginals.
-pub fn success_probability(ch: &crate::config::ChannelConfig, d: usize, gain: f64) -> f64 {
-    let p = match ch.power {
-        PowerPolicy::Fixed { p_mw } => p_mw,
-        PowerPolicy::Inversion => ch.p_max_mw,
-    };
-    let t = ch.gamma0 * ch.n0 * ch.bandwidth / (p * gain);
-    let q = match ch.kind {
-        ChannelKind::Complex => upper_gamma_regularized(2 * d * d, t),
-        ChannelKind::Real => upper_gamma_regularized(d * d, 0.5 * t),
-    };
-    if !q.is_finite() {
-        0.0
-    } else if ch.channels == 1 {
-        q
-    } else {
-        1.0 - (1.0 - q).powi(ch.channels as i32)
-    }
 }
 
 /// Transmit power policy.
@@ -538,7 +512,7 @@ mod tests {
             assert!(rel(upper_gamma_regularized(4, x), e * (1.0 + x)) < 1e-15);
             let q4 = e * (1.0 + x + x * x / 2.0 + x * x * x / 6.0);
             assert!(rel(upper_gamma_regularized(8, x), q4) < 1e-14);
-            let erfc = crate::scheduler::voi::erfc(x.sqrt());
+            let erfc = crate::fastmath::erfc(x.sqrt());
             assert!(rel(upper_gamma_regularized(1, x), erfc) < 1e-15);
             let q32 = erfc + 2.0 * (x / std::f64::consts::PI).sqrt() * e;
             assert!(rel(upper_gamma_regularized(3, x), q32) < 1e-14);

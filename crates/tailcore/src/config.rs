@@ -417,6 +417,33 @@ pub struct ChannelConfig {
 }
 
 impl ChannelConfig {
+    /// The probability that a system of mean channel power gain `gain` can reach gamma_0 in a slot
+    /// on at least one of its `channels` sub-channels: its success probability given the CSI, since an
+    /// eligible system that transmits is received (docs/model.md decision 30). ||H||_F^2 / gain is
+    /// Gamma(D^2, 1) for the complex channel (D^2 exponentials) and chi-square with D^2 degrees for
+    /// the real one, so one channel reaches gamma_0 with Q(k, t / theta), t = gamma_0 N0 omega / p
+    /// (p the fixed power, or P_max under truncated inversion), and C independent channels with
+    /// 1 - (1 - q)^C. Correlated fading (rho > 0) keeps these marginals.
+    pub fn success_probability(&self, d: usize, gain: f64) -> f64 {
+        let ch = self;
+        let p = match ch.power {
+            PowerPolicy::Fixed { p_mw } => p_mw,
+            PowerPolicy::Inversion => ch.p_max_mw,
+        };
+        let t = ch.gamma0 * ch.n0 * ch.bandwidth / (p * gain);
+        let q = match ch.kind {
+            ChannelKind::Complex => crate::channel::upper_gamma_regularized(2 * d * d, t),
+            ChannelKind::Real => crate::channel::upper_gamma_regularized(d * d, 0.5 * t),
+        };
+        if !q.is_finite() {
+            0.0
+        } else if ch.channels == 1 {
+            q
+        } else {
+            1.0 - (1.0 - q).powi(ch.channels as i32)
+        }
+    }
+
     pub fn validate(&self, d: usize) -> Result<()> {
         for (name, v) in [
             ("p_max", self.p_max_mw),
@@ -493,7 +520,7 @@ pub struct SchedulerConfig {
     /// gain read after their system loops).
     pub last_system_bound: bool,
     /// `whittle`, `voi` and `dpp` price each system's success probability, the chance that its
-    /// channel reaches gamma_0 in a slot (`channel::success_probability`; docs/model.md decision
+    /// channel reaches gamma_0 in a slot (`ChannelConfig::success_probability`; docs/model.md decision
     /// 30). Off: the rules of decisions 21-23, which take a scheduled eligible system as received
     /// and say nothing of how rarely a far sensor is eligible.
     #[serde(default)]

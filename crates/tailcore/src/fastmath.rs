@@ -176,6 +176,28 @@ pub fn sin_cos_turns(u: f64) -> (f64, f64) {
     (if sin_neg { -a } else { a }, if cos_neg { -b } else { b })
 }
 
+/// erfc by the Chebyshev fit of Numerical Recipes (`erfcc`, fractional error below 1.2e-7 for
+/// every x; the value of information's tail moments and the channel's success probability).
+/// Written out (libm's exp only) so that the reference computes the same bits.
+pub fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let r = t * poly.exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

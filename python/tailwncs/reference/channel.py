@@ -19,6 +19,7 @@ from .._convert import component, scalar
 from .._convert import f64 as _f64
 from ..errors import InvalidInputError, NotPositiveDefiniteError, UnknownComponentError
 from ._linalg import mm, solve
+from .fastmath import erfc
 
 Array = NDArray[np.float64]
 
@@ -285,7 +286,7 @@ def receive_as_published(F: ArrayLike, S: ArrayLike, p: float, n0: float, x: Arr
 
 
 # ----------------------------------------------------------------------------------------------
-# Success probability given the CSI (channel.rs ``success_probability``, docs/model.md decision 30).
+# Success probability given the CSI (config.rs ``ChannelConfig::success_probability``, docs/model.md decision 30).
 # ----------------------------------------------------------------------------------------------
 
 
@@ -293,8 +294,6 @@ def upper_gamma_regularized(twice_a: int, x: float) -> float:
     """``Q(a, x)`` for ``a = twice_a / 2`` an integer or half-integer: ``e^-x sum_{j<n} x^j / j!``
     and ``erfc(sqrt x) + e^-x sum_{j<n} x^(j+1/2) / Gamma(j + 3/2)`` (Abramowitz and Stegun 6.5.13,
     6.5.18), with the terms in channel.rs's order."""
-    from .scheduler import erfc
-
     if x <= 0.0:
         return 1.0
     n, half = twice_a // 2, twice_a % 2 == 1

@@ -139,28 +139,9 @@ pub fn top_by(
     out: &mut Vec<usize>,
     better: impl Fn(f64, f64) -> bool,
 ) {
-    // Systems already ranked (or `out`'s entries on entry) are passed over: O(M) per pick.
-    let mut taken = vec![false; score.len()];
-    for &m in out.iter() {
-        if let Some(t) = taken.get_mut(m) {
-            *t = true;
-        }
-    }
-    for _ in 0..count {
-        let mut best: Option<(usize, f64)> = None;
-        for (m, (&s, &ok)) in score.iter().zip(eligible).enumerate() {
-            if ok && !taken[m] && best.is_none_or(|(_, bs)| better(s, bs)) {
-                best = Some((m, s));
-            }
-        }
-        match best {
-            Some((m, _)) => {
-                taken[m] = true;
-                out.push(m);
-            }
-            None => break,
-        }
-    }
+    // Systems without a score are not candidates.
+    let eligible = &eligible[..eligible.len().min(score.len())];
+    top_by_key(eligible, count, out, |i, j| better(score[i], score[j]));
 }
 
 /// Up to `count` eligible systems in order of `better(i, j)` (system i ranks before j; ties to

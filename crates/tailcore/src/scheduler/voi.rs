@@ -38,12 +38,12 @@ pub struct Voi {
     scaled: Vec<f64>,
 }
 
-/// 1/p_m of every system of `cfg` if its scheduler is loss-aware (`channel::success_probability`).
+/// 1/p_m of every system of `cfg` if its scheduler is loss-aware (`ChannelConfig::success_probability`).
 pub fn inverse_success(cfg: &SimConfig) -> Option<Vec<f64>> {
     cfg.scheduler.loss_aware.then(|| {
         cfg.systems
             .iter()
-            .map(|s| 1.0 / crate::channel::success_probability(&cfg.channel, cfg.d, s.gain))
+            .map(|s| 1.0 / cfg.channel.success_probability(cfg.d, s.gain))
             .collect()
     })
 }
@@ -146,26 +146,7 @@ fn normal_sf(z: f64) -> f64 {
     0.5 * erfc(z * std::f64::consts::FRAC_1_SQRT_2)
 }
 
-/// erfc by the Chebyshev fit of Numerical Recipes (`erfcc`, fractional error below 1.2e-7 for
-/// every x). Written out (libm's exp only) so that the reference computes the same bits.
-pub fn erfc(x: f64) -> f64 {
-    let z = x.abs();
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let poly = -z * z - 1.265_512_23
-        + t * (1.000_023_68
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06
-                        + t * (0.278_868_07
-                            + t * (-1.135_203_98
-                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
-    let r = t * poly.exp();
-    if x >= 0.0 {
-        r
-    } else {
-        2.0 - r
-    }
-}
+pub use crate::fastmath::erfc;
 
 /// Expected stage cost of x ~ N(mu, S): mu^T Q mu + tr(Q S) for the quadratic cost (every
 /// eta_d = 0), else sum_d Q_dd E[x_d^2 1{|x_d| > eta_d}].

@@ -17,7 +17,7 @@
 //! reception, so a slot costs O(M D^3) whatever the age.
 //!
 //! With `loss_aware` (docs/model.md decision 30) a system is eligible in a slot with its success
-//! probability p (`channel::success_probability`), independently from slot to slot, and the base
+//! probability p (`ChannelConfig::success_probability`), independently from slot to slot, and the base
 //! station sees the CSI before it schedules, so a scheduled eligible system is received. Under the
 //! threshold policy "transmit when the age is at least H and the channel reaches gamma_0", a cycle
 //! from age 1 spends H - 1 slots passive and then a Geometric(p) number of slots waiting for a
@@ -36,7 +36,6 @@
 //! +infinity, and such loops go first, in order of age.
 
 use super::{want, Outcome, Schedule, SlotView};
-use crate::channel::success_probability;
 use crate::config::{SimConfig, SystemSpec};
 use crate::lyapunov::dlyap_unchecked;
 use nalgebra::DMatrix;
@@ -243,7 +242,7 @@ impl Schedule for Whittle {
             let p = cfg
                 .systems
                 .iter()
-                .map(|s| success_probability(&cfg.channel, cfg.d, s.gain))
+                .map(|s| cfg.channel.success_probability(cfg.d, s.gain))
                 .collect();
             Whittle::with_success(cfg.d, a, w, q, p)
         } else {
