@@ -20,8 +20,9 @@ A sweep file (TOML)::
 
 An axis is a :class:`tailwncs.Scenario` field, a per-system field (:class:`tailwncs.SystemConfig`,
 applied to every system), ``num_systems`` or ``fleet``: a plant name (M identical systems of that
-plant) or a shipped fleet (``fleet3``: its loop classes cycled to M systems), applied before the
-``[system]`` table (:func:`.settings.fleet_systems`). A method is a preset name (``Full``) or a
+plant) or a shipped fleet (``fleet3``: its loop classes cycled to M systems; ``lossy``: those
+classes at path losses spread over 0-15 dB), applied before the ``[system]`` table
+(:func:`.settings.fleet_systems`). A method is a preset name (``Full``) or a
 design ``"scheduler+predictor+policy"`` (``"voi+kalman+aware"``). Cells are the grid's combinations times the zip's
 rows; each cell's runs are split into chunks of ``chunk_runs``; a chunk is a pure function of
 (cell, method, seed, run range), so the rows are bit-identical whatever the executor, the chunking
