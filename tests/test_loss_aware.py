@@ -1,7 +1,8 @@
-"""Schedulers that know the losses (issue 29, item 3; docs/model.md decision 30): each system's
-success probability in closed form, the Whittle index for a channel known before scheduling, and
-``voi``/``dpp`` over the expected wait for the next reachable slot; the core against the numpy
-reference fed the same draws, the closed forms, and the certain-reception limit bit for bit."""
+"""Schedulers that know the losses (issue 29, item 3; docs/model.md decisions 30-31): each
+system's success probability in closed form, the Whittle index for a channel known before
+scheduling, ``voi``/``dpp`` over the expected wait for the next reachable slot, and the
+opportunistic rule (the index weighed by this slot's channel); the core against the numpy reference
+fed the same draws, the closed forms, and the certain-reception limit bit for bit."""
 
 from __future__ import annotations
 
@@ -82,7 +83,7 @@ def test_loss_aware_whittle_closed_form_and_order() -> None:
 
 
 @pytest.mark.parametrize("channels", [1, 2])
-@pytest.mark.parametrize("scheduler", ["whittle", "voi", "dpp"])
+@pytest.mark.parametrize("scheduler", ["whittle", "voi", "dpp", "opportunistic"])
 def test_loss_aware_rules_match_the_reference(scheduler: str, channels: int) -> None:
     sc = LOSSY.replace(channels=channels)
     assert _success(sc)[2] < 1 - 1 / 1.12**2  # the far loop is past its critical loss rate
@@ -143,3 +144,20 @@ def test_lossy_board_reports_on_another_seed_the_design_chosen_on_one() -> None:
     assert p["carried"] == pytest.approx(0.75)
     assert (p["lowest"], p["lowest_cost"]) == ("voi+kalman+aware", 9.0)
     assert choice_seed(0) == 1 and choice_seed(1) == 2
+
+
+def test_opportunistic_weighs_the_index_by_the_slots_channel() -> None:
+    """On identical loss-free loops the index is max-age; weighed by each slot's channel over its
+    mean, the opportunistic rule departs from it (it waits for a fading peak) and still serves
+    every loop. The core equals the reference there too."""
+    same = Scenario.paper(systems=[TAME] * 4)
+    kw = {"runs": 1, "horizon": 200, "seed": 2, "trajectories": True}
+    opp = tailwncs.simulate(same, Method("opportunistic", "kalman", "lqr"), **kw)
+    idx = tailwncs.simulate(same, Method("whittle", "kalman", "lqr"), **kw)
+    assert np.all(idx.ca_differs == 0) and np.all(opp.ca_differs > 0)
+    sched = opp.trajectories[0]["scheduled"]
+    assert set(np.unique(sched)) == {0, 1, 2, 3}
+    inj = make_injected(same, 1, 60, 2)
+    short = {"runs": 1, "horizon": 60, "seed": 2, "trajectories": True, "injected": inj}
+    method = Method("opportunistic", "none", "lqr")
+    assert_same(tailwncs.simulate(same, method, **short), reference.simulate(same, method, **short), TOL, CA_COUNTERS)

@@ -111,6 +111,7 @@ macro_rules! schedulers {
             Random random::RandomScheduler "random",
             Voi voi::Voi "voi",
             Whittle whittle::Whittle "whittle",
+            Opportunistic opportunistic::Opportunistic "opportunistic",
             Dpp dpp::Dpp "dpp",
             Learned learned::Learned "learned",
             External external::External "external",

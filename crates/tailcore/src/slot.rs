@@ -109,6 +109,9 @@ struct Uplink<const D: usize> {
     p_best: Vec<f64>,
     p_hat: Vec<f64>,
     elig_any: Vec<bool>,
+    /// Per system, ||H||_F^2 on its best channel over its mean g D^2 (the opportunistic rule's
+    /// weight).
+    rel_gain: Vec<f64>,
     rxbuf: Vec<f64>,
     fading: Fading,
 }
@@ -127,6 +130,7 @@ fn slot_view<'a, const D: usize>(
         beta: betas,
         p_hat: &up.p_hat,
         eligible: &up.elig_any,
+        rel_gain: &up.rel_gain,
         bound: gl,
         loops,
     }
@@ -339,6 +343,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 p_best: vec![0.0; mm],
                 p_hat: vec![0.0; mm],
                 elig_any: vec![false; mm],
+                rel_gain: vec![0.0; mm],
                 rxbuf: vec![0.0; rows],
                 fading: Fading::new(
                     cfg.channel.fading_rho,
@@ -537,7 +542,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         for m in 0..self.st.len() {
             self.draws.fill(Source::Channel, k, m, &mut up.zbuf);
             up.fading.apply(m, &mut up.zbuf);
-            let mut best: Option<(usize, f64, bool)> = None;
+            let mut best: Option<(usize, f64, bool, f64)> = None;
             for ch in 0..c {
                 let j = m * c + ch;
                 let f = &mut up.fs[j * rows * D..(j + 1) * rows * D];
@@ -561,13 +566,14 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 up.elig[j] = ok;
                 let better = match best {
                     None => true,
-                    Some((_, bp, bok)) => (ok && !bok) || (ok == bok && p < bp),
+                    Some((_, bp, bok, _)) => (ok && !bok) || (ok == bok && p < bp),
                 };
                 if better {
-                    best = Some((ch, p, ok));
+                    best = Some((ch, p, ok, h2));
                 }
             }
-            let (ch, p, ok) = best.unwrap_or((0, 0.0, false));
+            let (ch, p, ok, h2) = best.unwrap_or((0, 0.0, false, 0.0));
+            up.rel_gain[m] = h2 / (cfg.systems[m].gain * (D * D) as f64);
             up.best[m] = ch;
             up.p_best[m] = p;
             up.p_hat[m] = p / cfg.channel.p_max_mw;

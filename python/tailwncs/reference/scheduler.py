@@ -204,7 +204,7 @@ def rank(
     if scheduler == "max_age":
         return top_by(beta, eligible, want, lambda a, b: a > b)
     assert score is not None
-    if scheduler == "whittle" and any(float(x) == math.inf for x in np.asarray(score)):
+    if scheduler in ("whittle", "opportunistic") and any(float(x) == math.inf for x in np.asarray(score)):
         # Loops past their critical loss rate first, oldest first (whittle.rs ``choose``).
         sc_, el_ = [float(x) for x in np.asarray(score)], [bool(x) for x in np.asarray(eligible)]
         out_: list[int] = []
@@ -223,7 +223,7 @@ def rank(
                 break
             out_.append(best_)
         return out_
-    if scheduler in ("voi", "whittle"):
+    if scheduler in ("voi", "whittle", "opportunistic"):
         return top_by(score, eligible, want, lambda a, b: a > b or math.isnan(b))
     if scheduler == "learned":
         sc = np.asarray(score, dtype=np.float64)

@@ -282,6 +282,35 @@ def _tail_indicator(kind: str, x: Array, eta: Array) -> bool:
     return not (abs(x[0]) <= eta[0] and toward)
 
 
+def step_plant(plant: str, alpha: float, b: float, A: Array, B: Array, x: Array, u: Array, w: Array) -> Array:
+    """A plant's transition (``plant::step_plant``): eq. (1), or the mountain car of Section V,
+    v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1."""
+    if plant == "mountain_car":
+        v_next = x[1] + u[0] + alpha * math.sin(b * x[0]) + w[1]
+        d_next = x[0] + v_next + w[0]
+        return np.array([d_next, v_next])
+    return mm(A, x) + mm(B, u) + w
+
+
+def ekf_step(
+    plant: str, alpha: float, b: float, A: Array, B: Array, W: Array, x: Array, P: Array, u: Array
+) -> tuple[Array, Array]:
+    """predictor/ekf.rs ``ekf_step``: the plant's noise-free map and F P F^T + G W G^T with the
+    Jacobians at x; on a linear plant ``kalman``'s step (A x + B u, A P A^T + W)."""
+    if plant != "mountain_car":
+        return mm(A, x) + mm(B, u), mm(mm(A, P), A.T) + W
+    # F = df/dx at x; G W G^T with G = df/dw = [[1, 1], [0, 1]] (w_2 enters delta' through v').
+    c = alpha * b * math.cos(b * x[0])
+    F = np.array([[1.0 + c, 1.0], [c, 1.0]])
+    gwg = np.array(
+        [
+            [(W[0, 0] + W[1, 0]) + (W[0, 1] + W[1, 1]), W[0, 1] + W[1, 1]],
+            [W[1, 0] + W[1, 1], W[1, 1]],
+        ]
+    )
+    return step_plant(plant, alpha, b, A, B, x, u, np.zeros(2)), mm(mm(F, P), F.T) + gwg
+
+
 class _Sim:
     """The config unpacked once (``Prepared`` in sim.rs), and ``run_one``."""
 
@@ -327,7 +356,8 @@ class _Sim:
         # The fading (channel.rs `Fading`): Gauss-Markov in time, scaled by each path loss.
         self.fading_rho = float(ch.get("fading_rho", 0.0))
         self.fading_innov = math.sqrt(1.0 - self.fading_rho * self.fading_rho)
-        self.amp = [math.sqrt(float(s.get("gain", 1.0))) for s in systems]
+        self.gains = [float(s.get("gain", 1.0)) for s in systems]
+        self.amp = [math.sqrt(g) for g in self.gains]
         # With ``loss_aware``, every system's success probability (docs/model.md decision 30).
         self.success = (
             [success_probability(ch, self.d, float(s.get("gain", 1.0))) for s in systems]
@@ -541,9 +571,10 @@ class _Sim:
         M, C = self.m, self.c
         F, p_tx, elig = [], np.zeros(M * C), np.zeros(M * C, dtype=bool)
         best = np.zeros(M, dtype=np.int64)
+        rel_gain = np.zeros(M)
         for m in range(M):
             z = self.fading(m, np.asarray(draws["channel"][k, m], dtype=np.float64)).reshape(C, -1)
-            b: tuple[int, float, bool] | None = None
+            b: tuple[int, float, bool, float] | None = None
             for ch in range(C):
                 f, h2 = channel_from_normals(self.channel, z[ch], self.omega)
                 F.append(f)
@@ -553,9 +584,10 @@ class _Sim:
                 )
                 p, ok = float(p_tx[j]), bool(elig[j])
                 if b is None or (ok and not b[2]) or (ok == b[2] and p < b[1]):
-                    b = (ch, p, ok)
+                    b = (ch, p, ok, float(h2))
             assert b is not None
             best[m] = b[0]
+            rel_gain[m] = b[3] / (self.gains[m] * float(self.d * self.d))
         j_best = np.arange(M) * C + best
         return {
             "F": F,
@@ -565,6 +597,7 @@ class _Sim:
             "p_best": p_tx[j_best],
             "p_hat": p_tx[j_best] / self.p_max,
             "elig_any": elig[j_best],
+            "rel_gain": rel_gain,
         }
 
     def price_stage(
@@ -586,6 +619,11 @@ class _Sim:
         if self.scheduler == "whittle":
             assert whittle is not None
             out["score"] = whittle.index.copy()
+        if self.scheduler == "opportunistic":  # opportunistic.rs: W_m(h) r_m(k)
+            assert whittle is not None
+            out["score"] = np.array(
+                [w if w == math.inf else w * float(g) for w, g in zip(whittle.index, up["rel_gain"], strict=True)]
+            )
         if self.scheduler not in ("control_aware", "voi", "dpp", "learned", "external"):
             return out
         value = np.zeros(M)
@@ -741,7 +779,11 @@ class _Sim:
         diverged: tuple[int, int] | None = None
 
         ca_differs = 0
-        whittle = WhittleIndex(self.A, self.W, self.Q, self.success) if self.scheduler == "whittle" else None
+        whittle = (
+            WhittleIndex(self.A, self.W, self.Q, self.success)
+            if self.scheduler in ("whittle", "opportunistic")
+            else None
+        )
         dpp_z, dpp_zp = np.zeros(M), 0.0
         pred_err_sq, pred_err_n = np.zeros(AGE_BINS), np.zeros(AGE_BINS, dtype=np.int64)
         for k in range(K):
@@ -823,7 +865,7 @@ class _Sim:
                             st[m].queues, beta_now[m], p_sent[m], 1.0 if m in rx else 0.0, score["gl"][m],
                             self.sc["v"], self.comm["psi_beta"], self.comm["psi_p"], b_max,
                         )  # fmt: skip
-                elif self.scheduler == "whittle":
+                elif self.scheduler in ("whittle", "opportunistic"):
                     assert whittle is not None
                     whittle.update(beta_now)
                 elif self.scheduler == "dpp":
@@ -926,30 +968,12 @@ class _Sim:
         return out
 
     def step_plant(self, m: int, x: Array, u: Array, w: Array) -> Array:
-        """System m's plant transition (``plant::step_plant``): eq. (1), or the mountain car of
-        Section V, v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1."""
-        if self.plant[m] == "mountain_car":
-            v_next = x[1] + u[0] + self.alpha[m] * math.sin(self.plant_b[m] * x[0]) + w[1]
-            d_next = x[0] + v_next + w[0]
-            return np.array([d_next, v_next])
-        return mm(self.A[m], x) + mm(self.B[m], u) + w
+        """System m's plant transition (:func:`step_plant`)."""
+        return step_plant(self.plant[m], self.alpha[m], self.plant_b[m], self.A[m], self.B[m], x, u, w)
 
     def ekf_step(self, m: int, x: Array, P: Array, u: Array) -> tuple[Array, Array]:
-        """predictor/ekf.rs ``ekf_step``: the plant's noise-free map and F P F^T + G W G^T with the
-        Jacobians at x; on a linear plant ``kalman``'s step (A x + B u, A P A^T + W)."""
-        A, W = self.A[m], self.W[m]
-        if self.plant[m] != "mountain_car":
-            return mm(A, x) + mm(self.B[m], u), mm(mm(A, P), A.T) + W
-        # F = df/dx at x; G W G^T with G = df/dw = [[1, 1], [0, 1]] (w_2 enters delta' through v').
-        c = self.alpha[m] * self.plant_b[m] * math.cos(self.plant_b[m] * x[0])
-        F = np.array([[1.0 + c, 1.0], [c, 1.0]])
-        gwg = np.array(
-            [
-                [(W[0, 0] + W[1, 0]) + (W[0, 1] + W[1, 1]), W[0, 1] + W[1, 1]],
-                [W[1, 0] + W[1, 1], W[1, 1]],
-            ]
-        )
-        return self.step_plant(m, x, u, np.zeros(2)), mm(mm(F, P), F.T) + gwg
+        """System m's EKF step (:func:`ekf_step`)."""
+        return ekf_step(self.plant[m], self.alpha[m], self.plant_b[m], self.A[m], self.B[m], self.W[m], x, P, u)
 
     def update_predictor(
         self, s: _System, m: int, k: int, fresh: tuple[Array, Array] | None, used: Array, u: Array, psi: Array

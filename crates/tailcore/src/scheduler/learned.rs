@@ -159,6 +159,7 @@ mod tests {
             beta: &beta,
             p_hat: &p_hat,
             eligible: &eligible,
+            rel_gain: &[1.0; 4],
             bound: &[],
             loops: Some(&loops),
         };

@@ -68,6 +68,9 @@ pub struct SlotView<'a> {
     pub p_hat: &'a [f64],
     /// Whether each system can reach gamma_0 under its power policy (on some channel) (the CSI).
     pub eligible: &'a [bool],
+    /// Each system's ||H||_F^2 on its best channel over its mean g D^2: this slot's channel
+    /// relative to the system's own average (1 on average; the opportunistic rule's weight).
+    pub rel_gain: &'a [f64],
     /// G_l(c_m) of every system, eq. (21); filled only for schedulers whose `needs_bound` is true.
     pub bound: &'a [f64],
     /// Predictions, covariances, gains and values; `Some` only for schedulers whose `pricing` is.

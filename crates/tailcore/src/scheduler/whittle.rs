@@ -218,6 +218,23 @@ impl Whittle {
     }
 }
 
+/// The eligible systems of largest `index` (ties to the lowest index; C of them on C
+/// sub-channels), loops past their critical loss rate (an infinite index) first, oldest first.
+pub fn choose_by_index(index: &[f64], view: &SlotView<'_>, out: &mut Vec<usize>) {
+    if index.contains(&f64::INFINITY) {
+        super::top_by_key(view.eligible, want(view), out, |i, j| {
+            let (a, b) = (index[i], index[j]);
+            if a == f64::INFINITY && b == f64::INFINITY {
+                view.beta[i] > view.beta[j]
+            } else {
+                a > b || b.is_nan()
+            }
+        });
+    } else {
+        super::voi::top_largest(index, view.eligible, want(view), out);
+    }
+}
+
 /// tr(Q E) for row-major D x D blocks.
 fn trace_prod(q: &[f64], e: &[f64], d: usize) -> f64 {
     let mut t = 0.0;
@@ -251,19 +268,7 @@ impl Schedule for Whittle {
     }
 
     fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
-        if self.index.contains(&f64::INFINITY) {
-            // Loops past their critical loss rate first, oldest first, then the finite indices.
-            super::top_by_key(view.eligible, want(view), out, |i, j| {
-                let (a, b) = (self.index[i], self.index[j]);
-                if a == f64::INFINITY && b == f64::INFINITY {
-                    view.beta[i] > view.beta[j]
-                } else {
-                    a > b || b.is_nan()
-                }
-            });
-        } else {
-            super::voi::top_largest(&self.index, view.eligible, want(view), out);
-        }
+        choose_by_index(&self.index, view, out);
     }
 
     fn update(&mut self, out: &Outcome<'_>) {
