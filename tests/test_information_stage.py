@@ -28,6 +28,7 @@ import tailwncs.rl as rl  # noqa: E402
 from tailwncs import Scenario  # noqa: E402
 from tailwncs.reference._linalg import mm  # noqa: E402
 from tailwncs.reference.information import Information  # noqa: E402
+from tailwncs.reference.sim import step_plant  # noqa: E402
 from tailwncs.rl.information import PREDICTORS  # noqa: E402
 from tailwncs.scenario import SystemConfig  # noqa: E402
 
@@ -41,19 +42,24 @@ def _close(got: np.ndarray, want: np.ndarray) -> None:
 
 
 OBSERVATION = "state+age+cov"
-SYSTEM = SystemConfig()  # the linear plant: the reference steps it in numpy
+SYSTEM = SystemConfig()  # the linear plant (the reference steps each plant in numpy)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("predictor", PREDICTORS)
-def test_core_stage_matches_the_reference(predictor: str, seed: int) -> None:
+@pytest.mark.parametrize(
+    ("predictor", "plant"), [*((p, "linear") for p in PREDICTORS), ("ekf", "mountain_car")], ids=str
+)
+def test_core_stage_matches_the_reference(predictor: str, plant: str, seed: int) -> None:
+    """Every training predictor on the linear plant, and ``ekf`` on the mountain car (its own
+    nonlinear map), the core's stage against the reference's, the plant stepped in numpy."""
+    system = SYSTEM if plant == "linear" else SystemConfig(plant="mountain_car")
     # Truncated inversion at gamma_0 = 35 dB: ||H||^2 < 3.2 is lost (~40% of the transmissions).
-    sc = Scenario.paper(1, system=SYSTEM, power="inversion", gamma0_db=35.0)
+    sc = Scenario.paper(1, system=system, power="inversion", gamma0_db=35.0)
     n, horizon, m_range = 3, 40, (2, 6)
     vec = rl.TailControlVecEnv(
         n_envs=n,
         seed=seed,
-        system=SYSTEM,
+        system=system,
         horizon=horizon,
         num_systems=m_range,
         predictor=predictor,
@@ -62,7 +68,8 @@ def test_core_stage_matches_the_reference(predictor: str, seed: int) -> None:
     )
     p = vec.plant
     rngs = [np.random.default_rng([seed, i]) for i in range(n)]
-    refs = [Information(p.A, p.B, p.W, sc, predictor, OBSERVATION, m_range) for _ in range(n)]
+    model = (system.plant, system.alpha, system.b)
+    refs = [Information(p.A, p.B, p.W, sc, predictor, OBSERVATION, m_range, plant=model) for _ in range(n)]
 
     def start(i: int) -> tuple[np.ndarray, np.ndarray]:
         x0 = rngs[i].uniform(-vec.init_range, vec.init_range, size=p.d)
@@ -89,7 +96,7 @@ def test_core_stage_matches_the_reference(predictor: str, seed: int) -> None:
         for i, ref in enumerate(refs):
             u = np.clip(a[i].astype(np.float64) if ref.acts else np.zeros(1), p.u_min, p.u_max)
             z = rngs[i].standard_normal(p.d)
-            xs[i] = mm(p.A, xs[i]) + mm(p.B, u) + mm(p.L, z)
+            xs[i] = step_plant(*model, p.A, p.B, xs[i], u, mm(p.L, z))
             obs[i] = ref.step(u, xs[i], rngs[i])
             if dones[i]:
                 xs[i], obs[i] = start(i)

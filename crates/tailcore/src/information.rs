@@ -26,8 +26,8 @@ use crate::gpr::{GprHyper, Kernel, RefitBounds};
 use crate::observation::{self, PolicyInput};
 use crate::plant::{env_step, EnvBatch};
 use crate::predictor::{
-    gpr::GprPredictor, kalman::KalmanPredictor, none::NoPrediction, residual::ResidualGpr, Context,
-    Model, Observation, Predictor, Scratch,
+    ekf::EkfPredictor, gpr::GprPredictor, kalman::KalmanPredictor, none::NoPrediction,
+    residual::ResidualGpr, Context, Model, Observation, Predictor, Scratch,
 };
 use crate::rng::Rng;
 use nalgebra::{Cholesky, SMatrix, SVector};
@@ -36,6 +36,7 @@ use nalgebra::{Cholesky, SMatrix, SVector};
 pub const TRAINING_PREDICTORS: &[PredictorKind] = &[
     PredictorKind::None,
     PredictorKind::Kalman,
+    PredictorKind::Ekf,
     PredictorKind::Gpr,
     PredictorKind::GprResidual,
 ];
@@ -226,9 +227,9 @@ impl<const D: usize, const N: usize> Batch<D, N> {
             PredictorKind::GprResidual => {
                 Predictor::GprResidual(ResidualGpr::new(g.kernel, g.hyper, g.window, x0))
             }
+            PredictorKind::Ekf => Predictor::Ekf(EkfPredictor::new(x0)),
             PredictorKind::None => Predictor::None(NoPrediction),
-            // Not yet a training predictor: the reference's information stage has no plant map.
-            PredictorKind::Arima | PredictorKind::Ekf => unreachable!("refused by InfoBatch::new"),
+            PredictorKind::Arima => unreachable!("refused by InfoBatch::new"),
         }
     }
 

@@ -7,7 +7,8 @@ over M (slot k goes to system k mod M, the trained one is ``index``); a schedule
 through the fading (eq. 2), the power policy (eq. 3; an ineligible slot is lost) and the MMSE
 receiver (eq. 4-5, here in the literal form of ``channel.mmse``); the AoI; the policy input
 (``observation.py``); after the action the predictor learns the slot. The predictors are those of
-``reference/sim.py`` for one system: ``none``, ``kalman``, ``gpr`` (the GP over the last
+``reference/sim.py`` for one system: ``none``, ``kalman``, ``ekf`` (the plant's own map, given as
+``plant``), ``gpr`` (the GP over the last
 receptions) and ``gpr_residual`` (the model rollout corrected by a GP over its per-step
 residuals), with the paper's periodic kernel and fixed hyperparameters.
 
@@ -27,7 +28,7 @@ from ._linalg import mm, trace
 from .channel import channel_from_normals, mmse, transmit_power
 from .gpr import gpr_predict
 from .observation import EXTRA, age_feature, cov_feature
-from .sim import gap_residual
+from .sim import ekf_step, gap_residual
 
 Array = NDArray[np.float64]
 
@@ -63,6 +64,24 @@ class _Kalman:
         base, P = fresh if fresh is not None else (self.x, psi)
         self.x = mm(self.A, base) + mm(self.B, u)
         self.P = mm(mm(self.A, P), self.A.T) + self.W
+
+
+class _Ekf:
+    """``ekf.rs``: the plant's own map and its Jacobians (``sim.ekf_step``), restarting from
+    (x_tilde, V); on a linear plant ``kalman``'s step."""
+
+    acts = True
+
+    def __init__(self, A: Array, B: Array, W: Array, x0: Array, gp: dict) -> None:
+        self.A, self.B, self.W, self.plant = A, B, W, gp["plant"]
+        self.x, self.P = x0.copy(), np.zeros_like(W)
+
+    def predict(self, k: int, last_rx: Array) -> tuple[Array, Array]:
+        return self.x, self.P
+
+    def observe(self, k: int, fresh: Any, used: Array, u: Array, psi: Array) -> None:
+        base, P = fresh if fresh is not None else (self.x, psi)
+        self.x, self.P = ekf_step(*self.plant, self.A, self.B, self.W, base, P, u)
 
 
 class _Gpr:
@@ -135,7 +154,7 @@ class _ResidualGpr:
             self.P = mm(mm(A, self.P), A.T) + self.W
 
 
-PREDICTORS = {"none": _NoPrediction, "kalman": _Kalman, "gpr": _Gpr, "gpr_residual": _ResidualGpr}
+PREDICTORS = {"none": _NoPrediction, "kalman": _Kalman, "ekf": _Ekf, "gpr": _Gpr, "gpr_residual": _ResidualGpr}
 
 
 class Uplink:
@@ -181,12 +200,14 @@ class Information:
         predictor: str,
         observation: str,
         num_systems: tuple[int, int],
+        plant: tuple[str, float, float] = ("linear", 0.0, 0.0),
     ) -> None:
         self.A, self.B, self.W = A, B, W
         self.uplink = Uplink(scenario, A.shape[0])
         self.predictor, self.extra = predictor, EXTRA[observation]
         hyper = (scenario.gpr_h, scenario.gpr_l, scenario.gpr_s, scenario.gpr_noise)
-        self.gp = {"hyper": hyper, "window": int(scenario.gpr_window)}
+        # The predictors' options; `plant` (model, alpha, b) is the map `ekf` rolls forward.
+        self.gp = {"hyper": hyper, "window": int(scenario.gpr_window), "plant": plant}
         self.lo, self.hi = num_systems
 
     def reset(self, x0: Array, rng: np.random.Generator) -> Array:
