@@ -180,6 +180,32 @@ def _leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def _int_list(text: str) -> list[int]:
+    """``6,12,21`` as integers (argparse reports a bad value with the option's name)."""
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected integers separated by commas, got {text!r}") from None
+
+
+def _design(args: argparse.Namespace) -> int:
+    if args.runs is not None and args.runs < 2:
+        raise InvalidInputError(
+            f"invalid `--runs`: expected an integer >= 2 (for confidence intervals), got {args.runs}"
+        )
+    if args.executor == "ray":
+        _require(("ray",), "`--executor ray`")
+    out = _writable_dir(args.out, "--out")
+    from .experiments.design import design_command
+
+    report = design_command(
+        args.fleet, out, args.systems, args.channels, args.quick, args.runs, args.seed, args.horizon,
+        args.executor, args.address,
+    )  # fmt: skip
+    print(f"wrote {out / 'design.csv'}, {out / 'recommended.json'}, {out / 'fig_design.png'} and {report}")
+    return 0
+
+
 def _plot(args: argparse.Namespace) -> int:
     from .experiments.plot import plot_store
 
@@ -356,6 +382,27 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
     lb.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     lb.set_defaults(func=_leaderboard)
+
+    de = sub.add_parser(
+        "design",
+        help="the design for your fleet: every scheduler x predictor x policy on it, chosen on seed 1 and "
+        "reported on another, on the store",
+    )
+    de.add_argument("fleet", help="fleet TOML file: its [[systems]] (the loop classes) and scenario fields")
+    de.add_argument(
+        "--systems", type=_int_list, default=None, help="numbers of systems M, e.g. 6,12,21 (default: the file's)"
+    )
+    de.add_argument(
+        "--channels", type=_int_list, default=None, help="sub-channels C, e.g. 1,2 (default: the file's channels)"
+    )
+    de.add_argument("--quick", action="store_true", help="4 runs of 300 slots, predictors none and kalman")
+    de.add_argument("--out", default="design-out", help="stores, CSVs, design.md, recommended.json (resumed)")
+    de.add_argument("--runs", type=int, default=None, help="runs per point (default 20; 4 with --quick)")
+    de.add_argument("--seed", type=int, default=2, help="the report's seed (default 2; the choice is on seed 1)")
+    de.add_argument("--horizon", type=int, default=None, help="slots per run (default 1000; 300 with --quick)")
+    de.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
+    de.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
+    de.set_defaults(func=_design)
 
     w = sub.add_parser("sweep", help="a parameter sweep (TOML file) into a resumable Parquet store, local or on Ray")
     w.add_argument("file", help="sweep TOML file")

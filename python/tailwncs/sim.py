@@ -133,6 +133,15 @@ def resolve_method(method: str | Method | dict[str, Any]) -> Method:
         return Method(**{str(k): v for k, v in method.items()})
     if isinstance(method, str) and method in METHODS:
         return METHODS[method]
+    if isinstance(method, str) and method.endswith(".json") and Path(method).is_file():
+        # A method file (`tailwncs design`'s recommended.json): the dict of its fields.
+        try:
+            data = json.loads(Path(method).read_text())
+        except (OSError, ValueError) as exc:
+            raise InvalidInputError(f"invalid `method`: cannot read the method file {method!r} ({exc})") from None
+        if not isinstance(data, Mapping):
+            raise InvalidInputError(f"invalid `method`: expected a JSON object in {method!r}, got {describe(data)}")
+        return resolve_method(data)
     if isinstance(method, str) and method.count("+") >= 2:
         # The label of an unnamed Method: how a sweep names a design that is no preset. The policy
         # comes last and keeps any further "+" (a .json path may hold one).

@@ -288,19 +288,14 @@ LOSSY_QUICK: dict[str, tuple[Any, ...]] = {"ms": (6, 21), "cs": (1,), "predictor
 CHOICE_SEED = 1
 
 
-def lossy_spec(
-    runs: int,
-    horizon: int,
-    seed: int,
-    ms: Sequence[int] = LOSSY_M,
-    cs: Sequence[int] = LOSSY_C,
-    predictors: Sequence[str] = LOSSY_PREDICTORS,
-) -> dict[str, Any]:
+def lossy_spec(runs: int, horizon: int, seed: int, **grid: Sequence[Any]) -> dict[str, Any]:
     """The lossy leaderboard as a sweep: the leaderboard's designs on fleet ``lossy`` with
-    correlated fading and the loss-aware rules."""
+    correlated fading and the loss-aware rules; ``grid`` (the keywords of
+    :func:`leaderboard_spec`) narrows :data:`LOSSY_M`, :data:`LOSSY_C` and :data:`LOSSY_PREDICTORS`."""
     from .settings import LOSSY_FADING_RHO, LOSSY_FLEET
 
-    spec = leaderboard_spec(runs, horizon, seed, fleets=(LOSSY_FLEET,), ms=ms, cs=cs, predictors=predictors)
+    grid = {"ms": LOSSY_M, "cs": LOSSY_C, "predictors": LOSSY_PREDICTORS, **grid}
+    spec = leaderboard_spec(runs, horizon, seed, fleets=(LOSSY_FLEET,), **grid)  # type: ignore[arg-type]
     spec["scenario"] = {"fading_rho": LOSSY_FADING_RHO, "loss_aware": True}
     return spec
 

@@ -181,17 +181,24 @@ def fleet_classes(fleet: str) -> list[dict[str, Any]]:
 def fleet_systems(fleet: str, systems: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The systems of a scenario made a fleet: ``fleet`` a plant name keeps ``systems`` with that
     plant (M identical loops; for the paper setting's ``mountain_car``, unchanged), a shipped fleet
-    (:data:`FLEET_FILES`) replaces them by its classes cycled to as many systems, and ``lossy``
-    (:data:`LOSSY_FLEET`) by ``fleet3``'s classes at path losses spread over the systems."""
+    (:data:`FLEET_FILES`) replaces them by its classes cycled to as many systems, ``lossy``
+    (:data:`LOSSY_FLEET`) by ``fleet3``'s classes at path losses spread over the systems, and a
+    path to a fleet TOML file (``.toml``) by that file's systems cycled to as many."""
     if isinstance(fleet, str) and fleet in NAMES["plant"]:
         return [{**s, "plant": fleet} for s in systems]
     if fleet == LOSSY_FLEET:
         classes, n = fleet_classes("fleet3"), len(systems)
         return [{**classes[i % len(classes)], "path_loss_db": LOSSY_PATH_LOSS_DB * i / max(n - 1, 1)} for i in range(n)]
+    if isinstance(fleet, str) and fleet.endswith(".toml") and fleet not in FLEET_FILES:
+        # A user's fleet file (`tailwncs design`): its classes cycled to as many systems.
+        from pathlib import Path
+
+        file_classes = [s.model_dump(exclude_none=True) for s in Scenario.from_toml(Path(fleet)).systems]
+        return [file_classes[i % len(file_classes)] for i in range(len(systems))]
     if not isinstance(fleet, str) or fleet not in FLEET_FILES:
         raise InvalidInputError(
             f"invalid `fleet`: expected a plant ({', '.join(NAMES['plant'])}) or a shipped fleet "
-            f"({', '.join((*FLEET_FILES, LOSSY_FLEET))}), got {fleet!r}"
+            f"({', '.join((*FLEET_FILES, LOSSY_FLEET))}) or a fleet .toml file, got {fleet!r}"
         )
     classes = fleet_classes(fleet)
     return [classes[i % len(classes)] for i in range(len(systems))]

@@ -1,0 +1,198 @@
+"""``tailwncs design FLEET.toml``: the design for a user's fleet (issue 30, item 3).
+
+Every candidate design (every scheduler, the learned one included, x predictor x the shipped
+policies' roles {tail, aware}) runs on the user's fleet, its loop classes cycled to each M asked
+(default: the file's own systems) at each C asked (default: the file's ``channels``), with the
+file's scenario fields (channel, power, path losses, fading, ...). Both grids are sweeps
+(:mod:`.sweep`) on resumable Parquet stores, on the local or the Ray executor, with progress bars.
+
+The choice and the report use different seeds: each point's design, and one design for every
+point (the least worst ratio to the per-point best), are chosen on the choice seed's runs
+(``store-choice``, ``design_choice.csv``) and reported on the report seed's (``store``,
+``design.csv``), which no choice saw. ``design.md`` has the ranked table per point with 95%
+confidence intervals, ``recommended.json`` the recommended design as a method that ``simulate``,
+``sweep`` and ``ablate`` accept (``--method recommended.json``), and ``fig_design.png`` every
+scheduler's best design relative to the best per point.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ..errors import InvalidInputError
+from ..scenario import Scenario
+from .leaderboard import LEADERBOARD_POLICIES, LEADERBOARD_PREDICTORS, _fmt, _key, _run, design, plot_leaderboard
+from .settings import check_experiment_args
+
+#: What ``--quick`` runs: fewer runs, shorter horizons, and the cheap predictors.
+QUICK = {"runs": 4, "horizon": 300, "predictors": ("none", "kalman")}
+#: The seed every choice is made on; the report's seed must be another.
+CHOICE_SEED = 1
+
+
+def design_spec(
+    fleet: str | Path,
+    scenario: Scenario,
+    ms: Sequence[int],
+    cs: Sequence[int],
+    runs: int,
+    horizon: int,
+    seed: int,
+    predictors: Sequence[str] = LEADERBOARD_PREDICTORS,
+    policies: Sequence[str] = LEADERBOARD_POLICIES,
+) -> dict[str, Any]:
+    """The candidates as a sweep: cells (M, C) of the fleet file's classes, every scheduler x
+    ``predictors`` x ``policies`` as a method, one chunk of ``runs`` per point."""
+    from ..sim import SCHEDULERS
+
+    fields = scenario.model_dump(mode="json")
+    fields.pop("systems")
+    fields.pop("channels")
+    return {
+        "base": "paper",
+        "methods": [design(s, p, q) for s in SCHEDULERS for p in predictors for q in policies],
+        "runs": runs,
+        "horizon": horizon,
+        "seed": seed,
+        "chunk_runs": runs,
+        "scenario": fields,
+        "axes": {"fleet": [str(fleet)], "num_systems": list(ms), "channels": list(cs)},
+    }
+
+
+def _points(rows: list[dict[str, Any]]) -> list[tuple[int, int]]:
+    return sorted({(r["num_systems"], r["channels"]) for r in rows})
+
+
+def _at(rows: list[dict[str, Any]], point: tuple[int, int]) -> dict[tuple[str, str, str], dict[str, Any]]:
+    return {_key(r): r for r in rows if (r["num_systems"], r["channels"]) == point}
+
+
+def robust_choice(rows: list[dict[str, Any]]) -> tuple[tuple[str, str, str], float]:
+    """The design of least worst ratio to the per-point best over every point of ``rows`` (a
+    design diverged or missing at a point has ratio +inf there), and that ratio."""
+    ratios: dict[tuple[str, str, str], float] = {}
+    for point in _points(rows):
+        here = _at(rows, point)
+        finite = [r["total_cost"] for r in here.values() if math.isfinite(r["total_cost"])]
+        best = min(finite) if finite else math.nan
+        for key, r in here.items():
+            ok = math.isfinite(r["total_cost"]) and r["diverged_runs"] == 0 and best > 0
+            ratio = r["total_cost"] / best if ok else math.inf
+            ratios[key] = max(ratios.get(key, 1.0), ratio)
+    key = min(ratios, key=lambda k: (ratios[k], k))
+    return key, ratios[key]
+
+
+def design_lines(
+    fleet: str | Path, choice: list[dict[str, Any]], report: list[dict[str, Any]], cseed: int, top: int = 10
+) -> list[str]:
+    """``design.md``: the recommendation, then per point the ranked designs on the report's seed."""
+    rec, worst = robust_choice(choice)
+    seed = report[0]["seed"] if report else "?"
+    runs = report[0]["runs"] if report else "?"
+    lines = [
+        f"# The design for `{Path(fleet).name}`",
+        "",
+        f"Every scheduler x predictor x policy, {runs} runs per point. The designs are chosen on seed {cseed} "
+        f"(`design_choice.csv`) and reported on seed {seed} (`design.csv`), which no choice saw.",
+        "",
+        f"**Recommended: `{design(*rec)}`** (`recommended.json`): of every design, the least worst ratio to "
+        f"the per-point best on seed {cseed}, {_fmt(worst)}x. On seed {seed}:",
+        "",
+        "| M | C | recommended | its rank | its ratio to the best | best here | chosen here on seed "
+        f"{cseed} | its cost here |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for point in _points(report):
+        here = _at(report, point)
+        ranked = sorted(here.values(), key=lambda r: (not math.isfinite(r["total_cost"]), r["total_cost"]))
+        best = ranked[0]
+        got = here.get(rec)
+        rank = ranked.index(got) + 1 if got else "n/a"
+        ratio = got["total_cost"] / best["total_cost"] if got and best["total_cost"] > 0 else math.nan
+        ch = [r for r in _at(choice, point).values() if math.isfinite(r["total_cost"])]
+        local = min(ch, key=lambda r: r["total_cost"]) if ch else None
+        local_here = here.get(_key(local)) if local else None
+        lines.append(
+            f"| {point[0]} | {point[1]} | {_fmt(got['total_cost']) if got else 'n/a'} | {rank} | {_fmt(ratio)} | "
+            f"{design(*_key(best))} {_fmt(best['total_cost'])} | {design(*_key(local)) if local else 'n/a'} | "
+            f"{_fmt(local_here['total_cost']) if local_here else 'n/a'} |"
+        )
+    for point in _points(report):
+        ranked = sorted(
+            _at(report, point).values(), key=lambda r: (not math.isfinite(r["total_cost"]), r["total_cost"])
+        )
+        lines += ["", f"**M = {point[0]}, C = {point[1]}** (seed {seed})", ""]
+        lines += ["| rank | design | total cost | 95% CI | diverged |", "|---|---|---|---|---|"]
+        for i, r in enumerate(ranked):
+            if i < top or _key(r) == rec:
+                mark = " (recommended)" if _key(r) == rec else ""
+                lines.append(
+                    f"| {i + 1} | {design(*_key(r))}{mark} | {_fmt(r['total_cost'])} | "
+                    f"{_fmt(r['total_cost_ci95'])} | {r['diverged_runs']} |"
+                )
+    lines += ["", "![every scheduler relative to the best](fig_design.png)", ""]
+    return lines
+
+
+def design_command(
+    fleet: str | Path,
+    out: Path,
+    systems: Sequence[int] | None = None,
+    channels: Sequence[int] | None = None,
+    quick: bool = False,
+    runs: int | None = None,
+    seed: int = 2,
+    horizon: int | None = None,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+) -> Path:
+    """``tailwncs design``: the candidates on the fleet file ``fleet`` at M in ``systems`` (default
+    its own number of systems) and C in ``channels`` (default its ``channels``), on the choice seed
+    and on ``seed``, into ``out`` (resumed); returns ``out/design.md``."""
+    scenario = Scenario.from_toml(Path(fleet))
+    if seed == CHOICE_SEED:
+        raise InvalidInputError(
+            f"invalid `seed`: expected a report seed other than the choice seed {CHOICE_SEED}, got {seed}"
+        )
+    runs = runs or (QUICK["runs"] if quick else 20)
+    horizon = horizon or (QUICK["horizon"] if quick else 1000)
+    check_experiment_args(runs, horizon, seed, executor)
+    ms = list(systems) if systems else [scenario.num_systems]
+    cs = list(channels) if channels else [scenario.channels]
+    for name, vals in (("systems", ms), ("channels", cs)):
+        if any(not isinstance(v, int) or isinstance(v, bool) or v < 1 for v in vals):
+            raise InvalidInputError(f"invalid `{name}`: expected integers >= 1, got {vals}")
+    predictors = QUICK["predictors"] if quick else LEADERBOARD_PREDICTORS
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    grid = {"ms": ms, "cs": cs, "runs": runs, "horizon": horizon, "predictors": predictors}
+    from .executors import session
+
+    with session(executor, address):
+        choice = _run(
+            design_spec(fleet, scenario, seed=CHOICE_SEED, **grid),  # type: ignore[arg-type]
+            out / "store-choice", out / "design_choice.csv", executor, address, progress,
+        )  # fmt: skip
+        report = _run(
+            design_spec(fleet, scenario, seed=seed, **grid),  # type: ignore[arg-type]
+            out / "store", out / "design.csv", executor, address, progress,
+        )  # fmt: skip
+    rec, _ = robust_choice(choice)
+    method = {"scheduler": rec[0], "predictor": rec[1], "policy": rec[2], "name": design(*rec)}
+    tmp = out / "recommended.json.tmp"
+    tmp.write_text(json.dumps(method, indent=2) + "\n")
+    tmp.replace(out / "recommended.json")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    plot_leaderboard(report, out / "fig_design.png")
+    path = out / "design.md"
+    path.write_text("\n".join(design_lines(fleet, choice, report, CHOICE_SEED)) + "\n")
+    return path

@@ -1,0 +1,79 @@
+"""``tailwncs design FLEET.toml`` (issue 30, item 3): every candidate on a user's fleet, chosen on
+seed 1 and reported on another seed, on resumable stores; the recommended design as a method file
+that ``simulate`` accepts."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+import tailwncs
+from tailwncs.cli import main
+from tailwncs.errors import InvalidInputError
+from tailwncs.experiments.design import QUICK, design_command, robust_choice
+from tailwncs.sim import SCHEDULERS, resolve_method
+
+FLEET = Path(__file__).resolve().parents[1] / "examples" / "fleet3.toml"
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_design_command_chooses_on_one_seed_reports_on_another_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "design"
+    args = ["design", str(FLEET), "--quick", "--systems", "3", "--runs", "2", "--horizon", "40", "--out", str(out)]
+    assert main(args) == 0
+    report, choice = _rows(out / "design.csv"), _rows(out / "design_choice.csv")
+    designs = len(SCHEDULERS) * len(QUICK["predictors"]) * 2
+    assert len(report) == len(choice) == designs
+    assert {r["seed"] for r in choice} == {"1"} and {r["seed"] for r in report} == {"2"}
+    assert {r["fleet"] for r in report} == {str(FLEET)} and {r["num_systems"] for r in report} == {"3"}
+    rec = json.loads((out / "recommended.json").read_text())
+    method = resolve_method(str(out / "recommended.json"))
+    assert (method.scheduler, method.predictor, method.policy) == (rec["scheduler"], rec["predictor"], rec["policy"])
+    # The recommendation is the choice seed's (one point: its cheapest design), not the report's.
+    cheapest = min((r for r in choice if math.isfinite(float(r["total_cost"]))), key=lambda r: float(r["total_cost"]))
+    assert (cheapest["scheduler"], cheapest["predictor"], cheapest["policy"]) == (
+        rec["scheduler"], rec["predictor"], rec["policy"],
+    )  # fmt: skip
+    text = (out / "design.md").read_text()
+    assert f"**Recommended: `{rec['name']}`**" in text and "(recommended)" in text
+    assert (out / "fig_design.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # A user's fleet file is the scenario: the method file runs on it through simulate.
+    r = tailwncs.simulate(tailwncs.Scenario.from_toml(FLEET), str(out / "recommended.json"), runs=2, horizon=20)
+    assert r.total_cost.shape == (2,)
+    # Resumed: every point is in the stores, nothing is simulated again.
+    parts = {p: p.stat().st_mtime_ns for p in out.glob("store*/part-*.parquet")}
+    assert len(parts) == 2 * designs
+    design_command(FLEET, out, [3], None, True, 2, 2, 40, progress=False)
+    assert {p: p.stat().st_mtime_ns for p in out.glob("store*/part-*.parquet")} == parts
+
+
+def test_robust_choice_is_the_least_worst_ratio() -> None:
+    def row(m: int, sched: str, cost: float, diverged: int = 0) -> dict[str, object]:
+        return {
+            "num_systems": m, "channels": 1, "scheduler": sched, "predictor": "kalman", "policy": "aware",
+            "total_cost": cost, "diverged_runs": diverged,
+        }  # fmt: skip
+
+    rows = [
+        row(6, "voi", 10.0), row(6, "whittle", 11.0), row(6, "max_age", 30.0),
+        row(21, "voi", 90.0, diverged=1), row(21, "whittle", 40.0), row(21, "max_age", 44.0),
+    ]  # fmt: skip
+    key, worst = robust_choice(rows)
+    assert key == ("whittle", "kalman", "aware") and worst == pytest.approx(1.1)
+
+
+def test_design_refuses_the_choice_seed_and_bad_sizes(tmp_path: Path) -> None:
+    with pytest.raises(InvalidInputError, match="seed"):
+        design_command(FLEET, tmp_path, seed=1)
+    with pytest.raises(InvalidInputError, match="systems"):
+        design_command(FLEET, tmp_path, systems=[0], quick=True)
+    with pytest.raises(SystemExit):
+        main(["design", str(FLEET), "--systems", "six"])
