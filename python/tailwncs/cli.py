@@ -395,11 +395,11 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument(
         "--channels", type=_int_list, default=None, help="sub-channels C, e.g. 1,2 (default: the file's channels)"
     )
-    de.add_argument("--quick", action="store_true", help="4 runs of 300 slots, predictors none and kalman")
+    de.add_argument("--quick", action="store_true", help="4 runs per point, the predictors kalman and ekf only")
     de.add_argument("--out", default="design-out", help="stores, CSVs, design.md, recommended.json (resumed)")
     de.add_argument("--runs", type=int, default=None, help="runs per point (default 20; 4 with --quick)")
     de.add_argument("--seed", type=int, default=2, help="the report's seed (default 2; the choice is on seed 1)")
-    de.add_argument("--horizon", type=int, default=None, help="slots per run (default 1000; 300 with --quick)")
+    de.add_argument("--horizon", type=int, default=None, help="slots per run (default 1000)")
     de.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
     de.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     de.set_defaults(func=_design)

@@ -28,8 +28,10 @@ from ..scenario import Scenario
 from .leaderboard import LEADERBOARD_POLICIES, LEADERBOARD_PREDICTORS, _fmt, _key, _run, design, plot_leaderboard
 from .settings import check_experiment_args
 
-#: What ``--quick`` runs: fewer runs, shorter horizons, and the cheap predictors.
-QUICK = {"runs": 4, "horizon": 300, "predictors": ("none", "kalman")}
+#: What ``--quick`` runs: 4 runs per point (of the full 1000 slots) and the two model predictors
+#: (the linearized rollout and the plant's own map, which cost alike; holding the last reception and
+#: the residual GP are left out).
+QUICK = {"runs": 4, "horizon": 1000, "predictors": ("kalman", "ekf")}
 #: The seed every choice is made on; the report's seed must be another.
 CHOICE_SEED = 1
 
