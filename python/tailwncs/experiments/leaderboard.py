@@ -282,8 +282,9 @@ def _scheduler_share(by: dict[str, float]) -> str:
 LOSSY_M = (6, 12, 21)
 LOSSY_C = (1, 2)
 LOSSY_PREDICTORS = ("none", "kalman", "ekf")
-#: What ``--quick`` keeps of it: the point of the headline (M = 21, C = 1) with the model predictor.
-LOSSY_QUICK: dict[str, tuple[Any, ...]] = {"ms": (21,), "cs": (1,), "predictors": ("kalman",)}
+#: What ``--quick`` keeps of it: the point of the headline (M = 21, C = 1) with the predictor of
+#: every design the full board chooses (ekf: at M = 21 the linearized rollout leaves the plant).
+LOSSY_QUICK: dict[str, tuple[Any, ...]] = {"ms": (21,), "cs": (1,), "predictors": ("ekf",)}
 #: The seed each point's design is chosen on; the report's seed is another one.
 CHOICE_SEED = 1
 
