@@ -155,21 +155,27 @@ def ca_weights(queues: ArrayLike, beta: ArrayLike, p_hat: ArrayLike) -> Array:
     return np.array([q[i, 1] * p_hat[i] - q[i, 2] - q[i, 0] * beta[i] for i in range(q.shape[0])])
 
 
-def top_by(score: ArrayLike, eligible: ArrayLike, count: int, better: Callable[[float, float], bool]) -> list[int]:
-    """Up to ``count`` eligible systems in order of ``better`` (ties to the lowest index), by
-    repeated selection (scheduler/mod.rs ``top_by``)."""
-    sc = [float(x) for x in np.asarray(score, dtype=np.float64)]
+def top_by_key(eligible: ArrayLike, count: int, better: Callable[[int, int], bool]) -> list[int]:
+    """Up to ``count`` eligible systems in order of ``better(i, j)`` (system i ranks before j; ties
+    to the lowest index), by repeated selection (scheduler/mod.rs ``top_by_key``)."""
     el = [bool(x) for x in np.asarray(eligible, dtype=bool)]
     out: list[int] = []
     for _ in range(count):
         best: int | None = None
-        for m in range(len(sc)):
-            if el[m] and m not in out and (best is None or better(sc[m], sc[best])):
+        for m in range(len(el)):
+            if el[m] and m not in out and (best is None or better(m, best)):
                 best = m
         if best is None:
             break
         out.append(best)
     return out
+
+
+def top_by(score: ArrayLike, eligible: ArrayLike, count: int, better: Callable[[float, float], bool]) -> list[int]:
+    """Up to ``count`` eligible systems in order of ``better`` (ties to the lowest index), by
+    repeated selection (scheduler/mod.rs ``top_by``)."""
+    sc = [float(x) for x in np.asarray(score, dtype=np.float64)]
+    return top_by_key(np.asarray(eligible, dtype=bool)[: len(sc)], count, lambda i, j: better(sc[i], sc[j]))
 
 
 def rank(
@@ -205,24 +211,15 @@ def rank(
         return top_by(beta, eligible, want, lambda a, b: a > b)
     assert score is not None
     if scheduler in ("whittle", "opportunistic") and any(float(x) == math.inf for x in np.asarray(score)):
-        # Loops past their critical loss rate first, oldest first (whittle.rs ``choose``).
-        sc_, el_ = [float(x) for x in np.asarray(score)], [bool(x) for x in np.asarray(eligible)]
-        out_: list[int] = []
-        for _ in range(want):
-            best_: int | None = None
-            for m_ in range(m):
-                if not el_[m_] or m_ in out_:
-                    continue
-                if best_ is None:
-                    best_ = m_
-                    continue
-                a_, b_ = sc_[m_], sc_[best_]
-                if (beta[m_] > beta[best_]) if (a_ == math.inf and b_ == math.inf) else (a_ > b_ or math.isnan(b_)):
-                    best_ = m_
-            if best_ is None:
-                break
-            out_.append(best_)
-        return out_
+        # Loops past their critical loss rate first, oldest first (whittle.rs ``choose_by_index``).
+        sc = [float(x) for x in np.asarray(score)]
+
+        def first(i: int, j: int) -> bool:
+            if sc[i] == math.inf and sc[j] == math.inf:
+                return bool(beta[i] > beta[j])
+            return sc[i] > sc[j] or math.isnan(sc[j])
+
+        return top_by_key(eligible, want, first)
     if scheduler in ("voi", "whittle", "opportunistic"):
         return top_by(score, eligible, want, lambda a, b: a > b or math.isnan(b))
     if scheduler == "learned":

@@ -73,6 +73,11 @@ struct Lossy {
 impl Whittle {
     /// `a`, `w`, `q`: M blocks of D x D, row-major. Every system starts at age 1.
     pub fn new(d: usize, a: Vec<f64>, w: Vec<f64>, q: Vec<f64>) -> Self {
+        Whittle::build(d, a, w, q, None)
+    }
+
+    /// Every system at age 1, with or without success probabilities.
+    fn build(d: usize, a: Vec<f64>, w: Vec<f64>, q: Vec<f64>, lossy: Option<Lossy>) -> Self {
         let m = a.len() / (d * d);
         let mut s = Whittle {
             d,
@@ -84,7 +89,7 @@ impl Whittle {
             f_sum: vec![0.0; m],
             index: vec![0.0; m],
             tmp: vec![0.0; 2 * d * d],
-            lossy: None,
+            lossy,
         };
         for i in 0..m {
             s.reset(i);
@@ -124,19 +129,15 @@ impl Whittle {
                 }
             }
         }
-        let mut s = Whittle::new(d, a, w, q);
-        s.lossy = Some(Lossy {
+        let lossy = Lossy {
             p,
             pm,
             g0,
             s_prev: vec![0.0; m],
             g_cur: vec![0.0; m],
             g_next: vec![0.0; m],
-        });
-        for i in 0..m {
-            s.reset(i);
-        }
-        s
+        };
+        Whittle::build(d, a, w, q, Some(lossy))
     }
 
     /// W_p(h) from the running terms at age `h` (module docs); None where p = 1.
