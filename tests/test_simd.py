@@ -12,17 +12,18 @@ import pytest
 
 import tailwncs
 
-#: A V2 run (ARIMA lane batch, MLP policy, Box-Muller stream) and a Full run (GPR, control-aware).
+#: A V2 run (ARIMA lane batch, MLP policy, Box-Muller stream), a Full run (GPR, control-aware) and
+#: a voi run (the value of information's batched tail moments).
 CODE = """
 import json, sys
 import numpy as np
 import tailwncs
 out = {"paths": tailwncs.simd_paths()}
-for method in ("V2", "Full"):
+for name, method in (("V2", "V2"), ("Full", "Full"), ("voi", tailwncs.Method("voi", "kalman", "aware"))):
     sc = tailwncs.Scenario.paper(6, system={"plant": "mountain_car"})
     r = tailwncs.simulate(sc, method, runs=2, horizon=120, seed=3, trajectories=[1])
-    out[method] = [np.asarray(getattr(r, k)).tobytes().hex() for k in ("stability_cost", "control_cost", "aoi")]
-    out[method] += [np.asarray(v).tobytes().hex() for _, v in sorted(r.trajectories[1].items())]
+    out[name] = [np.asarray(getattr(r, k)).tobytes().hex() for k in ("stability_cost", "control_cost", "aoi")]
+    out[name] += [np.asarray(v).tobytes().hex() for _, v in sorted(r.trajectories[1].items())]
 json.dump(out, sys.stdout)
 """
 
@@ -61,10 +62,10 @@ def test_every_simd_path_gives_the_same_bits() -> None:
         assert r["paths"]["requested"] == p
         want = {"portable": "portable x4", "avx2": "avx2 x4", "avx512": "avx512 x8"}[p]
         assert r["paths"]["arima_lanes"] == want
-        assert r["paths"]["rng"] == r["paths"]["mlp"] == ("portable" if p == "portable" else "avx2")
+        assert r["paths"]["rng"] == r["paths"]["mlp"] == r["paths"]["voi"] == ("portable" if p == "portable" else "avx2")
     base = results["portable"]
     for p, r in results.items():
-        for method in ("V2", "Full"):
+        for method in ("V2", "Full", "voi"):
             assert r[method] == base[method], f"{method}: {p} differs from portable"
 
 

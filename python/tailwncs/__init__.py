@@ -25,7 +25,7 @@ from .sim import METHODS, Method, Result, load_result, simulate
 
 
 def simd_paths() -> dict[str, str]:
-    """The SIMD build each multi-build kernel of the core runs (``rng``, ``mlp``, ``arima_lanes``)
+    """The SIMD build each multi-build kernel of the core runs (``rng``, ``mlp``, ``voi``, ``arima_lanes``)
     and what ``TAILWNCS_SIMD`` requested (``auto`` when unset).
 
     Every build gives the same bits; ``TAILWNCS_SIMD=portable|avx2|avx512`` forces one, read once

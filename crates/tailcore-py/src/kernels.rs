@@ -517,6 +517,7 @@ fn voi_fixed<const D: usize, const N: usize>(
         &SVector::<f64, D>::from_column_slice(x),
         &psi,
         &v,
+        &mut scheduler::voi::VoiScratch::default(),
     )
 }
 

@@ -957,11 +957,60 @@ fn bench_published(c: &mut Criterion) {
     g.finish();
 }
 
+/// The value of information at the issue's look-ahead H = 20 (issue 31), side by side: the kernel
+/// as the formula reads (`value_direct`, one libm exp at a time) against the shipped two-pass one,
+/// for one mountain-car system with the tail cost; then whole horizons (M = 21, C = 1, kalman,
+/// 1000 slots) of the rules that price against max-age in the same run.
+fn bench_pricing(c: &mut Criterion) {
+    use tailcore::config::{PredictorKind, SchedulerKind};
+    use tailcore::scheduler::voi::{self, Lookahead, VoiScratch, Weights};
+    use tailcore::sim::simulate;
+    let mut g = c.benchmark_group("pricing");
+    let (a, b) = mountain_car();
+    let phi = mountain_car_lqr();
+    let w = Matrix2::identity() * 0.01;
+    let q = Matrix2::identity();
+    let y = Matrix1::new(1.0);
+    let eta = [0.1, 0.1];
+    let wts = Weights {
+        q: &q,
+        y: &y,
+        eta: &eta,
+    };
+    let look = Lookahead::new(&a, &w, 20);
+    let x = Vector2::new(-0.4, 0.05);
+    let psi = Matrix2::new(0.08, 0.02, 0.02, 0.05);
+    let v = Matrix2::new(0.01, 0.0, 0.0, 0.01);
+    g.bench_function("voi_value_direct_h20", |bch| {
+        bch.iter(|| voi::value_direct(&look, &a, &b, &phi, &wts, black_box(&x), &psi, &v))
+    });
+    let mut sc = VoiScratch::default();
+    g.bench_function("voi_value_h20", |bch| {
+        bch.iter(|| voi::value(&look, &a, &b, &phi, &wts, black_box(&x), &psi, &v, &mut sc))
+    });
+    g.sample_size(15);
+    for (name, kind) in [
+        ("max_age", SchedulerKind::MaxAge),
+        ("voi", SchedulerKind::Voi),
+        ("dpp", SchedulerKind::Dpp),
+        ("learned", SchedulerKind::Learned),
+    ] {
+        let mut cfg = slot_config(21, 1000, kind, PredictorKind::Kalman, 1);
+        cfg.scheduler.voi_horizon = 20;
+        cfg.scheduler.scorer = (kind == SchedulerKind::Learned).then(scorer);
+        whole_horizon(&cfg);
+        g.bench_function(format!("{name}_h20_kalman_m21_c1_k1000"), |bch| {
+            bch.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
         bench_policy, bench_rng, bench_slot_loop, bench_fading, bench_sched_env, bench_published,
-        bench_predictor
+        bench_predictor, bench_pricing
 }
 criterion_main!(benches);

@@ -1,8 +1,8 @@
 //! Which SIMD code path the core takes, chosen once per process.
 //!
-//! Three kernels have a second (or third) build for wider registers, chosen at run time: the
-//! Box-Muller block of `rng`, the MLP forward pass of `policy` and the ARIMA lane batch of
-//! `arima::lanes`. Each build performs the same IEEE operations in the same order (Rust never
+//! Four kernels have a second (or third) build for wider registers, chosen at run time: the
+//! Box-Muller block of `rng`, the MLP forward pass of `policy`, the ARIMA lane batch of
+//! `arima::lanes` and the value of information's tail moments (`scheduler::voi`). Each build performs the same IEEE operations in the same order (Rust never
 //! fuses `a * b + c`), so every path gives the same bits; this module lets a test prove it by
 //! forcing each path in turn on one machine.
 //!

@@ -31,7 +31,7 @@ use crate::prepared::{current_gain, Prepared};
 use crate::rng::Rng;
 use crate::scheduler::{
     top_by,
-    voi::{value as voi_value, Weights},
+    voi::{value as voi_value, VoiScratch, Weights},
     Loops, Outcome, Scheduler, SlotView,
 };
 use nalgebra::{SMatrix, SVector};
@@ -179,6 +179,7 @@ pub(crate) struct RunState<'d, const D: usize, const N: usize, S: Shared<D, N>> 
     gl: Vec<f64>,
     betas: Vec<f64>,
     loops: Loops,
+    voi_scratch: VoiScratch,
     last_cost: Vec<(f64, f64)>,
     n: Counters,
     pred_err_sq: Vec<f64>,
@@ -368,6 +369,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             gl: vec![0.0; mm],
             betas: vec![0.0; mm],
             loops,
+            voi_scratch: VoiScratch::default(),
             last_cost: vec![(0.0, 0.0); mm],
             n: Counters::default(),
             pred_err_sq: vec![0.0; AGE_BINS],
@@ -665,6 +667,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                     &self.x_hat[m],
                     &self.psi[m],
                     &v,
+                    &mut self.voi_scratch,
                 );
                 l.x_hat[m * D..(m + 1) * D].copy_from_slice(self.x_hat[m].as_slice());
                 for i in 0..D {

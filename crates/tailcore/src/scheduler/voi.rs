@@ -20,6 +20,7 @@
 
 use super::{top_by, want, Schedule, SlotView};
 use crate::config::SimConfig;
+use crate::fastmath::exp_neg;
 use nalgebra::{SMatrix, SVector};
 
 /// The VoI rule: the eligible system of largest `SlotView::loops.value` transmits (ties to the
@@ -163,9 +164,10 @@ fn stage<const D: usize>(
     c
 }
 
-/// The VoI of one system (module docs): expected cost reduction over H = `look.a_pow.len()` slots.
+/// The VoI of one system (module docs) as the formula reads, one step and one libm exp at a time:
+/// the statement `value` is tested against (and benchmarked beside).
 #[allow(clippy::too_many_arguments)]
-pub fn value<const D: usize, const N: usize>(
+pub fn value_direct<const D: usize, const N: usize>(
     look: &Lookahead<D>,
     a: &SMatrix<f64, D, D>,
     b: &SMatrix<f64, D, N>,
@@ -196,6 +198,219 @@ pub fn value<const D: usize, const N: usize>(
         }
     }
     val
+}
+
+/// The scratch of `value`: the look-ahead's Gaussian marginals, laid out for one batched pass of
+/// their tail moments, and each step's action term.
+#[derive(Debug, Clone, Default)]
+pub struct VoiScratch {
+    mu: Vec<f64>,
+    s2: Vec<f64>,
+    eta: Vec<f64>,
+    moment: Vec<f64>,
+    action: Vec<f64>,
+}
+
+/// The VoI of one system (module docs): expected cost reduction over H = `look.a_pow.len()` slots.
+///
+/// The value of `value_direct`, computed in two passes (issue 31): the first walks the look-ahead
+/// and writes the 2 H D Gaussian marginals (mean, variance, threshold) the tail cost needs; the
+/// second takes all their tail moments in one branch-free loop (`tail_second_moments`, built for
+/// AVX2 as well) with `fastmath::exp_neg` for libm's exp. Only the diagonals of the covariances
+/// are formed, each entry by the same products in the same order as the full product, and
+/// P Delta P^T, which `value_direct` forms twice per step (as step h's received covariance and
+/// step h + 1's action term), once; so with libm's exp (`value_with::<Libm>`) it equals
+/// `value_direct` bit for bit (tested), and the shipped value differs from it only through exp_neg's
+/// two ulp (the derived bound in the tests). The quadratic cost (every eta_d = 0) is
+/// `value_direct`'s own pass: it takes no transcendental.
+#[allow(clippy::too_many_arguments)]
+pub fn value<const D: usize, const N: usize>(
+    look: &Lookahead<D>,
+    a: &SMatrix<f64, D, D>,
+    b: &SMatrix<f64, D, N>,
+    phi: &SMatrix<f64, N, D>,
+    wts: &Weights<'_, D, N>,
+    x_hat: &SVector<f64, D>,
+    psi: &SMatrix<f64, D, D>,
+    v: &SMatrix<f64, D, D>,
+    scratch: &mut VoiScratch,
+) -> f64 {
+    value_with::<Fast, D, N>(look, a, b, phi, wts, x_hat, psi, v, scratch)
+}
+
+/// The exp that the tail moments take: libm's (`Libm`, `value_direct`'s) or `fastmath::exp_neg`
+/// (`Fast`, what the simulator runs).
+pub trait ExpKind {
+    fn tail_second_moments(mu: &[f64], s2: &[f64], eta: &[f64], out: &mut [f64]);
+}
+
+/// libm's exp, one branching evaluation per moment: `value_direct`'s arithmetic.
+pub struct Libm;
+
+/// `fastmath::exp_neg`, batched and branch-free.
+pub struct Fast;
+
+impl ExpKind for Libm {
+    fn tail_second_moments(mu: &[f64], s2: &[f64], eta: &[f64], out: &mut [f64]) {
+        for (((o, &m), &s), &e) in out.iter_mut().zip(mu).zip(s2).zip(eta) {
+            *o = tail_second_moment(m, s, e);
+        }
+    }
+}
+
+impl ExpKind for Fast {
+    fn tail_second_moments(mu: &[f64], s2: &[f64], eta: &[f64], out: &mut [f64]) {
+        tail_second_moments(mu, s2, eta, out);
+    }
+}
+
+/// `value` with the exp of `E` (see `value`).
+#[allow(clippy::too_many_arguments)]
+pub fn value_with<E: ExpKind, const D: usize, const N: usize>(
+    look: &Lookahead<D>,
+    a: &SMatrix<f64, D, D>,
+    b: &SMatrix<f64, D, N>,
+    phi: &SMatrix<f64, N, D>,
+    wts: &Weights<'_, D, N>,
+    x_hat: &SVector<f64, D>,
+    psi: &SMatrix<f64, D, D>,
+    v: &SMatrix<f64, D, D>,
+    scratch: &mut VoiScratch,
+) -> f64 {
+    if wts.eta.iter().all(|&e| e == 0.0) {
+        return value_direct(look, a, b, phi, wts, x_hat, psi, v);
+    }
+    let a_cl = a - b * phi;
+    let dpsi = psi - v;
+    let k_u = phi.transpose() * wts.y * phi;
+    let h_max = look.a_pow.len();
+    let sc = scratch;
+    for buf in [&mut sc.mu, &mut sc.s2, &mut sc.eta, &mut sc.moment] {
+        buf.clear();
+        buf.resize(2 * h_max * D, 0.0);
+    }
+    sc.action.clear();
+    let mut p = SMatrix::<f64, D, D>::identity();
+    // P_h Delta P_h^T: step h's action term, then (after P_h <- Acl P_h) its received covariance.
+    let mut pd = p * dpsi * p.transpose();
+    for (h, (ah, nh)) in look.a_pow.iter().zip(&look.noise).enumerate() {
+        sc.action.push((k_u * pd).trace());
+        p = a_cl * p;
+        pd = p * dpsi * p.transpose();
+        let mu = p * x_hat;
+        for d in 0..D {
+            // Entry (d, d) of A^h X A^h^T as the full product forms it: (A^h X)_{d,:} . A^h_{d,:}.
+            // Each sum starts from its first product, as the product's does (no 0 + x).
+            let diag = |x: &SMatrix<f64, D, D>| {
+                let row = |k: usize| {
+                    let mut r = ah[(d, 0)] * x[(0, k)];
+                    for i in 1..D {
+                        r += ah[(d, i)] * x[(i, k)];
+                    }
+                    r
+                };
+                let mut acc = row(0) * ah[(d, 0)];
+                for k in 1..D {
+                    acc += row(k) * ah[(d, k)];
+                }
+                acc
+            };
+            let i = (2 * h) * D + d;
+            sc.mu[i] = mu[d];
+            sc.s2[i] = diag(psi) + nh[(d, d)];
+            sc.eta[i] = wts.eta[d];
+            let j = i + D;
+            sc.mu[j] = mu[d];
+            sc.s2[j] = (pd[(d, d)] + diag(v)) + nh[(d, d)];
+            sc.eta[j] = wts.eta[d];
+        }
+    }
+    E::tail_second_moments(&sc.mu, &sc.s2, &sc.eta, &mut sc.moment);
+    let mut val = 0.0;
+    for h in 0..h_max {
+        val -= sc.action[h];
+        let (mut c_no, mut c_rx) = (0.0, 0.0);
+        for d in 0..D {
+            c_no += wts.q[(d, d)] * sc.moment[2 * h * D + d];
+        }
+        for d in 0..D {
+            c_rx += wts.q[(d, d)] * sc.moment[(2 * h + 1) * D + d];
+        }
+        val += c_no - c_rx;
+    }
+    val
+}
+
+/// `tail_second_moment` of every (mu_i, s2_i, eta_i) into `out`, branch-free with
+/// `fastmath::exp_neg` (within two ulp of libm's exp) so that the loop runs in SIMD lanes; the AVX2
+/// build performs the same operations in the same order, so both give the same bits.
+pub fn tail_second_moments(mu: &[f64], s2: &[f64], eta: &[f64], out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if crate::simd::use_avx2() {
+            // SAFETY: `use_avx2` is true only where the CPU has AVX2 and FMA.
+            unsafe { tail_second_moments_avx2(mu, s2, eta, out) };
+            return;
+        }
+    }
+    tail_second_moments_portable(mu, s2, eta, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn tail_second_moments_avx2(mu: &[f64], s2: &[f64], eta: &[f64], out: &mut [f64]) {
+    tail_second_moments_portable(mu, s2, eta, out);
+}
+
+#[inline(always)]
+fn tail_second_moments_portable(mu: &[f64], s2: &[f64], eta: &[f64], out: &mut [f64]) {
+    let n = out.len().min(mu.len()).min(s2.len()).min(eta.len());
+    let (mu, s2, eta, out) = (&mu[..n], &s2[..n], &eta[..n], &mut out[..n]);
+    for i in 0..n {
+        out[i] = tail_second_moment_lane(mu[i], s2[i], eta[i]);
+    }
+}
+
+/// `tail_second_moment` with every branch computed and one selected (see `tail_second_moments`).
+#[inline(always)]
+fn tail_second_moment_lane(mu: f64, s2: f64, eta: f64) -> f64 {
+    let s = s2.sqrt();
+    let a = (eta - mu) / s;
+    let b = (-eta - mu) / s;
+    let m2 = mu * mu + s2;
+    let sf = |z: f64| 0.5 * erfc_lane(z * std::f64::consts::FRAC_1_SQRT_2);
+    let pdf = |z: f64| INV_SQRT_2PI * exp_neg(-0.5 * z * z);
+    let spread = m2 * (sf(a) + sf(-b)) + s * (pdf(a) * (mu + eta) - pdf(b) * (mu - eta));
+    let point = if mu.abs() > eta { mu * mu } else { 0.0 };
+    // `!(s2 > 0)`: s2 <= 0 or NaN, the point mass (`tail_second_moment`).
+    if s2 > 0.0 {
+        spread
+    } else {
+        point
+    }
+}
+
+/// `fastmath::erfc` with exp_neg for libm's exp and the sign's branch as a select. Its exponent
+/// is at most 3e-8 (at x = 0: the fit's coefficients sum to 1.26551226), where exp_neg's
+/// reduction still holds (k = 0).
+#[inline(always)]
+fn erfc_lane(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let r = t * exp_neg(poly);
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
 }
 
 #[cfg(test)]
@@ -239,7 +454,7 @@ mod tests {
             eta: &[0.0],
         };
         let x = SVector::<f64, 1>::new(0.7);
-        let val = value(
+        let val = value_direct(
             &look,
             &a,
             &b,
@@ -250,5 +465,201 @@ mod tests {
             &SMatrix::<f64, 1, 1>::new(0.4),
         );
         assert!((val - 3.75 * 1.6).abs() < 1e-12);
+    }
+
+    /// A small deterministic generator for the randomized tests (uniform in [-1, 1)).
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((self.0 >> 11) as f64) / (1u64 << 52) as f64 - 1.0
+        }
+        fn psd<const D: usize>(&mut self, scale: f64) -> SMatrix<f64, D, D> {
+            let g = SMatrix::<f64, D, D>::from_fn(|_, _| self.next());
+            (g * g.transpose()) * scale + SMatrix::<f64, D, D>::identity() * 1e-3
+        }
+    }
+
+    struct Case<const D: usize, const N: usize> {
+        a: SMatrix<f64, D, D>,
+        b: SMatrix<f64, D, N>,
+        phi: SMatrix<f64, N, D>,
+        q: SMatrix<f64, D, D>,
+        y: SMatrix<f64, N, N>,
+        eta: Vec<f64>,
+        x: SVector<f64, D>,
+        psi: SMatrix<f64, D, D>,
+        v: SMatrix<f64, D, D>,
+        look: Lookahead<D>,
+    }
+
+    fn case<const D: usize, const N: usize>(r: &mut Lcg, h: usize) -> Case<D, N> {
+        let a = SMatrix::<f64, D, D>::identity() + SMatrix::from_fn(|_, _| 0.2 * r.next());
+        let w = r.psd::<D>(0.05);
+        Case {
+            a,
+            b: SMatrix::from_fn(|_, _| r.next()),
+            phi: SMatrix::from_fn(|_, _| 0.3 * r.next()),
+            q: SMatrix::from_fn(|i, j| if i == j { 1.05 + 0.95 * r.next() } else { 0.0 }),
+            y: r.psd::<N>(0.1),
+            // Thresholds from 0 (one coordinate untailed) to 2, means around them.
+            eta: (0..D).map(|_| (1.0 + r.next()).max(0.0)).collect(),
+            x: SVector::from_fn(|_, _| 2.0 * r.next()),
+            psi: r.psd::<D>(1.0),
+            v: r.psd::<D>(0.2),
+            look: Lookahead::new(&a, &w, h),
+        }
+    }
+
+    fn run<E: ExpKind, const D: usize, const N: usize>(c: &Case<D, N>, sc: &mut VoiScratch) -> f64 {
+        let wts = Weights {
+            q: &c.q,
+            y: &c.y,
+            eta: &c.eta,
+        };
+        value_with::<E, D, N>(&c.look, &c.a, &c.b, &c.phi, &wts, &c.x, &c.psi, &c.v, sc)
+    }
+
+    fn direct<const D: usize, const N: usize>(c: &Case<D, N>) -> f64 {
+        let wts = Weights {
+            q: &c.q,
+            y: &c.y,
+            eta: &c.eta,
+        };
+        value_direct(&c.look, &c.a, &c.b, &c.phi, &wts, &c.x, &c.psi, &c.v)
+    }
+
+    /// The two-pass value with libm's exp is `value_direct` bit for bit: only the layout changed.
+    fn two_pass_is_direct<const D: usize, const N: usize>(seed: u64) {
+        let mut r = Lcg(seed);
+        let mut sc = VoiScratch::default();
+        for i in 0..300 {
+            let c = case::<D, N>(&mut r, 1 + i % 25);
+            let (got, want) = (run::<Libm, D, N>(&c, &mut sc), direct(&c));
+            assert_eq!(got.to_bits(), want.to_bits(), "case {i}: {got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn two_pass_value_with_libm_exp_is_the_direct_value_bit_for_bit() {
+        two_pass_is_direct::<1, 1>(1);
+        two_pass_is_direct::<2, 1>(2);
+        two_pass_is_direct::<3, 2>(3);
+        two_pass_is_direct::<4, 1>(4);
+    }
+
+    /// The bound on |tail_second_moments - tail_second_moment| that exp_neg's two ulp give: each of
+    /// the four exps (two in the erfcs, two in the densities) moves by at most 2^-51 of itself, so
+    /// each term of the moment by 2^-51 of its magnitude (an erfc's 2 - r by 2^-51 r), and the
+    /// operations after it, the same on both sides, round the moved values once more each: 8 eps of
+    /// the magnitude m2 (sf(a) + sf(-b)) + s (phi(a) |mu + eta| + phi(b) |mu - eta|) <= 2 m2 + ....
+    fn moment_bound(mu: f64, s2: f64, eta: f64) -> f64 {
+        if !(s2 > 0.0) {
+            return 0.0;
+        }
+        let s = s2.sqrt();
+        let (a, b) = ((eta - mu) / s, (-eta - mu) / s);
+        let pdf = |z: f64| INV_SQRT_2PI * (-0.5 * z * z).exp();
+        let mag = 2.0 * (mu * mu + s2) + s * (pdf(a) * (mu + eta).abs() + pdf(b) * (mu - eta).abs());
+        8.0 * f64::EPSILON * mag
+    }
+
+    #[test]
+    fn batched_tail_moments_are_the_scalar_ones_within_exp_negs_two_ulp() {
+        let mut r = Lcg(11);
+        let n = 4099;
+        let mut mu = Vec::with_capacity(n);
+        let mut s2 = Vec::with_capacity(n);
+        let mut eta = Vec::with_capacity(n);
+        for i in 0..n {
+            // Variances from 1e-8 to 1e4, means to 40 standard deviations, thresholds to 3.
+            s2.push(10f64.powf(6.0 * r.next() - 2.0) * if i % 7 == 0 { 1e-6 } else { 1.0 });
+            mu.push(40.0 * r.next() * s2[i].sqrt());
+            eta.push(1.5 * (1.0 + r.next()));
+        }
+        // The edges: point masses, a negative and a NaN variance, a zero threshold.
+        for (m, v, e) in [
+            (0.5, 0.0, 0.4),
+            (0.3, 0.0, 0.4),
+            (0.3, -1.0, 0.4),
+            (0.3, f64::NAN, 0.4),
+            (0.3, 2.0, 0.0),
+            (0.0, 1e300, 1.0),
+        ] {
+            mu.push(m);
+            s2.push(v);
+            eta.push(e);
+        }
+        let mut out = vec![0.0; mu.len()];
+        tail_second_moments(&mu, &s2, &eta, &mut out);
+        for i in 0..mu.len() {
+            let want = tail_second_moment(mu[i], s2[i], eta[i]);
+            let tol = moment_bound(mu[i], s2[i], eta[i]);
+            assert!(
+                (out[i] - want).abs() <= tol,
+                "({}, {}, {}): {} vs {want} (tol {tol})",
+                mu[i],
+                s2[i],
+                eta[i],
+                out[i]
+            );
+        }
+        // The point masses exactly.
+        let k = n;
+        assert_eq!(out[k], 0.25);
+        assert_eq!(out[k + 1], 0.0);
+        assert_eq!(out[k + 2], 0.0);
+        assert_eq!(out[k + 3], 0.0);
+    }
+
+    /// The shipped value against `value_direct`: the moments move within `moment_bound` each, and
+    /// the sums after them, the same operations on both sides, round the moved terms once more per
+    /// addition: |difference| <= sum_i q_i bound_i + 2 (H (2 D + 1)) eps (sum of |terms|).
+    fn fast_is_direct_within_the_bound<const D: usize, const N: usize>(seed: u64) {
+        let mut r = Lcg(seed);
+        let mut sc = VoiScratch::default();
+        for i in 0..200 {
+            let c = case::<D, N>(&mut r, 1 + i % 25);
+            if c.eta.iter().all(|&e| e == 0.0) {
+                continue;
+            }
+            let got = run::<Fast, D, N>(&c, &mut sc);
+            let want = run::<Libm, D, N>(&c, &mut sc);
+            let h = c.look.a_pow.len();
+            let (mut moved, mut mag) = (0.0, 0.0);
+            for hh in 0..h {
+                mag += sc.action[hh].abs();
+                for j in 0..2 * D {
+                    let k = 2 * hh * D + j;
+                    let q = c.q[(j % D, j % D)];
+                    moved += q * moment_bound(sc.mu[k], sc.s2[k], sc.eta[k]);
+                    mag += q * sc.moment[k].abs();
+                }
+            }
+            let tol = moved + 2.0 * (h * (2 * D + 1)) as f64 * f64::EPSILON * mag;
+            assert!((got - want).abs() <= tol, "case {i}: {got} vs {want} (tol {tol})");
+        }
+    }
+
+    #[test]
+    fn shipped_value_is_the_direct_value_within_the_derived_bound() {
+        fast_is_direct_within_the_bound::<1, 1>(21);
+        fast_is_direct_within_the_bound::<2, 1>(22);
+        fast_is_direct_within_the_bound::<3, 2>(23);
+    }
+
+    /// The quadratic cost takes `value_direct`'s own pass.
+    #[test]
+    fn quadratic_value_is_the_direct_one() {
+        let mut r = Lcg(5);
+        let mut sc = VoiScratch::default();
+        for i in 0..50 {
+            let mut c = case::<2, 1>(&mut r, 1 + i % 20);
+            c.eta = vec![0.0, 0.0];
+            assert_eq!(run::<Fast, 2, 1>(&c, &mut sc).to_bits(), direct(&c).to_bits());
+        }
     }
 }
