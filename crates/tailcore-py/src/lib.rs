@@ -209,7 +209,12 @@ fn simd_paths(py: Python<'_>) -> PyResult<Vec<(&'static str, String)>> {
         ),
         ("rng", wide.to_string()),
         ("mlp", wide.to_string()),
-        ("voi", wide.to_string()),
+        (
+            "voi",
+            tailcore::scheduler::voi::tail_moments_level()
+                .name()
+                .to_string(),
+        ),
         (
             "arima_lanes",
             tailcore::arima::Lanes::best().name().to_string(),

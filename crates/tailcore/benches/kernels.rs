@@ -965,6 +965,7 @@ fn bench_pricing(c: &mut Criterion) {
     use tailcore::config::{PredictorKind, SchedulerKind};
     use tailcore::scheduler::voi::{self, Lookahead, VoiScratch, Weights};
     use tailcore::sim::simulate;
+    use tailcore::simd::Level;
     let mut g = c.benchmark_group("pricing");
     let (a, b) = mountain_car();
     let phi = mountain_car_lqr();
@@ -988,6 +989,20 @@ fn bench_pricing(c: &mut Criterion) {
     g.bench_function("voi_value_h20", |bch| {
         bch.iter(|| voi::value(&look, &a, &b, &phi, &wts, black_box(&x), &psi, &v, &mut sc))
     });
+    // The second pass alone: the 2 H D = 80 tail moments of one value.
+    let mu: Vec<f64> = (0..80).map(|i| -0.5 + 0.0125 * i as f64).collect();
+    let s2: Vec<f64> = (0..80).map(|i| 0.01 + 0.002 * i as f64).collect();
+    let eta = vec![0.1; 80];
+    let mut out = vec![0.0; 80];
+    for level in [Level::Portable, Level::Avx2, Level::Avx512] {
+        if level.available() {
+            g.bench_function(format!("tail_second_moments_x80_{}", level.name()), |bch| {
+                bch.iter(|| {
+                    voi::tail_second_moments_with(level, black_box(&mu), &s2, &eta, &mut out)
+                })
+            });
+        }
+    }
     g.sample_size(15);
     for (name, kind) in [
         ("max_age", SchedulerKind::MaxAge),

@@ -148,6 +148,47 @@ impl Scorer {
     pub fn score(&self, f: &[f64], buf: &mut (Vec<f64>, Vec<f64>)) -> f64 {
         forward_layers(&self.layers, self.activation, f, buf)[0]
     }
+
+    /// The scores of every system of a slot from their features (`feats`, M x F row-major) into
+    /// `out` (M): each `score` bit for bit (the same forward pass), on the widest build the CPU
+    /// has (AVX-512, AVX2 or portable; `simd::level_up_to`), chosen once per slot rather than per
+    /// system. The scorer's two 32-wide hidden layers are most of the learned scheduler's slot.
+    pub fn score_all(&self, feats: &[f64], out: &mut Vec<f64>, buf: &mut (Vec<f64>, Vec<f64>)) {
+        use crate::simd::Level;
+        out.clear();
+        #[cfg(target_arch = "x86_64")]
+        match crate::simd::level_up_to(Level::Avx512) {
+            // SAFETY: `level_up_to` returns only levels the CPU has.
+            Level::Avx512 => return unsafe { self.score_all_avx512(feats, out, buf) },
+            Level::Avx2 => return unsafe { self.score_all_avx2(feats, out, buf) },
+            Level::Portable => {}
+        }
+        self.score_all_portable(feats, out, buf);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn score_all_avx512(&self, feats: &[f64], out: &mut Vec<f64>, buf: &mut (Vec<f64>, Vec<f64>)) {
+        self.score_all_portable(feats, out, buf);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn score_all_avx2(&self, feats: &[f64], out: &mut Vec<f64>, buf: &mut (Vec<f64>, Vec<f64>)) {
+        self.score_all_portable(feats, out, buf);
+    }
+
+    #[inline(always)]
+    fn score_all_portable(
+        &self,
+        feats: &[f64],
+        out: &mut Vec<f64>,
+        buf: &mut (Vec<f64>, Vec<f64>),
+    ) {
+        for f in feats.chunks_exact(SCHEDULER_FEATURES) {
+            out.push(forward_layers(&self.layers, self.activation, f, buf)[0]);
+        }
+    }
 }
 
 impl From<crate::wire::LayerWire> for Layer {

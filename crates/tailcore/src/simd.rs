@@ -10,7 +10,8 @@
 //! - unset, empty or `auto`: every kernel takes its fastest path on this CPU;
 //! - `portable`: every kernel takes its baseline x86-64 (SSE2) or non-x86 build;
 //! - `avx2`: the AVX2 builds (the MLP's also uses FMA registers, never fused operations);
-//! - `avx512`: the AVX-512 lanes of the ARIMA batch, and the AVX2 builds of the others (they have
+//! - `avx512`: the AVX-512 builds of the ARIMA batch and the tail moments, and the AVX2 builds of
+//!   the others (they have
 //!   no AVX-512 build).
 //!
 //! A path the CPU cannot run, or any other value, is an error of `from_env`; the Python bindings
@@ -112,6 +113,19 @@ pub fn use_avx2() -> bool {
         Choice::Auto => Level::Avx2.available(),
         Choice::Force(l) => l >= Level::Avx2,
     }
+}
+
+/// The build a kernel whose widest build is `widest` takes: its widest one this CPU has under
+/// `auto`, and under a forced level the widest of its builds at or below it.
+pub fn level_up_to(widest: Level) -> Level {
+    let cap = match choice() {
+        Choice::Auto => widest,
+        Choice::Force(l) => l.min(widest),
+    };
+    [Level::Avx512, Level::Avx2]
+        .into_iter()
+        .find(|&l| l <= cap && l.available())
+        .unwrap_or(Level::Portable)
 }
 
 #[cfg(test)]

@@ -93,13 +93,15 @@ impl Schedule for Learned {
         let m = view.beta.len();
         self.feats.resize(m * FEATURES, 0.0);
         features(view, &mut self.feats);
-        self.scores.clear();
+        self.net.score_all(&self.feats, &mut self.scores, &mut self.buf);
         self.ok.clear();
-        for (i, f) in self.feats.chunks_exact(FEATURES).enumerate() {
-            let s = self.net.score(f, &mut self.buf);
-            self.scores.push(s);
-            self.ok.push(view.eligible[i] && s > self.net.nobody);
-        }
+        let nobody = self.net.nobody;
+        self.ok.extend(
+            self.scores
+                .iter()
+                .zip(view.eligible)
+                .map(|(&s, &e)| e && s > nobody),
+        );
         top_by(&self.scores, &self.ok, want(view), out, |s, bs| s > bs);
     }
 }
@@ -133,6 +135,34 @@ mod tests {
         bad.layers[1] = Layer::new(vec![1.0, 1.0], vec![0.0, 0.0], 1, 2);
         assert!(bad.validate().is_err());
         assert!(net(f64::NAN).validate().is_err());
+    }
+
+    /// The batch is `score` per system bit for bit, on whichever build runs.
+    #[test]
+    fn score_all_is_score_per_system() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+            ((seed >> 11) as f64) / (1u64 << 52) as f64 - 1.0
+        };
+        let mut layer = |n_in: usize, n_out: usize| {
+            let w = (0..n_in * n_out).map(|_| next()).collect();
+            let b = (0..n_out).map(|_| 0.1 * next()).collect();
+            Layer::new(w, b, n_in, n_out)
+        };
+        let net = Scorer {
+            layers: vec![layer(FEATURES, 32), layer(32, 32), layer(32, 1)],
+            activation: Activation::Tanh,
+            nobody: 0.0,
+        };
+        let feats: Vec<f64> = (0..37 * FEATURES).map(|i| (i as f64 * 0.37).sin() * 3.0).collect();
+        let mut buf = (Vec::new(), Vec::new());
+        let mut all = Vec::new();
+        net.score_all(&feats, &mut all, &mut buf);
+        assert_eq!(all.len(), 37);
+        for (f, s) in feats.chunks_exact(FEATURES).zip(&all) {
+            assert_eq!(net.score(f, &mut buf).to_bits(), s.to_bits());
+        }
     }
 
     #[test]

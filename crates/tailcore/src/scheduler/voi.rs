@@ -343,16 +343,45 @@ pub fn value_with<E: ExpKind, const D: usize, const N: usize>(
 
 /// `tail_second_moment` of every (mu_i, s2_i, eta_i) into `out`, branch-free with
 /// `fastmath::exp_neg` (within two ulp of libm's exp) so that the loop runs in SIMD lanes; the AVX2
-/// build performs the same operations in the same order, so both give the same bits.
+/// and AVX-512 builds perform the same operations in the same order, so all give the same bits.
 pub fn tail_second_moments(mu: &[f64], s2: &[f64], eta: &[f64], out: &mut [f64]) {
+    tail_second_moments_with(tail_moments_level(), mu, s2, eta, out);
+}
+
+/// The build `tail_second_moments` takes: AVX-512 where the CPU has it (2.3x the AVX2 build's
+/// throughput on the Zen 4 of benches/README.md: 32 registers hold the four polynomials' terms
+/// that 16 spill), then AVX2, then portable; `TAILWNCS_SIMD` caps it.
+pub fn tail_moments_level() -> crate::simd::Level {
+    crate::simd::level_up_to(crate::simd::Level::Avx512)
+}
+
+/// `tail_second_moments` on the build for `level` (the portable one where the CPU lacks it), for
+/// benchmarks and tests: every build gives the same bits.
+pub fn tail_second_moments_with(
+    level: crate::simd::Level,
+    mu: &[f64],
+    s2: &[f64],
+    eta: &[f64],
+    out: &mut [f64],
+) {
     #[cfg(target_arch = "x86_64")]
-    {
-        if crate::simd::use_avx2() {
-            // SAFETY: `use_avx2` is true only where the CPU has AVX2 and FMA.
-            unsafe { tail_second_moments_avx2(mu, s2, eta, out) };
-            return;
+    if level.available() {
+        use crate::simd::Level;
+        match level {
+            // SAFETY: the CPU has the features (`available`).
+            Level::Avx512 => return unsafe { tail_second_moments_avx512(mu, s2, eta, out) },
+            Level::Avx2 => return unsafe { tail_second_moments_avx2(mu, s2, eta, out) },
+            Level::Portable => {}
         }
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = level;
+    tail_second_moments_portable(mu, s2, eta, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn tail_second_moments_avx512(mu: &[f64], s2: &[f64], eta: &[f64], out: &mut [f64]) {
     tail_second_moments_portable(mu, s2, eta, out);
 }
 
@@ -613,6 +642,26 @@ mod tests {
         assert_eq!(out[k + 1], 0.0);
         assert_eq!(out[k + 2], 0.0);
         assert_eq!(out[k + 3], 0.0);
+    }
+
+    /// Every build of the batch gives the portable build's bits (the same operations in lanes).
+    #[test]
+    fn every_build_of_the_tail_moments_gives_the_same_bits() {
+        use crate::simd::Level;
+        let mut r = Lcg(12);
+        let n = 1003;
+        let mu: Vec<f64> = (0..n).map(|_| 3.0 * r.next()).collect();
+        let s2: Vec<f64> = (0..n).map(|i| if i % 50 == 0 { 0.0 } else { 1.5 * (1.0 + r.next()) }).collect();
+        let eta: Vec<f64> = (0..n).map(|_| 1.0 + r.next()).collect();
+        let mut base = vec![0.0; n];
+        tail_second_moments_with(Level::Portable, &mu, &s2, &eta, &mut base);
+        for level in [Level::Avx2, Level::Avx512] {
+            let mut out = vec![0.0; n];
+            tail_second_moments_with(level, &mu, &s2, &eta, &mut out);
+            for i in 0..n {
+                assert_eq!(out[i].to_bits(), base[i].to_bits(), "{level:?} at {i}");
+            }
+        }
     }
 
     /// The shipped value against `value_direct`: the moments move within `moment_bound` each, and
