@@ -208,7 +208,10 @@ fn simd_paths(py: Python<'_>) -> PyResult<Vec<(&'static str, String)>> {
             },
         ),
         ("rng", wide.to_string()),
-        ("mlp", wide.to_string()),
+        (
+            "mlp",
+            simd::level_up_to(simd::Level::Avx512).name().to_string(),
+        ),
         (
             "voi",
             tailcore::scheduler::voi::tail_moments_level()

@@ -517,6 +517,27 @@ fn bench_policy(c: &mut Criterion) {
             })
         });
     }
+    // The age-aware forward pass on each build, side by side (issue 31: the policy is about half
+    // of a max-age + kalman + aware slot).
+    if let Policy::Mlp(net) = &aware16 {
+        let inp = [x[0], x[1], 7f64.ln(), 0.35f64.ln_1p()];
+        for level in [
+            tailcore::simd::Level::Portable,
+            tailcore::simd::Level::Avx2,
+            tailcore::simd::Level::Avx512,
+        ] {
+            if level.available() {
+                g.bench_function(format!("forward_mlp_4_16_16_1_{}", level.name()), |b| {
+                    let mut out = [0.0; 1];
+                    let mut buf = (Vec::with_capacity(64), Vec::with_capacity(64));
+                    b.iter(|| {
+                        net.forward_on(level, black_box(&inp), &mut out, &mut buf);
+                        black_box(out[0])
+                    })
+                });
+            }
+        }
+    }
     g.bench_function("tanh_x64", |b| {
         let xs: Vec<f64> = (0..64).map(|i| -4.0 + 0.125 * i as f64).collect();
         let mut out = vec![0.0; 64];
@@ -1021,11 +1042,37 @@ fn bench_pricing(c: &mut Criterion) {
     g.finish();
 }
 
+/// Every scheduler's cost per plant-slot from M = 10 to M = 10^4 (issue 31: flat within 1.5x, no
+/// quadratic ranking or pricing): whole horizons of 100 slots (kalman, LQR, C = 1, the pricing
+/// rules at H = 5), so that a plant's age stays within the horizon where no run diverges; the
+/// time per plant-slot is the horizon's time / (100 M).
+fn bench_scale(c: &mut Criterion) {
+    use tailcore::config::{PredictorKind, SchedulerKind};
+    use tailcore::sim::simulate;
+    let mut g = c.benchmark_group("scale");
+    g.sample_size(10);
+    g.warm_up_time(Duration::from_millis(100));
+    for kind in SchedulerKind::ALL {
+        if *kind == SchedulerKind::External {
+            continue;
+        }
+        for m in [10usize, 100, 1000, 10_000] {
+            let mut cfg = slot_config(m, 100, *kind, PredictorKind::Kalman, 1);
+            cfg.scheduler.scorer = (*kind == SchedulerKind::Learned).then(scorer);
+            whole_horizon(&cfg);
+            g.bench_function(format!("{}_m{m}_k100", kind.name()), |b| {
+                b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+            });
+        }
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
         bench_policy, bench_rng, bench_slot_loop, bench_fading, bench_sched_env, bench_published,
-        bench_predictor, bench_pricing
+        bench_predictor, bench_pricing, bench_scale
 }
 criterion_main!(benches);

@@ -81,22 +81,50 @@ impl Mlp {
 
     /// Forward pass into `out` (length N), using `buf` as scratch.
     ///
-    /// On x86-64 CPUs with AVX2 and FMA the same code is compiled a second time for them and
-    /// chosen at run time (`simd`), so the layer AXPYs and the branch-free tanh get the wider registers
-    /// (1.45x on the shipped 2-16-16-1 policies). Rust never fuses a * b + c on its own, so both
-    /// builds perform the same IEEE operations in the same order and give identical bits (a test
-    /// checks it): results do not depend on the CPU. Every system acts every slot in V2..Full,
+    /// On x86-64 CPUs with AVX2 and FMA, and with AVX-512, the same code is compiled again for them
+    /// and the widest is chosen at run time (`simd::level_up_to`), so the layer AXPYs and the
+    /// branch-free tanh get the wider registers (AVX2: 1.45x on the shipped 2-16-16-1 policies;
+    /// AVX-512 against AVX2 in benches/README.md, issue 31). Rust never fuses a * b + c on its own,
+    /// so every build performs the same IEEE operations in the same order and gives identical bits
+    /// (a test checks it): results do not depend on the CPU. Every system acts every slot in V2..Full,
     /// which makes this the simulator's hottest loop, and a wheel for baseline x86-64 could not
     /// use these instructions otherwise.
     pub fn forward(&self, x: &[f64], out: &mut [f64], buf: &mut (Vec<f64>, Vec<f64>)) {
+        self.forward_on(
+            crate::simd::level_up_to(crate::simd::Level::Avx512),
+            x,
+            out,
+            buf,
+        );
+    }
+
+    /// `forward` on the build for `level` (the portable one where the CPU lacks it), for benchmarks
+    /// and tests: every build gives the same bits.
+    pub fn forward_on(
+        &self,
+        level: crate::simd::Level,
+        x: &[f64],
+        out: &mut [f64],
+        buf: &mut (Vec<f64>, Vec<f64>),
+    ) {
         #[cfg(target_arch = "x86_64")]
-        {
-            if crate::simd::use_avx2() {
-                // SAFETY: `use_avx2` is true only where the CPU has AVX2 and FMA.
-                unsafe { self.forward_avx2(x, out, buf) };
-                return;
+        if level.available() {
+            use crate::simd::Level;
+            match level {
+                // SAFETY: the CPU has the features (`available`).
+                Level::Avx512 => return unsafe { self.forward_avx512(x, out, buf) },
+                Level::Avx2 => return unsafe { self.forward_avx2(x, out, buf) },
+                Level::Portable => {}
             }
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = level;
+        self.forward_portable(x, out, buf);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn forward_avx512(&self, x: &[f64], out: &mut [f64], buf: &mut (Vec<f64>, Vec<f64>)) {
         self.forward_portable(x, out, buf);
     }
 
@@ -299,8 +327,12 @@ mod tests {
         for _ in 0..2000 {
             let x = [3.0 * rng.normal(), 3.0 * rng.normal()];
             let (mut o1, mut o2) = ([0.0], [0.0]);
-            mlp.forward(&x, &mut o1, &mut b1);
             mlp.forward_portable(&x, &mut o2, &mut b2);
+            for level in [crate::simd::Level::Avx2, crate::simd::Level::Avx512] {
+                mlp.forward_on(level, &x, &mut o1, &mut b1);
+                assert_eq!(o1[0].to_bits(), o2[0].to_bits(), "{level:?} {x:?}");
+            }
+            mlp.forward(&x, &mut o1, &mut b1);
             assert_eq!(o1[0].to_bits(), o2[0].to_bits(), "{x:?}");
         }
     }

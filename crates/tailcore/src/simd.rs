@@ -10,9 +10,8 @@
 //! - unset, empty or `auto`: every kernel takes its fastest path on this CPU;
 //! - `portable`: every kernel takes its baseline x86-64 (SSE2) or non-x86 build;
 //! - `avx2`: the AVX2 builds (the MLP's also uses FMA registers, never fused operations);
-//! - `avx512`: the AVX-512 builds of the ARIMA batch and the tail moments, and the AVX2 builds of
-//!   the others (they have
-//!   no AVX-512 build).
+//! - `avx512`: the AVX-512 builds of the ARIMA batch, the MLP forward pass and the tail moments,
+//!   and the AVX2 build of the Box-Muller block (it has no AVX-512 build).
 //!
 //! A path the CPU cannot run, or any other value, is an error of `from_env`; the Python bindings
 //! raise it when `tailwncs` is imported, so a misspelt value never silently runs another path.
