@@ -16,10 +16,12 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
 
+import numpy as np
 import pytest
 
 import tailwncs
 from tailwncs.cli import main as cli_main
+from tailwncs.sim import Method
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -112,6 +114,19 @@ def test_heterogeneous_fleet(no_out: Callable[[], Path]) -> None:
     assert [int(r["system"]) for r in stored] == list(range(len(rows)))
     for r in stored:
         assert float(r["V1_total_cost"]) > 0 and float(r["Full+_total_cost"]) > 0
+
+
+def test_cartpole_fleet() -> None:
+    """examples/cartpole_fleet.toml: two classes of cart-poles; with a predictor under LQR every
+    pole stays up (|angle| < 0.2 rad) over 300 slots."""
+    scenario = tailwncs.Scenario.from_toml(EXAMPLES / "cartpole_fleet.toml")
+    assert {s.plant for s in scenario.systems} == {"cart_pole"} and len(scenario.fleet_classes()) == 4
+    assert scenario.state_dim == 4 and scenario.dt == 0.02
+    for predictor in ("kalman", "ekf"):
+        method = Method("max_age", predictor, "lqr")
+        res = tailwncs.simulate(scenario, method, runs=2, horizon=300, seed=0, trajectories=[0])
+        assert not res.diverged.any()
+        assert np.abs(res.trajectories[0]["x"][..., 2]).max() < 0.2
 
 
 def test_train_and_simulate(no_out: Callable[[], Path]) -> None:

@@ -68,7 +68,7 @@ def test_core_stage_matches_the_reference(predictor: str, plant: str, seed: int)
     )
     p = vec.plant
     rngs = [np.random.default_rng([seed, i]) for i in range(n)]
-    model = (system.plant, system.alpha, system.b)
+    model = system.plant_wire()
     refs = [Information(p.A, p.B, p.W, sc, predictor, OBSERVATION, m_range, plant=model) for _ in range(n)]
 
     def start(i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -96,7 +96,7 @@ def test_core_stage_matches_the_reference(predictor: str, plant: str, seed: int)
         for i, ref in enumerate(refs):
             u = np.clip(a[i].astype(np.float64) if ref.acts else np.zeros(1), p.u_min, p.u_max)
             z = rngs[i].standard_normal(p.d)
-            xs[i] = step_plant(*model, p.A, p.B, xs[i], u, mm(p.L, z))
+            xs[i] = step_plant(model, p.A, p.B, xs[i], u, mm(p.L, z))
             obs[i] = ref.step(u, xs[i], rngs[i])
             if dones[i]:
                 xs[i], obs[i] = start(i)

@@ -272,8 +272,9 @@ def test_import_tailwncs_needs_no_python_control() -> None:
 
 
 def test_sweep_stores_written_before_the_continuous_fields_keep_their_hash() -> None:
-    """A discrete plant's scenario hashes as before ``Ac``, ``Bc``, ``dt``, ``discretization``,
-    ``path_loss_db``, ``fading_rho`` and ``loss_aware`` existed (its store resumes); a continuous
+    """A discrete plant's scenario hashes as before ``Ac``, ``Bc``, ``dt``, ``discretization``, the
+    cart-pole's and pendulum's parameters, ``path_loss_db``, ``fading_rho`` and ``loss_aware``
+    existed (its store resumes); a continuous
     model's fields, and a path loss, a fading correlation or loss-aware pricing that is not the
     default, are hashed."""
     from tailwncs.experiments.sweep import scenario_hash
@@ -282,6 +283,8 @@ def test_sweep_stores_written_before_the_continuous_fields_keep_their_hash() -> 
     data = sc.model_dump(mode="json")
     for s in data["systems"]:
         for k in ("Ac", "Bc", "dt", "discretization", "path_loss_db"):
+            del s[k]
+        for k in ("gravity", "masscart", "masspole", "mass", "length", "damping"):
             del s[k]
     del data["fading_rho"], data["loss_aware"]
     assert scenario_hash(sc) == hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]

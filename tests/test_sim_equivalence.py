@@ -301,6 +301,43 @@ def test_ekf_on_the_mountain_car(scheduler: str, policy: str) -> None:
     assert np.all(rust.transmissions > 0)
 
 
+#: Cart-poles and pendulums (issue 32) of two classes each, with little plant noise (their
+#: default 0.02 per slot is the mountain car's scale) and off the upright at the start.
+CART_POLES = Scenario.paper(
+    3,
+    systems=[
+        {"plant": "cart_pole", "noise_var": 1e-5, "x0": [0.2, 0.0, 0.1, -0.2]},
+        {"plant": "cart_pole", "noise_var": 1e-5, "masspole": 0.2, "length": 0.6},
+        {"plant": "cart_pole", "noise_var": 1e-5, "x0": [-0.1, 0.1, -0.15, 0.0]},
+    ],
+    power="inversion",
+    gamma0_db=30.0,
+)
+PENDULUMS = Scenario.paper(
+    3,
+    systems=[
+        {"plant": "pendulum", "noise_var": 1e-5, "x0": [0.2, -0.1]},
+        {"plant": "pendulum", "noise_var": 1e-5, "mass": 0.5, "damping": 0.2},
+        {"plant": "pendulum", "noise_var": 1e-5, "x0": [-0.15, 0.3]},
+    ],
+    power="inversion",
+    gamma0_db=30.0,
+)
+
+
+@pytest.mark.parametrize("fleet", ["cart_pole", "pendulum"])
+@pytest.mark.parametrize(
+    "method",
+    [Method("round_robin", "none", "lqr"), Method("max_age", "kalman", "lqr"), Method("control_aware", "ekf", "lqr")],
+    ids=lambda m: f"{m.scheduler}-{m.predictor}",
+)
+def test_cart_poles_and_pendulums(fleet: str, method: Method) -> None:
+    """The new plants' Euler steps (plant.rs) and the EKF's Jacobians (ekf.rs) against the
+    reference's, slot by slot on injected draws; truncated inversion loses some receptions."""
+    rust, _ = check(CART_POLES if fleet == "cart_pole" else PENDULUMS, method)
+    assert np.all(rust.transmissions > 0) and not np.any(rust.diverged)
+
+
 @pytest.mark.simd
 def test_heterogeneous_fleet_of_mountain_cars() -> None:
     cars = BASE.replace(

@@ -136,6 +136,49 @@ def mountain_car_linearization(alpha: float = 0.0025, b: float = 3.0) -> tuple[M
     return [[1.0 + alpha * b, 1.0], [alpha * b, 1.0]], [[1.0], [1.0]]
 
 
+#: Each nonlinear plant's parameters (SystemConfig fields) and their defaults: the cart-pole is
+#: gymnasium's ``CartPole-v1`` (``length`` is half the pole's length, as there; ``dt`` its
+#: ``tau``), the pendulum takes ``Pendulum-v1``'s g, m, l and dt (its own dynamics are a point
+#: mass, not that rod: docs/own_plant.md). The core's ``CartPole::default`` /
+#: ``Pendulum::default`` are the same numbers.
+PLANT_PARAMS: dict[str, dict[str, float]] = {
+    "cart_pole": {"gravity": 9.8, "masscart": 1.0, "masspole": 0.1, "length": 0.5, "dt": 0.02},
+    "pendulum": {"gravity": 10.0, "mass": 1.0, "length": 1.0, "damping": 0.0, "dt": 0.05},
+}
+#: The default initial state of each nonlinear plant of :data:`PLANT_PARAMS` (the linear plant's
+#: and the mountain car's is [-1.5, 0, ...]): the pole or pendulum 0.1 rad from upright, inside
+#: the region where the linearization's LQR catches it under the default action box.
+PLANT_X0: dict[str, list[float]] = {"cart_pole": [0.0, 0.0, 0.1, 0.0], "pendulum": [0.1, 0.0]}
+
+
+def cart_pole_linearization(
+    gravity: float = 9.8, masscart: float = 1.0, masspole: float = 0.1, length: float = 0.5, dt: float = 0.02
+) -> tuple[Matrix, Matrix]:
+    """A, B of the cart-pole's explicit Euler step (``tailcore::config::CartPole``, gymnasium's
+    ``CartPole-v1``) linearized exactly at the upright x = 0, u = 0. With M = m_c + m_p and
+    h = 4/3 - m_p / M the accelerations' derivatives there are dthetaacc/dtheta = g / (l h),
+    dthetaacc/du = -1 / (M l h), dxacc/dtheta = -m_p g / (M h), dxacc/du = (1 + m_p / (M h)) / M
+    (the angular-velocity derivatives carry theta_dot and vanish), so A = I + dt J, B = dt b."""
+    total = masspole + masscart
+    h = 4.0 / 3.0 - masspole / total
+    A = [
+        [1.0, dt, 0.0, 0.0],
+        [0.0, 1.0, -dt * masspole * gravity / (total * h), 0.0],
+        [0.0, 0.0, 1.0, dt],
+        [0.0, 0.0, dt * gravity / (length * h), 1.0],
+    ]
+    B = [[0.0], [dt * (1.0 + masspole / (total * h)) / total], [0.0], [-dt / (total * length * h)]]
+    return A, B
+
+
+def pendulum_linearization(
+    gravity: float = 10.0, mass: float = 1.0, length: float = 1.0, damping: float = 0.0, dt: float = 0.05
+) -> tuple[Matrix, Matrix]:
+    """A, B of the pendulum's explicit Euler step at the upright: theta'' = (g / l) sin(theta) -
+    damping theta' + u / (m l^2) gives A = [[1, dt], [dt g / l, 1 - dt damping]], B = [0, dt / (m l^2)]."""
+    return [[1.0, dt], [dt * gravity / length, 1.0 - dt * damping]], [[0.0], [dt / (mass * length * length)]]
+
+
 def _finite(name: str, a: np.ndarray) -> None:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"`{name}` must be finite")
@@ -193,9 +236,19 @@ class SystemConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    plant: Literal["linear", "mountain_car"] = "linear"
+    plant: Literal["linear", "mountain_car", "cart_pole", "pendulum"] = "linear"
     alpha: Real = 0.0025
     b: Real = 3.0
+    #: The cart-pole's and the pendulum's parameters (:data:`PLANT_PARAMS`; None: the plant's
+    #: default, given on another plant: an error): gravity, the cart's and the pole's masses,
+    #: the pole's half-length (the cart-pole) or the pendulum's length, the pendulum's mass and
+    #: viscous damping. Their slot length is ``dt``.
+    gravity: Annotated[Real, Field(allow_inf_nan=False)] | None = None
+    masscart: Annotated[Real, Field(gt=0, allow_inf_nan=False)] | None = None
+    masspole: Annotated[Real, Field(gt=0, allow_inf_nan=False)] | None = None
+    mass: Annotated[Real, Field(gt=0, allow_inf_nan=False)] | None = None
+    length: Annotated[Real, Field(gt=0, allow_inf_nan=False)] | None = None
+    damping: Annotated[Real, Field(ge=0, allow_inf_nan=False)] | None = None
     A: Matrix | None = None
     B: Matrix | None = None
     W: Matrix | None = None
@@ -214,8 +267,9 @@ class SystemConfig(BaseModel):
     Ac: Matrix | None = None
     Bc: Matrix | None = None
     #: The slot length (in the model's time unit): required with ``Ac``, ``Bc``; with ``A``, ``B``
-    #: the sampling time they were computed at (recorded only). Every system giving one must give
-    #: the same: the fleet shares the uplink's slots.
+    #: the sampling time they were computed at (recorded only); the cart-pole's and the
+    #: pendulum's Euler step (seconds; None: 0.02 and 0.05). Every system giving one (or stepping
+    #: by one) must give the same: the fleet shares the uplink's slots.
     dt: Annotated[Real, Field(gt=0, allow_inf_nan=False)] | None = None
     #: A method of ``control.c2d`` (``statespace.DISCRETIZATIONS``); ``zoh`` when ``Ac`` is given
     #: without one.
@@ -272,6 +326,14 @@ class SystemConfig(BaseModel):
             raise ValueError(f"the mountain car has D = 2, N = 1: got A {A.shape}, B {B.shape}")
         if self.plant == "mountain_car" and self.dt is not None:
             raise ValueError("`dt` is for a linear plant: the mountain car is a map of one slot, without a time unit")
+        want = {"cart_pole": (4, 1), "pendulum": (2, 1)}.get(self.plant)
+        if want is not None and (d, n) != want:
+            raise ValueError(f"the {self.plant} has D = {want[0]}, N = {want[1]}: got A {A.shape}, B {B.shape}")
+        own = PLANT_PARAMS.get(self.plant, {})
+        for name in ("gravity", "masscart", "masspole", "mass", "length", "damping"):
+            if getattr(self, name) is not None and name not in own:
+                users = " and the ".join(p for p, params in PLANT_PARAMS.items() if name in params)
+                raise ValueError(f"`{name}` is a parameter of the {users}, not of plant = {self.plant!r}")
         statespace.check_dims(d, n, "the plant")
         _, _, W, Q, Y, eta, x0 = self.matrices()
         for name, m, shape in (("W", W, (d, d)), ("Q", Q, (d, d)), ("Y", Y, (n, n))):
@@ -329,10 +391,15 @@ class SystemConfig(BaseModel):
                 _array("Ac", self.Ac), _array("Bc", self.Bc), self.dt, self.discretization or "zoh"
             )
         elif self.A is None and self.B is None:
-            a0, b0 = mountain_car_linearization(self.alpha, self.b)
+            if self.plant == "cart_pole":
+                a0, b0 = cart_pole_linearization(**self.plant_params())
+            elif self.plant == "pendulum":
+                a0, b0 = pendulum_linearization(**self.plant_params())
+            else:
+                a0, b0 = mountain_car_linearization(self.alpha, self.b)
         else:
             if self.A is None or self.B is None:
-                raise ValueError("give both `A` and `B`, or neither (mountain-car linearization)")
+                raise ValueError("give both `A` and `B`, or neither (the plant's linearization)")
             a0, b0 = self.A, self.B
         A = _array("A", a0)
         B = _array("B", b0)
@@ -343,8 +410,34 @@ class SystemConfig(BaseModel):
         Q = _array("Q", self.Q) if self.Q is not None else np.eye(d)
         Y = _array("Y", self.Y) if self.Y is not None else np.eye(n)
         eta = _array("eta", self.eta) if self.eta is not None else np.full(d, 0.1)
-        x0 = _array("x0", self.x0) if self.x0 is not None else np.array([-1.5] + [0.0] * (d - 1))
+        if self.x0 is not None:
+            x0 = _array("x0", self.x0)
+        elif self.plant in PLANT_X0 and d == len(PLANT_X0[self.plant]):
+            x0 = np.array(PLANT_X0[self.plant])
+        else:
+            x0 = np.array([-1.5] + [0.0] * (d - 1))
         return A, B, W, Q, Y, eta, x0
+
+    def plant_params(self) -> dict[str, float]:
+        """The cart-pole's or the pendulum's parameters, defaults filled in (:data:`PLANT_PARAMS`;
+        empty for the other plants)."""
+        return {
+            name: float(getattr(self, name) if getattr(self, name) is not None else default)
+            for name, default in PLANT_PARAMS.get(self.plant, {}).items()
+        }
+
+    @property
+    def step_dt(self) -> float | None:
+        """The slot length this system fixes: its ``dt``, or the default Euler step of a cart-pole
+        or pendulum (None for the other plants without one)."""
+        return self.plant_params().get("dt", self.dt)
+
+    def plant_wire(self) -> dict[str, Any]:
+        """The plant as the core reads it (``tailcore::config::PlantWire``): ``model`` and its
+        parameters (``alpha``, ``b`` for the linear plant and the mountain car, as always)."""
+        if self.plant in PLANT_PARAMS:
+            return {"model": self.plant, **self.plant_params()}
+        return {"model": self.plant, "alpha": float(self.alpha), "b": float(self.b)}
 
 
 class Scenario(BaseModel):
@@ -454,7 +547,7 @@ class Scenario(BaseModel):
         dims = {s.matrices()[1].shape for s in self.systems}
         if len(dims) != 1:
             raise ValueError(f"all systems must share the state and action dimensions, got (D, N) in {sorted(dims)}")
-        given = [(i, s.dt) for i, s in enumerate(self.systems) if s.dt is not None]
+        given = [(i, s.step_dt) for i, s in enumerate(self.systems) if s.step_dt is not None]
         other = next(((i, dt) for i, dt in given if dt != given[0][1]), None)
         if other is not None:
             raise ValueError(
@@ -501,7 +594,7 @@ class Scenario(BaseModel):
     def dt(self) -> float | None:
         """The slot length, in the models' time unit: the ``dt`` the systems that give one share
         (None when none does)."""
-        return next((s.dt for s in self.systems if s.dt is not None), None)
+        return next((s.step_dt for s in self.systems if s.step_dt is not None), None)
 
     @classmethod
     def from_control(

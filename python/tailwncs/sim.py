@@ -320,7 +320,7 @@ def build_config(
     d_i = np.eye(d)
     systems = [
         {
-            "plant": {"model": s.plant, "alpha": float(s.alpha), "b": float(s.b)},
+            "plant": s.plant_wire(),
             "a": A,
             "b": B,
             "w": W,

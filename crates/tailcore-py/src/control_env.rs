@@ -18,6 +18,19 @@ use tailcore::information::{InfoBatch, InfoSpec, SlotDraws, SlotOut};
 use tailcore::observation::PolicyInput;
 use tailcore::Error;
 
+/// The plant of the RL environments' calls, which carry the mountain car's (alpha, b) only: the
+/// cart-pole and the pendulum are refused rather than run at their default parameters.
+fn rl_plant(name: &str, alpha: f64, b_freq: f64) -> tailcore::error::Result<PlantKind> {
+    match PlantModel::from_name(name)? {
+        m @ (PlantModel::Linear | PlantModel::MountainCar) => Ok(PlantKind::new(m, alpha, b_freq)),
+        _ => Err(Error::invalid(
+            "plant",
+            "'linear' or 'mountain_car' (the training environments' plants)",
+            format!("{name:?}"),
+        )),
+    }
+}
+
 type EnvOut<'py> = (
     Bound<'py, numpy::PyArray2<f64>>,
     Bound<'py, numpy::PyArray1<f64>>,
@@ -47,7 +60,7 @@ fn env_step<'py>(
 ) -> PyResult<EnvOut<'py>> {
     no_panic(py, || {
         let tail = TailKind::from_name(tail).py_err(py)?;
-        let kind = PlantKind::new(PlantModel::from_name(plant).py_err(py)?, alpha, b_freq);
+        let kind = rl_plant(plant, alpha, b_freq).py_err(py)?;
         let xv = crate::view_nd("x", &x, 2).py_err(py)?;
         let (e, d) = (xv.shape()[0], xv.shape()[1]);
         let uv = crate::view_nd("u", &u, 2).py_err(py)?;
@@ -361,7 +374,7 @@ impl InformationCore {
             let bv = crate::view_nd("b", &b, 2).py_err(py)?;
             let (d, n) = (av.shape()[0], bv.shape()[1]);
             let plant_arrays = PlantArrays {
-                kind: PlantKind::new(PlantModel::from_name(plant).py_err(py)?, alpha, b_freq),
+                kind: rl_plant(plant, alpha, b_freq).py_err(py)?,
                 a: flat(&a),
                 b: flat(&b),
                 w_factor: flat(&w_factor),

@@ -957,11 +957,105 @@ fn bench_published(c: &mut Criterion) {
     g.finish();
 }
 
+/// Whole horizons per plant (issue 32: the cart-pole and the pendulum at most 1.5x the mountain
+/// car per plant-slot): `slot_config`'s fleet (max_age, kalman, LQR, M = 21, 1000 slots) with
+/// every system a mountain car, a pendulum or a cart-pole, each at its linearization's LQR gain
+/// (Q = I, Y = 1). The new plants' noise is W = 1e-5 I and x0 0.1 rad off upright; the pendulum
+/// steps dt = 0.02 like the cart-pole. Time / 21000 is the cost per plant-slot; the cart-pole's
+/// includes everything else of a D = 4 slot (receiver, Kalman step, bounds), not only its step.
+fn bench_plants(c: &mut Criterion) {
+    use tailcore::config::{CartPole, Pendulum, PlantKind, PredictorKind, SchedulerKind};
+    use tailcore::sim::simulate;
+    let (m, k) = (21usize, 1000usize);
+    let base = slot_config(m, k, SchedulerKind::MaxAge, PredictorKind::Kalman, 1);
+    let eye = |d: usize, v: f64| -> Vec<f64> {
+        (0..d * d)
+            .map(|i| if i % (d + 1) == 0 { v } else { 0.0 })
+            .collect()
+    };
+    let with_plant = |plant: PlantKind, a: Vec<f64>, b: Vec<f64>, x0: Vec<f64>, gain: Vec<f64>| {
+        let d = x0.len();
+        let mut cfg = base.clone();
+        cfg.d = d;
+        for s in &mut cfg.systems {
+            s.plant = plant;
+            s.a = a.clone();
+            s.b = b.clone();
+            s.w = eye(d, 1e-5);
+            s.w_factor = eye(d, 1e-5f64.sqrt());
+            s.q = eye(d, 1.0);
+            s.eta = vec![0.1; d];
+            s.x0 = x0.clone();
+        }
+        cfg.channel.omega_obs = eye(d, 1.0);
+        cfg.channel.s_prior = eye(d, 1.0);
+        cfg.control.policies = vec![Policy::Linear { k: gain }];
+        cfg
+    };
+    let cart = CartPole::default();
+    let (ca, cb) = cart.linearization();
+    let (ca, cb) = (
+        SMatrix::<f64, 4, 4>::from_fn(|i, j| ca[i][j]),
+        SMatrix::<f64, 4, 1>::from_column_slice(&cb),
+    );
+    let cart_k = lyapunov::lqr_gain(
+        &ca,
+        &cb,
+        &SMatrix::<f64, 4, 4>::identity(),
+        &Matrix1::new(1.0),
+    )
+    .expect("cart-pole LQR gain");
+    let pend = Pendulum {
+        dt: 0.02,
+        ..Pendulum::default()
+    };
+    let (pa, pb) = pend.linearization();
+    let (pa, pb) = (
+        Matrix2::from_fn(|i, j| pa[i][j]),
+        Matrix2x1::from_column_slice(&pb),
+    );
+    let pend_k = lyapunov::lqr_gain(&pa, &pb, &Matrix2::identity(), &Matrix1::new(1.0))
+        .expect("pendulum LQR gain");
+    let cfgs = [
+        ("mountain_car", base.clone()),
+        (
+            "pendulum",
+            with_plant(
+                PlantKind::Pendulum(pend),
+                pa.transpose().as_slice().to_vec(),
+                pb.as_slice().to_vec(),
+                vec![0.1, 0.0],
+                pend_k.as_slice().to_vec(),
+            ),
+        ),
+        (
+            "cart_pole",
+            with_plant(
+                PlantKind::CartPole(cart),
+                ca.transpose().as_slice().to_vec(),
+                cb.as_slice().to_vec(),
+                vec![0.0, 0.0, 0.1, 0.0],
+                cart_k.as_slice().to_vec(),
+            ),
+        ),
+    ];
+    let mut g = c.benchmark_group("plants");
+    g.sample_size(10);
+    for (name, cfg) in cfgs {
+        cfg.validate().expect("valid config");
+        whole_horizon(&cfg);
+        g.bench_function(format!("{name}_max_age_kalman_lqr_m21_k1000"), |b| {
+            b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
         bench_policy, bench_rng, bench_slot_loop, bench_fading, bench_sched_env, bench_published,
-        bench_predictor
+        bench_predictor, bench_plants
 }
 criterion_main!(benches);

@@ -37,7 +37,10 @@ fn refit<'de, De: Deserializer<'de>>(de: De) -> std::result::Result<bool, De::Er
     Ok(GprRefit::deserialize(de)? == GprRefit::PerSlot)
 }
 
-/// A plant on the wire: `{"model": <PlantModel>, "alpha": .., "b": ..}`.
+/// A plant on the wire: `{"model": <PlantModel>, ..its parameters}`: `alpha`, `b` for the
+/// mountain car; `gravity`, `masscart`, `masspole`, `length`, `dt` for the cart-pole; `gravity`,
+/// `mass`, `length`, `damping`, `dt` for the pendulum (a parameter not given is the plant's
+/// default, `CartPole::default()` / `Pendulum::default()`).
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct PlantWire {
@@ -46,11 +49,40 @@ struct PlantWire {
     alpha: f64,
     #[serde(default)]
     b: f64,
+    gravity: Option<f64>,
+    masscart: Option<f64>,
+    masspole: Option<f64>,
+    mass: Option<f64>,
+    length: Option<f64>,
+    damping: Option<f64>,
+    dt: Option<f64>,
 }
 
 impl From<PlantWire> for PlantKind {
     fn from(w: PlantWire) -> Self {
-        PlantKind::new(w.model, w.alpha, w.b)
+        match w.model {
+            PlantModel::CartPole => {
+                let d = CartPole::default();
+                PlantKind::CartPole(CartPole {
+                    gravity: w.gravity.unwrap_or(d.gravity),
+                    masscart: w.masscart.unwrap_or(d.masscart),
+                    masspole: w.masspole.unwrap_or(d.masspole),
+                    length: w.length.unwrap_or(d.length),
+                    dt: w.dt.unwrap_or(d.dt),
+                })
+            }
+            PlantModel::Pendulum => {
+                let d = Pendulum::default();
+                PlantKind::Pendulum(Pendulum {
+                    gravity: w.gravity.unwrap_or(d.gravity),
+                    mass: w.mass.unwrap_or(d.mass),
+                    length: w.length.unwrap_or(d.length),
+                    damping: w.damping.unwrap_or(d.damping),
+                    dt: w.dt.unwrap_or(d.dt),
+                })
+            }
+            model => PlantKind::new(model, w.alpha, w.b),
+        }
     }
 }
 
@@ -107,13 +139,69 @@ pub fn limits() -> Vec<(&'static str, u128)> {
 
 named_kinds! {
     /// The plant of a system (its `A`, `B` are the model the predictors and bounds use; for the
-    /// mountain car its Jacobian at the equilibrium).
+    /// nonlinear plants their Jacobian linearization at the equilibrium).
     pub enum PlantModel ("plant") {
         /// x' = A x + B u + w (eq. 1).
         Linear = "linear",
         /// Mountain car in deviation coordinates x = [delta, v] (docs/design.md, "Plants"):
         /// v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1.
         MountainCar = "mountain_car",
+        /// Gymnasium's `CartPole-v1` (Barto, Sutton & Anderson 1983, as corrected by Florian
+        /// 2007), x = [cart position, cart velocity, pole angle from upright, angular velocity],
+        /// u = the force on the cart, one explicit Euler step per slot, then x' += w.
+        CartPole = "cart_pole",
+        /// A point-mass pendulum, x = [angle from upright, angular velocity], u = the torque:
+        /// theta'' = (g / l) sin(theta) - damping theta' + u / (m l^2), one explicit Euler step
+        /// per slot, then x' += w.
+        Pendulum = "pendulum",
+    }
+}
+
+/// The cart-pole's parameters (SI units), gymnasium's `CartPole-v1` by default: its
+/// `gravity`, `masscart`, `masspole`, `length` (half the pole's length, as there) and `tau` as
+/// `dt`, the slot length. Its dynamics are in plant.rs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CartPole {
+    pub gravity: f64,
+    pub masscart: f64,
+    pub masspole: f64,
+    pub length: f64,
+    pub dt: f64,
+}
+
+impl Default for CartPole {
+    fn default() -> Self {
+        CartPole {
+            gravity: 9.8,
+            masscart: 1.0,
+            masspole: 0.1,
+            length: 0.5,
+            dt: 0.02,
+        }
+    }
+}
+
+/// The simple pendulum's parameters: gymnasium's `Pendulum-v1` values by default (g = 10,
+/// m = 1, l = 1, dt = 0.05; its rod's dynamics are not these, docs/own_plant.md), no damping.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pendulum {
+    pub gravity: f64,
+    pub mass: f64,
+    pub length: f64,
+    /// Viscous damping coefficient (1/time): theta'' gets -damping theta'.
+    pub damping: f64,
+    pub dt: f64,
+}
+
+impl Default for Pendulum {
+    fn default() -> Self {
+        Pendulum {
+            gravity: 10.0,
+            mass: 1.0,
+            length: 1.0,
+            damping: 0.0,
+            dt: 0.05,
+        }
     }
 }
 
@@ -123,14 +211,73 @@ named_kinds! {
 pub enum PlantKind {
     Linear,
     MountainCar { alpha: f64, b: f64 },
+    CartPole(CartPole),
+    Pendulum(Pendulum),
 }
 
 impl PlantKind {
-    /// The plant of `model` with the mountain car's gravity `alpha` and frequency `b`.
+    /// The plant of `model` with the mountain car's gravity `alpha` and frequency `b`; the
+    /// cart-pole and the pendulum with their default parameters.
     pub fn new(model: PlantModel, alpha: f64, b: f64) -> Self {
         match model {
             PlantModel::Linear => PlantKind::Linear,
             PlantModel::MountainCar => PlantKind::MountainCar { alpha, b },
+            PlantModel::CartPole => PlantKind::CartPole(CartPole::default()),
+            PlantModel::Pendulum => PlantKind::Pendulum(Pendulum::default()),
+        }
+    }
+
+    /// The model's name.
+    pub fn model(&self) -> PlantModel {
+        match self {
+            PlantKind::Linear => PlantModel::Linear,
+            PlantKind::MountainCar { .. } => PlantModel::MountainCar,
+            PlantKind::CartPole(_) => PlantModel::CartPole,
+            PlantKind::Pendulum(_) => PlantModel::Pendulum,
+        }
+    }
+
+    /// The plant in words, for errors.
+    pub fn label(&self) -> &'static str {
+        match self {
+            PlantKind::Linear => "a linear plant",
+            PlantKind::MountainCar { .. } => "the mountain car",
+            PlantKind::CartPole(_) => "the cart-pole",
+            PlantKind::Pendulum(_) => "the pendulum",
+        }
+    }
+
+    /// The (D, N) the nonlinear plants are defined for (None: any, a linear plant).
+    pub fn dims(&self) -> Option<(usize, usize)> {
+        match self {
+            PlantKind::Linear => None,
+            PlantKind::MountainCar { .. } | PlantKind::Pendulum(_) => Some((2, 1)),
+            PlantKind::CartPole(_) => Some((4, 1)),
+        }
+    }
+
+    /// The parameters' domains, each error naming `{prefix}{parameter}`: masses, lengths and
+    /// the step strictly positive, gravity finite, damping >= 0 (negative damping would feed
+    /// energy in, which is not a pendulum).
+    pub fn validate_params(&self, prefix: &str) -> Result<()> {
+        let p = |name: &str| format!("{prefix}{name}");
+        match *self {
+            PlantKind::Linear => Ok(()),
+            PlantKind::MountainCar { alpha, b } => check_finite(&p("alpha"), [alpha, b].iter()),
+            PlantKind::CartPole(c) => {
+                check_finite(&p("gravity"), [c.gravity].iter())?;
+                check_positive(&p("masscart"), c.masscart)?;
+                check_positive(&p("masspole"), c.masspole)?;
+                check_positive(&p("length"), c.length)?;
+                check_positive(&p("dt"), c.dt)
+            }
+            PlantKind::Pendulum(q) => {
+                check_finite(&p("gravity"), [q.gravity].iter())?;
+                check_positive(&p("mass"), q.mass)?;
+                check_positive(&p("length"), q.length)?;
+                check_nonnegative(&p("damping"), q.damping)?;
+                check_positive(&p("dt"), q.dt)
+            }
         }
     }
 }
@@ -293,7 +440,7 @@ fn invalid(param: &str, expected: impl Into<String>, got: impl Into<String>) -> 
 #[serde(deny_unknown_fields)]
 pub struct SystemSpec {
     pub plant: PlantKind,
-    /// D x D; for the mountain car its Jacobian at the equilibrium (used by predictors and bounds).
+    /// D x D; for a nonlinear plant its Jacobian at the equilibrium (used by predictors and bounds).
     #[serde(deserialize_with = "flat")]
     pub a: Vec<f64>,
     /// D x N.
@@ -371,16 +518,16 @@ impl SystemSpec {
                 format!("{}", self.policy),
             ));
         }
-        if let PlantKind::MountainCar { alpha, b } = self.plant {
-            if d != 2 || n != 1 {
+        if let Some((pd, pn)) = self.plant.dims() {
+            if (d, n) != (pd, pn) {
                 return Err(invalid(
                     &format!("systems[{m}].plant"),
-                    "D = 2, N = 1 for the mountain car",
+                    format!("D = {pd}, N = {pn} for {}", self.plant.label()),
                     format!("D = {d}, N = {n}"),
                 ));
             }
-            check_finite(&format!("systems[{m}].alpha"), [alpha, b].iter())?;
         }
+        self.plant.validate_params(&format!("systems[{m}]."))?;
         Ok(())
     }
 }
@@ -1010,6 +1157,94 @@ mod tests {
                 Policy::Gaussian { .. } => PolicyKind::Gaussian,
             };
             assert_eq!(kind.name(), *name);
+        }
+    }
+
+    /// A cart-pole and a pendulum on the wire: parameters given or defaulted, and each bad one
+    /// (non-positive, NaN) or a wrong D / N named in the error.
+    #[test]
+    fn the_new_plants_deserialize_and_validate() {
+        let p: PlantKind =
+            serde_json::from_value(serde_json::json!({"model": "cart_pole", "masspole": 0.2}))
+                .unwrap();
+        assert_eq!(
+            p,
+            PlantKind::CartPole(CartPole {
+                masspole: 0.2,
+                ..CartPole::default()
+            })
+        );
+        let p: PlantKind = serde_json::from_value(
+            serde_json::json!({"model": "pendulum", "damping": 0.1, "dt": 0.01}),
+        )
+        .unwrap();
+        assert_eq!(
+            p,
+            PlantKind::Pendulum(Pendulum {
+                damping: 0.1,
+                dt: 0.01,
+                ..Pendulum::default()
+            })
+        );
+        let mut w = wire();
+        w["systems"][1]["plant"] = serde_json::json!({"model": "cart_pole"});
+        let e = serde_json::from_value::<SimConfig>(w)
+            .unwrap()
+            .validate()
+            .unwrap_err();
+        assert_eq!(
+            e,
+            Error::invalid(
+                "systems[1].plant",
+                "D = 4, N = 1 for the cart-pole",
+                "D = 2, N = 1"
+            )
+        );
+        for (field, value, param) in [
+            ("length", 0.0, "systems[0].length"),
+            ("mass", -1.0, "systems[0].mass"),
+            ("dt", f64::NAN, "systems[0].dt"),
+            ("damping", -0.5, "systems[0].damping"),
+            ("gravity", f64::INFINITY, "systems[0].gravity"),
+        ] {
+            let mut cfg: SimConfig = serde_json::from_value(wire()).unwrap();
+            let mut q = Pendulum::default();
+            match field {
+                "length" => q.length = value,
+                "mass" => q.mass = value,
+                "dt" => q.dt = value,
+                "damping" => q.damping = value,
+                _ => q.gravity = value,
+            }
+            cfg.systems[0].plant = PlantKind::Pendulum(q);
+            match cfg.validate() {
+                Err(Error::InvalidInput { param: got, .. }) => assert_eq!(got, param),
+                other => panic!("{field}: {other:?}"),
+            }
+        }
+        let mut cfg: SimConfig = serde_json::from_value(wire()).unwrap();
+        cfg.systems[0].plant = PlantKind::CartPole(CartPole {
+            masscart: 0.0,
+            ..CartPole::default()
+        });
+        cfg.d = 4;
+        let e = cfg.systems[0].validate(0, 4, 1, 1);
+        assert!(matches!(e, Err(Error::InvalidInput { ref param, .. }) if param == "systems[0].A"));
+        let mut s = cfg.systems[0].clone();
+        for (v, n) in [
+            (&mut s.a, 16),
+            (&mut s.w, 16),
+            (&mut s.w_factor, 16),
+            (&mut s.q, 16),
+        ] {
+            *v = vec![0.0; n];
+        }
+        s.b = vec![0.0; 4];
+        s.eta = vec![0.1; 4];
+        s.x0 = vec![0.0; 4];
+        match s.validate(0, 4, 1, 1) {
+            Err(Error::InvalidInput { param, .. }) => assert_eq!(param, "systems[0].masscart"),
+            other => panic!("{other:?}"),
         }
     }
 }

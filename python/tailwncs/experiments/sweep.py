@@ -203,9 +203,21 @@ class SweepSpec:
         return out
 
 
-#: System fields added after stores were written: left out of the hash when None (a discrete or
-#: mountain-car plant), so that a store written before them resumes rather than recomputes.
-_LATER_SYSTEM_FIELDS = ("Ac", "Bc", "dt", "discretization")
+#: System fields added after stores were written: left out of the hash when None (a discrete,
+#: mountain-car or default cart-pole / pendulum plant), so that a store written before them
+#: resumes rather than recomputes.
+_LATER_SYSTEM_FIELDS = (
+    "Ac",
+    "Bc",
+    "dt",
+    "discretization",
+    "gravity",
+    "masscart",
+    "masspole",
+    "mass",
+    "length",
+    "damping",
+)
 #: Fields added later, left out of the hash at their default so the stores written before them
 #: resume: per system, and of the scenario.
 _LATER_SYSTEM_DEFAULTS = {"path_loss_db": 0.0}

@@ -8,7 +8,7 @@ through the fading (eq. 2), the power policy (eq. 3; an ineligible slot is lost)
 receiver (eq. 4-5, here in the literal form of ``channel.mmse``); the AoI; the policy input
 (``observation.py``); after the action the predictor learns the slot. The predictors are those of
 ``reference/sim.py`` for one system: ``none``, ``kalman``, ``ekf`` (the plant's own map, given as
-``plant``), ``gpr`` (the GP over the last
+``plant``, its wire mapping), ``gpr`` (the GP over the last
 receptions) and ``gpr_residual`` (the model rollout corrected by a GP over its per-step
 residuals), with the paper's periodic kernel and fixed hyperparameters.
 
@@ -19,6 +19,7 @@ normals if it is the system's (the receiver's are drawn even when the slot is lo
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -81,7 +82,7 @@ class _Ekf:
 
     def observe(self, k: int, fresh: Any, used: Array, u: Array, psi: Array) -> None:
         base, P = fresh if fresh is not None else (self.x, psi)
-        self.x, self.P = ekf_step(*self.plant, self.A, self.B, self.W, base, P, u)
+        self.x, self.P = ekf_step(self.plant, self.A, self.B, self.W, base, P, u)
 
 
 class _Gpr:
@@ -200,13 +201,15 @@ class Information:
         predictor: str,
         observation: str,
         num_systems: tuple[int, int],
-        plant: tuple[str, float, float] = ("linear", 0.0, 0.0),
+        plant: Mapping[str, Any] | None = None,
     ) -> None:
         self.A, self.B, self.W = A, B, W
         self.uplink = Uplink(scenario, A.shape[0])
         self.predictor, self.extra = predictor, EXTRA[observation]
         hyper = (scenario.gpr_h, scenario.gpr_l, scenario.gpr_s, scenario.gpr_noise)
-        # The predictors' options; `plant` (model, alpha, b) is the map `ekf` rolls forward.
+        # The predictors' options; `plant` (the wire mapping, `SystemConfig.plant_wire`) is the map
+        # `ekf` rolls forward.
+        plant = {"model": "linear"} if plant is None else plant
         self.gp = {"hyper": hyper, "window": int(scenario.gpr_window), "plant": plant}
         self.lo, self.hi = num_systems
 

@@ -282,24 +282,85 @@ def _tail_indicator(kind: str, x: Array, eta: Array) -> bool:
     return not (abs(x[0]) <= eta[0] and toward)
 
 
-def step_plant(plant: str, alpha: float, b: float, A: Array, B: Array, x: Array, u: Array, w: Array) -> Array:
-    """A plant's transition (``plant::step_plant``): eq. (1), or the mountain car of Section V,
-    v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1."""
-    if plant == "mountain_car":
+def _cart_pole(p: Mapping[str, Any], x: Array, u: float, jacobian: bool) -> tuple[Array, Array | None]:
+    """``CartPole::step_with_jacobian`` (plant.rs): gymnasium's ``CartPole-v1`` accelerations in
+    its order of operations, one explicit Euler step of ``dt``, and F = df/dx = I + dt J."""
+    g, mc, mp, length, t = (float(p[k]) for k in ("gravity", "masscart", "masspole", "length", "dt"))
+    theta, omega = float(x[2]), float(x[3])
+    sin, cos = math.sin(theta), math.cos(theta)
+    total = mp + mc
+    ml = mp * length
+    temp = (u + ml * (omega * omega) * sin) / total
+    den = length * (4.0 / 3.0 - mp * (cos * cos) / total)
+    thetaacc = (g * sin - cos * temp) / den
+    xacc = temp - ml * thetaacc * cos / total
+    nxt = np.array([x[0] + t * x[1], x[1] + t * xacc, x[2] + t * x[3], x[3] + t * thetaacc])
+    if not jacobian:
+        return nxt, None
+    dtemp_dtheta = ml * (omega * omega) * cos / total
+    dtemp_domega = 2.0 * ml * omega * sin / total
+    dden_dtheta = length * 2.0 * mp * cos * sin / total
+    dnum_dtheta = g * cos + sin * temp - cos * dtemp_dtheta
+    dth_dtheta = (dnum_dtheta - thetaacc * dden_dtheta) / den
+    dth_domega = -cos * dtemp_domega / den
+    dx_dtheta = dtemp_dtheta - ml / total * (dth_dtheta * cos - thetaacc * sin)
+    dx_domega = dtemp_domega - ml / total * cos * dth_domega
+    F = np.array(
+        [
+            [1.0, t, 0.0, 0.0],
+            [0.0, 1.0, t * dx_dtheta, t * dx_domega],
+            [0.0, 0.0, 1.0, t],
+            [0.0, 0.0, t * dth_dtheta, 1.0 + t * dth_domega],
+        ]
+    )
+    return nxt, F
+
+
+def _pendulum(p: Mapping[str, Any], x: Array, u: float, jacobian: bool) -> tuple[Array, Array | None]:
+    """``Pendulum::step_with_jacobian`` (plant.rs): theta'' = (g / l) sin(theta) - damping theta' +
+    u / (m l^2), one explicit Euler step of ``dt``, F = [[1, dt], [dt (g / l) cos(theta), 1 - dt damping]]."""
+    g, mass, length, damping, t = (float(p[k]) for k in ("gravity", "mass", "length", "damping", "dt"))
+    acc = (g / length) * math.sin(x[0]) - damping * x[1] + u / (mass * length * length)
+    nxt = np.array([x[0] + t * x[1], x[1] + t * acc])
+    if not jacobian:
+        return nxt, None
+    return nxt, np.array([[1.0, t], [t * (g / length) * math.cos(x[0]), 1.0 - t * damping]])
+
+
+#: The plants stepped by one Euler step of their dynamics, then x' += w (plant.rs).
+_EULER_PLANTS = {"cart_pole": _cart_pole, "pendulum": _pendulum}
+
+
+def step_plant(plant: Mapping[str, Any], A: Array, B: Array, x: Array, u: Array, w: Array) -> Array:
+    """A plant's transition (``plant::step_plant``) for the plant's wire mapping ``plant``
+    (``{"model": .., parameters}``, ``SystemConfig.plant_wire``): eq. (1); the mountain car of
+    Section V, v' = v + u + alpha sin(b delta) + w_2, delta' = delta + v' + w_1; the cart-pole and
+    the pendulum, one explicit Euler step of their dynamics, plus w."""
+    model = plant["model"]
+    if model == "mountain_car":
+        alpha, b = float(plant.get("alpha", 0.0)), float(plant.get("b", 0.0))
         v_next = x[1] + u[0] + alpha * math.sin(b * x[0]) + w[1]
         d_next = x[0] + v_next + w[0]
         return np.array([d_next, v_next])
+    if model in _EULER_PLANTS:
+        return _EULER_PLANTS[model](plant, x, float(u[0]), False)[0] + w
     return mm(A, x) + mm(B, u) + w
 
 
 def ekf_step(
-    plant: str, alpha: float, b: float, A: Array, B: Array, W: Array, x: Array, P: Array, u: Array
+    plant: Mapping[str, Any], A: Array, B: Array, W: Array, x: Array, P: Array, u: Array
 ) -> tuple[Array, Array]:
     """predictor/ekf.rs ``ekf_step``: the plant's noise-free map and F P F^T + G W G^T with the
     Jacobians at x; on a linear plant ``kalman``'s step (A x + B u, A P A^T + W)."""
-    if plant != "mountain_car":
+    model = plant["model"]
+    if model in _EULER_PLANTS:
+        # w is added after the step: G = I.
+        nxt, F = _EULER_PLANTS[model](plant, x, float(u[0]), True)
+        return nxt, mm(mm(F, P), F.T) + W
+    if model != "mountain_car":
         return mm(A, x) + mm(B, u), mm(mm(A, P), A.T) + W
     # F = df/dx at x; G W G^T with G = df/dw = [[1, 1], [0, 1]] (w_2 enters delta' through v').
+    alpha, b = float(plant.get("alpha", 0.0)), float(plant.get("b", 0.0))
     c = alpha * b * math.cos(b * x[0])
     F = np.array([[1.0 + c, 1.0], [c, 1.0]])
     gwg = np.array(
@@ -308,7 +369,7 @@ def ekf_step(
             [W[1, 0] + W[1, 1], W[1, 1]],
         ]
     )
-    return step_plant(plant, alpha, b, A, B, x, u, np.zeros(2)), mm(mm(F, P), F.T) + gwg
+    return step_plant(plant, A, B, x, u, np.zeros(2)), mm(mm(F, P), F.T) + gwg
 
 
 class _Sim:
@@ -330,9 +391,7 @@ class _Sim:
         self.A, self.B, self.W = stack("a", (d, d)), stack("b", (d, n)), stack("w", (d, d))
         self.L, self.Q, self.Y = stack("w_factor", (d, d)), stack("q", (d, d)), stack("y", (n, n))
         self.eta, self.x0 = stack("eta", (d,)), stack("x0", (d,))
-        self.plant = [s["plant"]["model"] for s in systems]
-        self.alpha = np.array([float(s["plant"].get("alpha", 0.0)) for s in systems])
-        self.plant_b = np.array([float(s["plant"].get("b", 0.0)) for s in systems])
+        self.plant = [dict(s["plant"]) for s in systems]
         self.u_min, self.u_max = float(co["u_min"]), float(co["u_max"])
         index = [int(s["policy"]) for s in systems]
         specs = [_reference_policy(p, self.d, self.n) for p in co["policies"]]
@@ -969,11 +1028,11 @@ class _Sim:
 
     def step_plant(self, m: int, x: Array, u: Array, w: Array) -> Array:
         """System m's plant transition (:func:`step_plant`)."""
-        return step_plant(self.plant[m], self.alpha[m], self.plant_b[m], self.A[m], self.B[m], x, u, w)
+        return step_plant(self.plant[m], self.A[m], self.B[m], x, u, w)
 
     def ekf_step(self, m: int, x: Array, P: Array, u: Array) -> tuple[Array, Array]:
         """System m's EKF step (:func:`ekf_step`)."""
-        return ekf_step(self.plant[m], self.alpha[m], self.plant_b[m], self.A[m], self.B[m], self.W[m], x, P, u)
+        return ekf_step(self.plant[m], self.A[m], self.B[m], self.W[m], x, P, u)
 
     def update_predictor(
         self, s: _System, m: int, k: int, fresh: tuple[Array, Array] | None, used: Array, u: Array, psi: Array

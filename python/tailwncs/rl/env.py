@@ -30,6 +30,12 @@ class _Plant:
         if objective not in OBJECTIVES:
             raise InvalidInputError(f"invalid `objective`: expected one of {', '.join(OBJECTIVES)}, got {objective!r}")
         self.system = system or SystemConfig()
+        if self.system.plant not in ("linear", "mountain_car"):
+            # The environments' core calls take the mountain car's (alpha, b) only.
+            raise InvalidInputError(
+                f"invalid `system.plant`: the training environments step a linear plant or the mountain car, "
+                f"got {self.system.plant!r}"
+            )
         A, B, W, Q, Y, eta, _ = self.system.matrices()
         self.A, self.B, self.W, self.Q, self.Y = A, B, W, Q, Y
         self.eta = eta if objective == "tail" else np.zeros_like(eta)

@@ -12,6 +12,10 @@
 //!   c = alpha b cos(b delta),
 //!   F = [[1 + c, 1], [c, 1]] (at delta = 0 the system's A, the linearization `kalman` rolls),
 //!   G = [[1, 1], [0, 1]] (w_2 enters delta' through v').
+//! - Cart-pole and pendulum (plant.rs): one explicit Euler step of their dynamics, with w added
+//!   after it, so G = I; F is the step's exact Jacobian (`CartPole::step_with_jacobian`,
+//!   `Pendulum::step_with_jacobian`), at the upright the system's default A. The map and F come
+//!   from the same function the plant steps with, so the mean is the plant's map bit for bit.
 //!
 //! Why Jacobians rather than an unscented transform (docs/model.md, the predictor's entry): the
 //! map's only nonlinearity is one sine of one coordinate, smooth on the scale of the covariance
@@ -76,7 +80,20 @@ pub fn ekf_step<const D: usize, const N: usize>(
             gwg[(1, 0)] = w[(1, 0)] + w[(1, 1)];
             (xn, f * p * f.transpose() + gwg)
         }
-        PlantKind::MountainCar { .. } => unreachable!("the mountain car is validated to D = 2"),
+        // Cart-pole and pendulum: x' = f(x, u) + w, so G = I and the noise term is W itself.
+        PlantKind::CartPole(c) if D == 4 => {
+            let (xn, f) = c.step_with_jacobian(&[x[0], x[1], x[2], x[3]], u[0]);
+            let f = SMatrix::<f64, D, D>::from_fn(|i, j| f[i][j]);
+            (SVector::<f64, D>::from_fn(|i, _| xn[i]), f * p * f.transpose() + model.w)
+        }
+        PlantKind::Pendulum(q) if D == 2 => {
+            let (xn, f) = q.step_with_jacobian(&[x[0], x[1]], u[0]);
+            let f = SMatrix::<f64, D, D>::from_fn(|i, j| f[i][j]);
+            (SVector::<f64, D>::from_fn(|i, _| xn[i]), f * p * f.transpose() + model.w)
+        }
+        PlantKind::MountainCar { .. } | PlantKind::CartPole(_) | PlantKind::Pendulum(_) => {
+            unreachable!("a nonlinear plant is validated to its D (SystemSpec::validate)")
+        }
     }
 }
 
@@ -235,5 +252,86 @@ mod tests {
         let (xe, pe) = ekf_step(&model, &x, &p, &u);
         assert_eq!(xe, a * x + bm * u);
         assert_eq!(pe, a * p * a.transpose() + w);
+    }
+
+    /// The cart-pole's and the pendulum's covariance step against central differences of
+    /// `step_plant` in x and in w (G = I: w enters after the step), and the mean step against the
+    /// plant's own map bit for bit; at the upright, F is the default A.
+    fn check_euler_plant<const D: usize>(
+        plant: PlantKind,
+        a: SMatrix<f64, D, D>,
+        b: SMatrix<f64, D, 1>,
+        points: &[SVector<f64, D>],
+    ) {
+        let w = SMatrix::<f64, D, D>::from_fn(|i, j| if i == j { 0.01 * (i + 1) as f64 } else { 0.001 });
+        let model = Model {
+            plant,
+            a: &a,
+            b: &b,
+            w: &w,
+        };
+        let u = Vector1::new(0.6);
+        let h = 1e-6;
+        for x in points {
+            let fd = |dx: SVector<f64, D>, dw: SVector<f64, D>| {
+                let up = step_plant(plant, &a, &b, &(x + dx), &u, &dw);
+                let dn = step_plant(plant, &a, &b, &(x - dx), &u, &(-dw));
+                (up - dn) / (2.0 * h)
+            };
+            let mut f_num = SMatrix::<f64, D, D>::zeros();
+            let mut g_num = SMatrix::<f64, D, D>::zeros();
+            for j in 0..D {
+                let mut e = SVector::<f64, D>::zeros();
+                e[j] = h;
+                f_num.set_column(j, &fd(e, SVector::zeros()));
+                g_num.set_column(j, &fd(SVector::zeros(), e));
+            }
+            assert!((g_num - SMatrix::<f64, D, D>::identity()).abs().max() < 1e-9);
+            let (xn, p0) = ekf_step(&model, x, &SMatrix::zeros(), &u);
+            assert_eq!(xn, step_plant(plant, &a, &b, x, &u, &SVector::zeros()));
+            assert!((p0 - w).abs().max() < 1e-15, "{p0} vs {w}");
+            for j in 0..D {
+                let mut p = SMatrix::<f64, D, D>::zeros();
+                p[(j, j)] = 1.0;
+                let (_, pj) = ekf_step(&model, x, &p, &u);
+                let col = f_num.column(j);
+                let want = col * col.transpose() + w;
+                assert!((pj - want).abs().max() < 1e-8, "at {x}, column {j}: {pj} vs {want}");
+            }
+        }
+        let p = SMatrix::<f64, D, D>::from_fn(|i, j| if i == j { 0.2 } else { 0.05 });
+        let (_, pn) = ekf_step(&model, &SVector::zeros(), &p, &u);
+        assert!((pn - (a * p * a.transpose() + w)).abs().max() < 1e-14);
+    }
+
+    #[test]
+    fn cart_pole_jacobians_match_finite_differences_of_the_plant() {
+        let c = crate::config::CartPole::default();
+        let (la, lb) = c.linearization();
+        check_euler_plant(
+            PlantKind::CartPole(c),
+            SMatrix::<f64, 4, 4>::from_fn(|i, j| la[i][j]),
+            SMatrix::<f64, 4, 1>::from_column_slice(&lb),
+            &[
+                SVector::<f64, 4>::new(0.0, 0.0, 0.0, 0.0),
+                SVector::<f64, 4>::new(0.4, -0.3, 0.25, -0.8),
+                SVector::<f64, 4>::new(-2.0, 1.0, -1.9, 2.5),
+            ],
+        );
+    }
+
+    #[test]
+    fn pendulum_jacobians_match_finite_differences_of_the_plant() {
+        let q = crate::config::Pendulum {
+            damping: 0.4,
+            ..Default::default()
+        };
+        let (la, lb) = q.linearization();
+        check_euler_plant(
+            PlantKind::Pendulum(q),
+            Matrix2::from_fn(|i, j| la[i][j]),
+            Matrix2x1::from_column_slice(&lb),
+            &[Vector2::new(0.0, 0.0), Vector2::new(0.3, -1.0), Vector2::new(2.8, 3.0)],
+        );
     }
 }
