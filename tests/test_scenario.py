@@ -247,7 +247,7 @@ INVALID: list[tuple[str, Callable[[], object], str]] = [
     # the mountain car is 2x1
     ("mountain_car_B2x2", _system(plant="mountain_car", A=I2, B=I2), "mountain car"),
     ("mountain_car_3d", _system(plant="mountain_car", A=I3, B=[[1.0], [0.0], [0.0]]), "mountain car"),
-    ("unknown_plant", _system(plant="pendulum"), "`plant`"),
+    ("unknown_plant", _system(plant="acrobot"), "`plant`"),
     ("unknown_system_field", _system(mass=1.0), "`mass`"),
     # radio
     ("p_above_p_max", _paper(p_dbm=30.5), "`p_dbm`"),
@@ -559,6 +559,6 @@ def test_paper_plant_argument() -> None:
     assert Scenario.paper(1, system={"A": [[1.0, 0.1], [0.0, 1.0]], "B": [[0.0], [1.0]]}).systems[0].plant == "linear"
     assert Scenario.paper(1, system={"noise_var": 0.01}).systems[0].plant == "mountain_car"
     with pytest.raises(UnknownComponentError, match="`plant`"):
-        Scenario.paper(2, plant="pendulum")
+        Scenario.paper(2, plant="acrobot")
     with pytest.raises(InvalidInputError, match="`plant`.*contradicts"):
         Scenario.paper(2, plant="linear", system={"plant": "mountain_car"})
