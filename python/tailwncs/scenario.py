@@ -592,8 +592,8 @@ class Scenario(BaseModel):
 
     @property
     def dt(self) -> float | None:
-        """The slot length, in the models' time unit: the ``dt`` the systems that give one share
-        (None when none does)."""
+        """The slot length, in the models' time unit: the ``dt`` the systems that give one (or, a
+        cart-pole or pendulum, step by one) share (None when none does)."""
         return next((s.step_dt for s in self.systems if s.step_dt is not None), None)
 
     @classmethod

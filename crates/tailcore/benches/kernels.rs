@@ -962,7 +962,8 @@ fn bench_published(c: &mut Criterion) {
 /// every system a mountain car, a pendulum or a cart-pole, each at its linearization's LQR gain
 /// (Q = I, Y = 1). The new plants' noise is W = 1e-5 I and x0 0.1 rad off upright; the pendulum
 /// steps dt = 0.02 like the cart-pole. Time / 21000 is the cost per plant-slot; the cart-pole's
-/// includes everything else of a D = 4 slot (receiver, Kalman step, bounds), not only its step.
+/// includes everything else of a D = 4 slot (receiver, Kalman step, bounds), not only its step,
+/// which `cart_pole_linearized` (its (A, B) as a linear plant) times without the step.
 fn bench_plants(c: &mut Criterion) {
     use tailcore::config::{CartPole, Pendulum, PlantKind, PredictorKind, SchedulerKind};
     use tailcore::sim::simulate;
@@ -1032,6 +1033,18 @@ fn bench_plants(c: &mut Criterion) {
             "cart_pole",
             with_plant(
                 PlantKind::CartPole(cart),
+                ca.transpose().as_slice().to_vec(),
+                cb.as_slice().to_vec(),
+                vec![0.0, 0.0, 0.1, 0.0],
+                cart_k.as_slice().to_vec(),
+            ),
+        ),
+        // The cart-pole's linearization stepped as a linear plant: the same D = 4 slot without
+        // the nonlinear step, which separates the step's cost from the dimension's.
+        (
+            "cart_pole_linearized",
+            with_plant(
+                PlantKind::Linear,
                 ca.transpose().as_slice().to_vec(),
                 cb.as_slice().to_vec(),
                 vec![0.0, 0.0, 0.1, 0.0],

@@ -392,6 +392,17 @@ impl InfoBatch {
             check_len(name, got, want)?;
         }
         check_finite("A", spec.a.iter().chain(&spec.b).chain(&spec.w))?;
+        // `ekf` rolls the plant's own map, which exists at its (D, N) only.
+        if let Some((pd, pn)) = spec.plant.dims() {
+            if (d, n) != (pd, pn) {
+                return Err(invalid(
+                    "plant",
+                    format!("D = {pd}, N = {pn} for {}", spec.plant.label()),
+                    format!("D = {d}, N = {n}"),
+                ));
+            }
+        }
+        spec.plant.validate_params("")?;
         spec.channel.validate(d)?;
         if matches!(
             spec.predictor,
