@@ -251,7 +251,7 @@ def kernel_call(draw: st.DrawFn) -> tuple[str, Callable[[], Any]]:
 SCENARIO_FIELDS = sorted(set(Scenario.model_fields) - {"systems"})
 SYSTEM_FIELDS = sorted(tailwncs.SystemConfig.model_fields)
 CHOICES = {
-    "plant": ["linear", "mountain_car"],
+    "plant": ["linear", "mountain_car", "cart_pole", "pendulum"],
     "tail": ["any", "position", "directional"],
     "channel": ["complex", "real"],
     "power": ["fixed", "inversion"],

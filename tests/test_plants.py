@@ -190,8 +190,13 @@ def test_a_scenario_of_new_plants_reads_back_and_describes_itself() -> None:
 
 
 def test_the_training_environments_refuse_the_new_plants() -> None:
-    pytest.importorskip("stable_baselines3")
-    import tailwncs.rl as rl
+    """Their core calls carry the mountain car's (alpha, b) only: a cart-pole there would run at
+    its default parameters, so the binding refuses it by name."""
+    from tailwncs import _tailcore
 
-    with pytest.raises(InvalidInputError, match="system.plant"):
-        rl.TailControlEnv(system=SystemConfig(plant="pendulum"))
+    eye, z = np.eye(4), np.zeros((1, 4))
+    args = (eye, np.zeros((4, 1)), eye, eye, np.eye(1), np.full(4, 0.1), z, np.zeros((1, 1)), z, -1.0, 1.0, "any")
+    with pytest.raises(InvalidInputError, match="`plant`.*'linear' or 'mountain_car'"):
+        _tailcore.env_step("cart_pole", 0.0, 0.0, *args)
+    x_next, _, _ = _tailcore.env_step("linear", 0.0, 0.0, *args)
+    assert x_next.shape == (1, 4)
