@@ -58,9 +58,36 @@ struct PlantWire {
     dt: Option<f64>,
 }
 
-impl From<PlantWire> for PlantKind {
-    fn from(w: PlantWire) -> Self {
-        match w.model {
+impl TryFrom<PlantWire> for PlantKind {
+    type Error = String;
+
+    /// A parameter given for a plant that has no such parameter is refused (it would be
+    /// ignored); one not given is the plant's default.
+    fn try_from(w: PlantWire) -> std::result::Result<Self, String> {
+        let own: &[&str] = match w.model {
+            PlantModel::Linear | PlantModel::MountainCar => &[],
+            PlantModel::CartPole => &["gravity", "masscart", "masspole", "length", "dt"],
+            PlantModel::Pendulum => &["gravity", "mass", "length", "damping", "dt"],
+        };
+        for (name, v) in [
+            ("gravity", w.gravity),
+            ("masscart", w.masscart),
+            ("masspole", w.masspole),
+            ("mass", w.mass),
+            ("length", w.length),
+            ("damping", w.damping),
+            ("dt", w.dt),
+        ] {
+            if v.is_some() && !own.contains(&name) {
+                return Err(Error::invalid(
+                    &format!("plant.{name}"),
+                    format!("no `{name}` for the plant {:?}", w.model.name()),
+                    format!("{}", v.unwrap_or_default()),
+                )
+                .to_string());
+            }
+        }
+        Ok(match w.model {
             PlantModel::CartPole => {
                 let d = CartPole::default();
                 PlantKind::CartPole(CartPole {
@@ -82,7 +109,7 @@ impl From<PlantWire> for PlantKind {
                 })
             }
             model => PlantKind::new(model, w.alpha, w.b),
-        }
+        })
     }
 }
 
@@ -207,7 +234,7 @@ impl Default for Pendulum {
 
 /// A plant with its parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(from = "PlantWire")]
+#[serde(try_from = "PlantWire")]
 pub enum PlantKind {
     Linear,
     MountainCar { alpha: f64, b: f64 },
@@ -1186,6 +1213,12 @@ mod tests {
                 ..Pendulum::default()
             })
         );
+        let e = serde_json::from_value::<PlantKind>(
+            serde_json::json!({"model": "mountain_car", "alpha": 0.1, "masscart": 1.0}),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("invalid `plant.masscart`"), "{e}");
         let mut w = wire();
         w["systems"][1]["plant"] = serde_json::json!({"model": "cart_pole"});
         let e = serde_json::from_value::<SimConfig>(w)
