@@ -168,6 +168,9 @@ def test_the_core_names_bad_plant_parameters() -> None:
     cfg["systems"][1]["plant"]["masspole"] = -1.0
     with pytest.raises(InvalidInputError, match=r"`systems\[1\].masspole`"):
         _tailcore.simulate(cfg)
+    cfg["systems"][1]["plant"] = {"model": "mountain_car", "alpha": 0.0025, "b": 3.0, "masscart": 1.0}
+    with pytest.raises(InvalidInputError, match=r"`systems\[1\].plant.masscart`"):
+        _tailcore.simulate(cfg)
     cfg["systems"][1]["plant"] = {"model": "pendulum"}
     with pytest.raises(InvalidInputError, match=r"`systems\[1\].plant`: expected D = 2, N = 1 for the pendulum"):
         _tailcore.simulate(cfg)

@@ -79,12 +79,22 @@ impl TryFrom<PlantWire> for PlantKind {
             ("dt", w.dt),
         ] {
             if v.is_some() && !own.contains(&name) {
-                return Err(Error::invalid(
-                    &format!("plant.{name}"),
-                    format!("no `{name}` for the plant {:?}", w.model.name()),
-                    format!("{}", v.unwrap_or_default()),
-                )
-                .to_string());
+                // serde's own wording, which `wire::boundary_error` turns into an error naming
+                // `systems[m].plant.<name>`.
+                let fields = ["model"]
+                    .iter()
+                    .chain(if own.is_empty() {
+                        &["alpha", "b"][..]
+                    } else {
+                        own
+                    })
+                    .map(|f| format!("`{f}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                return Err(format!(
+                    "unknown field `{name}`, expected one of {fields} for the plant {:?}",
+                    w.model.name()
+                ));
             }
         }
         Ok(match w.model {
@@ -1218,7 +1228,12 @@ mod tests {
         )
         .unwrap_err()
         .to_string();
-        assert!(e.contains("invalid `plant.masscart`"), "{e}");
+        assert!(e.starts_with("unknown field `masscart`"), "{e}");
+        let e = crate::wire::boundary_error("systems[0].plant", &e);
+        assert!(
+            matches!(&e, Error::InvalidInput { param, .. } if param == "systems[0].plant.masscart"),
+            "{e}"
+        );
         let mut w = wire();
         w["systems"][1]["plant"] = serde_json::json!({"model": "cart_pole"});
         let e = serde_json::from_value::<SimConfig>(w)
