@@ -586,7 +586,7 @@ mod tests {
     /// operations after it, the same on both sides, round the moved values once more each: 8 eps of
     /// the magnitude m2 (sf(a) + sf(-b)) + s (phi(a) |mu + eta| + phi(b) |mu - eta|) <= 2 m2 + ....
     fn moment_bound(mu: f64, s2: f64, eta: f64) -> f64 {
-        if !(s2 > 0.0) {
+        if s2 <= 0.0 || s2.is_nan() {
             return 0.0;
         }
         let s = s2.sqrt();
