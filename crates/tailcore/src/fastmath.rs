@@ -180,6 +180,14 @@ pub fn sin_cos_turns(u: f64) -> (f64, f64) {
 /// every x; the value of information's tail moments and the channel's success probability).
 /// Written out (libm's exp only) so that the reference computes the same bits.
 pub fn erfc(x: f64) -> f64 {
+    erfc_with(x, f64::exp)
+}
+
+/// `erfc` with the exponential `exp` (libm's for `erfc`; `exp_neg` for the value of information's
+/// batched tail moments, whose exponent is at most 3e-8: at x = 0 the fit's coefficients sum to
+/// 1.26551226, where exp_neg's reduction still holds with k = 0). The sign's branch is a select.
+#[inline(always)]
+pub fn erfc_with(x: f64, exp: impl Fn(f64) -> f64) -> f64 {
     let z = x.abs();
     let t = 1.0 / (1.0 + 0.5 * z);
     let poly = -z * z - 1.265_512_23
@@ -190,7 +198,7 @@ pub fn erfc(x: f64) -> f64 {
                         + t * (0.278_868_07
                             + t * (-1.135_203_98
                                 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
-    let r = t * poly.exp();
+    let r = t * exp(poly);
     if x >= 0.0 {
         r
     } else {

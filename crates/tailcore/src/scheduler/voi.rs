@@ -419,27 +419,10 @@ fn tail_second_moment_lane(mu: f64, s2: f64, eta: f64) -> f64 {
     }
 }
 
-/// `fastmath::erfc` with exp_neg for libm's exp and the sign's branch as a select. Its exponent
-/// is at most 3e-8 (at x = 0: the fit's coefficients sum to 1.26551226), where exp_neg's
-/// reduction still holds (k = 0).
+/// `fastmath::erfc` with exp_neg for libm's exp (`fastmath::erfc_with`).
 #[inline(always)]
 fn erfc_lane(x: f64) -> f64 {
-    let z = x.abs();
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let poly = -z * z - 1.265_512_23
-        + t * (1.000_023_68
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06
-                        + t * (0.278_868_07
-                            + t * (-1.135_203_98
-                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
-    let r = t * exp_neg(poly);
-    if x >= 0.0 {
-        r
-    } else {
-        2.0 - r
-    }
+    crate::fastmath::erfc_with(x, exp_neg)
 }
 
 #[cfg(test)]
