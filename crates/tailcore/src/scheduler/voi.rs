@@ -216,7 +216,7 @@ pub struct VoiScratch {
 /// The value of `value_direct`, computed in two passes (issue 31): the first walks the look-ahead
 /// and writes the 2 H D Gaussian marginals (mean, variance, threshold) the tail cost needs; the
 /// second takes all their tail moments in one branch-free loop (`tail_second_moments`, built for
-/// AVX2 as well) with `fastmath::exp_neg` for libm's exp. Only the diagonals of the covariances
+/// AVX2 and AVX-512 as well) with `fastmath::exp_neg` for libm's exp. Only the diagonals of the covariances
 /// are formed, each entry by the same products in the same order as the full product, and
 /// P Delta P^T, which `value_direct` forms twice per step (as step h's received covariance and
 /// step h + 1's action term), once; so with libm's exp (`value_with::<Libm>`) it equals
