@@ -192,14 +192,29 @@ def test_a_scenario_of_new_plants_reads_back_and_describes_itself() -> None:
     )
 
 
-def test_the_training_environments_refuse_the_new_plants() -> None:
-    """Their core calls carry the mountain car's (alpha, b) only: a cart-pole there would run at
-    its default parameters, so the binding refuses it by name."""
-    from tailwncs import _tailcore
+def test_the_training_environments_step_the_new_plants_with_their_parameters() -> None:
+    """The control environment's core step (one call for the batch) is the plant's own Euler map
+    with the system's parameters, noise added after it, as the reference steps it: not the
+    default plant's. Both evaluate the same formulas; only the summation order of L z and of the
+    step's few sums may differ, so they agree to a few roundings of the state's magnitude (< 10
+    here): 1e-13 absolute."""
+    import copy
 
-    eye, z = np.eye(4), np.zeros((1, 4))
-    args = (eye, np.zeros((4, 1)), eye, eye, np.eye(1), np.full(4, 0.1), z, np.zeros((1, 1)), z, -1.0, 1.0, "any")
-    with pytest.raises(InvalidInputError, match="`plant`.*'linear' or 'mountain_car'"):
-        _tailcore.env_step("cart_pole", 0.0, 0.0, *args)
-    x_next, _, _ = _tailcore.env_step("linear", 0.0, 0.0, *args)
-    assert x_next.shape == (1, 4)
+    from tailwncs.rl import TailControlEnv
+
+    for plant, params in OTHER.items():
+        system = _system(plant, {**params, "noise_var": 1e-4})
+        env = TailControlEnv(system=system, objective="classic", init_range=0.2)
+        env.reset(seed=3)
+        A, B, W, *_ = system.matrices()
+        L = np.linalg.cholesky(W)
+        default = _system(plant, {"noise_var": 1e-4}).plant_wire()
+        for k in range(20):
+            x, g = env._x.copy(), copy.deepcopy(env.np_random)
+            u = np.array([0.7 * np.sin(k)], dtype=np.float32)
+            env.step(u)
+            w = L @ g.standard_normal(len(x))
+            want = step_plant(system.plant_wire(), A, B, x, u.astype(np.float64), w)
+            np.testing.assert_allclose(env._x, want, rtol=0, atol=1e-13, err_msg=f"{plant} step {k}")
+            other = step_plant(default, A, B, x, u.astype(np.float64), w)
+            assert np.abs(other - want).max() > 1e-9, "the defaults would pass too: not a test of the parameters"

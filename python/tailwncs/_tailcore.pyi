@@ -98,9 +98,7 @@ def simulate(config: dict[str, Any], injected: dict[str, F64] | None = None) -> 
     types (``tailwncs.sim.core_input``), deserialized into ``tailcore::config::SimConfig``."""
 
 def env_step(
-    plant: str,
-    alpha: float,
-    b_freq: float,
+    plant: dict[str, Any],
     a: F64,
     b: F64,
     w_factor: F64,
@@ -123,9 +121,7 @@ class InformationCore:
     def __init__(
         self,
         n_envs: int,
-        plant: str,
-        alpha: float,
-        b_freq: float,
+        plant: dict[str, Any],
         a: F64,
         b: F64,
         w: F64,

@@ -307,7 +307,7 @@ _LOADED: dict[tuple[str, int, int, int], PolicySpec] = {}
 
 def trained_plant(spec: PolicySpec) -> str | None:
     """The plant a policy was trained on, read from its ``meta["plant"]`` (``linear``,
-    ``mountain_car``; the authors' RL mountain car is a ``mountain_car``), or None when its meta
+    ``mountain_car``, ``cart_pole``, ``pendulum``; the authors' RL mountain car is a ``mountain_car``), or None when its meta
     does not say (a policy built in code, the ``lqr`` and ``zero`` laws)."""
     text = (spec.get("meta") or {}).get("plant")
     if not isinstance(text, str):
@@ -315,7 +315,7 @@ def trained_plant(spec: PolicySpec) -> str | None:
     # Shipped metas say "linear (the linearized mountain car ...)" or "mountain_car" or "the
     # authors' RL mountain car (...)": the first word decides, then the words "mountain car".
     head = text.strip().split(" ", 1)[0]
-    if head in ("linear", "mountain_car"):
+    if head in ("linear", "mountain_car", "cart_pole", "pendulum"):
         return head
     return "mountain_car" if "mountain car" in text or "mountain_car" in text else None
 

@@ -278,6 +278,12 @@ class SystemConfig(BaseModel):
     #: the fading's mean power gain is 10^(-path_loss_db / 10) (0: the paper's channel;
     #: docs/model.md, "Channel"). Under fixed power a loss below gamma_0 is a lost packet.
     path_loss_db: Db = 0.0
+    #: This system's own policy for the roles a method names, ``{role: policy}`` with role ``tail``,
+    #: ``classic`` or ``aware`` and a shipped name or JSON path (in a TOML ``policies = {aware =
+    #: "p.json"}``). A role not given runs the scenario's ``<role>_policy``, else the shipped
+    #: policy of the role trained on the plant. ``tailwncs train --config`` writes a fleet with one
+    #: per class.
+    policies: dict[Literal["tail", "classic", "aware"], Name] | None = None
 
     def __init__(self, **data: Any) -> None:
         try:

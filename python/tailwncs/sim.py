@@ -206,31 +206,39 @@ def learned_scheduler_net(scheduler: str | Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def role_policy_names(scenario: Scenario, policy: str) -> tuple[list[str], bool]:
-    """Each system's policy name for a method's ``policy``, and whether it was named (rather than
-    chosen for the plant). ``tail`` / ``classic`` / ``aware`` name the scenario's ``tail_policy`` /
-    ``classic_policy`` / ``aware_policy``, or, where that field is None, the shipped policy of the
-    role trained on each system's plant (:data:`tailwncs.policy.ROLE_POLICIES`; an
-    :class:`InvalidInputError` naming the field when none was trained on it). Any other name
-    is every system's."""
+def role_policy_names(scenario: Scenario, policy: str) -> tuple[list[str], list[bool]]:
+    """Each system's policy name for a method's ``policy``, and for each whether it was named
+    (rather than chosen for the plant). ``tail`` / ``classic`` / ``aware`` name the system's own
+    policy of that role (``SystemConfig.policies``: a fleet's per-class policies, e.g. those
+    ``tailwncs train --config`` trains), else the scenario's ``tail_policy`` / ``classic_policy``
+    / ``aware_policy``, else the
+    shipped policy of the role trained on the system's plant
+    (:data:`tailwncs.policy.ROLE_POLICIES`; an :class:`InvalidInputError` naming the field when
+    none was trained on it). Any other name is every system's."""
     if policy not in ROLE_FIELDS:
-        return [policy] * scenario.num_systems, True
+        return [policy] * scenario.num_systems, [True] * scenario.num_systems
     field = ROLE_FIELDS[policy]
-    named = getattr(scenario, field)
-    if named is not None:
-        return [named] * scenario.num_systems, True
+    fleet_wide = getattr(scenario, field)
     table = ROLE_POLICIES[policy]
-    names = []
-    for s in scenario.systems:
+    names: list[str] = []
+    named: list[bool] = []
+    for m, s in enumerate(scenario.systems):
+        own = (s.policies or {}).get(policy)
+        if own is not None or fleet_wide is not None:
+            names.append(own if own is not None else fleet_wide)
+            named.append(True)
+            continue
         if s.plant not in table:
             trained = ", ".join(f"{name!r} ({plant})" for plant, name in table.items())
             raise InvalidInputError(
-                f"invalid `{field}`: expected a policy name for the {s.plant} plant, on which no shipped "
-                f"{policy!r} policy was trained; name one (shipped: {trained}; a policy trained on another "
-                "plant runs with a warning)"
+                f"invalid `{field}`: expected a policy name for the {s.plant} plant of system {m}, on which no "
+                f"shipped {policy!r} policy was trained; name one, for the fleet or in the system (shipped: "
+                f"{trained}; `tailwncs train --config` trains one per class; a policy trained on another plant "
+                "runs with a warning)"
             )
         names.append(table[s.plant])
-    return names, False
+        named.append(False)
+    return names, named
 
 
 def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[PolicySpec], list[int]]:
@@ -245,7 +253,7 @@ def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[Policy
     index: list[int] = []
     cache: dict[Any, int] = {}
     warned: set[tuple[str, str]] = set()
-    for s, name in zip(scenario.systems, names, strict=True):
+    for s, name, was_named in zip(scenario.systems, names, named, strict=True):
         # lqr is each system's own gain; any other policy is shared by the systems that name it.
         key: Any = ("lqr", id(s)) if name == "lqr" else name
         if key not in cache:
@@ -259,7 +267,7 @@ def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[Policy
                 specs.append(load_policy_shared(name))
         spec = specs[cache[key]]
         trained = trained_plant(spec)
-        if named and trained is not None and trained != s.plant and (name, s.plant) not in warned:
+        if was_named and trained is not None and trained != s.plant and (name, s.plant) not in warned:
             warned.add((name, s.plant))
             warnings.warn(
                 f"policy {name!r} was trained on the {trained} plant and runs on a {s.plant} system "

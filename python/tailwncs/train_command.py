@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import math
+
 from ._args import _check_int, _num_systems, _require, _writable_dir
 from ._command import portable_command
 from .errors import InvalidInputError
@@ -58,7 +60,40 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
         default=None,
         help="the plant trained on (default: linear, the linearized mountain car, or --config's)",
     )
-    t.add_argument("--config", help="a scenario TOML whose (identical) systems give the plant")
+    t.add_argument(
+        "--config",
+        help="a scenario TOML: one policy per class of its fleet (identical systems), trained on the "
+        "information round robin over the fleet gives it (--num-systems defaults to the fleet's M) "
+        "through the fleet's channel; writes NAME_fleet.toml, the fleet with each class's policy",
+    )
+    t.add_argument(
+        "--class",
+        dest="class_index",
+        type=int,
+        default=None,
+        help="with --config: train only class I of the fleet (0-based, in order of first appearance)",
+    )
+    t.add_argument(
+        "--init-range",
+        type=float,
+        default=None,
+        help="episodes start uniform in [-R, R]^D (default 3; 0.2 for the cart-pole and the pendulum, "
+        "near their upright)",
+    )
+    t.add_argument(
+        "--check",
+        metavar="POLICY",
+        help="train nothing: score POLICY (a .json path or a shipped name) on --config's fleet against each "
+        "system's LQR gain and the shipped policies trained on its plants",
+    )
+    t.add_argument(
+        "--scheduler",
+        choices=NAMES["scheduler"],
+        default="round_robin",
+        help="with --check: the uplink scheduler of the scored runs (default round_robin)",
+    )
+    t.add_argument("--runs", type=int, default=20, help="with --check: runs per policy (default 20)")
+    t.add_argument("--slots", type=int, default=1000, help="with --check: slots per run (default 1000)")
     t.add_argument(
         "--num-systems",
         help="train on what the simulator gives a controller: round robin over M systems (or M drawn per "
@@ -90,6 +125,86 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
     return t
 
 
+#: Half-width of the uniform start of training episodes per plant: the cart-pole and the pendulum
+#: start near their upright, where their linearization (and its LQR gain) holds; the others in
+#: [-3, 3]^D, the shipped policies' range.
+PLANT_INIT_RANGE: dict[str, float] = {"cart_pole": 0.2, "pendulum": 0.2}
+
+
+def _targets(args: argparse.Namespace) -> tuple[Any, list[tuple[int, Any]], list[int]]:
+    """The scenario of ``--config`` (or None), the (class index, system) pairs to train, and each
+    system's class index (empty without ``--config``)."""
+    from .scenario import Scenario, SystemConfig
+
+    if not args.config:
+        if args.class_index is not None:
+            raise InvalidInputError("invalid `--class`: it picks a class of --config's fleet, and no --config was given")
+        return None, [(0, SystemConfig(plant=args.plant or "linear"))], []
+    scenario = Scenario.from_toml(Path(args.config))
+    keys = [s.model_dump_json() for s in scenario.systems]
+    order = list(dict.fromkeys(keys))
+    class_of = [order.index(k) for k in keys]
+    classes = [scenario.systems[keys.index(k)] for k in order]
+    if args.class_index is None:
+        return scenario, list(enumerate(classes)), class_of
+    if not 0 <= args.class_index < len(classes):
+        raise InvalidInputError(
+            f"invalid `--class`: expected 0 to {len(classes) - 1} (the fleet of {args.config} has "
+            f"{len(classes)} classes: {scenario.describe_fleet()}), got {args.class_index}"
+        )
+    return scenario, [(args.class_index, classes[args.class_index])], class_of
+
+
+def _role(args: argparse.Namespace) -> str:
+    """The role a trained policy plays in a method: ``classic``, ``aware`` (it observes more than
+    the state, as ``V1+A``'s) or ``tail``."""
+    if args.objective == "classic":
+        return "classic"
+    return "tail" if args.observation == "state" else "aware"
+
+
+def check(args: argparse.Namespace) -> int:
+    """``tailwncs train --check POLICY --config FLEET``: POLICY against each system's LQR gain and
+    the shipped policies trained on the fleet's plants, on the fleet (``--scheduler``,
+    ``--predictor``; ``--runs`` runs of ``--slots`` slots from ``--seed``), the mean cost with its
+    95% interval over the runs that did not diverge, and how many diverged."""
+    from .policy import ROLE_POLICIES
+    from .scenario import Scenario
+    from .sim import Method, simulate
+
+    if not args.config:
+        raise InvalidInputError("invalid `--check`: it scores a policy on a fleet; give the fleet with --config")
+    _check_int("--runs", args.runs, 1)
+    _check_int("--slots", args.slots, 1)
+    scenario = Scenario.from_toml(Path(args.config))
+    plants = list(dict.fromkeys(s.plant for s in scenario.systems))
+    candidates = [args.check, "lqr"]
+    for role in ("tail", "classic", "aware"):
+        for plant in plants:
+            shipped = ROLE_POLICIES[role].get(plant)
+            if shipped is not None and shipped not in candidates:
+                candidates.append(shipped)
+    print(
+        f"{args.check} on {scenario.describe_fleet()} (M={scenario.num_systems}, C={scenario.channels}), "
+        f"{args.scheduler} + {args.predictor}, {args.runs} runs x {args.slots} slots, seed {args.seed}"
+    )
+    rows = []
+    for policy in candidates:
+        method = Method(args.scheduler, args.predictor, policy, name=policy)
+        res = simulate(scenario, method, runs=args.runs, horizon=args.slots, seed=args.seed)
+        rows.append((policy, res.summary()))
+    lqr = rows[1][1]["total_cost"]
+    width = max(len(p) for p, _ in rows)
+    print(f"{'policy':<{width}}  {'cost':>11}  {'95% CI':>10}  {'/ LQR':>7}  diverged")
+    for policy, s in rows:
+        ratio = s["total_cost"] / lqr if lqr and math.isfinite(lqr) else math.nan
+        print(
+            f"{policy:<{width}}  {s['total_cost']:>11.5g}  {s['total_cost_ci95']:>10.3g}  {ratio:>7.3f}  "
+            f"{s['diverged_runs']}/{s['runs']}"
+        )
+    return 0
+
+
 def parse_train_command(command: str) -> argparse.Namespace:
     """The arguments of a recorded ``tailwncs train ...`` command (a shipped policy's metadata)."""
     parser = argparse.ArgumentParser(prog="tailwncs")
@@ -114,6 +229,8 @@ def train(args: argparse.Namespace, command: str | None = None) -> int:
         hidden = ()
     if not hidden or min(hidden) < 1:
         raise InvalidInputError(f"invalid `--hidden`: expected comma-separated layer widths >= 1, got {args.hidden!r}")
+    if args.check is not None:
+        return check(args)
     if args.algo == "enac":
         _require(("gymnasium",), "`train --algo enac`")
     else:
@@ -134,44 +251,65 @@ def train(args: argparse.Namespace, command: str | None = None) -> int:
         print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
         return 0
     from .rl.train import train as train_policy
-    from .scenario import Scenario, SystemConfig
 
-    if args.config:
-        fleet = Scenario.from_toml(Path(args.config)).systems
-        if any(sc != fleet[0] for sc in fleet[1:]):
-            raise InvalidInputError(
-                f"invalid `--config`: expected a scenario whose systems are identical (one policy is trained "
-                f"for one plant), got {len(fleet)} differing systems in {args.config}"
-            )
-        system = fleet[0]
-        if args.plant is not None:
-            system = system.model_copy(update={"plant": args.plant})
+    scenario, targets, class_of = _targets(args)
+    cmd_base = cmd
+    if args.num_systems:
+        num_systems: int | tuple[int, int] | None = _num_systems(args.num_systems)
+    elif scenario is not None and args.aoi_period == 1:
+        # The information the fleet's controllers get: round robin over its M.
+        num_systems = scenario.num_systems
+        cmd_base = f"{cmd} --num-systems {num_systems}"
     else:
-        system = SystemConfig(plant=args.plant or "linear")
-    num_systems = _num_systems(args.num_systems) if args.num_systems else None
+        num_systems = None
     horizon = args.horizon if args.horizon is not None else 50
     _check_int("--horizon", horizon, 1)
-    init_state = system.matrices()[6] if args.start == "x0" else None
-    r = train_policy(
-        objective=args.objective,
-        algo=args.algo,
-        policy=args.policy,
-        epochs=args.epochs,
-        episodes_per_epoch=args.episodes_per_epoch,
-        seed=args.seed,
-        out=args.out,
-        n_envs=args.n_envs,
-        hidden=hidden,
-        command=cmd,
-        aoi_period=args.aoi_period,
-        stale_observation=args.stale_observation,
-        system=system,
-        horizon=horizon,
-        num_systems=num_systems,
-        predictor=args.predictor,
-        observation=args.observation,
-        init_state=init_state,
-        name=args.name,
-    )
-    print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
+    base = args.name or args.objective
+    paths: dict[int, Path] = {}
+    for i, system in targets:
+        if args.plant is not None:
+            system = system.model_copy(update={"plant": args.plant})
+        # A fleet of several classes gets one policy per class, each recording the command that
+        # retrains it alone.
+        several = len(set(class_of)) > 1
+        name = f"{base}_c{i}" if several else base
+        class_cmd = f"{cmd_base} --class {i}" if several and args.class_index is None else cmd_base
+        init_range = args.init_range if args.init_range is not None else PLANT_INIT_RANGE.get(system.plant, 3.0)
+        if not (math.isfinite(init_range) and init_range > 0):
+            raise InvalidInputError(f"invalid `--init-range`: expected a finite value > 0, got {init_range!r}")
+        init_state = system.matrices()[6] if args.start == "x0" else None
+        r = train_policy(
+            objective=args.objective,
+            algo=args.algo,
+            policy=args.policy,
+            epochs=args.epochs,
+            episodes_per_epoch=args.episodes_per_epoch,
+            seed=args.seed,
+            out=args.out,
+            n_envs=args.n_envs,
+            hidden=hidden,
+            command=class_cmd,
+            aoi_period=args.aoi_period,
+            stale_observation=args.stale_observation,
+            system=system,
+            horizon=horizon,
+            num_systems=num_systems,
+            predictor=args.predictor,
+            observation=args.observation,
+            init_state=init_state,
+            name=name,
+            init_range=init_range,
+            scenario=scenario if num_systems is not None else None,
+        )
+        paths[i] = r.policy_path
+        print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
+    if scenario is not None and args.class_index is None:
+        role = _role(args)
+        systems = [
+            s.model_copy(update={"policies": {**(s.policies or {}), role: str(paths[c].resolve())}})
+            for s, c in zip(scenario.systems, class_of, strict=True)
+        ]
+        fleet_path = Path(args.out) / f"{base}_fleet.toml"
+        scenario.model_copy(update={"systems": systems}).to_toml(fleet_path)
+        print(f"wrote {fleet_path}: the fleet with each class's {role!r} policy (simulate --config {fleet_path})")
     return 0

@@ -11,25 +11,12 @@ use pyo3::types::PyDict;
 use std::sync::Mutex;
 use tailcore::channel::{ChannelKind, PowerKind, PowerPolicy};
 use tailcore::config::{
-    ChannelConfig, PlantKind, PlantModel, PredictorKind, ReceiverKind, TailKind,
+    ChannelConfig, PlantKind, PredictorKind, ReceiverKind, TailKind,
 };
 use tailcore::gpr::{GprHyper, Kernel};
 use tailcore::information::{InfoBatch, InfoSpec, SlotDraws, SlotOut};
 use tailcore::observation::PolicyInput;
 use tailcore::Error;
-
-/// The plant of the RL environments' calls, which carry the mountain car's (alpha, b) only: the
-/// cart-pole and the pendulum are refused rather than run at their default parameters.
-fn rl_plant(name: &str, alpha: f64, b_freq: f64) -> tailcore::error::Result<PlantKind> {
-    match PlantModel::from_name(name)? {
-        m @ (PlantModel::Linear | PlantModel::MountainCar) => Ok(PlantKind::new(m, alpha, b_freq)),
-        _ => Err(Error::invalid(
-            "plant",
-            "'linear' or 'mountain_car' (the training environments' plants)",
-            format!("{name:?}"),
-        )),
-    }
-}
 
 type EnvOut<'py> = (
     Bound<'py, numpy::PyArray2<f64>>,
@@ -37,14 +24,13 @@ type EnvOut<'py> = (
     Bound<'py, numpy::PyArray1<f64>>,
 );
 
-/// Steps E environments of one plant at once (the RL vector env), GIL released.
+/// Steps E environments of one plant at once (the RL vector env), GIL released. `plant` is the
+/// plant's wire mapping with its parameters (`SystemConfig.plant_wire`).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
 fn env_step<'py>(
     py: Python<'py>,
-    plant: &str,
-    alpha: f64,
-    b_freq: f64,
+    plant: &Bound<'py, PyAny>,
     a: PyReadonlyArrayDyn<'py, f64>,
     b: PyReadonlyArrayDyn<'py, f64>,
     w_factor: PyReadonlyArrayDyn<'py, f64>,
@@ -60,7 +46,7 @@ fn env_step<'py>(
 ) -> PyResult<EnvOut<'py>> {
     no_panic(py, || {
         let tail = TailKind::from_name(tail).py_err(py)?;
-        let kind = rl_plant(plant, alpha, b_freq).py_err(py)?;
+        let kind: PlantKind = crate::from_py(py, plant)?;
         let xv = crate::view_nd("x", &x, 2).py_err(py)?;
         let (e, d) = (xv.shape()[0], xv.shape()[1]);
         let uv = crate::view_nd("u", &u, 2).py_err(py)?;
@@ -341,9 +327,7 @@ impl InformationCore {
     fn new(
         py: Python<'_>,
         n_envs: usize,
-        plant: &str,
-        alpha: f64,
-        b_freq: f64,
+        plant: &Bound<'_, PyAny>,
         a: PyReadonlyArrayDyn<'_, f64>,
         b: PyReadonlyArrayDyn<'_, f64>,
         w: PyReadonlyArrayDyn<'_, f64>,
@@ -374,7 +358,7 @@ impl InformationCore {
             let bv = crate::view_nd("b", &b, 2).py_err(py)?;
             let (d, n) = (av.shape()[0], bv.shape()[1]);
             let plant_arrays = PlantArrays {
-                kind: rl_plant(plant, alpha, b_freq).py_err(py)?,
+                kind: crate::from_py(py, plant)?,
                 a: flat(&a),
                 b: flat(&b),
                 w_factor: flat(&w_factor),

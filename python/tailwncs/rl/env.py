@@ -1,6 +1,6 @@
 """Gymnasium environments of Algorithm 1, step 1: one plant, reward -J (eq. 7, 27).
 
-``TailControlEnv`` is a single plant (any linear or mountain-car system of the simulator);
+``TailControlEnv`` is a single plant (any system of the simulator: linear, mountain car, cart-pole, pendulum);
 ``TailControlVecEnv`` steps N plants (with ``num_systems``, and their information stage,
 ``information.py``) in one call into the Rust core and implements stable-baselines3's ``VecEnv``
 contract. Both draw the same random numbers in the same order from
@@ -30,12 +30,8 @@ class _Plant:
         if objective not in OBJECTIVES:
             raise InvalidInputError(f"invalid `objective`: expected one of {', '.join(OBJECTIVES)}, got {objective!r}")
         self.system = system or SystemConfig()
-        if self.system.plant not in ("linear", "mountain_car"):
-            # The environments' core calls take the mountain car's (alpha, b) only.
-            raise InvalidInputError(
-                f"invalid `system.plant`: the training environments step a linear plant or the mountain car, "
-                f"got {self.system.plant!r}"
-            )
+        # The plant with its parameters, as the simulator's core reads it.
+        self.wire = self.system.plant_wire()
         A, B, W, Q, Y, eta, _ = self.system.matrices()
         self.A, self.B, self.W, self.Q, self.Y = A, B, W, Q, Y
         self.eta = eta if objective == "tail" else np.zeros_like(eta)
@@ -52,9 +48,7 @@ class _Plant:
     def step(self, x: np.ndarray, u: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = self.system
         return _tailcore.env_step(
-            s.plant,
-            s.alpha,
-            s.b,
+            self.wire,
             self.A,
             self.B,
             self.L,

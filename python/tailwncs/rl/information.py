@@ -113,9 +113,7 @@ class Information:
         s = plant.system
         self.core = _tailcore.InformationCore(
             n_envs=n_envs,
-            plant=s.plant,
-            alpha=s.alpha,
-            b_freq=s.b,
+            plant=s.plant_wire(),
             a=plant.A,
             b=plant.B,
             w=plant.W,

@@ -17,7 +17,7 @@ import numpy as np
 from .._command import portable_command
 from ..errors import InvalidInputError
 from ..policy import to_json
-from ..scenario import SystemConfig
+from ..scenario import Scenario, SystemConfig
 from .env import OBJECTIVES, TailControlVecEnv
 from .export import export_sb3
 
@@ -54,6 +54,8 @@ def train(
     observation: str = "state",
     init_state: Any = None,
     name: str | None = None,
+    init_range: float = 3.0,
+    scenario: Scenario | None = None,
 ) -> TrainResult:
     """Train a policy on the ``objective`` cost (an MLP actor has ``hidden`` tanh layers: small, since
     the simulator evaluates it for every system every slot) and write ``{name}.json`` (plain weights;
@@ -63,8 +65,10 @@ def train(
     is the plant (default the linearized mountain car). ``aoi_period`` > 1 trains under stale
     information (see ``TailControlVecEnv``); ``num_systems`` (M or a range drawn per episode) trains
     on what the simulator gives a controller (``information.py``: round robin receptions through
-    the paper's channel, ``predictor`` between them, the policy input of ``observation``),
-    ``horizon`` steps from ``init_state``."""
+    the ``scenario``'s channel, default the paper's, ``predictor`` between them, the policy input
+    of ``observation``), ``horizon`` steps from ``init_state`` or uniform in [-init_range,
+    init_range]^D. The metadata also carries the training curve (``returns``: the mean discounted
+    return of every epoch, as in the CSV)."""
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
@@ -98,6 +102,8 @@ def train(
         predictor=predictor,
         observation=observation,
         init_state=init_state,
+        init_range=init_range,
+        scenario=scenario,
     )
     # Rewards span orders of magnitude on an unstable plant: normalize them for the learner only;
     # observations stay raw so the exported actor acts on true states.
@@ -183,7 +189,8 @@ def train(
     sysc = system or SystemConfig()
     if num_systems is not None:
         lo, hi = (num_systems, num_systems) if isinstance(num_systems, int) else tuple(num_systems)
-        ages = f"round robin over M in [{lo}, {hi}] per episode, the paper's channel"
+        channel = "the paper's channel" if scenario is None else "the fleet's channel"
+        ages = f"round robin over M in [{lo}, {hi}] per episode, {channel}"
         pred = predictor
     elif aoi_period > 1:
         ages = f"a reception every {aoi_period} steps, exact"
@@ -198,6 +205,7 @@ def train(
         "age_process": ages,
         "horizon": horizon,
         "init_state": None if init_state is None else [float(v) for v in np.ravel(init_state)],
+        "init_range": float(init_range),
         "objective": objective,
         "algo": algo,
         "policy": policy,
@@ -206,6 +214,7 @@ def train(
         "seed": seed,
         "hidden": list(hidden) if policy == "mlp" else [],
         "final_mean_discounted_return": returns[-1] if returns else None,
+        "returns": [float(r) for r in returns],
         "command": command or portable_command(sys.argv[1:]),
     }
     # The policy file is the one record of the run: its weights and, under "meta", this.
