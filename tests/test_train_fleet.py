@@ -21,10 +21,7 @@ pytest.importorskip("torch")
 #: Two classes of pendulum (small noise: the defaults' 0.02 per slot is the mountain car's scale).
 FLEET = Scenario.paper(
     4,
-    systems=[
-        SystemConfig(plant="pendulum", noise_var=1e-5, damping=d, dt=0.02)
-        for d in (0.1, 0.1, 0.5, 0.5)
-    ],
+    systems=[SystemConfig(plant="pendulum", noise_var=1e-5, damping=d, dt=0.02) for d in (0.1, 0.1, 0.5, 0.5)],
 )
 TINY = ["--epochs", "1", "--episodes-per-epoch", "16", "--horizon", "10", "--seed", "3"]
 
@@ -91,7 +88,8 @@ def test_check_scores_the_policy_against_lqr(trained: Path, capsys: pytest.Captu
     rows = {line.split()[0]: line.split() for line in out.splitlines()[2:]}
     assert set(rows) == {policy, "lqr"}  # no shipped policy was trained on a pendulum
     assert rows["lqr"][3] == "1.000"
-    lqr = tailwncs.simulate(Scenario.from_toml(fleet), Method("round_robin", "kalman", "lqr"), runs=2, horizon=60, seed=1)
+    method = Method("round_robin", "kalman", "lqr")
+    lqr = tailwncs.simulate(Scenario.from_toml(fleet), method, runs=2, horizon=60, seed=1)
     assert float(rows["lqr"][1]) == pytest.approx(lqr.summary()["total_cost"], rel=1e-4)
 
 

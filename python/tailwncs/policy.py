@@ -307,8 +307,8 @@ _LOADED: dict[tuple[str, int, int, int], PolicySpec] = {}
 
 def trained_plant(spec: PolicySpec) -> str | None:
     """The plant a policy was trained on, read from its ``meta["plant"]`` (``linear``,
-    ``mountain_car``, ``cart_pole``, ``pendulum``; the authors' RL mountain car is a ``mountain_car``), or None when its meta
-    does not say (a policy built in code, the ``lqr`` and ``zero`` laws)."""
+    ``mountain_car``, ``cart_pole``, ``pendulum``; the authors' RL mountain car is a
+    ``mountain_car``), or None when its meta does not say (a policy built in code, the ``lqr`` and ``zero`` laws)."""
     text = (spec.get("meta") or {}).get("plant")
     if not isinstance(text, str):
         return None

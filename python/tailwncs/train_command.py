@@ -5,12 +5,11 @@
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
 from pathlib import Path
 from typing import Any
-
-import math
 
 from ._args import _check_int, _num_systems, _require, _writable_dir
 from ._command import portable_command
@@ -138,7 +137,7 @@ def _targets(args: argparse.Namespace) -> tuple[Any, list[tuple[int, Any]], list
 
     if not args.config:
         if args.class_index is not None:
-            raise InvalidInputError("invalid `--class`: it picks a class of --config's fleet, and no --config was given")
+            raise InvalidInputError("invalid `--class`: it picks a class of --config's fleet; no --config was given")
         return None, [(0, SystemConfig(plant=args.plant or "linear"))], []
     scenario = Scenario.from_toml(Path(args.config))
     keys = [s.model_dump_json() for s in scenario.systems]

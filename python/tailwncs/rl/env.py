@@ -46,7 +46,6 @@ class _Plant:
         self.u_min, self.u_max = float(u_min), float(u_max)
 
     def step(self, x: np.ndarray, u: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        s = self.system
         return _tailcore.env_step(
             self.wire,
             self.A,
