@@ -46,6 +46,7 @@ def test_one_policy_per_class_with_its_command_plant_and_curve(trained: Path) ->
         assert "M in [4, 4]" in meta["age_process"] and "the fleet's channel" in meta["age_process"]
         assert meta["command"].endswith(f"--num-systems 4 --class {c}")
         assert meta["init_range"] == 0.2  # the pendulum starts near its upright
+        assert meta["gamma"] == 0.9  # the paper's discount unless told
         assert len(meta["returns"]) == 1 and meta["returns"][0] == meta["final_mean_discounted_return"]
     # Each class trained on its own plant: different weights.
     w0, w1 = (json.loads((trained / f"tail_c{c}.json").read_text())["layers"][0]["weight"] for c in (0, 1))
@@ -100,6 +101,7 @@ def test_check_scores_the_policy_against_lqr(trained: Path, capsys: pytest.Captu
         (["--class", "-1"], "`--class`"),
         (["--init-range", "0"], "`--init-range`"),
         (["--init-range", "nan"], "`--init-range`"),
+        (["--gamma", "1"], "`gamma`"),
     ],
 )
 def test_bad_fleet_options_are_refused_by_name(

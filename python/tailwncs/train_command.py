@@ -80,6 +80,13 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
         "near their upright)",
     )
     t.add_argument(
+        "--gamma",
+        type=float,
+        default=0.9,
+        help="the learner's discount (default 0.9, the paper's: ~10 slots; 0.99 spans the cart-pole's slow "
+        "cart mode at 20 ms slots)",
+    )
+    t.add_argument(
         "--check",
         metavar="POLICY",
         help="train nothing: score POLICY (a .json path or a shipped name) on --config's fleet against each "
@@ -140,7 +147,10 @@ def _targets(args: argparse.Namespace) -> tuple[Any, list[tuple[int, Any]], list
             raise InvalidInputError("invalid `--class`: it picks a class of --config's fleet; no --config was given")
         return None, [(0, SystemConfig(plant=args.plant or "linear"))], []
     scenario = Scenario.from_toml(Path(args.config))
-    keys = [s.model_dump_json() for s in scenario.systems]
+    # A class is a plant with its weights: where its episodes start (x0, unless they start there)
+    # and the policies already assigned do not split it.
+    exclude = {"policies"} if args.start == "x0" else {"policies", "x0"}
+    keys = [s.model_dump_json(exclude=exclude) for s in scenario.systems]
     order = list(dict.fromkeys(keys))
     class_of = [order.index(k) for k in keys]
     classes = [scenario.systems[keys.index(k)] for k in order]
@@ -299,6 +309,7 @@ def train(args: argparse.Namespace, command: str | None = None) -> int:
             name=name,
             init_range=init_range,
             scenario=scenario if num_systems is not None else None,
+            gamma=args.gamma,
         )
         paths[i] = r.policy_path
         print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")

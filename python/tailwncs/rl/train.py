@@ -56,6 +56,7 @@ def train(
     name: str | None = None,
     init_range: float = 3.0,
     scenario: Scenario | None = None,
+    gamma: float = 0.9,
 ) -> TrainResult:
     """Train a policy on the ``objective`` cost (an MLP actor has ``hidden`` tanh layers: small, since
     the simulator evaluates it for every system every slot) and write ``{name}.json`` (plain weights;
@@ -67,7 +68,9 @@ def train(
     on what the simulator gives a controller (``information.py``: round robin receptions through
     the ``scenario``'s channel, default the paper's, ``predictor`` between them, the policy input
     of ``observation``), ``horizon`` steps from ``init_state`` or uniform in [-init_range,
-    init_range]^D. The metadata also carries the training curve (``returns``: the mean discounted
+    init_range]^D. ``gamma`` is the learner's discount and that of the logged return (the paper's
+    0.9 by default: a horizon of ~10 slots; a plant whose slow modes span more slots needs more,
+    e.g. 0.99 for the cart-pole at 20 ms). The metadata also carries the training curve (``returns``: the mean discounted
     return of every epoch, as in the CSV)."""
     import torch
     from stable_baselines3 import PPO, SAC
@@ -87,6 +90,8 @@ def train(
         raise InvalidInputError(f"invalid `n_envs`: expected a divisor of episodes_per_epoch={episodes_per_epoch}")
     if horizon < 1:
         raise InvalidInputError(f"invalid `horizon`: expected >= 1, got {horizon}")
+    if not 0.0 < gamma < 1.0:
+        raise InvalidInputError(f"invalid `gamma`: expected 0 < gamma < 1, got {gamma!r}")
     torch.manual_seed(seed)
     torch.set_num_threads(1)
     name = name or objective
@@ -104,10 +109,11 @@ def train(
         init_state=init_state,
         init_range=init_range,
         scenario=scenario,
+        discount=gamma,
     )
     # Rewards span orders of magnitude on an unstable plant: normalize them for the learner only;
     # observations stay raw so the exported actor acts on true states.
-    env = VecNormalize(base, norm_obs=False, norm_reward=True, gamma=0.9)
+    env = VecNormalize(base, norm_obs=False, norm_reward=True, gamma=gamma)
     steps_per_epoch = episodes_per_epoch * horizon
     if algo == "ppo":
         pi = [] if policy == "linear" else list(hidden)
@@ -117,7 +123,7 @@ def train(
             n_steps=steps_per_epoch // n_envs,
             batch_size=500,
             n_epochs=5,
-            gamma=0.9,
+            gamma=gamma,
             gae_lambda=0.95,
             learning_rate=1e-3 if policy == "linear" else 3e-4,
             seed=seed,
@@ -129,7 +135,7 @@ def train(
         model = SAC(
             "MlpPolicy",
             env,
-            gamma=0.9,
+            gamma=gamma,
             seed=seed,
             verbose=0,
             learning_starts=1000,
@@ -206,6 +212,7 @@ def train(
         "horizon": horizon,
         "init_state": None if init_state is None else [float(v) for v in np.ravel(init_state)],
         "init_range": float(init_range),
+        "gamma": float(gamma),
         "objective": objective,
         "algo": algo,
         "policy": policy,
