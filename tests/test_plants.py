@@ -132,6 +132,17 @@ def test_fleets_of_the_new_plants_simulate_and_stay_up(fleet: str, method: Metho
         assert np.abs(angle).max() < 0.3, np.abs(angle).max()
 
 
+@pytest.mark.parametrize("preset", tailwncs.sim.METHODS)
+def test_every_preset_runs_on_the_cart_pole_fleet(preset: str) -> None:
+    """Each method preset on cart-poles, its policy roles given as each system's LQR gain (no
+    shipped policy was trained on a cart-pole; `tailwncs train --config` trains them): it runs,
+    and stays finite for 200 slots (the presets' predictors include the GPR and ARIMA ones,
+    whose fits are not tuned to this plant, so staying up is not claimed)."""
+    fleet = CART_FLEET.replace(tail_policy="lqr", classic_policy="lqr", aware_policy="lqr")
+    res = tailwncs.simulate(fleet, preset, runs=1, horizon=200, seed=3)
+    assert res.method == preset and np.all(np.isfinite(res.total_cost))
+
+
 def test_ekf_differs_from_kalman_on_the_cart_pole() -> None:
     """Not vacuous: away from the upright the EKF's map is not the linearization's."""
     sc = Scenario.paper(4, system={**CART, "x0": [0.0, 0.0, 0.25, 0.0]})
