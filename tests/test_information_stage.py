@@ -47,12 +47,20 @@ SYSTEM = SystemConfig()  # the linear plant (the reference steps each plant in n
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize(
-    ("predictor", "plant"), [*((p, "linear") for p in PREDICTORS), ("ekf", "mountain_car")], ids=str
+    ("predictor", "plant"),
+    [*((p, "linear") for p in PREDICTORS), ("ekf", "mountain_car"), ("ekf", "cart_pole")],
+    ids=str,
 )
 def test_core_stage_matches_the_reference(predictor: str, plant: str, seed: int) -> None:
-    """Every training predictor on the linear plant, and ``ekf`` on the mountain car (its own
-    nonlinear map), the core's stage against the reference's, the plant stepped in numpy."""
-    system = SYSTEM if plant == "linear" else SystemConfig(plant="mountain_car")
+    """Every training predictor on the linear plant, and ``ekf`` on the mountain car and on a
+    cart-pole of other parameters whose sensor has a path loss (their own nonlinear maps; the
+    fading scaled by the path loss), the core's stage against the reference's, the plant stepped
+    in numpy."""
+    system = {
+        "linear": SYSTEM,
+        "mountain_car": SystemConfig(plant="mountain_car"),
+        "cart_pole": SystemConfig(plant="cart_pole", masspole=0.3, noise_var=1e-5, path_loss_db=6.0),
+    }[plant]
     # Truncated inversion at gamma_0 = 35 dB: ||H||^2 < 3.2 is lost (~40% of the transmissions).
     sc = Scenario.paper(1, system=system, power="inversion", gamma0_db=35.0)
     n, horizon, m_range = 3, 40, (2, 6)
@@ -69,7 +77,8 @@ def test_core_stage_matches_the_reference(predictor: str, plant: str, seed: int)
     p = vec.plant
     rngs = [np.random.default_rng([seed, i]) for i in range(n)]
     model = system.plant_wire()
-    refs = [Information(p.A, p.B, p.W, sc, predictor, OBSERVATION, m_range, plant=model) for _ in range(n)]
+    gain = 10 ** (-system.path_loss_db / 10)
+    refs = [Information(p.A, p.B, p.W, sc, predictor, OBSERVATION, m_range, plant=model, gain=gain) for _ in range(n)]
 
     def start(i: int) -> tuple[np.ndarray, np.ndarray]:
         x0 = rngs[i].uniform(-vec.init_range, vec.init_range, size=p.d)
@@ -136,3 +145,24 @@ def test_core_rejects_bad_inputs() -> None:
         core.step(vec._x, np.zeros((2, 1)), np.zeros((2, 2)), np.zeros(2, dtype=bool), np.zeros((2, 3)))
     with pytest.raises(InvalidInputError, match="envs"):
         core.reset([5], np.zeros((1, 2)), np.zeros(1, dtype=bool), np.zeros((1, 12)))
+
+
+def test_a_path_loss_loses_the_closed_form_share_of_transmissions() -> None:
+    """A class trains on its own loss rate: with M = 1 every slot is a transmission, and under
+    fixed power a sensor 12 dB out reaches gamma_0 in the share ``success_probability`` of them
+    (the channel's chi-square law), within 5 binomial standard errors."""
+    from tailwncs.reference.channel import success_probability
+    from tailwncs.sim import build_config
+
+    system = SystemConfig(path_loss_db=12.0)
+    sc = Scenario.paper(1, system=system)
+    vec = rl.TailControlVecEnv(n_envs=8, seed=4, system=system, horizon=50, num_systems=1, scenario=sc)
+    vec.reset()
+    received = sent = 0
+    for _ in range(500):
+        vec.step(np.zeros((8, 1), dtype=np.float32))
+        received += int(vec.info.received.sum())
+        sent += 8
+    p = success_probability(build_config(sc, "V1", 1, 1, 0)["channel"], 2, 10 ** (-1.2))
+    assert 0.2 < p < 0.95  # a real share of losses, not the paper's p = 0.99998
+    assert abs(received / sent - p) < 5 * np.sqrt(p * (1 - p) / sent), (received / sent, p)

@@ -146,6 +146,7 @@ class InformationCore:
         gamma0: float,
         omega: F64,
         s: F64,
+        gain: float,
     ) -> None: ...
     @property
     def n_envs(self) -> int: ...

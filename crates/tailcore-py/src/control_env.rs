@@ -10,9 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Mutex;
 use tailcore::channel::{ChannelKind, PowerKind, PowerPolicy};
-use tailcore::config::{
-    ChannelConfig, PlantKind, PredictorKind, ReceiverKind, TailKind,
-};
+use tailcore::config::{ChannelConfig, PlantKind, PredictorKind, ReceiverKind, TailKind};
 use tailcore::gpr::{GprHyper, Kernel};
 use tailcore::information::{InfoBatch, InfoSpec, SlotDraws, SlotOut};
 use tailcore::observation::PolicyInput;
@@ -321,7 +319,8 @@ impl InformationCore {
     /// `n_envs` environments of one plant (the arguments of `env_step`), the controller's model
     /// noise `w`, its `predictor` and policy input `observation`, the GPR predictors' kernel,
     /// (h, l, s, noise) and window, and the uplink: `channel`, `power` (`p`, `p_max` in mW),
-    /// `n0`, `bandwidth`, the linear SNR threshold `gamma0`, `omega` and the receiver prior `s`.
+    /// `n0`, `bandwidth`, the linear SNR threshold `gamma0`, `omega`, the receiver prior `s` and
+    /// the system's mean channel power `gain` (its path loss).
     #[new]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -352,6 +351,7 @@ impl InformationCore {
         gamma0: f64,
         omega: PyReadonlyArrayDyn<'_, f64>,
         s: PyReadonlyArrayDyn<'_, f64>,
+        gain: f64,
     ) -> PyResult<Self> {
         no_panic(py, || {
             let av = crate::view_nd("a", &a, 2).py_err(py)?;
@@ -396,6 +396,7 @@ impl InformationCore {
                     // The training environments' uplink is i.i.d. block fading (eq. 2).
                     fading_rho: 0.0,
                 },
+                gain,
             };
             let batch = guarded(py, || InfoBatch::new(spec, n_envs))?.py_err(py)?;
             Ok(InformationCore {

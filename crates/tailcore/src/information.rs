@@ -60,6 +60,10 @@ pub struct InfoSpec {
     pub input: PolicyInput,
     /// The uplink (its `channels` and `receiver` are not read: one channel, the MMSE receiver).
     pub channel: ChannelConfig,
+    /// The system's mean channel power gain, 10^(-path_loss_db / 10) (1: the paper's channel):
+    /// the fading normals are scaled by its square root, as the simulator's `channel::Fading`
+    /// scales them (the fading stays i.i.d. from slot to slot here).
+    pub gain: f64,
 }
 
 /// A slot's draws per environment: whether the slot is the system's and, if so, its fading then
@@ -103,6 +107,9 @@ struct Link<const D: usize> {
     s_inv: SMatrix<f64, D, D>,
     s_prior: SMatrix<f64, D, D>,
     f: Vec<f64>,
+    /// sqrt(gain), and the scaled fading normals of a slot when it is not 1.
+    amp: f64,
+    scaled: Vec<f64>,
 }
 
 impl<const D: usize> Link<D> {
@@ -114,7 +121,14 @@ impl<const D: usize> Link<D> {
         z: &[f64],
     ) -> Option<(SVector<f64, D>, SMatrix<f64, D, D>)> {
         let c = &self.cfg;
-        let (fading, noise) = z.split_at(self.normals);
+        let (mut fading, noise) = z.split_at(self.normals);
+        if self.amp != 1.0 {
+            // One multiply per normal, as `channel::Fading::apply`: the simulator's bits.
+            let a = self.amp;
+            self.scaled.clear();
+            self.scaled.extend(fading.iter().map(|v| v * a));
+            fading = &self.scaled;
+        }
         let h2 = channel_from_normals(c.kind, D, fading, &c.omega_obs, &mut self.f);
         let (p, ok) = transmit_power(c.power, h2, c.gamma0, c.n0, c.bandwidth, c.p_max_mw);
         if !ok {
@@ -209,6 +223,8 @@ impl<const D: usize, const N: usize> Batch<D, N> {
                 s_inv,
                 s_prior,
                 f: vec![0.0; kind.rows(D) * D],
+                amp: spec.gain.sqrt(),
+                scaled: Vec::with_capacity(kind.normals_per_draw(D)),
             },
             envs: (0..n_envs).map(|_| None).collect(),
             scratch: Scratch::default(),
@@ -404,6 +420,13 @@ impl InfoBatch {
         }
         spec.plant.validate_params("")?;
         spec.channel.validate(d)?;
+        if !(spec.gain.is_finite() && spec.gain > 0.0) {
+            return Err(invalid(
+                "gain",
+                "a finite mean channel power gain > 0 (10^(-path_loss_db / 10))",
+                format!("{}", spec.gain),
+            ));
+        }
         if matches!(
             spec.predictor,
             PredictorKind::Gpr | PredictorKind::GprResidual
@@ -621,6 +644,7 @@ mod tests {
                 receiver: ReceiverKind::Mmse,
                 fading_rho: 0.0,
             },
+            gain: 1.0,
         }
     }
 

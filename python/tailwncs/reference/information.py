@@ -19,6 +19,7 @@ normals if it is the system's (the receiver's are drawn even when the slot is lo
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -159,9 +160,12 @@ PREDICTORS = {"none": _NoPrediction, "kalman": _Kalman, "ekf": _Ekf, "gpr": _Gpr
 
 
 class Uplink:
-    """The scenario's channel, power policy and MMSE receiver for one D-dimensional system."""
+    """The scenario's channel, power policy and MMSE receiver for one D-dimensional system of
+    mean channel power ``gain`` (its path loss: the fading normals scaled by sqrt(gain), as the
+    simulator's fading scales them)."""
 
-    def __init__(self, scenario: Any, d: int) -> None:
+    def __init__(self, scenario: Any, d: int, gain: float = 1.0) -> None:
+        self.amp = math.sqrt(gain)
         self.kind = scenario.channel
         self.omega = np.asarray(scenario.omega, dtype=float) if scenario.omega is not None else np.eye(d)
         self.S = np.asarray(scenario.S, dtype=float) if scenario.S is not None else np.eye(d)
@@ -178,7 +182,10 @@ class Uplink:
 
     def receive(self, x: Array, rng: np.random.Generator) -> tuple[Array, Array] | None:
         """(x_tilde, V) of a transmission of state ``x``, or None when the slot is lost."""
-        F, h2 = channel_from_normals(self.kind, rng.standard_normal(self.normals), self.omega)
+        z = rng.standard_normal(self.normals)
+        if self.amp != 1.0:
+            z = z * self.amp
+        F, h2 = channel_from_normals(self.kind, z, self.omega)
         p, ok = transmit_power(self.power, h2, *self.args)
         noise = rng.standard_normal(F.shape[0])  # drawn even when lost, so the stream is fixed
         if not ok:
@@ -202,9 +209,10 @@ class Information:
         observation: str,
         num_systems: tuple[int, int],
         plant: Mapping[str, Any] | None = None,
+        gain: float = 1.0,
     ) -> None:
         self.A, self.B, self.W = A, B, W
-        self.uplink = Uplink(scenario, A.shape[0])
+        self.uplink = Uplink(scenario, A.shape[0], gain)
         self.predictor, self.extra = predictor, EXTRA[observation]
         hyper = (scenario.gpr_h, scenario.gpr_l, scenario.gpr_s, scenario.gpr_noise)
         # The predictors' options; `plant` (the wire mapping, `SystemConfig.plant_wire`) is the map

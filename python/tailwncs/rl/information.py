@@ -128,6 +128,7 @@ class Information:
             observation=observation,
             **gpr_settings(scenario, predictor),
             **_uplink(scenario, plant.d),
+            gain=10 ** (-s.path_loss_db / 10),
         )
         self.lo, self.hi = num_systems
         self.d, self.obs_dim, self._link = plant.d, self.core.obs_dim, self.core.link_draws

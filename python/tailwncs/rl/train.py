@@ -70,8 +70,8 @@ def train(
     of ``observation``), ``horizon`` steps from ``init_state`` or uniform in [-init_range,
     init_range]^D. ``gamma`` is the learner's discount and that of the logged return (the paper's
     0.9 by default: a horizon of ~10 slots; a plant whose slow modes span more slots needs more,
-    e.g. 0.99 for the cart-pole at 20 ms). The metadata also carries the training curve (``returns``: the mean discounted
-    return of every epoch, as in the CSV)."""
+    e.g. 0.99 for the cart-pole at 20 ms). The metadata also carries the training curve
+    (``returns``: the mean discounted return of every epoch, as in the CSV)."""
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
