@@ -122,6 +122,53 @@ pub fn forward_layers<'b>(
     a
 }
 
+/// `forward_layers` of the `rows` inputs of `xs` (row-major, rows x inputs) at once; the output
+/// is the returned slice of `buf.0`, unit-major (output unit j of every row contiguous, row r at
+/// `j * rows + r`). The activations are unit-major too, so each weight multiplies a run of rows
+/// (the SIMD lanes are rows), while every row's sums keep `forward_layers`' order: each row's
+/// values are its `forward_layers` values bit for bit.
+#[inline(always)]
+pub fn forward_layers_batch<'b>(
+    layers: &[Layer],
+    activation: Activation,
+    xs: &[f64],
+    rows: usize,
+    buf: &'b mut (Vec<f64>, Vec<f64>),
+) -> &'b [f64] {
+    let n_in = layers[0].n_in;
+    let (a, t) = buf;
+    a.clear();
+    a.resize(n_in * rows, 0.0);
+    for (r, x) in xs.chunks_exact(n_in).enumerate() {
+        for (i, &v) in x.iter().enumerate() {
+            a[i * rows + r] = v;
+        }
+    }
+    let last = layers.len() - 1;
+    for (li, l) in layers.iter().enumerate() {
+        t.clear();
+        for &bj in &l.bias {
+            t.extend(std::iter::repeat_n(bj, rows));
+        }
+        for (ai, col) in a.chunks_exact(rows).zip(l.weight_t.chunks_exact(l.n_out)) {
+            for (tj, &w) in t.chunks_exact_mut(rows).zip(col) {
+                for (acc, &v) in tj.iter_mut().zip(ai) {
+                    *acc += w * v;
+                }
+            }
+        }
+        if li < last {
+            match activation {
+                Activation::Tanh => t.iter_mut().for_each(|s| *s = tanh(*s)),
+                Activation::Relu => t.iter_mut().for_each(|s| *s = s.max(0.0)),
+                Activation::Identity => {}
+            }
+        }
+        std::mem::swap(a, t);
+    }
+    a
+}
+
 /// The learned scheduler's scoring network: hidden layers with `activation`, a linear output
 /// layer of one unit (the score of a system from its features), and the score of "nobody".
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]

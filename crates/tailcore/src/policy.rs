@@ -4,7 +4,7 @@
 //! clipped to U = [u_min, u_max].
 
 use crate::error::{check_finite, Error, Result};
-pub use crate::network::{check_layers, forward_layers, Activation, Layer};
+pub use crate::network::{check_layers, forward_layers, forward_layers_batch, Activation, Layer};
 pub use crate::observation::PolicyInput;
 use crate::wire::flat;
 use serde::{Deserialize, Deserializer};
@@ -132,6 +132,107 @@ impl Mlp {
     #[target_feature(enable = "avx2,fma")]
     fn forward_avx2(&self, x: &[f64], out: &mut [f64], buf: &mut (Vec<f64>, Vec<f64>)) {
         self.forward_portable(x, out, buf);
+    }
+
+    /// `forward` of the `rows` inputs of `xs` (row-major, rows x inputs) at once, into `out`
+    /// (rows x N, row-major): each row's outputs bit for bit those of `forward` on it. The
+    /// activations are stored unit-major (unit i of every row contiguous), so each weight
+    /// multiplies a run of rows: the SIMD lanes are different systems, while every row's sums
+    /// keep `forward_layers`' order (bias, then w_0 a_0, w_1 a_1, ...). The simulator's act stage
+    /// evaluates a slot's systems that share a policy in one call (issue 31), on the widest
+    /// build, as `forward` does.
+    pub fn forward_batch(
+        &self,
+        xs: &[f64],
+        rows: usize,
+        out: &mut [f64],
+        buf: &mut (Vec<f64>, Vec<f64>),
+    ) {
+        self.forward_batch_on(
+            crate::simd::level_up_to(crate::simd::Level::Avx512),
+            xs,
+            rows,
+            out,
+            buf,
+        );
+    }
+
+    /// `forward_batch` on the build for `level` (the portable one where the CPU lacks it).
+    pub fn forward_batch_on(
+        &self,
+        level: crate::simd::Level,
+        xs: &[f64],
+        rows: usize,
+        out: &mut [f64],
+        buf: &mut (Vec<f64>, Vec<f64>),
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if level.available() {
+            use crate::simd::Level;
+            match level {
+                // SAFETY: the CPU has the features (`available`).
+                Level::Avx512 => return unsafe { self.forward_batch_avx512(xs, rows, out, buf) },
+                Level::Avx2 => return unsafe { self.forward_batch_avx2(xs, rows, out, buf) },
+                Level::Portable => {}
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = level;
+        self.forward_batch_portable(xs, rows, out, buf);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn forward_batch_avx512(
+        &self,
+        xs: &[f64],
+        rows: usize,
+        out: &mut [f64],
+        buf: &mut (Vec<f64>, Vec<f64>),
+    ) {
+        self.forward_batch_portable(xs, rows, out, buf);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn forward_batch_avx2(
+        &self,
+        xs: &[f64],
+        rows: usize,
+        out: &mut [f64],
+        buf: &mut (Vec<f64>, Vec<f64>),
+    ) {
+        self.forward_batch_portable(xs, rows, out, buf);
+    }
+
+    #[inline(always)]
+    fn forward_batch_portable(
+        &self,
+        xs: &[f64],
+        rows: usize,
+        out: &mut [f64],
+        buf: &mut (Vec<f64>, Vec<f64>),
+    ) {
+        let n_in = self.layers[0].n_in;
+        let n = self.out_scale.len();
+        assert!(
+            xs.len() == rows * n_in && out.len() == rows * n,
+            "forward_batch: {rows} rows need {} inputs and {} outputs, got {} and {}",
+            rows * n_in,
+            rows * n,
+            xs.len(),
+            out.len()
+        );
+        if rows == 0 {
+            return;
+        }
+        let a = forward_layers_batch(&self.layers, self.activation, xs, rows, buf);
+        for (j, unit) in a.chunks_exact(rows).enumerate() {
+            for (r, &v) in unit.iter().enumerate() {
+                let v = if self.squash { tanh(v) } else { v };
+                out[r * n + j] = self.out_offset[j] + self.out_scale[j] * v;
+            }
+        }
     }
 
     #[inline(always)]
@@ -334,6 +435,59 @@ mod tests {
             }
             mlp.forward(&x, &mut o1, &mut b1);
             assert_eq!(o1[0].to_bits(), o2[0].to_bits(), "{x:?}");
+        }
+    }
+
+    /// The batched forward pass against `forward` row by row, bit for bit, on every build, for
+    /// batches of 1 to 70 rows (a partial SIMD register and several), two outputs, squashed and
+    /// not, tanh and ReLU, and inputs with the policy's extra features.
+    #[test]
+    fn mlp_batch_is_forward_row_by_row() {
+        let mut rng = crate::rng::Rng::for_run(9, 0);
+        let layer = |rng: &mut crate::rng::Rng, n_in: usize, n_out: usize| {
+            Layer::new(
+                (0..n_in * n_out).map(|_| rng.normal()).collect(),
+                (0..n_out).map(|_| 0.3 * rng.normal()).collect(),
+                n_in,
+                n_out,
+            )
+        };
+        for (activation, squash, n) in [
+            (Activation::Tanh, false, 1),
+            (Activation::Tanh, true, 2),
+            (Activation::Relu, false, 2),
+        ] {
+            let mlp = Mlp {
+                layers: vec![
+                    layer(&mut rng, 4, 16),
+                    layer(&mut rng, 16, 16),
+                    layer(&mut rng, 16, n),
+                ],
+                activation,
+                squash,
+                out_scale: vec![2.0; n],
+                out_offset: vec![0.1; n],
+                input: PolicyInput::StateAgeCov,
+            };
+            mlp.validate(2, n).unwrap();
+            let (mut b1, mut b2) = ((Vec::new(), Vec::new()), (Vec::new(), Vec::new()));
+            for rows in [0usize, 1, 3, 7, 8, 9, 21, 70] {
+                let xs: Vec<f64> = (0..rows * 4).map(|_| 3.0 * rng.normal()).collect();
+                let mut want = vec![0.0; rows * n];
+                for (x, o) in xs.chunks_exact(4).zip(want.chunks_exact_mut(n)) {
+                    mlp.forward_portable(x, o, &mut b2);
+                }
+                for level in [
+                    crate::simd::Level::Portable,
+                    crate::simd::Level::Avx2,
+                    crate::simd::Level::Avx512,
+                ] {
+                    let mut got = vec![f64::NAN; rows * n];
+                    mlp.forward_batch_on(level, &xs, rows, &mut got, &mut b1);
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&got), bits(&want), "{level:?} {rows} rows");
+                }
+            }
         }
     }
 

@@ -23,6 +23,7 @@ use crate::lyapunov::{dlyap_fixed, g_l, upsilon_gamma};
 use crate::observation;
 use crate::output::{RunOutput, Trajectory};
 use crate::plant::step_plant;
+use crate::policy::Policy;
 use crate::predictor::{
     arima::{predict_batch, ArimaPredictor, BatchScratch},
     Context, Observation, Predictor, Scratch,
@@ -197,6 +198,21 @@ pub(crate) struct RunState<'d, const D: usize, const N: usize, S: Shared<D, N>> 
     pz: [f64; N],
     mlp_buf: (Vec<f64>, Vec<f64>),
     obs_buf: Vec<f64>,
+    act: ActBatch<N>,
+}
+
+/// The act stage's batch (stage 6a): every system's action before the rest of stage 6, the
+/// systems of one MLP policy through one batched forward pass (`Mlp::forward_batch`, the same
+/// bits as one system at a time). Only when no policy draws from the run's stream (the Gaussian
+/// one does, between the systems' plant draws, whose order batching would move).
+struct ActBatch<const N: usize> {
+    on: bool,
+    u: Vec<SVector<f64, N>>,
+    /// Per policy: the inputs of its systems this slot (row-major) and which systems they are.
+    rows: Vec<Vec<f64>>,
+    sys: Vec<Vec<usize>>,
+    out: Vec<f64>,
+    buf: (Vec<f64>, Vec<f64>),
 }
 
 pub(crate) fn run_one<const D: usize, const N: usize>(
@@ -386,6 +402,14 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             pz: [0.0; N],
             mlp_buf: (Vec::new(), Vec::new()),
             obs_buf: Vec::with_capacity(D + 2),
+            act: ActBatch {
+                on: !cfg.control.policies.iter().any(|p| p.is_stochastic()),
+                u: vec![SVector::zeros(); mm],
+                rows: vec![Vec::new(); cfg.control.policies.len()],
+                sys: vec![Vec::new(); cfg.control.policies.len()],
+                out: Vec::new(),
+                buf: (Vec::new(), Vec::new()),
+            },
         }
     }
 
@@ -784,11 +808,85 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         });
     }
 
+    /// Stage 6a (with `ActBatch::on`): every acting system's action of this slot, the systems of
+    /// each MLP policy in one batched forward pass; the others as stage 6 computes them. Each
+    /// action is the one stage 6 would compute for its system, bit for bit.
+    fn actions(&mut self, warmup: bool) {
+        let ctx = self.ctx.clone();
+        let cfg = ctx.cfg();
+        let (u_min, u_max, scale) = (
+            cfg.control.u_min,
+            cfg.control.u_max,
+            cfg.control.action_scale,
+        );
+        let act = &mut self.act;
+        act.rows.iter_mut().for_each(Vec::clear);
+        act.sys.iter_mut().for_each(Vec::clear);
+        for m in 0..self.st.len() {
+            let spec = &cfg.systems[m];
+            let s = &self.st[m];
+            let fresh = if warmup {
+                Some((s.x, SMatrix::<f64, D, D>::zeros()))
+            } else {
+                self.sch.rx[m]
+            };
+            let used = match &fresh {
+                Some((xt, _)) => *xt,
+                None if s.predictor.acts_without_reception() => self.x_hat[m],
+                None => continue,
+            };
+            let policy = &cfg.control.policies[spec.policy];
+            let cov_trace = match &fresh {
+                Some((_, v)) => v.trace(),
+                None => self.psi[m].trace(),
+            };
+            observation::fill(
+                policy.input(),
+                used.as_slice(),
+                s.beta,
+                cov_trace,
+                &mut self.obs_buf,
+            );
+            if let Policy::Mlp(_) = policy {
+                act.rows[spec.policy].extend_from_slice(&self.obs_buf);
+                act.sys[spec.policy].push(m);
+            } else {
+                policy.sample(
+                    &self.obs_buf,
+                    &self.pz,
+                    u_min,
+                    u_max,
+                    &mut self.ubuf,
+                    &mut self.mlp_buf,
+                );
+                act.u[m] = SVector::<f64, N>::from_column_slice(&self.ubuf) * scale;
+            }
+        }
+        for (p, policy) in cfg.control.policies.iter().enumerate() {
+            let Policy::Mlp(net) = policy else { continue };
+            let rows = act.sys[p].len();
+            if rows == 0 {
+                continue;
+            }
+            act.out.clear();
+            act.out.resize(rows * N, 0.0);
+            net.forward_batch(&act.rows[p], rows, &mut act.out, &mut act.buf);
+            for (&m, u) in act.sys[p].iter().zip(act.out.chunks_exact(N)) {
+                // `Policy::action`'s clip, then the action scale, as stage 6.
+                let clipped = SVector::<f64, N>::from_fn(|j, _| u[j].max(u_min).min(u_max));
+                act.u[m] = clipped * scale;
+            }
+        }
+    }
+
     /// Stage 6: control, costs, predictor updates, plant step.
     fn control(&mut self, k: usize, warmup: bool) -> Option<(usize, usize)> {
         self.last_cost.iter_mut().for_each(|c| *c = (0.0, 0.0));
         let ctx = self.ctx.clone();
         let (cfg, prep) = (ctx.cfg(), ctx.prep());
+        if self.act.on {
+            self.actions(warmup);
+        }
         for m in 0..self.st.len() {
             let spec = &cfg.systems[m];
             let s = &mut self.st[m];
@@ -805,7 +903,9 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 None => (s.last_rx, false),
             };
             let mut u = SVector::<f64, N>::zeros();
-            if applied {
+            if applied && self.act.on {
+                u = self.act.u[m];
+            } else if applied {
                 if policy.is_stochastic() {
                     self.draws.fill(Source::Policy, k, m, &mut self.pz);
                 }
