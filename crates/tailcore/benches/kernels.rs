@@ -675,6 +675,34 @@ fn slot_config(
     }
 }
 
+/// The max-age + kalman + aware slot (issue 31, item 3): the shipped age-aware policy `tail_age`
+/// (4-16-16-1 tanh, read from the package data) acting for M = 21 mountain cars, a whole horizon
+/// of 1000 slots on one thread (time / 21000 per plant-slot). The act stage's batch (stage 6a)
+/// evaluates the 21 systems' policy in one forward pass; benches/README.md compares builds
+/// before and after it.
+fn bench_act(c: &mut Criterion) {
+    use tailcore::config::{PredictorKind, SchedulerKind};
+    use tailcore::sim::simulate;
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../python/tailwncs/data/policies/tail_age.json"
+    );
+    let text = std::fs::read_to_string(path).expect("the shipped tail_age.json");
+    let mut spec: serde_json::Value = serde_json::from_str(&text).expect("policy JSON");
+    spec.as_object_mut().expect("an object").remove("meta");
+    let policy: Policy = serde_json::from_value(spec).expect("an MLP policy");
+    let mut cfg = slot_config(21, 1000, SchedulerKind::MaxAge, PredictorKind::Kalman, 1);
+    cfg.control.policies = vec![policy];
+    cfg.validate().expect("valid config");
+    whole_horizon(&cfg);
+    let mut g = c.benchmark_group("act");
+    g.sample_size(15);
+    g.bench_function("max_age_kalman_aware_m21_c1_k1000", |b| {
+        b.iter(|| simulate(black_box(&cfg)).expect("simulate"))
+    });
+    g.finish();
+}
+
 /// A benchmark that times a run stopped early by divergence would not time a whole horizon.
 fn whole_horizon(cfg: &tailcore::config::SimConfig) {
     let out = tailcore::sim::simulate(cfg).expect("simulate");
@@ -1180,6 +1208,6 @@ criterion_group! {
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
         bench_policy, bench_rng, bench_slot_loop, bench_fading, bench_sched_env, bench_published,
-        bench_predictor, bench_pricing, bench_scale, bench_plants
+        bench_predictor, bench_pricing, bench_scale, bench_plants, bench_act
 }
 criterion_main!(benches);
