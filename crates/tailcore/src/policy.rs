@@ -400,17 +400,18 @@ impl Policy {
 mod tests {
     use super::*;
 
+    fn layer(rng: &mut crate::rng::Rng, n_in: usize, n_out: usize) -> Layer {
+        Layer::new(
+            (0..n_in * n_out).map(|_| rng.normal()).collect(),
+            (0..n_out).map(|_| 0.3 * rng.normal()).collect(),
+            n_in,
+            n_out,
+        )
+    }
+
     #[test]
     fn mlp_dispatch_gives_the_portable_bits() {
         let mut rng = crate::rng::Rng::for_run(5, 0);
-        let layer = |rng: &mut crate::rng::Rng, n_in: usize, n_out: usize| {
-            Layer::new(
-                (0..n_in * n_out).map(|_| rng.normal()).collect(),
-                (0..n_out).map(|_| 0.3 * rng.normal()).collect(),
-                n_in,
-                n_out,
-            )
-        };
         let mlp = Mlp {
             layers: vec![
                 layer(&mut rng, 2, 16),
@@ -444,14 +445,6 @@ mod tests {
     #[test]
     fn mlp_batch_is_forward_row_by_row() {
         let mut rng = crate::rng::Rng::for_run(9, 0);
-        let layer = |rng: &mut crate::rng::Rng, n_in: usize, n_out: usize| {
-            Layer::new(
-                (0..n_in * n_out).map(|_| rng.normal()).collect(),
-                (0..n_out).map(|_| 0.3 * rng.normal()).collect(),
-                n_in,
-                n_out,
-            )
-        };
         for (activation, squash, n) in [
             (Activation::Tanh, false, 1),
             (Activation::Tanh, true, 2),

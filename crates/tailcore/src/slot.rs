@@ -201,6 +201,23 @@ pub(crate) struct RunState<'d, const D: usize, const N: usize, S: Shared<D, N>> 
     act: ActBatch<N>,
 }
 
+/// The policy input of a system acting on `used` with its age `beta`: `observation::fill` with
+/// the covariance of what it acts on (its reception's V, else its prediction's Psi).
+fn fill_input<const D: usize>(
+    policy: &Policy,
+    used: &SVector<f64, D>,
+    beta: f64,
+    fresh: &Option<(SVector<f64, D>, SMatrix<f64, D, D>)>,
+    psi: &SMatrix<f64, D, D>,
+    buf: &mut Vec<f64>,
+) {
+    let cov_trace = match fresh {
+        Some((_, v)) => v.trace(),
+        None => psi.trace(),
+    };
+    observation::fill(policy.input(), used.as_slice(), beta, cov_trace, buf);
+}
+
 /// The act stage's batch (stage 6a): every system's action before the rest of stage 6, the
 /// systems of one MLP policy through one batched forward pass (`Mlp::forward_batch`, the same
 /// bits as one system at a time). Only when no policy draws from the run's stream (the Gaussian
@@ -808,6 +825,33 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         });
     }
 
+    /// What system m acts on this slot: its reception (in the warm-up its exact state, known
+    /// without error), else its prediction if its predictor acts without receptions, else its
+    /// last reception, unapplied: (fresh, used, applied).
+    #[allow(clippy::type_complexity)]
+    fn acting(
+        &self,
+        m: usize,
+        warmup: bool,
+    ) -> (
+        Option<(SVector<f64, D>, SMatrix<f64, D, D>)>,
+        SVector<f64, D>,
+        bool,
+    ) {
+        let s = &self.st[m];
+        let fresh = if warmup {
+            Some((s.x, SMatrix::<f64, D, D>::zeros()))
+        } else {
+            self.sch.rx[m]
+        };
+        let (used, applied) = match &fresh {
+            Some((xt, _)) => (*xt, true),
+            None if s.predictor.acts_without_reception() => (self.x_hat[m], true),
+            None => (s.last_rx, false),
+        };
+        (fresh, used, applied)
+    }
+
     /// Stage 6a (with `ActBatch::on`): every acting system's action of this slot, the systems of
     /// each MLP policy in one batched forward pass; the others as stage 6 computes them. Each
     /// action is the one stage 6 would compute for its system, bit for bit.
@@ -819,34 +863,24 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             cfg.control.u_max,
             cfg.control.action_scale,
         );
-        let act = &mut self.act;
-        act.rows.iter_mut().for_each(Vec::clear);
-        act.sys.iter_mut().for_each(Vec::clear);
+        self.act.rows.iter_mut().for_each(Vec::clear);
+        self.act.sys.iter_mut().for_each(Vec::clear);
         for m in 0..self.st.len() {
+            let (fresh, used, applied) = self.acting(m, warmup);
+            if !applied {
+                continue;
+            }
             let spec = &cfg.systems[m];
-            let s = &self.st[m];
-            let fresh = if warmup {
-                Some((s.x, SMatrix::<f64, D, D>::zeros()))
-            } else {
-                self.sch.rx[m]
-            };
-            let used = match &fresh {
-                Some((xt, _)) => *xt,
-                None if s.predictor.acts_without_reception() => self.x_hat[m],
-                None => continue,
-            };
             let policy = &cfg.control.policies[spec.policy];
-            let cov_trace = match &fresh {
-                Some((_, v)) => v.trace(),
-                None => self.psi[m].trace(),
-            };
-            observation::fill(
-                policy.input(),
-                used.as_slice(),
-                s.beta,
-                cov_trace,
+            fill_input(
+                policy,
+                &used,
+                self.st[m].beta,
+                &fresh,
+                &self.psi[m],
                 &mut self.obs_buf,
             );
+            let act = &mut self.act;
             if let Policy::Mlp(_) = policy {
                 act.rows[spec.policy].extend_from_slice(&self.obs_buf);
                 act.sys[spec.policy].push(m);
@@ -862,6 +896,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 act.u[m] = SVector::<f64, N>::from_column_slice(&self.ubuf) * scale;
             }
         }
+        let act = &mut self.act;
         for (p, policy) in cfg.control.policies.iter().enumerate() {
             let Policy::Mlp(net) = policy else { continue };
             let rows = act.sys[p].len();
@@ -888,20 +923,9 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             self.actions(warmup);
         }
         for m in 0..self.st.len() {
+            let (fresh, used, applied) = self.acting(m, warmup);
             let spec = &cfg.systems[m];
-            let s = &mut self.st[m];
-            let fresh = if warmup {
-                // Fully observed: the exact state, known without error.
-                Some((s.x, SMatrix::<f64, D, D>::zeros()))
-            } else {
-                self.sch.rx[m]
-            };
             let policy = &cfg.control.policies[spec.policy];
-            let (used, applied) = match &fresh {
-                Some((xt, _)) => (*xt, true),
-                None if s.predictor.acts_without_reception() => (self.x_hat[m], true),
-                None => (s.last_rx, false),
-            };
             let mut u = SVector::<f64, N>::zeros();
             if applied && self.act.on {
                 u = self.act.u[m];
@@ -909,15 +933,12 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 if policy.is_stochastic() {
                     self.draws.fill(Source::Policy, k, m, &mut self.pz);
                 }
-                let cov_trace = match &fresh {
-                    Some((_, v)) => v.trace(),
-                    None => self.psi[m].trace(),
-                };
-                observation::fill(
-                    policy.input(),
-                    used.as_slice(),
-                    s.beta,
-                    cov_trace,
+                fill_input(
+                    policy,
+                    &used,
+                    self.st[m].beta,
+                    &fresh,
+                    &self.psi[m],
                     &mut self.obs_buf,
                 );
                 policy.sample(
@@ -930,6 +951,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 );
                 u = SVector::<f64, N>::from_column_slice(&self.ubuf) * cfg.control.action_scale;
             }
+            let s = &mut self.st[m];
             let x = s.x;
             let (stab, ctrl) = stage_cost(&x, &u, &prep.q[m], &prep.y[m], &spec.eta, spec.tail);
             self.last_cost[m] = (stab, ctrl);
