@@ -84,6 +84,16 @@ pub fn check_layers(prefix: &str, layers: &[Layer], n_in: usize) -> Result<usize
     Ok(width)
 }
 
+/// A hidden layer's activation applied to its sums, in place (branch-free, so it vectorizes).
+#[inline(always)]
+fn activate(activation: Activation, sums: &mut [f64]) {
+    match activation {
+        Activation::Tanh => sums.iter_mut().for_each(|s| *s = tanh(*s)),
+        Activation::Relu => sums.iter_mut().for_each(|s| *s = s.max(0.0)),
+        Activation::Identity => {}
+    }
+}
+
 /// The layers applied to `x` (hidden layers with `activation`, the last one linear); the output
 /// is the returned slice of `buf.0`.
 ///
@@ -111,11 +121,7 @@ pub fn forward_layers<'b>(
             }
         }
         if i < last {
-            match activation {
-                Activation::Tanh => b.iter_mut().for_each(|s| *s = tanh(*s)),
-                Activation::Relu => b.iter_mut().for_each(|s| *s = s.max(0.0)),
-                Activation::Identity => {}
-            }
+            activate(activation, b);
         }
         std::mem::swap(a, b);
     }
@@ -158,11 +164,7 @@ pub fn forward_layers_batch<'b>(
             }
         }
         if li < last {
-            match activation {
-                Activation::Tanh => t.iter_mut().for_each(|s| *s = tanh(*s)),
-                Activation::Relu => t.iter_mut().for_each(|s| *s = s.max(0.0)),
-                Activation::Identity => {}
-            }
+            activate(activation, t);
         }
         std::mem::swap(a, t);
     }
