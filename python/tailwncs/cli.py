@@ -206,6 +206,25 @@ def _design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _robustness(args: argparse.Namespace) -> int:
+    if args.runs is not None and args.runs < 2:
+        raise InvalidInputError(
+            f"invalid `--runs`: expected an integer >= 2 (for confidence intervals), got {args.runs}"
+        )
+    if args.executor == "ray":
+        _require(("ray",), "`--executor ray`")
+    out = _writable_dir(args.out, "--out")
+    from .experiments.robustness import robustness_command
+
+    report = robustness_command(
+        out, args.family, args.quick, args.runs, args.seed, args.horizon, args.executor, args.address
+    )
+    print(
+        f"wrote {out / 'robustness.csv'}, {out / 'robustness_summary.csv'}, {out / 'fig_robustness.png'} and {report}"
+    )
+    return 0
+
+
 def _plot(args: argparse.Namespace) -> int:
     from .experiments.plot import plot_store
 
@@ -403,6 +422,23 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
     de.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     de.set_defaults(func=_design)
+
+    rb = sub.add_parser(
+        "robustness",
+        help="which design holds on fleets no choice saw: candidates on fleets drawn from a family, "
+        "chosen on training fleets, reported on held-out ones",
+    )
+    rb.add_argument(
+        "--family", default=None, help="family TOML file ([family] ranges; default the shipped family.toml)"
+    )
+    rb.add_argument("--quick", action="store_true", help="2 + 2 fleets, 4 runs, the predictors kalman and ekf")
+    rb.add_argument("--out", default="robustness-out", help="stores, fleets, CSVs, robustness.md (resumed)")
+    rb.add_argument("--runs", type=int, default=None, help="report runs per point (default 20; 4 with --quick)")
+    rb.add_argument("--seed", type=int, default=2, help="the report's seed (default 2; the choice is on seed 1)")
+    rb.add_argument("--horizon", type=int, default=1000, help="slots per run (default 1000, the paper's)")
+    rb.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
+    rb.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
+    rb.set_defaults(func=_robustness)
 
     w = sub.add_parser("sweep", help="a parameter sweep (TOML file) into a resumable Parquet store, local or on Ray")
     w.add_argument("file", help="sweep TOML file")

@@ -173,6 +173,14 @@ def reproduce(
         board = run_board(
             out / "leaderboard", out, min(runs, 4 if quick else 20), horizon, seed, quick, executor, address
         )
+        from .leaderboard import choice_seed
+        from .robustness import plot_robustness, robustness
+
+        robust = robustness(
+            out / "robustness", None, quick, seed, choice_seed(seed), min(runs, 4 if quick else 20), None,
+            horizon, executor, address,
+        )  # fmt: skip
+        plot_robustness(robust, out / "fig_robustness.png")
     figs = _figures(out, {}, logs, "")
     figs.update(figs_pred)
     figs.update(_fig_codesign(out, rows["paper"]))
@@ -197,6 +205,7 @@ def reproduce(
         prediction=_read_prediction(out),
         board=board,
         authors_rows=authors_rows,
+        robust=robust,
     )
     return _report(out, data)
 
@@ -561,6 +570,7 @@ class ReportData:
     prediction: list[dict[str, str]] | None = None
     board: Board | None = None
     authors_rows: list[dict[str, Any]] | None = None
+    robust: Any = None
 
 
 def _intro_section(quick: bool, horizon: int, retrain: bool, secs: float, runs: dict[str, int]) -> list[str]:
@@ -783,6 +793,10 @@ def report_text(d: ReportData) -> str:
     lines += _beyond_section(d.rows_by, d.prediction)
     if d.board is not None:
         lines += _board_section(d.rows_by["paper"], d.board)
+    if d.robust is not None:
+        from .robustness import section_lines
+
+        lines += ["", *section_lines(d.robust)]
     lines += _appendix_section(d.rows_by["linearized"], d.quick)
     return "\n".join(lines) + "\n"
 

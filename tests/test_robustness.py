@@ -1,0 +1,112 @@
+"""The robustness grid (issue 30, items 4 and 5): designs chosen on training fleets and the
+choice seed, reported on held-out fleets and the report seed; resumable stores; the command."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import pytest
+
+from tailwncs.cli import main
+from tailwncs.errors import InvalidInputError
+from tailwncs.experiments.robustness import (
+    HELD_OUT_DRAW_SEED,
+    TRAIN_DRAW_SEED,
+    least_worst,
+    per_point_choice,
+    ratios,
+    robustness,
+    summarize,
+)
+from tailwncs.family import Family
+
+DESIGNS = ("round_robin+none+tail", "round_robin+kalman+aware", "max_age+ekf+aware", "whittle+ekf+aware")
+
+
+def _row(fleet: str, m: int, design: str, cost: float, diverged: int = 0) -> dict[str, object]:
+    s, p, q = design.split("+")
+    return {"fleet": fleet, "num_systems": m, "channels": 1, "scheduler": s, "predictor": p, "policy": q,
+            "total_cost": cost, "diverged_runs": diverged}  # fmt: skip
+
+
+def test_least_worst_ratio_divergence_and_summary() -> None:
+    a, b, c = "max_age+ekf+aware", "whittle+ekf+aware", "round_robin+none+tail"
+    rows = [
+        _row("f1", 6, a, 1.0), _row("f1", 6, b, 1.2), _row("f1", 6, c, 3.0),
+        _row("f2", 9, a, 2.6), _row("f2", 9, b, 2.0), _row("f2", 9, c, 5.0, diverged=1),
+        _row("f3", 9, a, math.nan, 2), _row("f3", 9, b, math.nan, 2), _row("f3", 9, c, math.nan, 2),
+    ]  # fmt: skip
+    r = ratios(rows)
+    assert r[tuple(a.split("+"))][("f2", 9, 1)] == pytest.approx(1.3)
+    assert math.isinf(r[tuple(c.split("+"))][("f2", 9, 1)])  # diverged in a run: +inf
+    assert math.isnan(r[tuple(a.split("+"))][("f3", 9, 1)])  # nothing held there: left out
+    # a: worst 1.3; b: worst 1.2; c: diverged where others held.
+    assert least_worst(rows) == (tuple(b.split("+")), pytest.approx(1.2))
+    assert least_worst(rows, lambda k: k[0] != "whittle")[0] == tuple(a.split("+"))
+    picks = per_point_choice(rows)
+    assert picks == {("f1", 6, 1): tuple(a.split("+")), ("f2", 9, 1): tuple(b.split("+"))}
+    out = {s["design"]: s for s in summarize(rows, {"a": tuple(a.split("+")), "c": tuple(c.split("+")), "pp": picks})}
+    assert out["a"]["worst"] == pytest.approx(1.3) and out["a"]["worst_at"] == ("f2", 9, 1)
+    assert out["a"]["within"] == 1 and out["a"]["points"] == 2 and out["a"]["diverged_runs"] == 2
+    assert math.isinf(out["c"]["worst"]) and out["c"]["diverged_where_held"] == 1
+    assert out["pp"]["worst"] == 1.0 and out["pp"]["components"] == "per point"
+
+
+def _read(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_chosen_on_training_fleets_reported_on_held_out_ones_and_resumed(tmp_path: Path) -> None:
+    fam = Family(classes=(2, 2), num_systems=(3, 4), channels=(1, 1), path_loss_db=(0.0, 10.0))
+    kw = {"quick": True, "runs": 2, "choice_runs": 2, "horizon": 60, "progress": False, "fleets": 2, "designs": DESIGNS}
+    res = robustness(tmp_path, fam, **kw)
+    train = {str((tmp_path / "fleets" / f"fleet_d{TRAIN_DRAW_SEED}_{i}.toml").resolve()) for i in range(2)}
+    held = {str((tmp_path / "fleets" / f"fleet_d{HELD_OUT_DRAW_SEED}_{i}.toml").resolve()) for i in range(2)}
+    choice, report = _read(tmp_path / "robustness_choice.csv"), _read(tmp_path / "robustness.csv")
+    assert {r["seed"] for r in choice} == {"1"} and {r["seed"] for r in report} == {"2"}
+    assert {r["fleet"] for r in choice} == train | held | {"mountain_car"}
+    assert {r["fleet"] for r in report} == held | {"mountain_car"}  # training fleets are never reported
+    assert len(report) == 3 * len(DESIGNS) and len(choice) == 5 * len(DESIGNS)
+    # The robust choice reads the training fleets and the paper's points on the choice seed, only.
+    training = [r for r in res.choice if r["fleet"] in train | {"mountain_car"}]
+    assert res.picks["robust choice"] == least_worst(training)[0]
+    assert res.picks["best hand rule"] == res.picks["robust choice"]  # no learned design among DESIGNS
+    assert "learned (its best)" not in res.picks
+    # The per-fleet design at a held-out point is that point's cheapest on the choice seed.
+    for p, key in res.picks["per-fleet design"].items():
+        here = [r for r in res.choice if (r["fleet"], r["num_systems"], r["channels"]) == p and r["diverged_runs"] == 0]
+        cheapest = min(here, key=lambda r: r["total_cost"])
+        assert key == (cheapest["scheduler"], cheapest["predictor"], cheapest["policy"])
+    assert set(res.picks["per-fleet design"]) >= {(f, m, 1) for f in held for m in (3, 4)} & {
+        (r["fleet"], r["num_systems"], 1) for r in res.report
+    }
+    summary = {r["design"]: r for r in res.held_out}
+    assert summary["per-fleet design"]["points"] == 2
+    assert {r["set"] for r in _read(tmp_path / "robustness_summary.csv")} == {"held-out", "paper"}
+    # Resumed: nothing is simulated again.
+    parts = {p: p.stat().st_mtime_ns for p in tmp_path.glob("store*/part-*.parquet")}
+    assert len(parts) == 8 * len(DESIGNS)
+    again = robustness(tmp_path, fam, **kw)
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("store*/part-*.parquet")} == parts
+    assert again.report == res.report
+
+
+def test_robustness_command_writes_its_report(tmp_path: Path) -> None:
+    fam = tmp_path / "family.toml"
+    fam.write_text("[family]\nclasses = [2, 2]\nnum_systems = [3, 3]\nchannels = [1, 1]\n")
+    out = tmp_path / "out"
+    args = ["robustness", "--family", str(fam), "--quick", "--runs", "2", "--horizon", "20", "--out", str(out)]
+    assert main(args) == 0
+    text = (out / "robustness.md").read_text()
+    assert "## Robustness: fleets no choice saw" in text and "**Held-out fleets** (2 points)" in text
+    assert "| robust choice |" in text and "| per-fleet design | per point |" in text
+    assert (out / "fig_robustness.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_report_seed_must_not_be_the_choice_seed(tmp_path: Path) -> None:
+    with pytest.raises(InvalidInputError, match="`seed`"):
+        robustness(tmp_path, seed=1, choice_seed=1)
+    assert main(["robustness", "--family", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]) != 0
