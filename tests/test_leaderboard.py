@@ -24,15 +24,16 @@ from tailwncs.experiments.leaderboard import (
 )
 from tailwncs.experiments.settings import fleet_scenario
 from tailwncs.experiments.sweep import SweepSpec
-from tailwncs.sim import Method
+from tailwncs.sim import METHODS, Method
 
 # Two fleets, two channel counts, CoDesign's and V1's components: every ablation variant is a point.
+CD = METHODS["CoDesign"]
 GRID: dict[str, Any] = dict(
     fleets=("mountain_car", "fleet3"),
     ms=(3,),
     cs=(1, 2),
-    schedulers=("round_robin", "voi"),
-    predictors=("none", "kalman"),
+    schedulers=("round_robin", CD.scheduler),
+    predictors=("none", CD.predictor),
     policies=("tail", "aware"),
 )
 RUNS, HORIZON, SEED = 3, 40, 2
@@ -93,7 +94,7 @@ def test_store_is_one_dataset(board: tuple[Path, list[dict[str, Any]]]) -> None:
     assert set(frame["fleet"]) == set(GRID["fleets"]) and set(frame["channels"]) == set(GRID["cs"])
     con = duckdb.connect()
     n = con.execute(
-        f"SELECT count(*) FROM read_parquet('{out / 'store'}/*.parquet') WHERE method = 'voi+kalman+aware'"
+        f"SELECT count(*) FROM read_parquet('{out / 'store'}/*.parquet') WHERE method = '{CD.scheduler}+{CD.predictor}+{CD.policy}'"
     ).fetchone()
     assert n == (2 * 2 * RUNS,)  # (fleet, C) x runs
 

@@ -100,10 +100,14 @@ EXTRA_METHODS: dict[str, Method] = {
     "Full+": Method("control_aware", "gpr_residual", "tail", "Full+"),
     "V1+K": Method("round_robin", "kalman", "tail", "V1+K"),
     "V1+A": Method("round_robin", "kalman", "aware", "V1+A"),
-    # Issue 19's co-design: the value-of-information scheduler (look-ahead `voi_horizon`, 20 by
-    # default) with the model predictor and the age-aware policy; chosen on seed 1 among every
-    # scheduler x {kalman, gpr_residual} x {tail, aware} on the mountain car and the fleet.
-    "CoDesign": Method("voi", "kalman", "aware", "CoDesign"),
+    # The co-design re-chosen for robustness (issue 30): the opportunistic rule (the Whittle index
+    # times this slot's channel power gain) with the plant's own map as predictor and the
+    # age-aware policy, the design of least worst ratio to the per-point best over the shipped
+    # family's 12 training fleets and the paper's setting at M = 3, 6, 12, 21, on seed 1 (8 runs per
+    # point), among every scheduler x {none, kalman, ekf} x {tail, aware}: 1.122x there (at the
+    # paper's M = 3). Issue 19's voi + kalman + aware, chosen on the mountain car and fleet3 alone,
+    # costs 4e6x the best on a held-out fleet (the linearized rollout leaves the plant at long ages).
+    "CoDesign": Method("opportunistic", "ekf", "aware", "CoDesign"),
 }
 METHODS.update(EXTRA_METHODS)
 

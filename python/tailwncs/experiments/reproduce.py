@@ -822,10 +822,12 @@ def _report(out: Path, data: ReportData) -> Path:
 def _codesign_lines(rows: dict) -> list[str]:
     """CoDesign against V1 at every M of the paper setting, and against the paper's margins."""
     lines = [
-        "## CoDesign: schedulers that price information (issue 19)",
+        "## CoDesign: the design that holds across fleets (issues 19, 30)",
         "",
-        "CoDesign = the value-of-information scheduler (`voi`, look-ahead 20 slots) + the model predictor "
-        "(`kalman`) + the age-aware policy (`tail_age`), fixed once for every M and C (chosen on seed 1). "
+        "CoDesign = the opportunistic rule (`opportunistic`: the Whittle index times this slot's channel power "
+        "gain) + the plant's own map as predictor (`ekf`) + the age-aware policy (`tail_age`), fixed once for "
+        "every fleet, M and C: the design of least worst ratio to the per-point best over a family of training "
+        "fleets and the paper's setting, chosen on seed 1 (the robustness section below). "
         "Total cost per system (95% CI) in the paper setting:",
         "",
         "![CoDesign](fig_codesign_total_cost.png)",
