@@ -236,8 +236,13 @@ def summarize(report: Sequence[dict[str, Any]], picks: dict[str, Any]) -> list[d
     return out
 
 
-def _point_order(p: Point) -> tuple[int, str, int, int]:
-    return (1 if p[0] == "mountain_car" else 0, p[0], p[1], p[2])
+def _point_order(p: Point) -> tuple[int, str, int, int, int]:
+    # Drawn fleets by draw seed and index (fleet_d2_10 after fleet_d2_9), then the paper's points.
+    stem = Path(p[0]).stem
+    head, _, index = stem.rpartition("_")
+    if p[0] == "mountain_car" or not index.isdigit():
+        return (1, stem, 0, p[1], p[2])
+    return (0, head, int(index), p[1], p[2])
 
 
 def point_name(p: Point) -> str:
@@ -443,7 +448,7 @@ def section_lines(res: Result) -> list[str]:
 
 def plot_robustness(res: Result, path: Path) -> Path:
     """Each reported design's ratio to the per-point best at every held-out and paper point (log
-    scale; a diverged design sits on the top edge, open)."""
+    scale from 1 to 3x; a design beyond, or diverged, sits on the top edge as an open triangle)."""
     import matplotlib.pyplot as plt
     import numpy as np
 
@@ -451,7 +456,7 @@ def plot_robustness(res: Result, path: Path) -> Path:
     table = ratios(rows)
     here = by_point(rows)
     points = sorted(here, key=_point_order)
-    cap = 100.0
+    cap = 3.0  # near 1 is where the designs differ; a design beyond it sits on the top edge
     fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * len(points) + 2), 4.2))
     markers = "os^Dv<>ph*"
     for k, (label, pick) in enumerate(res.picks.items()):
@@ -472,7 +477,12 @@ def plot_robustness(res: Result, path: Path) -> Path:
     ax.axhline(1.0, color="k", lw=0.8, ls=":")
     ax.axhline(WITHIN, color="k", lw=0.6, ls="--")
     ax.set_yscale("log")
-    ax.set_ylim(0.97, cap * 1.3)
+    ax.set_ylim(0.98, cap * 1.08)
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    ax.yaxis.set_major_locator(FixedLocator([1.0, WITHIN, 1.25, 1.5, 2.0, 3.0]))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}x"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_xticks(range(len(points)))
     ax.set_xticklabels([point_name(p) for p in points], rotation=60, ha="right", fontsize=7)
     ax.set_ylabel(f"total cost / best at the point (seed {res.seed})")
