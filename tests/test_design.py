@@ -77,3 +77,38 @@ def test_design_refuses_the_choice_seed_and_bad_sizes(tmp_path: Path) -> None:
         design_command(FLEET, tmp_path, systems=[0], quick=True)
     with pytest.raises(SystemExit):
         main(["design", str(FLEET), "--systems", "six"])
+
+
+def test_design_train_runs_each_class_own_policy_and_resumes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "design"
+    args = ["design", str(FLEET), "--quick", "--systems", "3", "--runs", "2", "--horizon", "40", "--out", str(out)]
+    assert main([*args, "--train", "--train-epochs", "1"]) == 0
+    fleet = out / "policies" / "class_fleet.toml"
+    trained = tailwncs.Scenario.from_toml(fleet)
+    # One policy per class of fleet3 (three classes), each recording the command that retrains it.
+    paths = [s.policies["aware"] for s in trained.systems]
+    assert len(set(paths)) == 3
+    for i, p in enumerate(sorted(set(paths))):
+        meta = json.loads(Path(p).read_text())["meta"]
+        assert f"--class {i}" in meta["command"] and "--observation state+age+cov" in meta["command"]
+    # Every scheduler x predictor also ran with the class policies, on both seeds.
+    for name, seed in (("design_class.csv", "2"), ("design_choice_class.csv", "1")):
+        rows = _rows(out / name)
+        assert len(rows) == len(SCHEDULERS) * len(QUICK["predictors"]) and {r["seed"] for r in rows} == {seed}
+    # The class fleet runs its own policies: another cost than the shipped age-aware one.
+    meth = "round_robin+kalman+aware"
+    own = tailwncs.simulate(trained, meth, runs=2, horizon=40, seed=2).total_cost
+    shipped = tailwncs.simulate(tailwncs.Scenario.from_toml(FLEET), meth, runs=2, horizon=40, seed=2).total_cost
+    assert not (own == shipped).all()
+    rec = json.loads((out / "recommended.json").read_text())
+    assert (out / "recommended_fleet.toml").exists() == rec["name"].endswith("+class")
+    # Resumed: the policies are not trained again, no point is simulated again.
+    stamps = {p: p.stat().st_mtime_ns for p in [fleet, *out.glob("store*/part-*.parquet")]}
+    assert main([*args, "--train", "--train-epochs", "1"]) == 0
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    capsys.readouterr()
+    assert main([*args, "--train", "--train-epochs", "0"]) != 0
+    assert "`--train-epochs`" in capsys.readouterr().err

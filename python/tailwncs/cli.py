@@ -195,12 +195,16 @@ def _design(args: argparse.Namespace) -> int:
         )
     if args.executor == "ray":
         _require(("ray",), "`--executor ray`")
+    if args.train:
+        _require(("gymnasium", "torch", "stable_baselines3"), "`design --train`")
+    if args.train_epochs is not None and args.train_epochs < 1:
+        raise InvalidInputError(f"invalid `--train-epochs`: expected an integer >= 1, got {args.train_epochs}")
     out = _writable_dir(args.out, "--out")
     from .experiments.design import design_command
 
     report = design_command(
         args.fleet, out, args.systems, args.channels, args.quick, args.runs, args.seed, args.horizon,
-        args.executor, args.address,
+        args.executor, args.address, train=args.train, train_epochs=args.train_epochs,
     )  # fmt: skip
     print(f"wrote {out / 'design.csv'}, {out / 'recommended.json'}, {out / 'fig_design.png'} and {report}")
     return 0
@@ -421,6 +425,15 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--horizon", type=int, default=None, help="slots per run (default 1000)")
     de.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
     de.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
+    de.add_argument(
+        "--train",
+        action="store_true",
+        help="also train each class's own age-aware policy (tail_age's recipe; needs tailwncs[rl]) and run every "
+        "scheduler x predictor with it, as the policy 'class'",
+    )
+    de.add_argument(
+        "--train-epochs", type=int, default=None, help="with --train: epochs per class (default 200; 40 with --quick)"
+    )
     de.set_defaults(func=_design)
 
     rb = sub.add_parser(

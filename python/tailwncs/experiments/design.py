@@ -34,6 +34,21 @@ from .settings import check_experiment_args
 QUICK = {"runs": 4, "horizon": 1000, "predictors": ("kalman", "ekf")}
 #: The seed every choice is made on; the report's seed must be another.
 CHOICE_SEED = 1
+#: ``--train``: the recipe of the shipped ``tail_age`` (its meta's command), per class of the
+#: fleet: the Kalman predictor's information under round robin over M drawn per episode from 1 to
+#: the largest of 21 and the M asked, the state+age+cov input, 50-slot episodes, 160 episodes per
+#: epoch, seed 0; ``--quick`` trains 40 epochs instead of 200.
+TRAIN_RECIPE = {
+    "predictor": "kalman",
+    "observation": "state+age+cov",
+    "horizon": 50,
+    "episodes_per_epoch": 160,
+    "epochs": 200,
+    "seed": 0,
+}
+QUICK_TRAIN_EPOCHS = 40
+#: The policy label of the designs that run each class's own trained age-aware policy.
+CLASS_POLICY = "class"
 
 
 def design_spec(
@@ -142,6 +157,35 @@ def design_lines(
     return lines
 
 
+def train_classes(fleet: str | Path, out: Path, ms: Sequence[int], epochs: int) -> Path:
+    """One age-aware policy per class of ``fleet`` (``tailwncs train --config`` with
+    :data:`TRAIN_RECIPE`) into ``out``; returns the fleet file naming them (``class_fleet.toml``).
+    A fleet file already there is reused: an interrupted design resumes without training again."""
+    import shlex
+
+    from ..train_command import parse_train_command, train
+
+    fleet_file = out / f"{CLASS_POLICY}_fleet.toml"
+    if fleet_file.exists():
+        return fleet_file
+    r = TRAIN_RECIPE
+    argv = [
+        "--config", str(fleet), "--predictor", str(r["predictor"]), "--observation", str(r["observation"]),
+        "--num-systems", f"1-{max(21, *ms)}", "--horizon", str(r["horizon"]), "--epochs", str(epochs),
+        "--episodes-per-epoch", str(r["episodes_per_epoch"]), "--seed", str(r["seed"]), "--out", str(out),
+        "--name", CLASS_POLICY,
+    ]  # fmt: skip
+    args = parse_train_command(shlex.join(["tailwncs", "train", *argv]))
+    args.argv = ["train", *argv]  # the command each policy records
+    train(args)
+    return fleet_file
+
+
+def _as_class(rows: list[dict[str, Any]], fleet: str | Path) -> list[dict[str, Any]]:
+    # The class-trained fleet's rows are designs of the user's fleet with policy "class".
+    return [{**r, "policy": CLASS_POLICY, "fleet": str(fleet)} for r in rows]
+
+
 def design_command(
     fleet: str | Path,
     out: Path,
@@ -154,10 +198,14 @@ def design_command(
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,
+    train: bool = False,
+    train_epochs: int | None = None,
 ) -> Path:
     """``tailwncs design``: the candidates on the fleet file ``fleet`` at M in ``systems`` (default
     its own number of systems) and C in ``channels`` (default its ``channels``), on the choice seed
-    and on ``seed``, into ``out`` (resumed); returns ``out/design.md``."""
+    and on ``seed``, into ``out`` (resumed); returns ``out/design.md``. With ``train``, each class's
+    own age-aware policy is trained first (:func:`train_classes`, into ``out/policies``) and every
+    scheduler x predictor runs with it too, as the policy ``class``."""
     scenario = Scenario.from_toml(Path(fleet))
     if seed == CHOICE_SEED:
         raise InvalidInputError(
@@ -177,6 +225,10 @@ def design_command(
     grid = {"ms": ms, "cs": cs, "runs": runs, "horizon": horizon, "predictors": predictors}
     from .executors import session
 
+    trained = None
+    if train:
+        epochs = train_epochs or (QUICK_TRAIN_EPOCHS if quick else int(TRAIN_RECIPE["epochs"]))
+        trained = train_classes(fleet, out / "policies", ms, epochs)
     with session(executor, address):
         choice = _run(
             design_spec(fleet, scenario, seed=CHOICE_SEED, **grid),  # type: ignore[arg-type]
@@ -186,15 +238,44 @@ def design_command(
             design_spec(fleet, scenario, seed=seed, **grid),  # type: ignore[arg-type]
             out / "store", out / "design.csv", executor, address, progress,
         )  # fmt: skip
+        if trained is not None:
+            own = {**grid, "policies": ("aware",)}
+            choice += _as_class(_run(
+                design_spec(trained, scenario, seed=CHOICE_SEED, **own),  # type: ignore[arg-type]
+                out / "store-choice-class", out / "design_choice_class.csv", executor, address, progress,
+            ), fleet)  # fmt: skip
+            report += _as_class(_run(
+                design_spec(trained, scenario, seed=seed, **own),  # type: ignore[arg-type]
+                out / "store-class", out / "design_class.csv", executor, address, progress,
+            ), fleet)  # fmt: skip
     rec, _ = robust_choice(choice)
-    method = {"scheduler": rec[0], "predictor": rec[1], "policy": rec[2], "name": design(*rec)}
+    # A class-trained design is the age-aware role on the fleet file that names each class's policy.
+    method = {"scheduler": rec[0], "predictor": rec[1], "policy": "aware" if rec[2] == CLASS_POLICY else rec[2]}
+    method["name"] = design(*rec)
     tmp = out / "recommended.json.tmp"
     tmp.write_text(json.dumps(method, indent=2) + "\n")
     tmp.replace(out / "recommended.json")
+    if rec[2] == CLASS_POLICY and trained is not None:
+        import shutil
+
+        shutil.copyfile(trained, out / "recommended_fleet.toml")
     import matplotlib
 
     matplotlib.use("Agg")
     plot_leaderboard(report, out / "fig_design.png")
     path = out / "design.md"
-    path.write_text("\n".join(design_lines(fleet, choice, report, CHOICE_SEED)) + "\n")
+    lines = design_lines(fleet, choice, report, CHOICE_SEED)
+    if trained is not None:
+        lines[3:3] = [
+            "",
+            f"Policy `{CLASS_POLICY}`: each class's own age-aware policy, trained for this fleet "
+            f"(`policies/`, the recipe of the shipped `tail_age`; `{trained.name}` names them per system)."
+            + (
+                " The recommended design runs them: `tailwncs simulate --config recommended_fleet.toml --method "
+                "recommended.json`."
+                if rec[2] == CLASS_POLICY
+                else ""
+            ),
+        ]
+    path.write_text("\n".join(lines) + "\n")
     return path
