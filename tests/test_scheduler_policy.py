@@ -343,3 +343,25 @@ def test_train_scheduler_on_scheduling_vec_env(tmp_path) -> None:  # noqa: ANN00
     assert res.weights_path.is_file() and res.spec["kind"] == "scorer"
     meta = json.loads(res.weights_path.read_text())["meta"]
     assert meta["env"] == "SchedulingVecEnv" and meta["max_systems"] == 6
+
+
+def test_train_scheduler_on_a_family_runs_one_drawn_fleet_per_environment(tmp_path) -> None:  # noqa: ANN001
+    """``train-scheduler --family``: environment i steps fleet i of the draw (its classes and M, on
+    one sub-channel), and the scorer's meta records the family it saw."""
+    pytest.importorskip("stable_baselines3")
+    from tailwncs.family import Family
+    from tailwncs.rl.scheduling import SchedulingVecEnv
+    from tailwncs.rl.train_scheduler import train_scheduler
+
+    fam = Family(classes=(2, 3), num_systems=(3, 5))
+    draws = fam.draw(1, 3)
+    env = SchedulingVecEnv(n_envs=3, scenario=[d.scenario() for d in draws], num_systems=5, horizon=10)
+    assert env.systems == [d.num_systems for d in draws]
+    res = train_scheduler(
+        family=fam, draw_seed=1, n_envs=3, horizon=10, total_steps=3 * 16, n_steps=16, out=tmp_path,
+        progress=False, hidden=(8,),
+    )  # fmt: skip
+    meta = json.loads(res.weights_path.read_text())["meta"]
+    assert meta["num_systems"] == [d.num_systems for d in draws] and meta["max_systems"] == max(meta["num_systems"])
+    assert meta["family_ranges"] == fam.ranges() and "fleets 0-2 of draw seed 1" in meta["family"]
+    assert meta["plant"] == "mountain_car"

@@ -114,6 +114,12 @@ def _train_scheduler(args: argparse.Namespace, command: str | None = None) -> in
         )
     if not hidden or min(hidden) < 1:
         raise InvalidInputError(f"invalid `--hidden`: expected comma-separated layer widths >= 1, got {args.hidden!r}")
+    family = None
+    if args.family is not None:
+        from .family import Family
+
+        family = Family.from_toml(args.family)
+        _check_int("--draw-seed", args.draw_seed, 0)
     _require(("gymnasium", "torch", "stable_baselines3"), "`train-scheduler`")
     out = _writable_dir(args.out, "--out")
     from .rl.train_scheduler import plot_learning_curve, train_scheduler
@@ -131,6 +137,8 @@ def _train_scheduler(args: argparse.Namespace, command: str | None = None) -> in
         hidden=hidden,
         progress=not args.no_progress,
         command=cmd,
+        family=family,
+        draw_seed=args.draw_seed,
     )
     fig = plot_learning_curve(r.log_path, out / f"{args.name}_curve.png")
     print(f"wrote {r.weights_path}, {r.log_path} and {fig}; final mean return {r.returns[-1]:.4g}")
@@ -355,6 +363,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--num-systems",
         default="3,6,9,12,15,18,21",
         help="comma-separated M of the environments, dealt to them in turn (default 3,6,...,21)",
+    )
+    ts.add_argument(
+        "--family",
+        default=None,
+        help="family TOML file ([family] ranges): environment i runs fleet i of its draw (replaces --num-systems)",
+    )
+    ts.add_argument(
+        "--draw-seed",
+        type=int,
+        default=1,
+        help="with --family: the draw seed of the fleets (default 1, the training draw)",
     )
     ts.add_argument("--n-envs", type=int, default=28, help="environments stepped together (default 28)")
     ts.add_argument("--horizon", type=int, default=200, help="slots per episode (default 200)")

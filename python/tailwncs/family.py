@@ -154,6 +154,10 @@ class Family:
         """The family of the robustness section (``data/scenarios/family.toml``)."""
         return cls.from_toml(Path(str(resources.files("tailwncs") / "data" / "scenarios" / "family.toml")))
 
+    def ranges(self) -> dict[str, Any]:
+        """The family's fields as a ``[family]`` table's values (what a policy's meta records)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self.__dict__.items()}
+
     def describe(self) -> str:
         """The family in one sentence, for reports."""
 

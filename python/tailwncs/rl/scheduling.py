@@ -40,14 +40,19 @@ from ._vec import VecEnvAttrs
 FEATURES = 6
 ROW = FEATURES + 1
 
-ScenarioArg = Scenario | Callable[[int], Scenario] | None
+ScenarioArg = Scenario | Sequence[Scenario] | Callable[[int], Scenario] | None
 
 
 def _scenarios(scenario: ScenarioArg, num_systems: int | Sequence[int], n_envs: int) -> list[Scenario]:
-    """Each environment's scenario: ``scenario`` itself, ``scenario(M)``, or ``Scenario.paper(M)``
-    with M = ``num_systems`` (a sequence is dealt to the environments in turn)."""
+    """Each environment's scenario: ``scenario`` itself, a sequence of scenarios dealt to the
+    environments in turn (a family's fleets), ``scenario(M)``, or ``Scenario.paper(M)`` with M =
+    ``num_systems`` (a sequence is dealt to the environments in turn)."""
     if isinstance(scenario, Scenario):
         return [scenario] * n_envs
+    if isinstance(scenario, (list, tuple)):
+        if not scenario or not all(isinstance(s, Scenario) for s in scenario):
+            raise InvalidInputError("invalid `scenario`: expected a non-empty sequence of Scenarios")
+        return [scenario[i % len(scenario)] for i in range(n_envs)]
     ms = [num_systems] if isinstance(num_systems, (int, np.integer)) else list(num_systems)
     if not ms:
         raise InvalidInputError("invalid `num_systems`: expected an integer or a non-empty sequence, got []")
@@ -240,8 +245,8 @@ class SchedulingVecEnv(VecEnvAttrs, _VecEnvBase):  # type: ignore[misc, valid-ty
     """E WNCS whose schedulers are the agent, stepped in one call into the Rust core (SB3's
     ``VecEnv``; the module's docstring). ``num_systems``: M of every environment, or a
     sequence dealt to them in turn (observations padded to ``max_systems``, default the
-    largest); ``scenario``: a Scenario for all, a callable M -> Scenario, or None for
-    ``Scenario.paper(M)``. Environment i's episode j is the simulator's run i + j E of
+    largest); ``scenario``: a Scenario for all, a sequence of Scenarios dealt in turn, a callable
+    M -> Scenario, or None for ``Scenario.paper(M)``. Environment i's episode j is the simulator's run i + j E of
     ``seed``. Finished episodes' undiscounted returns are kept in ``episode_returns``;
     ``features`` holds the last observations in float64."""
 

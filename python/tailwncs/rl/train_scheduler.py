@@ -109,6 +109,8 @@ def train_scheduler(
     activation: str = "tanh",
     normalize_reward: bool = True,
     log_cost: bool = True,
+    family: Any = None,
+    draw_seed: int = 1,
     **ppo_kwargs: Any,
 ) -> SchedulerTrainResult:
     """Train the scorer with PPO for ``total_steps`` env steps (slots, summed over envs) on
@@ -121,7 +123,12 @@ def train_scheduler(
     -(slot cost): a starved mountain car's cost grows to about 1e12 before it leaves the
     divergence bound, and rewards spanning twelve decades swamp PPO's advantage estimates (the
     first rollouts of a random scorer average -1e12 per episode); the log keeps every slot's
-    signal and its order."""
+    signal and its order.
+
+    With ``family`` (a :class:`tailwncs.family.Family`), environment i runs fleet i of the
+    family's draw seed ``draw_seed`` (its own classes, M and fading on one sub-channel; the
+    loss-aware success probabilities in the features), fixed for the run; ``num_systems`` is then
+    unused."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -146,12 +153,19 @@ def train_scheduler(
             raise InvalidInputError(f"invalid `{param}`: expected an integer >= 1, got {v!r}")
     torch.manual_seed(seed)
     torch.set_num_threads(1)
+    fleets = None
+    if env is None and family is not None:
+        fleets = family.draw(draw_seed, n_envs)
+        ms = tuple(d.num_systems for d in fleets)
     if env is None:
         from .scheduling import SchedulingVecEnv
 
         base = SchedulingVecEnv(
             n_envs=n_envs,
             seed=seed,
+            # One sub-channel, as ScorerPolicy's categorical pick is: at C channels the core
+            # takes the C best scores of the same scorer.
+            scenario=[d.scenario(loss_aware=True).replace(channels=1) for d in fleets] if fleets else None,
             num_systems=ms,
             max_systems=max(ms),
             predictor=predictor,
@@ -283,7 +297,13 @@ def train_scheduler(
         "env": type(base).__name__,
         "plant": ", ".join(plants) if plants else None,
         "observation": SCORER_OBSERVATION,
-        "family": f"M in {list(ms)}, dealt to the {n_envs} environments in turn",
+        "family": (
+            f"{family.describe()}: fleets 0-{n_envs - 1} of draw seed {draw_seed}, one per environment, "
+            "each on one sub-channel"
+            if fleets
+            else f"M in {list(ms)}, dealt to the {n_envs} environments in turn"
+        ),
+        "family_ranges": family.ranges() if fleets else None,
         "num_systems": list(ms),
         "max_systems": max(ms),
         "n_envs": n_envs,
