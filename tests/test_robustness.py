@@ -22,7 +22,13 @@ from tailwncs.experiments.robustness import (
 )
 from tailwncs.family import Family
 
-DESIGNS = ("round_robin+none+tail", "round_robin+kalman+aware", "max_age+ekf+aware", "whittle+ekf+aware")
+DESIGNS = (
+    "round_robin+none+tail",
+    "round_robin+kalman+aware",
+    "max_age+ekf+aware",
+    "whittle+ekf+aware",
+    "learned+ekf+aware",
+)
 
 
 def _row(fleet: str, m: int, design: str, cost: float, diverged: int = 0) -> dict[str, object]:
@@ -61,20 +67,31 @@ def _read(path: Path) -> list[dict[str, str]]:
 
 def test_chosen_on_training_fleets_reported_on_held_out_ones_and_resumed(tmp_path: Path) -> None:
     fam = Family(classes=(2, 2), num_systems=(3, 4), channels=(1, 1), path_loss_db=(0.0, 10.0))
-    kw = {"quick": True, "runs": 2, "choice_runs": 2, "horizon": 60, "progress": False, "fleets": 2, "designs": DESIGNS}
+    # The shipped scorer under another name: a further learned scheduler with the same decisions.
+    import shutil
+
+    from tailwncs.policy import shipped_policy_path
+
+    mine = shutil.copyfile(shipped_policy_path("scheduler"), tmp_path / "mine.json")
+    kw = {"quick": True, "runs": 2, "choice_runs": 2, "horizon": 60, "progress": False, "fleets": 2}
+    kw.update(designs=DESIGNS, scorers=[mine])
     res = robustness(tmp_path, fam, **kw)
+    n_designs = len(DESIGNS) + 3 * 2  # the scorer with every predictor of DESIGNS and both policies
     train = {str((tmp_path / "fleets" / f"fleet_d{TRAIN_DRAW_SEED}_{i}.toml").resolve()) for i in range(2)}
     held = {str((tmp_path / "fleets" / f"fleet_d{HELD_OUT_DRAW_SEED}_{i}.toml").resolve()) for i in range(2)}
     choice, report = _read(tmp_path / "robustness_choice.csv"), _read(tmp_path / "robustness.csv")
     assert {r["seed"] for r in choice} == {"1"} and {r["seed"] for r in report} == {"2"}
     assert {r["fleet"] for r in choice} == train | held | {"mountain_car"}
     assert {r["fleet"] for r in report} == held | {"mountain_car"}  # training fleets are never reported
-    assert len(report) == 3 * len(DESIGNS) and len(choice) == 5 * len(DESIGNS)
+    assert len(report) == 3 * n_designs and len(choice) == 5 * n_designs
+    same = {(r["fleet"], r["num_systems"]): r["total_cost"] for r in report if r["scheduler"] == "mine"
+            and r["predictor"] == "ekf" and r["policy"] == "aware"}  # fmt: skip
+    assert same == {(r["fleet"], r["num_systems"]): r["total_cost"] for r in report if r["scheduler"] == "learned"}
     # The robust choice reads the training fleets and the paper's points on the choice seed, only.
     training = [r for r in res.choice if r["fleet"] in train | {"mountain_car"}]
     assert res.picks["robust choice"] == least_worst(training)[0]
-    assert res.picks["best hand rule"] == res.picks["robust choice"]  # no learned design among DESIGNS
-    assert "learned (its best)" not in res.picks
+    assert res.picks["best hand rule"][0] not in ("learned", "mine")
+    assert res.picks["learned (its best)"][0] == "learned" and res.picks["mine (its best)"][0] == "mine"
     # The per-fleet design at a held-out point is that point's cheapest on the choice seed.
     for p, key in res.picks["per-fleet design"].items():
         here = [r for r in res.choice if (r["fleet"], r["num_systems"], r["channels"]) == p and r["diverged_runs"] == 0]
@@ -88,7 +105,7 @@ def test_chosen_on_training_fleets_reported_on_held_out_ones_and_resumed(tmp_pat
     assert {r["set"] for r in _read(tmp_path / "robustness_summary.csv")} == {"held-out", "paper"}
     # Resumed: nothing is simulated again.
     parts = {p: p.stat().st_mtime_ns for p in tmp_path.glob("store*/part-*.parquet")}
-    assert len(parts) == 8 * len(DESIGNS)
+    assert len(parts) == 8 * n_designs
     again = robustness(tmp_path, fam, **kw)
     assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("store*/part-*.parquet")} == parts
     assert again.report == res.report

@@ -228,9 +228,13 @@ def _robustness(args: argparse.Namespace) -> int:
     out = _writable_dir(args.out, "--out")
     from .experiments.robustness import robustness_command
 
+    for s in args.scorer or ():
+        if not Path(s).is_file():
+            raise InvalidInputError(f"invalid `--scorer`: expected a scorer .json file, got {s!r}")
     report = robustness_command(
-        out, args.family, args.quick, args.runs, args.seed, args.horizon, args.executor, args.address
-    )
+        out, args.family, args.quick, args.runs, args.seed, args.horizon, args.executor, args.address,
+        scorers=args.scorer or (),
+    )  # fmt: skip
     print(
         f"wrote {out / 'robustness.csv'}, {out / 'robustness_summary.csv'}, {out / 'fig_robustness.png'} and {report}"
     )
@@ -468,6 +472,12 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--runs", type=int, default=None, help="report runs per point (default 20; 4 with --quick)")
     rb.add_argument("--seed", type=int, default=2, help="the report's seed (default 2; the choice is on seed 1)")
     rb.add_argument("--horizon", type=int, default=1000, help="slots per run (default 1000, the paper's)")
+    rb.add_argument(
+        "--scorer",
+        action="append",
+        default=None,
+        help="a scorer file of train-scheduler, a further learned scheduler named by its stem (repeatable)",
+    )
     rb.add_argument("--executor", choices=EXECUTORS, default="local", help=EXECUTOR_HELP)
     rb.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
     rb.set_defaults(func=_robustness)

@@ -119,7 +119,8 @@ METHOD_OPTIONAL_KEYS = ("name",)
 
 def resolve_method(method: str | Method | dict[str, Any]) -> Method:
     """A preset name (V1..V4, Full, ...), ``"scheduler+predictor+policy"`` (an unnamed
-    :class:`Method`'s label, e.g. ``"voi+kalman+aware"``), a :class:`Method`, or a dict of its
+    :class:`Method`'s label, e.g. ``"voi+kalman+aware"``; a scorer ``.json`` file as the scheduler
+    is the learned rule with that scorer), a :class:`Method`, or a dict of its
     fields (``scheduler``, ``predictor``, ``policy`` and optionally ``name``; a missing or unknown
     key is an error)."""
     if isinstance(method, Method):
@@ -150,6 +151,9 @@ def resolve_method(method: str | Method | dict[str, Any]) -> Method:
         # The label of an unnamed Method: how a sweep names a design that is no preset. The policy
         # comes last and keeps any further "+" (a .json path may hold one).
         scheduler, predictor, policy = method.split("+", 2)
+        if scheduler.endswith(".json"):
+            # A scorer file of `tailwncs train-scheduler` in the scheduler's place: the learned rule with it.
+            return Method({"kind": "learned", "path": scheduler}, predictor, policy)
         return Method(scheduler, predictor, policy)
     raise UnknownComponentError(
         f"invalid `method`: expected one of {', '.join(METHODS)}, 'scheduler+predictor+policy' or a Method, "

@@ -279,11 +279,14 @@ def robustness(
     progress: bool = True,
     fleets: int | None = None,
     designs: Sequence[str] | None = None,
+    scorers: Sequence[str | Path] = (),
 ) -> Result:
     """The robustness grid (module docs) on the stores in ``out`` (resumed), chosen on
     ``choice_seed`` and reported on ``seed``; writes ``robustness_choice.csv``,
     ``robustness.csv`` (one row per point and design) and ``robustness_summary.csv``. ``fleets``
-    and ``designs`` narrow the grid (:func:`grid`)."""
+    and ``designs`` narrow the grid (:func:`grid`). Each of ``scorers`` (scorer files of
+    ``tailwncs train-scheduler``) joins as a further learned scheduler, named by its file's stem,
+    with every predictor and policy of the grid."""
     from ..errors import InvalidInputError
     from .executors import session
 
@@ -293,6 +296,16 @@ def robustness(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     g = grid(family, quick, fleets, designs)
+    named = {str(Path(s).resolve()): Path(s).stem for s in scorers}
+    clash = sorted(set(named.values()) & set(SCHEDULERS))
+    if clash or len(set(named.values())) < len(named):
+        raise InvalidInputError(
+            "invalid `scorers`: expected file names other than the schedulers' and each other's, "
+            f"got {sorted(named.values())}"
+        )
+    preds = sorted({d.split("+")[1] for d in g.designs})
+    extra = tuple(f"{path}+{p}+{q}" for path in named for p in preds for q in POLICIES)
+    g = Grid(g.train, g.held_out, g.paper_m, g.designs + extra)
     train = drawn_points(out, TRAIN_DRAW_SEED, g.train)
     held = drawn_points(out, HELD_OUT_DRAW_SEED, g.held_out)
     paper = paper_points(g.paper_m)
@@ -306,8 +319,11 @@ def robustness(
         report_table = sweep(
             spec(held + paper, g.designs, runs, horizon, seed), out / "store", executor, address, progress=progress
         )
-    choice = board_rows(choice_table, g.designs, horizon, choice_seed)
-    report = board_rows(report_table, g.designs, horizon, seed)
+    # A scorer file's designs carry its name, not its path.
+    choice = [{**r, "scheduler": named.get(r["scheduler"], r["scheduler"])} for r in
+              board_rows(choice_table, g.designs, horizon, choice_seed)]  # fmt: skip
+    report = [{**r, "scheduler": named.get(r["scheduler"], r["scheduler"])} for r in
+              board_rows(report_table, g.designs, horizon, seed)]  # fmt: skip
     _write(out / "robustness_choice.csv", choice)
     _write(out / "robustness.csv", report)
     train_keys = {(p["fleet"], p["num_systems"], p["channels"]) for p in train + paper}
@@ -321,10 +337,13 @@ def robustness(
         "CoDesign (preset)": (cd.scheduler, cd.predictor, cd.policy),
         "robust choice": robust,
     }
-    for label, allowed in (
-        ("best hand rule", lambda k: k[0] != "learned"),
+    hand = set(SCHEDULERS) - {"learned"}
+    rules: list[tuple[str, Any]] = [
+        ("best hand rule", lambda k: k[0] in hand),
         ("learned (its best)", lambda k: k[0] == "learned"),
-    ):
+    ]
+    rules += [(f"{stem} (its best)", lambda k, s=stem: k[0] == s) for stem in named.values()]
+    for label, allowed in rules:
         if any(allowed(_key(r)) for r in training_rows):
             picks[label] = least_worst(training_rows, allowed)[0]
     picks["per-fleet design"] = per_point_choice(choice)
@@ -506,6 +525,7 @@ def robustness_command(
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,
+    scorers: Sequence[str | Path] = (),
 ) -> Path:
     """``tailwncs robustness``: :func:`robustness` into ``out`` with ``robustness.md`` and
     ``fig_robustness.png``; returns the report's path."""
@@ -518,7 +538,9 @@ def robustness_command(
     matplotlib.use("Agg")
     fam = Family.from_toml(family) if family is not None else Family.shipped()
     out = Path(out)
-    res = robustness(out, fam, quick, seed, choice_seed(seed), runs, None, horizon, executor, address, progress)
+    res = robustness(
+        out, fam, quick, seed, choice_seed(seed), runs, None, horizon, executor, address, progress, scorers=scorers
+    )
     plot_robustness(res, out / "fig_robustness.png")
     path = out / "robustness.md"
     path.write_text("\n".join(section_lines(res)) + "\n")

@@ -49,6 +49,7 @@ import itertools
 import json
 import math
 import os
+import re
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -241,6 +242,11 @@ def scenario_hash(scenario: Scenario) -> str:
 
 def _part_name(chunk: Chunk, key: str) -> str:
     meth = chunk.method.replace("+", "plus")
+    if not re.fullmatch(r"[A-Za-z0-9._-]+", meth):
+        # A method naming a file (a scorer's path as the scheduler): its tail made a file name,
+        # and a digest of the whole name so that two paths never share a part.
+        digest = hashlib.sha256(chunk.method.encode()).hexdigest()[:12]
+        meth = re.sub(r"[^A-Za-z0-9._-]", "_", meth)[-48:] + "-" + digest
     return f"part-{chunk.cell:05d}-{meth}-{chunk.start:07d}-{chunk.runs}-{key}.parquet"
 
 
