@@ -63,6 +63,9 @@ POLICIES = ("tail", "aware")
 CHOICE_RUNS = 8
 REPORT_RUNS = 20
 QUICK_RUNS = 4
+#: The shipped scorer trained on the shipped family's training draw (``tailwncs train-scheduler
+#: --family``), run beside the shipped ``learned`` one.
+FAMILY_SCORER = "scheduler_family"
 #: A reported design within this ratio of the per-point best everywhere "holds" (issue 30's bound).
 WITHIN = 1.10
 #: The row's point: a fleet at its M and C.
@@ -279,14 +282,15 @@ def robustness(
     progress: bool = True,
     fleets: int | None = None,
     designs: Sequence[str] | None = None,
-    scorers: Sequence[str | Path] = (),
+    scorers: Sequence[str | Path] | None = None,
 ) -> Result:
     """The robustness grid (module docs) on the stores in ``out`` (resumed), chosen on
     ``choice_seed`` and reported on ``seed``; writes ``robustness_choice.csv``,
     ``robustness.csv`` (one row per point and design) and ``robustness_summary.csv``. ``fleets``
     and ``designs`` narrow the grid (:func:`grid`). Each of ``scorers`` (scorer files of
     ``tailwncs train-scheduler``) joins as a further learned scheduler, named by its file's stem,
-    with every predictor and policy of the grid."""
+    with every predictor and policy of the grid; by default the shipped family-trained scorer
+    (:data:`FAMILY_SCORER`)."""
     from ..errors import InvalidInputError
     from .executors import session
 
@@ -296,6 +300,10 @@ def robustness(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     g = grid(family, quick, fleets, designs)
+    if scorers is None:
+        from ..policy import shipped_policy_path
+
+        scorers = [shipped_policy_path(FAMILY_SCORER)]
     named = {str(Path(s).resolve()): Path(s).stem for s in scorers}
     clash = sorted(set(named.values()) & set(SCHEDULERS))
     if clash or len(set(named.values())) < len(named):
@@ -444,6 +452,18 @@ def section_lines(res: Result) -> list[str]:
             if "learned (its best)" in res.picks and "best hand rule" in res.picks
             else []
         ),
+        *[
+            f"- **{label.removesuffix(' (its best)')}** (`{design(*key)}`): the same choice among the designs of the "
+            f"scorer `{label.removesuffix(' (its best)')}.json`"
+            + (
+                f" (`tailwncs train-scheduler --family` on fleets of the family's training draw seed {TRAIN_DRAW_SEED})"
+                if label.startswith(FAMILY_SCORER)
+                else ""
+            )
+            + "."
+            for label, key in res.picks.items()
+            if label.endswith(" (its best)") and label != "learned (its best)"
+        ],
         "- **per-fleet design**: at each point the cheapest design on the choice seed's runs of that point, what "
         "`tailwncs design` recommends for that fleet (its report runs are not seen).",
         "",
@@ -529,6 +549,7 @@ def robustness_command(
 ) -> Path:
     """``tailwncs robustness``: :func:`robustness` into ``out`` with ``robustness.md`` and
     ``fig_robustness.png``; returns the report's path."""
+    from ..policy import shipped_policy_path
     from .leaderboard import choice_seed
     from .settings import check_experiment_args
 
@@ -539,8 +560,9 @@ def robustness_command(
     fam = Family.from_toml(family) if family is not None else Family.shipped()
     out = Path(out)
     res = robustness(
-        out, fam, quick, seed, choice_seed(seed), runs, None, horizon, executor, address, progress, scorers=scorers
-    )
+        out, fam, quick, seed, choice_seed(seed), runs, None, horizon, executor, address, progress,
+        scorers=[shipped_policy_path(FAMILY_SCORER), *scorers],
+    )  # fmt: skip
     plot_robustness(res, out / "fig_robustness.png")
     path = out / "robustness.md"
     path.write_text("\n".join(section_lines(res)) + "\n")
