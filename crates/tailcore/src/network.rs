@@ -199,19 +199,36 @@ impl Scorer {
     }
 
     /// The scores of every system of a slot from their features (`feats`, M x F row-major) into
-    /// `out` (M): each `score` bit for bit (the same forward pass), on the widest build the CPU
-    /// has (AVX-512, AVX2 or portable; `simd::level_up_to`), chosen once per slot rather than per
-    /// system. The scorer's two 32-wide hidden layers are most of the learned scheduler's slot.
+    /// `out` (M): one batched forward pass with the systems in the SIMD lanes
+    /// (`forward_layers_batch`, issue 31), each `score` bit for bit (every row's sums keep
+    /// `forward_layers`' order), on the widest build the CPU has (AVX-512, AVX2 or portable;
+    /// `simd::level_up_to`), chosen once per slot rather than per system.
     pub fn score_all(&self, feats: &[f64], out: &mut Vec<f64>, buf: &mut (Vec<f64>, Vec<f64>)) {
-        use crate::simd::Level;
+        let level = crate::simd::level_up_to(crate::simd::Level::Avx512);
+        self.score_all_on(level, feats, out, buf);
+    }
+
+    /// `score_all` on the build `level` (the portable one where the CPU lacks it).
+    pub fn score_all_on(
+        &self,
+        level: crate::simd::Level,
+        feats: &[f64],
+        out: &mut Vec<f64>,
+        buf: &mut (Vec<f64>, Vec<f64>),
+    ) {
         out.clear();
         #[cfg(target_arch = "x86_64")]
-        match crate::simd::level_up_to(Level::Avx512) {
-            // SAFETY: `level_up_to` returns only levels the CPU has.
-            Level::Avx512 => return unsafe { self.score_all_avx512(feats, out, buf) },
-            Level::Avx2 => return unsafe { self.score_all_avx2(feats, out, buf) },
-            Level::Portable => {}
+        if level.available() {
+            use crate::simd::Level;
+            match level {
+                // SAFETY: the CPU has the features (`available`).
+                Level::Avx512 => return unsafe { self.score_all_avx512(feats, out, buf) },
+                Level::Avx2 => return unsafe { self.score_all_avx2(feats, out, buf) },
+                Level::Portable => {}
+            }
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = level;
         self.score_all_portable(feats, out, buf);
     }
 
@@ -234,9 +251,18 @@ impl Scorer {
         out: &mut Vec<f64>,
         buf: &mut (Vec<f64>, Vec<f64>),
     ) {
-        for f in feats.chunks_exact(SCHEDULER_FEATURES) {
-            out.push(forward_layers(&self.layers, self.activation, f, buf)[0]);
+        let rows = feats.len() / SCHEDULER_FEATURES;
+        if rows == 0 {
+            return;
         }
+        // The last layer has one unit: the unit-major output is the M scores in order.
+        out.extend_from_slice(forward_layers_batch(
+            &self.layers,
+            self.activation,
+            feats,
+            rows,
+            buf,
+        ));
     }
 }
 

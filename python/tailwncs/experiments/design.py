@@ -34,12 +34,14 @@ from .settings import check_experiment_args
 QUICK = {"runs": 4, "horizon": 1000, "predictors": ("kalman", "ekf")}
 #: The seed every choice is made on; the report's seed must be another.
 CHOICE_SEED = 1
-#: ``--train``: the recipe of the shipped ``tail_age`` (its meta's command), per class of the
-#: fleet: the Kalman predictor's information under round robin over M drawn per episode from 1 to
-#: the largest of 21 and the M asked, the state+age+cov input, 50-slot episodes, 160 episodes per
-#: epoch, seed 0; ``--quick`` trains 40 epochs instead of 200.
+#: ``--train``: the recipe of the shipped ``tail_age`` (its meta's command) per class of the fleet,
+#: with the plant's own map as the predictor: the information under round robin over M drawn per
+#: episode from 1 to the largest of 21 and the M asked, the state+age+cov input, 50-slot episodes,
+#: 160 episodes per epoch, seed 0; ``--quick`` trains 40 epochs instead of 200. The predictor was
+#: chosen on seed 1 between kalman (tail_age's) and ekf on fleet3's classes at M = 6 and 21 (ekf:
+#: 0.98x tail_age's total cost at M = 6, 1.005x at M = 21 under CoDesign; kalman 1.03x and 1.00x).
 TRAIN_RECIPE = {
-    "predictor": "kalman",
+    "predictor": "ekf",
     "observation": "state+age+cov",
     "horizon": 50,
     "episodes_per_epoch": 160,

@@ -137,7 +137,7 @@ mod tests {
         assert!(net(f64::NAN).validate().is_err());
     }
 
-    /// The batch is `score` per system bit for bit, on whichever build runs.
+    /// The batch is `score` per system bit for bit, on every build the CPU has.
     #[test]
     fn score_all_is_score_per_system() {
         let mut seed = 7u64;
@@ -155,13 +155,22 @@ mod tests {
             activation: Activation::Tanh,
             nobody: 0.0,
         };
-        let feats: Vec<f64> = (0..37 * FEATURES).map(|i| (i as f64 * 0.37).sin() * 3.0).collect();
-        let mut buf = (Vec::new(), Vec::new());
-        let mut all = Vec::new();
-        net.score_all(&feats, &mut all, &mut buf);
-        assert_eq!(all.len(), 37);
-        for (f, s) in feats.chunks_exact(FEATURES).zip(&all) {
-            assert_eq!(net.score(f, &mut buf).to_bits(), s.to_bits());
+        // Row counts around the lane widths (4 on AVX2, 8 on AVX-512) and a slot's worth.
+        for rows in [0, 1, 3, 4, 5, 7, 8, 9, 16, 21, 37] {
+            let feats: Vec<f64> = (0..rows * FEATURES).map(|i| (i as f64 * 0.37).sin() * 3.0).collect();
+            let mut buf = (Vec::new(), Vec::new());
+            for level in [
+                crate::simd::Level::Portable,
+                crate::simd::Level::Avx2,
+                crate::simd::Level::Avx512,
+            ] {
+                let mut all = Vec::new();
+                net.score_all_on(level, &feats, &mut all, &mut buf);
+                assert_eq!(all.len(), rows);
+                for (f, s) in feats.chunks_exact(FEATURES).zip(&all) {
+                    assert_eq!(net.score(f, &mut buf).to_bits(), s.to_bits(), "{level:?} {rows} rows");
+                }
+            }
         }
     }
 
