@@ -908,6 +908,23 @@ fn scorer() -> tailcore::network::Scorer {
     }
 }
 
+/// The learned scheduler's scores of one slot of M = 21 systems (`Scorer::score_all`, the
+/// shipped scorer's shape), the features of a slot of the slot_loop fleet's spread.
+fn bench_scorer(c: &mut Criterion) {
+    let net = scorer();
+    let mut rng = Rng::for_run(6, 0);
+    let feats: Vec<f64> = (0..21 * 6).map(|_| rng.normal()).collect();
+    let (mut out, mut buf) = (Vec::new(), (Vec::new(), Vec::new()));
+    let mut g = c.benchmark_group("scorer");
+    g.bench_function("score_all_m21", |b| {
+        b.iter(|| {
+            net.score_all(black_box(&feats), &mut out, &mut buf);
+            black_box(out[0])
+        })
+    });
+    g.finish();
+}
+
 /// One step of the scheduling environment (sched_env.rs) at 64 environments of M = 21 (the
 /// slot_loop fleet, Kalman predictor, pricing over 20 slots), round-robin picks; the time per
 /// env-step is this / 64. Episodes of 1000 slots, so a step is almost never a reset.
@@ -1208,6 +1225,6 @@ criterion_group! {
     config = config();
     targets = bench_channel, bench_gpr, bench_gpr_refit, bench_arima, bench_lyapunov, bench_scheduler,
         bench_policy, bench_rng, bench_slot_loop, bench_fading, bench_sched_env, bench_published,
-        bench_predictor, bench_pricing, bench_scale, bench_plants, bench_act
+        bench_predictor, bench_pricing, bench_scale, bench_plants, bench_act, bench_scorer
 }
 criterion_main!(benches);
