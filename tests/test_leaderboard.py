@@ -94,7 +94,8 @@ def test_store_is_one_dataset(board: tuple[Path, list[dict[str, Any]]]) -> None:
     assert set(frame["fleet"]) == set(GRID["fleets"]) and set(frame["channels"]) == set(GRID["cs"])
     con = duckdb.connect()
     n = con.execute(
-        f"SELECT count(*) FROM read_parquet('{out / 'store'}/*.parquet') WHERE method = '{CD.scheduler}+{CD.predictor}+{CD.policy}'"
+        f"SELECT count(*) FROM read_parquet('{out / 'store'}/*.parquet') "
+        f"WHERE method = '{CD.scheduler}+{CD.predictor}+{CD.policy}'"
     ).fetchone()
     assert n == (2 * 2 * RUNS,)  # (fleet, C) x runs
 
