@@ -30,7 +30,6 @@ report seed), local or on Ray; the drawn fleets are fleet files in ``fleets/``.
 
 from __future__ import annotations
 
-import csv
 import itertools
 import math
 import statistics
@@ -41,7 +40,7 @@ from typing import Any
 
 from ..family import Family, FleetDraw
 from ..sim import METHODS, SCHEDULERS
-from .leaderboard import COLUMNS, _key, board_rows, design
+from .leaderboard import _key, _write_csv, board_rows, design
 from .sweep import sweep
 
 #: The draw seeds of the training and the held-out fleets (fixed: the held-out draw is seen by no choice).
@@ -332,8 +331,8 @@ def robustness(
               board_rows(choice_table, g.designs, horizon, choice_seed)]  # fmt: skip
     report = [{**r, "scheduler": named.get(r["scheduler"], r["scheduler"])} for r in
               board_rows(report_table, g.designs, horizon, seed)]  # fmt: skip
-    _write(out / "robustness_choice.csv", choice)
-    _write(out / "robustness.csv", report)
+    _write_csv(out / "robustness_choice.csv", choice)
+    _write_csv(out / "robustness.csv", report)
     train_keys = {(p["fleet"], p["num_systems"], p["channels"]) for p in train + paper}
     held_keys = {(p["fleet"], p["num_systems"], p["channels"]) for p in held}
     training_rows = [r for r in choice if point(r) in train_keys]
@@ -364,15 +363,6 @@ def robustness(
     return res
 
 
-def _write(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(path)
-
-
 SUMMARY_COLUMNS = [
     "set",
     "design",
@@ -388,14 +378,12 @@ SUMMARY_COLUMNS = [
 
 
 def _write_summary(path: Path, res: Result) -> None:
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=SUMMARY_COLUMNS)
-        w.writeheader()
-        for name, rows in (("held-out", res.held_out), ("paper", res.paper)):
-            for r in rows:
-                w.writerow({**r, "set": name, "worst_at": point_name(r["worst_at"]) if r["worst_at"][0] else ""})
-    tmp.replace(path)
+    rows = [
+        {**r, "set": name, "worst_at": point_name(r["worst_at"]) if r["worst_at"][0] else ""}
+        for name, summary in (("held-out", res.held_out), ("paper", res.paper))
+        for r in summary
+    ]
+    _write_csv(path, rows, SUMMARY_COLUMNS)
 
 
 def _ratio_text(x: float) -> str:
