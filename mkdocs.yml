@@ -28,6 +28,7 @@ nav:
   - Design: design.md
   - Examples: examples.md
   - Your own plant: own_plant.md
+  - A design for your fleet: your_fleet.md
   - Command line: cli.md
   - API reference:
       - tailwncs: api/tailwncs.md
