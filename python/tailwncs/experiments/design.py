@@ -271,7 +271,8 @@ def design_command(
         lines[3:3] = [
             "",
             f"Policy `{CLASS_POLICY}`: each class's own age-aware policy, trained for this fleet "
-            f"(`policies/`, the shipped `tail_age`'s recipe with the ekf predictor; `{trained.name}` names them per system)."
+            f"(`policies/`, the shipped `tail_age`'s recipe with the ekf predictor; `{trained.name}` names them "
+            "per system)."
             + (
                 " The recommended design runs them: `tailwncs simulate --config recommended_fleet.toml --method "
                 "recommended.json`."
