@@ -196,13 +196,18 @@ def _int_list(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"expected integers separated by commas, got {text!r}") from None
 
 
-def _design(args: argparse.Namespace) -> int:
+def _runs_and_executor(args: argparse.Namespace) -> None:
+    """The checks design and robustness share: ``--runs`` None or >= 2, Ray installed for ``--executor ray``."""
     if args.runs is not None and args.runs < 2:
         raise InvalidInputError(
             f"invalid `--runs`: expected an integer >= 2 (for confidence intervals), got {args.runs}"
         )
     if args.executor == "ray":
         _require(("ray",), "`--executor ray`")
+
+
+def _design(args: argparse.Namespace) -> int:
+    _runs_and_executor(args)
     if args.train:
         _require(("gymnasium", "torch", "stable_baselines3"), "`design --train`")
     if args.train_epochs is not None and args.train_epochs < 1:
@@ -219,12 +224,7 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _robustness(args: argparse.Namespace) -> int:
-    if args.runs is not None and args.runs < 2:
-        raise InvalidInputError(
-            f"invalid `--runs`: expected an integer >= 2 (for confidence intervals), got {args.runs}"
-        )
-    if args.executor == "ray":
-        _require(("ray",), "`--executor ray`")
+    _runs_and_executor(args)
     out = _writable_dir(args.out, "--out")
     from .experiments.robustness import robustness_command
 
