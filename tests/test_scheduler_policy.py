@@ -346,22 +346,48 @@ def test_train_scheduler_on_scheduling_vec_env(tmp_path) -> None:  # noqa: ANN00
 
 
 def test_train_scheduler_on_a_family_runs_one_drawn_fleet_per_environment(tmp_path) -> None:  # noqa: ANN001
-    """``train-scheduler --family``: environment i steps fleet i of the draw (its classes and M, on
-    one sub-channel), and the scorer's meta records the family it saw."""
+    """``train-scheduler --family``: a fleet per episode from a pool of the family's draws (episode j
+    of environment i on fleet (i + j E) mod P, its classes and M on one sub-channel), and the
+    scorer's meta records the family it saw."""
     pytest.importorskip("stable_baselines3")
     from tailwncs.family import Family
     from tailwncs.rl.scheduling import SchedulingVecEnv
     from tailwncs.rl.train_scheduler import train_scheduler
 
-    fam = Family(classes=(2, 3), num_systems=(3, 5))
-    draws = fam.draw(1, 3)
-    env = SchedulingVecEnv(n_envs=3, scenario=[d.scenario() for d in draws], num_systems=5, horizon=10)
-    assert env.systems == [d.num_systems for d in draws]
+    fam = Family(classes=(2, 3), num_systems=(3, 8))
+    draws = fam.draw(1, 5)
+    env = SchedulingVecEnv(n_envs=2, pool=[d.scenario() for d in draws], num_systems=8, horizon=8)
+    env.reset()
+    seen = [env.systems]
+    # Nobody transmits: no plant leaves the bound in 8 slots, so every episode ends at its horizon.
+    for _ in range(3):
+        dones = np.zeros(2, dtype=bool)
+        while not dones.any():  # the horizon less the warm-up slots
+            _, _, dones, infos = env.step(np.full(2, env.max_systems))
+        assert dones.all() and [i["stability_cost"].size for i in infos] == seen[-1]
+        seen.append(env.systems)
+    assert seen == [[draws[(i + 2 * j) % 5].num_systems for i in range(2)] for j in range(4)]
+    # The pool's episode is the simulator's run of that fleet: its first observation is that of a
+    # batch of the one fleet started at the same run index.
+    from tailwncs import _tailcore
+    from tailwncs.sim import Method, build_config, core_input
+
+    def cfg(s):  # noqa: ANN001, ANN202
+        return core_input(build_config(s, Method("voi", "kalman", "aware"), runs=1, horizon=8, seed=0))[0]
+
+    pooled = _tailcore.SchedulingCore([cfg(d.scenario()) for d in draws], 8, None, 2)
+    first = pooled.reset()
+    for i in range(2):
+        # Environment i of a one-environment batch runs run index j; environment i here runs i.
+        alone_obs = _tailcore.SchedulingCore([cfg(draws[i].scenario())] * (i + 1), 8).reset()[i]
+        assert np.array_equal(first[i], alone_obs)
     res = train_scheduler(
         family=fam, draw_seed=1, n_envs=3, horizon=10, total_steps=3 * 16, n_steps=16, out=tmp_path,
         progress=False, hidden=(8,),
     )  # fmt: skip
     meta = json.loads(res.weights_path.read_text())["meta"]
-    assert meta["num_systems"] == [d.num_systems for d in draws] and meta["max_systems"] == max(meta["num_systems"])
-    assert meta["family_ranges"] == fam.ranges() and "fleets 0-2 of draw seed 1" in meta["family"]
+    # 48 steps of 10-slot episodes over 3 environments: 5 episodes, and a round of environments.
+    assert meta["pool"] == 8 and "fleets 0-7 of draw seed 1, one per episode" in meta["family"]
+    assert meta["num_systems"] == sorted({d.num_systems for d in fam.draw(1, 8)})
+    assert meta["max_systems"] == max(meta["num_systems"]) and meta["family_ranges"] == fam.ranges()
     assert meta["plant"] == "mountain_car"

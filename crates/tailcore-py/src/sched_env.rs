@@ -17,8 +17,6 @@ pub struct SchedulingCore {
     n_envs: usize,
     max_systems: usize,
     max_channels: usize,
-    systems: Vec<usize>,
-    channels: Vec<usize>,
 }
 
 impl SchedulingCore {
@@ -32,15 +30,18 @@ impl SchedulingCore {
 #[pymethods]
 impl SchedulingCore {
     /// Environments from simulation configs (`tailwncs.sim.core_input` of `build_config`), one
-    /// each; observations padded to `max_systems` rows. `injected` (tests): per environment its
-    /// injected draws or None; episode r of an environment then draws run r mod R of them.
+    /// each; observations padded to `max_systems` rows. `injected` (tests): per config its
+    /// injected draws or None; episode r of an environment then draws run r mod R of them. With
+    /// `n_envs`, the configs are a pool: `n_envs` environments, episode j of environment i on
+    /// config (i + j n_envs) mod P (`SchedEnvBatch::pooled`).
     #[new]
-    #[pyo3(signature = (configs, max_systems, injected = None))]
+    #[pyo3(signature = (configs, max_systems, injected = None, n_envs = None))]
     fn new(
         py: Python<'_>,
         configs: &Bound<'_, PyList>,
         max_systems: usize,
         injected: Option<&Bound<'_, PyList>>,
+        n_envs: Option<usize>,
     ) -> PyResult<Self> {
         no_panic(py, || {
             if let Some(inj) = injected {
@@ -70,13 +71,15 @@ impl SchedulingCore {
                 };
                 cfgs.push(crate::sim::build_config(py, &c, inj.as_ref())?);
             }
-            let batch = guarded(py, || SchedEnvBatch::new(cfgs, max_systems))?.py_err(py)?;
+            let batch = guarded(py, || match n_envs {
+                Some(e) => SchedEnvBatch::pooled(cfgs, e, max_systems),
+                None => SchedEnvBatch::new(cfgs, max_systems),
+            })?
+            .py_err(py)?;
             Ok(SchedulingCore {
                 n_envs: batch.n_envs(),
                 max_systems: batch.max_systems(),
                 max_channels: batch.max_channels(),
-                systems: batch.systems(),
-                channels: batch.channels(),
                 inner: Mutex::new(batch),
             })
         })
@@ -97,14 +100,16 @@ impl SchedulingCore {
         self.max_channels
     }
 
+    /// Each environment's M in its current episode (a pooled batch's change at resets).
     #[getter]
     fn systems(&self) -> Vec<usize> {
-        self.systems.clone()
+        self.batch().systems()
     }
 
+    /// Each environment's C in its current episode.
     #[getter]
     fn channels(&self) -> Vec<usize> {
-        self.channels.clone()
+        self.batch().channels()
     }
 
     /// Makes every environment's next reset begin episode `first_episode`.

@@ -51,10 +51,19 @@ trait OneEnv: Send {
     fn started(&self) -> bool;
 }
 
+/// A compiled config and its injected draws (tests: the episode of run index r draws run r mod R
+/// of them).
+type Ctx<const D: usize, const N: usize> = (
+    Arc<(SimConfig, Prepared<D, N>)>,
+    Option<Arc<crate::draws::Injected>>,
+);
+
 struct Env<const D: usize, const N: usize> {
-    ctx: Arc<(SimConfig, Prepared<D, N>)>,
-    /// The config's injected draws (tests): the episode of run index r draws run r mod R of them.
-    injected: Option<Arc<crate::draws::Injected>>,
+    /// The configs this environment's episodes cycle through (one, unless pooled): episode j of
+    /// environment i runs config (i + j E) mod P.
+    pool: Arc<Vec<Ctx<D, N>>>,
+    /// The current episode's config in `pool`.
+    cur: usize,
     run: Option<RunState<'static, D, N, Arc<(SimConfig, Prepared<D, N>)>>>,
     k: usize,
     index: u64,
@@ -64,8 +73,14 @@ struct Env<const D: usize, const N: usize> {
 }
 
 impl<const D: usize, const N: usize> Env<D, N> {
+    fn cfg(&self) -> &SimConfig {
+        &self.pool[self.cur].0 .0
+    }
+
     /// Slot k's stages 1-3 and the observation rows (all systems, then zero padding).
     fn observe(&mut self, obs: &mut [f64]) {
+        let m = self.cfg().systems.len();
+        self.feats.resize(m * FEATURES, 0.0);
         let run = self.run.as_mut().expect("started");
         run.observe(self.k);
         let view = run.view(self.k);
@@ -83,11 +98,11 @@ impl<const D: usize, const N: usize> Env<D, N> {
 
 impl<const D: usize, const N: usize> OneEnv for Env<D, N> {
     fn systems(&self) -> usize {
-        self.ctx.0.systems.len()
+        self.cfg().systems.len()
     }
 
     fn channels(&self) -> usize {
-        self.ctx.0.channel.channels
+        self.cfg().channel.channels
     }
 
     fn started(&self) -> bool {
@@ -100,16 +115,18 @@ impl<const D: usize, const N: usize> OneEnv for Env<D, N> {
     }
 
     fn reset(&mut self, obs: &mut [f64]) {
-        let cfg = &self.ctx.0;
         let r = self.index + self.episode * self.n_envs;
         self.episode += 1;
-        let r = match &self.injected {
+        self.cur = (r % self.pool.len() as u64) as usize;
+        let (ctx, injected) = &self.pool[self.cur];
+        let cfg = &ctx.0;
+        let r = match injected {
             Some(_) => r % cfg.run.runs as u64,
             None => r,
         };
         let mut run = RunState::new(
-            self.ctx.clone(),
-            self.injected.clone().map(InjectedRef::Shared),
+            ctx.clone(),
+            injected.clone().map(InjectedRef::Shared),
             r as usize,
             Scheduler::from_config(cfg),
         );
@@ -130,7 +147,7 @@ impl<const D: usize, const N: usize> OneEnv for Env<D, N> {
 
     fn step(&mut self, ranked: &[i64], out: StepOut<'_>) {
         let mm = self.systems();
-        let horizon = self.ctx.0.run.horizon;
+        let horizon = self.cfg().run.horizon;
         let run = self.run.as_mut().expect("reset before step");
         run.set_ranking(
             ranked
@@ -177,24 +194,59 @@ pub struct SchedEnvBatch {
     max_channels: usize,
 }
 
+fn compile<const D: usize, const N: usize>(mut cfg: SimConfig) -> Result<Ctx<D, N>> {
+    let prep = Prepared::<D, N>::new(&cfg, Scheduler::from_config(&cfg).pricing())?;
+    let injected = cfg.run.injected.take().map(Arc::new);
+    Ok((Arc::new((cfg, prep)), injected))
+}
+
+/// Environment `index` of `n_envs`: one config, or (`pool`) every config, its episodes cycling
+/// through them; every config has the dimensions (D, N).
 fn build<const D: usize, const N: usize>(
-    mut cfg: SimConfig,
+    cfgs: Vec<SimConfig>,
     index: u64,
     n_envs: u64,
 ) -> Result<Box<dyn OneEnv>> {
-    let prep = Prepared::<D, N>::new(&cfg, Scheduler::from_config(&cfg).pricing())?;
-    let m = cfg.systems.len();
-    let injected = cfg.run.injected.take().map(Arc::new);
+    let pool = cfgs
+        .into_iter()
+        .map(compile::<D, N>)
+        .collect::<Result<Vec<_>>>()?;
     Ok(Box::new(Env::<D, N> {
-        ctx: Arc::new((cfg, prep)),
-        injected,
+        pool: Arc::new(pool),
+        cur: 0,
         run: None,
         k: 0,
         index,
         n_envs,
         episode: 0,
-        feats: vec![0.0; m * FEATURES],
+        feats: Vec::new(),
     }))
+}
+
+/// `build` for environments that share one compiled pool.
+fn build_shared<const D: usize, const N: usize>(
+    cfgs: Vec<SimConfig>,
+    n_envs: u64,
+) -> Result<Vec<Box<dyn OneEnv>>> {
+    let pool = Arc::new(
+        cfgs.into_iter()
+            .map(compile::<D, N>)
+            .collect::<Result<Vec<_>>>()?,
+    );
+    Ok((0..n_envs)
+        .map(|index| {
+            Box::new(Env::<D, N> {
+                pool: pool.clone(),
+                cur: 0,
+                run: None,
+                k: 0,
+                index,
+                n_envs,
+                episode: 0,
+                feats: Vec::new(),
+            }) as Box<dyn OneEnv>
+        })
+        .collect())
 }
 
 impl SchedEnvBatch {
@@ -207,8 +259,68 @@ impl SchedEnvBatch {
             return Err(Error::invalid("n_envs", "at least 1 environment", "0"));
         }
         let n_envs = cfgs.len() as u64;
+        let (cfgs, max_channels) = Self::checked(cfgs, max_systems)?;
         let mut envs = Vec::with_capacity(cfgs.len());
+        for (i, cfg) in cfgs.into_iter().enumerate() {
+            let (d, n) = (cfg.d, cfg.n);
+            envs.push(crate::dispatch_dims!(
+                (d, n),
+                build,
+                unreachable!("validated dimensions"),
+                vec![cfg],
+                i as u64,
+                n_envs
+            )?);
+        }
+        Ok(SchedEnvBatch {
+            envs,
+            max_systems,
+            max_channels,
+        })
+    }
+
+    /// `n_envs` environments whose episodes draw their configs from one pool (a family's fleets):
+    /// episode j of environment i runs `cfgs[(i + j n_envs) mod P]` as run i + j n_envs of its
+    /// seed, so each (environment, episode) sees a fleet of its own until the pool is used up.
+    /// Every config must have the same state and input dimensions.
+    pub fn pooled(cfgs: Vec<SimConfig>, n_envs: usize, max_systems: usize) -> Result<Self> {
+        if n_envs == 0 {
+            return Err(Error::invalid("n_envs", "at least 1 environment", "0"));
+        }
+        if cfgs.is_empty() {
+            return Err(Error::invalid(
+                "configs",
+                "at least 1 config in the pool",
+                "0",
+            ));
+        }
+        let (cfgs, max_channels) = Self::checked(cfgs, max_systems)?;
+        let (d, n) = (cfgs[0].d, cfgs[0].n);
+        if let Some(i) = cfgs.iter().position(|c| (c.d, c.n) != (d, n)) {
+            return Err(Error::invalid(
+                "configs",
+                format!("every config of the pool with its first's dimensions (D = {d}, N = {n})"),
+                format!("config {i} with D = {}, N = {}", cfgs[i].d, cfgs[i].n),
+            ));
+        }
+        let envs = crate::dispatch_dims!(
+            (d, n),
+            build_shared,
+            unreachable!("validated dimensions"),
+            cfgs,
+            n_envs as u64
+        )?;
+        Ok(SchedEnvBatch {
+            envs,
+            max_systems,
+            max_channels,
+        })
+    }
+
+    /// Each config with the external scheduler, validated against `max_systems`; and the largest C.
+    fn checked(cfgs: Vec<SimConfig>, max_systems: usize) -> Result<(Vec<SimConfig>, usize)> {
         let mut max_channels = 1;
+        let mut out = Vec::with_capacity(cfgs.len());
         for (i, mut cfg) in cfgs.into_iter().enumerate() {
             cfg.scheduler.kind = SchedulerKind::External;
             cfg.run.trajectory_runs.clear();
@@ -222,21 +334,9 @@ impl SchedEnvBatch {
                 ));
             }
             max_channels = max_channels.max(cfg.channel.channels);
-            let (d, n) = (cfg.d, cfg.n);
-            envs.push(crate::dispatch_dims!(
-                (d, n),
-                build,
-                unreachable!("validated dimensions"),
-                cfg,
-                i as u64,
-                n_envs
-            )?);
+            out.push(cfg);
         }
-        Ok(SchedEnvBatch {
-            envs,
-            max_systems,
-            max_channels,
-        })
+        Ok((out, max_channels))
     }
 
     pub fn n_envs(&self) -> usize {

@@ -90,13 +90,21 @@ class _Batch:
         predictor: str,
         policy: str | dict[str, Any],
         horizon: int,
+        pool: Sequence[Scenario] | None = None,
     ) -> None:
         self.n_envs = integer(n_envs, "n_envs", minimum=1)
         self.horizon = integer(horizon, "horizon", minimum=1)
         if predictor not in PREDICTORS:
             raise InvalidInputError(f"invalid `predictor`: expected one of {', '.join(PREDICTORS)}, got {predictor!r}")
         self.method = Method("voi", predictor, policy)
-        self.scenarios = _scenarios(scenario, num_systems, self.n_envs)
+        # A pool: every environment's episodes cycle through its scenarios (the core's pooled batch).
+        self.pooled = pool is not None
+        if pool is not None:
+            if not pool or not all(isinstance(s, Scenario) for s in pool):
+                raise InvalidInputError("invalid `pool`: expected a non-empty sequence of Scenarios")
+            self.scenarios = list(pool)
+        else:
+            self.scenarios = _scenarios(scenario, num_systems, self.n_envs)
         largest = max(s.num_systems for s in self.scenarios)
         self.max_systems = largest if max_systems is None else integer(max_systems, "max_systems", minimum=1)
         if self.max_systems < largest:
@@ -118,10 +126,16 @@ class _Batch:
             if id(s) not in cache:
                 cache[id(s)] = core_input(build_config(s, self.method, runs=1, horizon=self.horizon, seed=seed))[0]
             cfgs.append(cache[id(s)])
-        self.core = _tailcore.SchedulingCore(cfgs, self.max_systems)
+        self.core = _tailcore.SchedulingCore(cfgs, self.max_systems, None, self.n_envs if self.pooled else None)
         self.systems = list(self.core.systems)
         self.channels = list(self.core.channels)
         self.max_channels = int(self.core.max_channels)
+
+    def current(self) -> tuple[list[int], list[int]]:
+        """Each environment's M and C in its current episode (a pool's change at every reset)."""
+        if self.pooled:
+            self.systems, self.channels = list(self.core.systems), list(self.core.channels)
+        return self.systems, self.channels
 
     def spaces(self) -> tuple[gym.spaces.Box, gym.spaces.Space]:
         obs = gym.spaces.Box(-np.inf, np.inf, shape=(self.max_systems, ROW), dtype=np.float32)
@@ -147,10 +161,12 @@ class _Batch:
             )
         return np.ascontiguousarray(a)
 
-    def infos(self, out: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    def infos(self, out: dict[str, np.ndarray], current: tuple[list[int], list[int]]) -> list[dict[str, Any]]:
+        """Each environment's step outputs, sized by its M and C in the stepped episode (``current``)."""
         infos = []
+        systems, channels = current
         for i in range(self.n_envs):
-            m, c = self.systems[i], self.channels[i]
+            m, c = systems[i], channels[i]
             infos.append(
                 {
                     "stability_cost": out["costs"][i, :m, 0].copy(),
@@ -211,9 +227,10 @@ class SchedulingEnv(gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._started:
             raise InvalidInputError("invalid call: `step` before `reset`")
+        current = self._b.current()
         out = self._b.core.step(self._b.actions(action))
         terminated, truncated = bool(out["terminated"][0]), bool(out["truncated"][0])
-        info = self._b.infos(out)[0]
+        info = self._b.infos(out, current)[0]
         obs = out["obs"][0]
         if terminated or truncated:
             obs = out["terminal_obs"][0]
@@ -246,8 +263,11 @@ class SchedulingVecEnv(VecEnvAttrs, _VecEnvBase):  # type: ignore[misc, valid-ty
     ``VecEnv``; the module's docstring). ``num_systems``: M of every environment, or a
     sequence dealt to them in turn (observations padded to ``max_systems``, default the
     largest); ``scenario``: a Scenario for all, a sequence of Scenarios dealt in turn, a callable
-    M -> Scenario, or None for ``Scenario.paper(M)``. Environment i's episode j is the simulator's run i + j E of
-    ``seed``. Finished episodes' undiscounted returns are kept in ``episode_returns``;
+    M -> Scenario, or None for ``Scenario.paper(M)``; ``pool`` (instead of ``scenario``): P
+    Scenarios that every environment's episodes cycle through, episode j of environment i on
+    ``pool[(i + j E) mod P]`` (a family's fleets, a fleet and an M per episode; ``systems`` is
+    then each environment's current M). Environment i's episode j is the simulator's run i + j E
+    of ``seed``. Finished episodes' undiscounted returns are kept in ``episode_returns``;
     ``features`` holds the last observations in float64."""
 
     def __init__(
@@ -260,12 +280,12 @@ class SchedulingVecEnv(VecEnvAttrs, _VecEnvBase):  # type: ignore[misc, valid-ty
         predictor: str = "kalman",
         policy: str | dict[str, Any] = "aware",
         horizon: int = 200,
+        pool: Sequence[Scenario] | None = None,
     ) -> None:
-        self._b = _Batch(n_envs, seed, scenario, num_systems, max_systems, predictor, policy, horizon)
+        self._b = _Batch(n_envs, seed, scenario, num_systems, max_systems, predictor, policy, horizon, pool)
         obs_space, act_space = self._b.spaces()
         self.render_mode = None
         super().__init__(self._b.n_envs, obs_space, act_space)
-        self.systems = self._b.systems
         self.max_systems = self._b.max_systems
         self._actions = np.zeros((self.num_envs, 1), dtype=np.int64)
         self._ret = np.zeros(self.num_envs)
@@ -273,6 +293,11 @@ class SchedulingVecEnv(VecEnvAttrs, _VecEnvBase):  # type: ignore[misc, valid-ty
         self.features = np.zeros((self.num_envs, self.max_systems, ROW))
         self.episode_returns: list[float] = []
         self.episode_lengths: list[int] = []
+
+    @property
+    def systems(self) -> list[int]:
+        """Each environment's M in its current episode."""
+        return self._b.current()[0]
 
     def reset(self) -> np.ndarray:
         """Every environment begins its next episode."""
@@ -285,12 +310,13 @@ class SchedulingVecEnv(VecEnvAttrs, _VecEnvBase):  # type: ignore[misc, valid-ty
         self._actions = self._b.actions(actions)
 
     def step_wait(self):  # noqa: ANN201 - SB3's VecEnvStepReturn
+        current = self._b.current()
         out = self._b.core.step(self._actions)
         rewards = out["reward"]
         self._ret += rewards
         self._len += 1
         dones = out["terminated"] | out["truncated"]
-        infos = self._b.infos(out)
+        infos = self._b.infos(out, current)
         for i in np.flatnonzero(dones):
             infos[i]["terminal_observation"] = out["terminal_obs"][i].astype(np.float32)
             infos[i]["TimeLimit.truncated"] = bool(out["truncated"][i])
@@ -341,7 +367,7 @@ def rollout(
         actions = rule(obs)
         _, _, dones, infos = env.step(actions)
         for i in range(e):
-            m = env.systems[i]
+            m = infos[i]["stability_cost"].size  # the stepped episode's M (a pool changes it at resets)
             stab[i, :m] += infos[i]["stability_cost"]
             ctrl[i, :m] += infos[i]["control_cost"]
             row = np.full(cmax, -1, dtype=np.int64)

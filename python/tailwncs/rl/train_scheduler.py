@@ -30,6 +30,8 @@ from .scheduler_policy import SCORER_OBSERVATION, export_scorer
 __all__ = ["PPO_DEFAULTS", "SchedulerTrainResult", "plot_learning_curve", "train_scheduler"]
 
 DEFAULT_NUM_SYSTEMS = (3, 6, 9, 12, 15, 18, 21)
+#: The most fleets a family-trained run draws for its pool (one per episode up to it).
+FAMILY_POOL = 4096
 
 #: PPO defaults sized for 2 cores and a <= 15 minute run: 28 envs x 128 steps = 3584 samples per
 #: rollout, 7 minibatches x 5 epochs per update.
@@ -125,10 +127,11 @@ def train_scheduler(
     first rollouts of a random scorer average -1e12 per episode); the log keeps every slot's
     signal and its order.
 
-    With ``family`` (a :class:`tailwncs.family.Family`), environment i runs fleet i of the
-    family's draw seed ``draw_seed`` (its own classes, M and fading on one sub-channel; the
-    loss-aware success probabilities in the features), fixed for the run; ``num_systems`` is then
-    unused."""
+    With ``family`` (a :class:`tailwncs.family.Family`), every episode runs a fleet of its own,
+    drawn from the family with draw seed ``draw_seed`` (its classes, M and fading on one
+    sub-channel; the loss-aware success probabilities in the features): episode j of
+    environment i runs fleet (i + j n_envs) mod P of a pool of P fleets, P the run's episodes (at
+    most :data:`FAMILY_POOL`); ``num_systems`` is then unused."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -155,22 +158,25 @@ def train_scheduler(
     torch.set_num_threads(1)
     fleets = None
     if env is None and family is not None:
-        fleets = family.draw(draw_seed, n_envs)
-        ms = tuple(d.num_systems for d in fleets)
+        # A fleet per episode: as many as the run has episodes (and a round of environments),
+        # at most FAMILY_POOL; episode j of environment i runs fleet (i + j E) mod P.
+        episodes = -(-int(total_steps) // int(horizon)) + int(n_envs)
+        fleets = family.draw(draw_seed, min(FAMILY_POOL, episodes))
+        ms = tuple(sorted({d.num_systems for d in fleets}))
     if env is None:
         from .scheduling import SchedulingVecEnv
 
         base = SchedulingVecEnv(
             n_envs=n_envs,
             seed=seed,
-            # One sub-channel, as ScorerPolicy's categorical pick is: at C channels the core
-            # takes the C best scores of the same scorer.
-            scenario=[d.scenario(loss_aware=True).replace(channels=1) for d in fleets] if fleets else None,
             num_systems=ms,
             max_systems=max(ms),
             predictor=predictor,
             policy=policy,
             horizon=horizon,
+            # One sub-channel, as ScorerPolicy's categorical pick is: at C channels the core
+            # takes the C best scores of the same scorer.
+            pool=[d.scenario(loss_aware=True).replace(channels=1) for d in fleets] if fleets else None,
         )
     else:
         base = env
@@ -298,11 +304,12 @@ def train_scheduler(
         "plant": ", ".join(plants) if plants else None,
         "observation": SCORER_OBSERVATION,
         "family": (
-            f"{family.describe()}: fleets 0-{n_envs - 1} of draw seed {draw_seed}, one per environment, "
-            "each on one sub-channel"
+            f"{family.describe()}: fleets 0-{len(fleets) - 1} of draw seed {draw_seed}, one per episode "
+            f"(episode j of environment i on fleet (i + j {n_envs}) mod {len(fleets)}), each on one sub-channel"
             if fleets
             else f"M in {list(ms)}, dealt to the {n_envs} environments in turn"
         ),
+        "pool": len(fleets) if fleets else None,
         "family_ranges": family.ranges() if fleets else None,
         "num_systems": list(ms),
         "max_systems": max(ms),
