@@ -391,3 +391,21 @@ def test_train_scheduler_on_a_family_runs_one_drawn_fleet_per_environment(tmp_pa
     assert meta["num_systems"] == sorted({d.num_systems for d in fam.draw(1, 8)})
     assert meta["max_systems"] == max(meta["num_systems"]) and meta["family_ranges"] == fam.ranges()
     assert meta["plant"] == "mountain_car"
+
+
+def test_train_scheduler_fleet_per_environment_and_bad_fleet_per(tmp_path) -> None:  # noqa: ANN001
+    """``--fleet-per environment`` (how the shipped ``scheduler_family`` was trained): environment i
+    keeps fleet i of the draw for the run; another value is refused by name."""
+    pytest.importorskip("stable_baselines3")
+    from tailwncs.errors import InvalidInputError
+    from tailwncs.family import Family
+    from tailwncs.rl.train_scheduler import train_scheduler
+
+    fam = Family(classes=(2, 3), num_systems=(3, 5))
+    kw = {"family": fam, "n_envs": 2, "horizon": 10, "total_steps": 32, "n_steps": 16, "progress": False}
+    res = train_scheduler(out=tmp_path, hidden=(8,), fleet_per="environment", **kw)
+    meta = json.loads(res.weights_path.read_text())["meta"]
+    assert meta["num_systems"] == [d.num_systems for d in fam.draw(1, 2)] and meta["pool"] is None
+    assert "fleets 0-1 of draw seed 1, one per environment" in meta["family"]
+    with pytest.raises(InvalidInputError, match="`fleet_per`"):
+        train_scheduler(out=tmp_path, fleet_per="slot", **kw)

@@ -139,6 +139,7 @@ def _train_scheduler(args: argparse.Namespace, command: str | None = None) -> in
         command=cmd,
         family=family,
         draw_seed=args.draw_seed,
+        fleet_per=args.fleet_per,
     )
     fig = plot_learning_curve(r.log_path, out / f"{args.name}_curve.png")
     print(f"wrote {r.weights_path}, {r.log_path} and {fig}; final mean return {r.returns[-1]:.4g}")
@@ -378,6 +379,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=1,
         help="with --family: the draw seed of the fleets (default 1, the training draw)",
+    )
+    ts.add_argument(
+        "--fleet-per",
+        choices=("episode", "environment"),
+        default="episode",
+        help="with --family: draw a fleet for every episode (default) or one per environment for the run",
     )
     ts.add_argument("--n-envs", type=int, default=28, help="environments stepped together (default 28)")
     ts.add_argument("--horizon", type=int, default=200, help="slots per episode (default 200)")

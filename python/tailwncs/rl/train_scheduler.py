@@ -32,6 +32,8 @@ __all__ = ["PPO_DEFAULTS", "SchedulerTrainResult", "plot_learning_curve", "train
 DEFAULT_NUM_SYSTEMS = (3, 6, 9, 12, 15, 18, 21)
 #: The most fleets a family-trained run draws for its pool (one per episode up to it).
 FAMILY_POOL = 4096
+#: What a family-trained run draws a fleet for: every episode, or every environment (for the run).
+FLEET_PER = ("episode", "environment")
 
 #: PPO defaults sized for 2 cores and a <= 15 minute run: 28 envs x 128 steps = 3584 samples per
 #: rollout, 7 minibatches x 5 epochs per update.
@@ -113,6 +115,7 @@ def train_scheduler(
     log_cost: bool = True,
     family: Any = None,
     draw_seed: int = 1,
+    fleet_per: str = "episode",
     **ppo_kwargs: Any,
 ) -> SchedulerTrainResult:
     """Train the scorer with PPO for ``total_steps`` env steps (slots, summed over envs) on
@@ -131,7 +134,8 @@ def train_scheduler(
     drawn from the family with draw seed ``draw_seed`` (its classes, M and fading on one
     sub-channel; the loss-aware success probabilities in the features): episode j of
     environment i runs fleet (i + j n_envs) mod P of a pool of P fleets, P the run's episodes (at
-    most :data:`FAMILY_POOL`); ``num_systems`` is then unused."""
+    most :data:`FAMILY_POOL`); with ``fleet_per="environment"``, environment i runs fleet i for
+    the whole run. ``num_systems`` is then unused."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -157,12 +161,18 @@ def train_scheduler(
     torch.manual_seed(seed)
     torch.set_num_threads(1)
     fleets = None
-    if env is None and family is not None:
+    if fleet_per not in FLEET_PER:
+        raise InvalidInputError(f"invalid `fleet_per`: expected one of {', '.join(FLEET_PER)}, got {fleet_per!r}")
+    per_episode = fleet_per == "episode"
+    if env is None and family is not None and per_episode:
         # A fleet per episode: as many as the run has episodes (and a round of environments),
         # at most FAMILY_POOL; episode j of environment i runs fleet (i + j E) mod P.
         episodes = -(-int(total_steps) // int(horizon)) + int(n_envs)
         fleets = family.draw(draw_seed, min(FAMILY_POOL, episodes))
         ms = tuple(sorted({d.num_systems for d in fleets}))
+    elif env is None and family is not None:
+        fleets = family.draw(draw_seed, n_envs)
+        ms = tuple(d.num_systems for d in fleets)
     if env is None:
         from .scheduling import SchedulingVecEnv
 
@@ -176,7 +186,10 @@ def train_scheduler(
             horizon=horizon,
             # One sub-channel, as ScorerPolicy's categorical pick is: at C channels the core
             # takes the C best scores of the same scorer.
-            pool=[d.scenario(loss_aware=True).replace(channels=1) for d in fleets] if fleets else None,
+            scenario=[d.scenario(loss_aware=True).replace(channels=1) for d in fleets]
+            if fleets and not per_episode
+            else None,
+            pool=[d.scenario(loss_aware=True).replace(channels=1) for d in fleets] if fleets and per_episode else None,
         )
     else:
         base = env
@@ -306,10 +319,13 @@ def train_scheduler(
         "family": (
             f"{family.describe()}: fleets 0-{len(fleets) - 1} of draw seed {draw_seed}, one per episode "
             f"(episode j of environment i on fleet (i + j {n_envs}) mod {len(fleets)}), each on one sub-channel"
+            if fleets and per_episode
+            else f"{family.describe()}: fleets 0-{n_envs - 1} of draw seed {draw_seed}, one per environment, "
+            "each on one sub-channel"
             if fleets
             else f"M in {list(ms)}, dealt to the {n_envs} environments in turn"
         ),
-        "pool": len(fleets) if fleets else None,
+        "pool": len(fleets) if fleets and per_episode else None,
         "family_ranges": family.ranges() if fleets else None,
         "num_systems": list(ms),
         "max_systems": max(ms),
