@@ -161,7 +161,11 @@ class SchedulingCore:
     """A batch of scheduling environments stepped in the core (``tailwncs.rl.scheduling``)."""
 
     def __init__(
-        self, configs: list[dict[str, Any]], max_systems: int, injected: list[dict[str, F64] | None] | None = None
+        self,
+        configs: list[dict[str, Any]],
+        max_systems: int,
+        injected: list[dict[str, F64] | None] | None = None,
+        n_envs: int | None = None,
     ) -> None: ...
     @property
     def n_envs(self) -> int: ...
