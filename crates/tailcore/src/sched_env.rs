@@ -200,19 +200,14 @@ fn compile<const D: usize, const N: usize>(mut cfg: SimConfig) -> Result<Ctx<D, 
     Ok((Arc::new((cfg, prep)), injected))
 }
 
-/// Environment `index` of `n_envs`: one config, or (`pool`) every config, its episodes cycling
-/// through them; every config has the dimensions (D, N).
-fn build<const D: usize, const N: usize>(
-    cfgs: Vec<SimConfig>,
+/// Environment `index` of `n_envs` on `pool` (one config, or a pool its episodes cycle through).
+fn env<const D: usize, const N: usize>(
+    pool: Arc<Vec<Ctx<D, N>>>,
     index: u64,
     n_envs: u64,
-) -> Result<Box<dyn OneEnv>> {
-    let pool = cfgs
-        .into_iter()
-        .map(compile::<D, N>)
-        .collect::<Result<Vec<_>>>()?;
-    Ok(Box::new(Env::<D, N> {
-        pool: Arc::new(pool),
+) -> Box<dyn OneEnv> {
+    Box::new(Env::<D, N> {
+        pool,
         cur: 0,
         run: None,
         k: 0,
@@ -220,32 +215,36 @@ fn build<const D: usize, const N: usize>(
         n_envs,
         episode: 0,
         feats: Vec::new(),
-    }))
+    })
 }
 
-/// `build` for environments that share one compiled pool.
+fn compile_all<const D: usize, const N: usize>(
+    cfgs: Vec<SimConfig>,
+) -> Result<Arc<Vec<Ctx<D, N>>>> {
+    Ok(Arc::new(
+        cfgs.into_iter()
+            .map(compile::<D, N>)
+            .collect::<Result<Vec<_>>>()?,
+    ))
+}
+
+/// Environment `index` of `n_envs` on its own configs; every config has the dimensions (D, N).
+fn build<const D: usize, const N: usize>(
+    cfgs: Vec<SimConfig>,
+    index: u64,
+    n_envs: u64,
+) -> Result<Box<dyn OneEnv>> {
+    Ok(env(compile_all::<D, N>(cfgs)?, index, n_envs))
+}
+
+/// `n_envs` environments sharing one compiled pool.
 fn build_shared<const D: usize, const N: usize>(
     cfgs: Vec<SimConfig>,
     n_envs: u64,
 ) -> Result<Vec<Box<dyn OneEnv>>> {
-    let pool = Arc::new(
-        cfgs.into_iter()
-            .map(compile::<D, N>)
-            .collect::<Result<Vec<_>>>()?,
-    );
+    let pool = compile_all::<D, N>(cfgs)?;
     Ok((0..n_envs)
-        .map(|index| {
-            Box::new(Env::<D, N> {
-                pool: pool.clone(),
-                cur: 0,
-                run: None,
-                k: 0,
-                index,
-                n_envs,
-                episode: 0,
-                feats: Vec::new(),
-            }) as Box<dyn OneEnv>
-        })
+        .map(|index| env(pool.clone(), index, n_envs))
         .collect())
 }
 
