@@ -93,18 +93,11 @@ def _at(rows: list[dict[str, Any]], point: tuple[int, int]) -> dict[tuple[str, s
 
 def robust_choice(rows: list[dict[str, Any]]) -> tuple[tuple[str, str, str], float]:
     """The design of least worst ratio to the per-point best over every point of ``rows`` (a
-    design diverged or missing at a point has ratio +inf there), and that ratio."""
-    ratios: dict[tuple[str, str, str], float] = {}
-    for point in _points(rows):
-        here = _at(rows, point)
-        finite = [r["total_cost"] for r in here.values() if math.isfinite(r["total_cost"])]
-        best = min(finite) if finite else math.nan
-        for key, r in here.items():
-            ok = math.isfinite(r["total_cost"]) and r["diverged_runs"] == 0 and best > 0
-            ratio = r["total_cost"] / best if ok else math.inf
-            ratios[key] = max(ratios.get(key, 1.0), ratio)
-    key = min(ratios, key=lambda k: (ratios[k], k))
-    return key, ratios[key]
+    design diverged at a point has ratio +inf there), and that ratio: the robustness
+    grid's choice (:func:`.robustness.least_worst`) on one fleet's points."""
+    from .robustness import least_worst
+
+    return least_worst(rows)
 
 
 def design_lines(

@@ -145,7 +145,8 @@ def paper_points(ms: Sequence[int]) -> list[dict[str, Any]]:
 
 
 def point(r: dict[str, Any]) -> Point:
-    return (r["fleet"], int(r["num_systems"]), int(r["channels"]))
+    """A row's point; rows of one fleet (``tailwncs design``'s) may leave the fleet out."""
+    return (r.get("fleet", ""), int(r["num_systems"]), int(r["channels"]))
 
 
 def by_point(rows: Sequence[dict[str, Any]]) -> dict[Point, dict[tuple[str, str, str], dict[str, Any]]]:
