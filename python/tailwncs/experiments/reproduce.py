@@ -827,7 +827,8 @@ def _codesign_lines(rows: dict) -> list[str]:
         "CoDesign = the opportunistic rule (`opportunistic`: the Whittle index times this slot's channel power "
         "gain) + the plant's own map as predictor (`ekf`) + the age-aware policy (`tail_age`), fixed once for "
         "every fleet, M and C: the design of least worst ratio to the per-point best over a family of training "
-        "fleets and the paper's setting, chosen on seed 1 (the robustness section below). "
+        "fleets and the paper's setting, chosen on seed 1 by the full robustness grid (`tailwncs robustness`; the "
+        "robustness section below makes the same choice on this run's draw and says whether it agrees). "
         "Total cost per system (95% CI) in the paper setting:",
         "",
         "![CoDesign](fig_codesign_total_cost.png)",
