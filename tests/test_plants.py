@@ -5,6 +5,8 @@ slot is in ``test_sim_equivalence.py``; the core's own Jacobians in plant.rs and
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,8 @@ from tailwncs.errors import InvalidInputError
 from tailwncs.reference.sim import ekf_step, step_plant
 from tailwncs.scenario import PLANT_PARAMS, cart_pole_linearization, pendulum_linearization
 from tailwncs.sim import Method, build_config, core_input
+
+CARTPOLE_FLEET = Path(__file__).resolve().parents[1] / "examples" / "cartpole_fleet.toml"
 
 #: Small plant noise: the defaults' 0.02 per slot is the mountain car's scale, ~7 degrees of
 #: angle per 20 ms slot for a cart-pole.
@@ -229,3 +233,94 @@ def test_the_training_environments_step_the_new_plants_with_their_parameters() -
             np.testing.assert_allclose(env._x, want, rtol=0, atol=1e-13, err_msg=f"{plant} step {k}")
             other = step_plant(default, A, B, x, u.astype(np.float64), w)
             assert np.abs(other - want).max() > 1e-9, "the defaults would pass too: not a test of the parameters"
+
+
+def test_an_lqr_warm_started_policy_holds_the_cart_pole_as_lqr_does(tmp_path) -> None:
+    """``train(warm_start="lqr")``: the PPO actor starts fitted to the plant's LQR law on the
+    observations it visits (docs/own_plant.md), so after one short epoch it already holds a
+    cart-pole under round robin over four loops, as LQR does, at a cost near LQR's; the fit's
+    residual is recorded. A randomly initialised actor's first epochs let the pole fall."""
+    pytest.importorskip("torch")
+    from tailwncs.policy import load_policy
+    from tailwncs.rl.train import train
+
+    system = SystemConfig(plant="cart_pole", noise_var=1e-5, x0=[0.0, 0.0, 0.1, 0.0])
+    scenario = Scenario(systems=[system] * 4)
+    r = train(
+        "classic",
+        "ppo",
+        "mlp",
+        epochs=1,
+        episodes_per_epoch=8,
+        seed=0,
+        out=tmp_path,
+        progress=False,
+        command="t",
+        system=system,
+        horizon=50,
+        num_systems=4,
+        observation="state+age+cov",
+        init_range=0.2,
+        scenario=scenario,
+        gamma=0.99,
+        warm_start="lqr",
+    )
+    warm = load_policy(r.policy_path)["meta"]["warm_start"]
+    assert warm["kind"] == "lqr" and warm["samples"] > 1000
+    # The LQR force on the data is a few newtons (K's angle entry is ~30 N/rad at up to 0.2 rad):
+    # a residual of 0.2 N is a fit of the law, not of its scale.
+    assert warm["rms_action_error"] < 0.2, warm
+    res = {}
+    for name, policy in (("warm", str(r.policy_path)), ("lqr", "lqr")):
+        sc = scenario.model_copy(update={"aware_policy": policy} if name == "warm" else {})
+        pol = "aware" if name == "warm" else "lqr"
+        res[name] = tailwncs.simulate(
+            sc, Method("round_robin", "kalman", pol), runs=10, horizon=500, seed=1, trajectories=True
+        )
+    for name, rr in res.items():
+        assert not rr.diverged.any(), name
+        assert max(np.abs(t["x"][:, :, 2]).max() for t in rr.trajectories.values()) < 0.5, name
+    ratio = res["warm"].summary()["total_cost"] / res["lqr"].summary()["total_cost"]
+    assert ratio < 1.2, ratio
+
+
+def test_a_warm_start_needs_a_ppo_mlp_actor(tmp_path) -> None:
+    pytest.importorskip("torch")
+    from tailwncs.rl.train import train
+
+    for kwargs, param in (({"warm_start": "dare"}, "warm_start"), ({"warm_start": "lqr", "algo": "sac"}, "warm_start")):
+        with pytest.raises(InvalidInputError, match=f"`{param}`"):
+            train(**{"objective": "classic", "epochs": 1, "out": tmp_path, "progress": False, **kwargs})
+
+
+def test_train_check_counts_the_runs_in_which_a_pole_fell(capsys) -> None:
+    """``train --check`` on a cart-pole fleet: with a predictor LQR keeps every pole within 0.5 rad;
+    without one (each reception held for four slots) the poles fall, and the count says so."""
+    from tailwncs.cli import main
+
+    counts = {}
+    for predictor in ("kalman", "none"):
+        assert (
+            main(
+                [
+                    "train",
+                    "--check",
+                    "lqr",
+                    "--config",
+                    str(CARTPOLE_FLEET),
+                    "--predictor",
+                    predictor,
+                    "--runs",
+                    "5",
+                    "--slots",
+                    "300",
+                    "--seed",
+                    "1",
+                ]
+            )
+            == 0
+        )
+        row = capsys.readouterr().out.splitlines()[-1]  # the last row, LQR's
+        counts[predictor] = [int(v) for v in row.split()[-4:]]
+    assert counts["kalman"] == [0, 0, 0, 0]
+    assert sum(counts["none"]) > 0, counts

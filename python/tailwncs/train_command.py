@@ -11,6 +11,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ._args import _check_int, _num_systems, _require, _writable_dir
 from ._command import portable_command
 from .errors import InvalidInputError
@@ -87,6 +89,13 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
         "cart mode at 20 ms slots)",
     )
     t.add_argument(
+        "--warm-start",
+        choices=["none", "lqr"],
+        default="none",
+        help="where the PPO actor starts: SB3's random weights (none, default) or fitted to each class's "
+        "LQR law u = -K x_hat on the episodes it visits (lqr), which PPO then improves on",
+    )
+    t.add_argument(
         "--check",
         metavar="POLICY",
         help="train nothing: score POLICY (a .json path or a shipped name) on --config's fleet against each "
@@ -135,6 +144,13 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
 #: start near their upright, where their linearization (and its LQR gain) holds; the others in
 #: [-3, 3]^D, the shipped policies' range.
 PLANT_INIT_RANGE: dict[str, float] = {"cart_pole": 0.2, "pendulum": 0.2}
+
+#: The pole's angle in the state of the plants that have one (docs/own_plant.md), and the angle
+#: from upright past which ``train --check`` counts the pole as fallen: 0.5 rad, where sin(theta)
+#: is 4% below theta, so the upright linearization the policies and predictors lean on no longer
+#: describes the plant (LQR keeps the shipped cart-pole fleet's poles within 0.12 rad).
+ANGLE_INDEX: dict[str, int] = {"cart_pole": 2, "pendulum": 0}
+FALL_ANGLE = 0.5
 
 
 def _targets(args: argparse.Namespace) -> tuple[Any, list[tuple[int, Any]], list[int]]:
@@ -193,6 +209,7 @@ def check(args: argparse.Namespace) -> int:
             shipped = ROLE_POLICIES[role].get(plant)
             if shipped is not None and shipped not in candidates:
                 candidates.append(shipped)
+    poles = [(m, ANGLE_INDEX[s.plant]) for m, s in enumerate(scenario.systems) if s.plant in ANGLE_INDEX]
     print(
         f"{args.check} on {scenario.describe_fleet()} (M={scenario.num_systems}, C={scenario.channels}), "
         f"{args.scheduler} + {args.predictor}, {args.runs} runs x {args.slots} slots, seed {args.seed}"
@@ -200,18 +217,33 @@ def check(args: argparse.Namespace) -> int:
     rows = []
     for policy in candidates:
         method = Method(args.scheduler, args.predictor, policy, name=policy)
-        res = simulate(scenario, method, runs=args.runs, horizon=args.slots, seed=args.seed)
-        rows.append((policy, res.summary()))
+        res = simulate(scenario, method, runs=args.runs, horizon=args.slots, seed=args.seed, trajectories=bool(poles))
+        rows.append((policy, res.summary(), _fallen(res, poles)))
     lqr = rows[1][1]["total_cost"]
-    width = max(len(p) for p, _ in rows)
-    print(f"{'policy':<{width}}  {'cost':>11}  {'95% CI':>10}  {'/ LQR':>7}  diverged")
-    for policy, s in rows:
+    width = max(len(p) for p, _, _ in rows)
+    fell = f"  runs with a pole past {FALL_ANGLE} rad, per system" if poles else ""
+    print(f"{'policy':<{width}}  {'cost':>11}  {'95% CI':>10}  {'/ LQR':>7}  diverged{fell}")
+    for policy, s, fallen in rows:
         ratio = s["total_cost"] / lqr if lqr and math.isfinite(lqr) else math.nan
+        falls = "  " + " ".join(str(f) for f in fallen) if poles else ""
         print(
             f"{policy:<{width}}  {s['total_cost']:>11.5g}  {s['total_cost_ci95']:>10.3g}  {ratio:>7.3f}  "
-            f"{s['diverged_runs']}/{s['runs']}"
+            f"{s['diverged_runs']}/{s['runs']}{falls}"
         )
     return 0
+
+
+def _fallen(res: Any, poles: list[tuple[int, int]]) -> list[int]:
+    """Per (system, angle index) of ``poles``: the runs of ``res`` in which that pole's angle left
+    [-FALL_ANGLE, FALL_ANGLE] at some slot (a diverged run counts as fallen)."""
+    counts = []
+    for m, k in poles:
+        n = 0
+        for run in range(res.runs):
+            x = res.trajectories[run]["x"][:, m, k]
+            n += bool(res.diverged[run]) or not bool(np.all(np.abs(x[np.isfinite(x)]) <= FALL_ANGLE))
+        counts.append(n)
+    return counts
 
 
 def parse_train_command(command: str) -> argparse.Namespace:
@@ -240,6 +272,11 @@ def train(args: argparse.Namespace, command: str | None = None) -> int:
         raise InvalidInputError(f"invalid `--hidden`: expected comma-separated layer widths >= 1, got {args.hidden!r}")
     if args.check is not None:
         return check(args)
+    if args.warm_start != "none" and (args.algo != "ppo" or args.policy != "mlp"):
+        raise InvalidInputError(
+            f"invalid `--warm-start`: {args.warm_start} starts a PPO MLP actor; got --algo {args.algo} "
+            f"--policy {args.policy}"
+        )
     if args.algo == "enac":
         _require(("gymnasium",), "`train --algo enac`")
     else:
@@ -310,6 +347,7 @@ def train(args: argparse.Namespace, command: str | None = None) -> int:
             init_range=init_range,
             scenario=scenario if num_systems is not None else None,
             gamma=args.gamma,
+            warm_start=args.warm_start,
         )
         paths[i] = r.policy_path
         print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
