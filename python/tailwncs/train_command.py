@@ -90,10 +90,11 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
     )
     t.add_argument(
         "--warm-start",
-        choices=["none", "lqr"],
-        default="none",
-        help="where the PPO actor starts: SB3's random weights (none, default) or fitted to each class's "
-        "LQR law u = -K x_hat on the episodes it visits (lqr), which PPO then improves on",
+        choices=["auto", "none", "lqr"],
+        default="auto",
+        help="where the PPO actor starts: SB3's random weights (none) or fitted to each class's LQR law "
+        "u = -K x_hat on the episodes it visits (lqr), which PPO then improves on; auto (default): lqr "
+        "for the cart-pole and the pendulum (a random actor drops the pole), none otherwise",
     )
     t.add_argument(
         "--check",
@@ -144,6 +145,11 @@ def add_train_parser(sub: Any) -> argparse.ArgumentParser:
 #: start near their upright, where their linearization (and its LQR gain) holds; the others in
 #: [-3, 3]^D, the shipped policies' range.
 PLANT_INIT_RANGE: dict[str, float] = {"cart_pole": 0.2, "pendulum": 0.2}
+
+#: The plants whose PPO actor ``--warm-start auto`` starts at their LQR law: a randomly
+#: initialised actor lets the pole fall in its first episodes and PPO's 100-epoch runs do not
+#: recover a controller that holds it (docs/own_plant.md).
+PLANT_WARM_START: dict[str, str] = {"cart_pole": "lqr", "pendulum": "lqr"}
 
 #: The pole's angle in the state of the plants that have one (docs/own_plant.md), and the angle
 #: from upright past which ``train --check`` counts the pole as fallen: 0.5 rad, where sin(theta)
@@ -272,7 +278,7 @@ def train(args: argparse.Namespace, command: str | None = None) -> int:
         raise InvalidInputError(f"invalid `--hidden`: expected comma-separated layer widths >= 1, got {args.hidden!r}")
     if args.check is not None:
         return check(args)
-    if args.warm_start != "none" and (args.algo != "ppo" or args.policy != "mlp"):
+    if args.warm_start == "lqr" and (args.algo != "ppo" or args.policy != "mlp"):
         raise InvalidInputError(
             f"invalid `--warm-start`: {args.warm_start} starts a PPO MLP actor; got --algo {args.algo} "
             f"--policy {args.policy}"
@@ -324,6 +330,10 @@ def train(args: argparse.Namespace, command: str | None = None) -> int:
         if not (math.isfinite(init_range) and init_range > 0):
             raise InvalidInputError(f"invalid `--init-range`: expected a finite value > 0, got {init_range!r}")
         init_state = system.matrices()[6] if args.start == "x0" else None
+        warm_start = args.warm_start
+        if warm_start == "auto":
+            auto = args.algo == "ppo" and args.policy == "mlp"
+            warm_start = PLANT_WARM_START.get(system.plant, "none") if auto else "none"
         r = train_policy(
             objective=args.objective,
             algo=args.algo,
@@ -347,7 +357,7 @@ def train(args: argparse.Namespace, command: str | None = None) -> int:
             init_range=init_range,
             scenario=scenario if num_systems is not None else None,
             gamma=args.gamma,
-            warm_start=args.warm_start,
+            warm_start=warm_start,
         )
         paths[i] = r.policy_path
         print(f"wrote {r.policy_path} and {r.log_path}; final mean discounted return {r.returns[-1]:.4g}")
