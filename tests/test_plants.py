@@ -324,3 +324,12 @@ def test_train_check_counts_the_runs_in_which_a_pole_fell(capsys) -> None:
         counts[predictor] = [int(v) for v in row.split()[-4:]]
     assert counts["kalman"] == [0, 0, 0, 0]
     assert sum(counts["none"]) > 0, counts
+
+
+def test_the_warm_start_defaults_to_lqr_for_the_upright_plants_only() -> None:
+    from tailwncs.train_command import resolve_warm_start
+
+    assert [resolve_warm_start("auto", "ppo", "mlp", p) for p in ("cart_pole", "pendulum")] == ["lqr", "lqr"]
+    assert [resolve_warm_start("auto", "ppo", "mlp", p) for p in ("mountain_car", "linear")] == ["none", "none"]
+    assert resolve_warm_start("auto", "sac", "mlp", "cart_pole") == "none"
+    assert resolve_warm_start("none", "ppo", "mlp", "cart_pole") == "none"

@@ -159,6 +159,14 @@ ANGLE_INDEX: dict[str, int] = {"cart_pole": 2, "pendulum": 0}
 FALL_ANGLE = 0.5
 
 
+def resolve_warm_start(choice: str, algo: str, policy: str, plant: str) -> str:
+    """The warm start ``--warm-start choice`` gives a class of ``plant``: ``auto`` is the plant's
+    entry of ``PLANT_WARM_START`` for a PPO MLP actor, ``none`` otherwise."""
+    if choice != "auto":
+        return choice
+    return PLANT_WARM_START.get(plant, "none") if (algo, policy) == ("ppo", "mlp") else "none"
+
+
 def _targets(args: argparse.Namespace) -> tuple[Any, list[tuple[int, Any]], list[int]]:
     """The scenario of ``--config`` (or None), the (class index, system) pairs to train, and each
     system's class index (empty without ``--config``)."""
@@ -330,10 +338,7 @@ def train(args: argparse.Namespace, command: str | None = None) -> int:
         if not (math.isfinite(init_range) and init_range > 0):
             raise InvalidInputError(f"invalid `--init-range`: expected a finite value > 0, got {init_range!r}")
         init_state = system.matrices()[6] if args.start == "x0" else None
-        warm_start = args.warm_start
-        if warm_start == "auto":
-            auto = args.algo == "ppo" and args.policy == "mlp"
-            warm_start = PLANT_WARM_START.get(system.plant, "none") if auto else "none"
+        warm_start = resolve_warm_start(args.warm_start, args.algo, args.policy, system.plant)
         r = train_policy(
             objective=args.objective,
             algo=args.algo,
