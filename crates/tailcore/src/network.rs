@@ -87,9 +87,19 @@ pub fn check_layers(prefix: &str, layers: &[Layer], n_in: usize) -> Result<usize
 /// A hidden layer's activation applied to its sums, in place (branch-free, so it vectorizes).
 #[inline(always)]
 fn activate(activation: Activation, sums: &mut [f64]) {
+    // Plain loops, not `for_each`: a closure's `for_each` may be left out of line, and then it is
+    // compiled for the baseline CPU instead of the caller's AVX2 or AVX-512 build.
     match activation {
-        Activation::Tanh => sums.iter_mut().for_each(|s| *s = tanh(*s)),
-        Activation::Relu => sums.iter_mut().for_each(|s| *s = s.max(0.0)),
+        Activation::Tanh => {
+            for s in sums.iter_mut() {
+                *s = tanh(*s);
+            }
+        }
+        Activation::Relu => {
+            for s in sums.iter_mut() {
+                *s = s.max(0.0);
+            }
+        }
         Activation::Identity => {}
     }
 }
@@ -128,11 +138,22 @@ pub fn forward_layers<'b>(
     a
 }
 
+/// Rows per block of `forward_layers_batch`: one AVX-512 register of f64, two AVX2 ones.
+const LANES: usize = 8;
+/// Output units whose sums a block advances together: independent chains that hide the adder's
+/// latency while their accumulators stay in registers (4 x 8 f64: 4 zmm or 8 ymm).
+const UNITS: usize = 4;
+
 /// `forward_layers` of the `rows` inputs of `xs` (row-major, rows x inputs) at once; the output
 /// is the returned slice of `buf.0`, unit-major (output unit j of every row contiguous, row r at
-/// `j * rows + r`). The activations are unit-major too, so each weight multiplies a run of rows
-/// (the SIMD lanes are rows), while every row's sums keep `forward_layers`' order: each row's
-/// values are its `forward_layers` values bit for bit.
+/// `j * rows + r`).
+///
+/// The activations are unit-major with the rows padded to a multiple of `LANES` (the padding rows
+/// start at 0 and never meet a real row), and each layer runs over blocks of `LANES` rows: for
+/// `UNITS` output units at a time the block's sums stay in registers while the inputs stream
+/// past, so every weight multiplies a full register of rows (no scalar tail, no store and reload
+/// of the sums per input). Every row's sum is still bias + w_0 a_0 + w_1 a_1 + ... in that
+/// order, so each row's values are its `forward_layers` values bit for bit.
 #[inline(always)]
 pub fn forward_layers_batch<'b>(
     layers: &[Layer],
@@ -142,25 +163,54 @@ pub fn forward_layers_batch<'b>(
     buf: &'b mut (Vec<f64>, Vec<f64>),
 ) -> &'b [f64] {
     let n_in = layers[0].n_in;
+    let stride = rows.div_ceil(LANES) * LANES;
     let (a, t) = buf;
     a.clear();
-    a.resize(n_in * rows, 0.0);
+    a.resize(n_in * stride, 0.0);
     for (r, x) in xs.chunks_exact(n_in).enumerate() {
         for (i, &v) in x.iter().enumerate() {
-            a[i * rows + r] = v;
+            a[i * stride + r] = v;
         }
     }
     let last = layers.len() - 1;
     for (li, l) in layers.iter().enumerate() {
         t.clear();
-        for &bj in &l.bias {
-            t.extend(std::iter::repeat_n(bj, rows));
-        }
-        for (ai, col) in a.chunks_exact(rows).zip(l.weight_t.chunks_exact(l.n_out)) {
-            for (tj, &w) in t.chunks_exact_mut(rows).zip(col) {
-                for (acc, &v) in tj.iter_mut().zip(ai) {
-                    *acc += w * v;
+        t.resize(l.n_out * stride, 0.0);
+        for base in (0..stride).step_by(LANES) {
+            let mut j = 0;
+            while j + UNITS <= l.n_out {
+                let mut acc = [[0.0; LANES]; UNITS];
+                for (q, row) in acc.iter_mut().enumerate() {
+                    *row = [l.bias[j + q]; LANES];
                 }
+                for i in 0..l.n_in {
+                    let av: &[f64; LANES] = a[i * stride + base..][..LANES]
+                        .try_into()
+                        .expect("a block of LANES rows");
+                    for (q, row) in acc.iter_mut().enumerate() {
+                        let w = l.weight[(j + q) * l.n_in + i];
+                        for (s, &v) in row.iter_mut().zip(av) {
+                            *s += w * v;
+                        }
+                    }
+                }
+                for (q, row) in acc.iter().enumerate() {
+                    t[(j + q) * stride + base..][..LANES].copy_from_slice(row);
+                }
+                j += UNITS;
+            }
+            for j in j..l.n_out {
+                let mut row = [l.bias[j]; LANES];
+                let wj = &l.weight[j * l.n_in..(j + 1) * l.n_in];
+                for (i, &w) in wj.iter().enumerate() {
+                    let av: &[f64; LANES] = a[i * stride + base..][..LANES]
+                        .try_into()
+                        .expect("a block of LANES rows");
+                    for (s, &v) in row.iter_mut().zip(av) {
+                        *s += w * v;
+                    }
+                }
+                t[j * stride + base..][..LANES].copy_from_slice(&row);
             }
         }
         if li < last {
@@ -168,6 +218,14 @@ pub fn forward_layers_batch<'b>(
         }
         std::mem::swap(a, t);
     }
+    // Unit j's rows to j * rows (left to right, so no copy overwrites what is still to move).
+    let n_out = layers[last].n_out;
+    if stride != rows {
+        for j in 1..n_out {
+            a.copy_within(j * stride..j * stride + rows, j * rows);
+        }
+    }
+    a.truncate(n_out * rows);
     a
 }
 

@@ -445,15 +445,17 @@ mod tests {
     #[test]
     fn mlp_batch_is_forward_row_by_row() {
         let mut rng = crate::rng::Rng::for_run(9, 0);
-        for (activation, squash, n) in [
-            (Activation::Tanh, false, 1),
-            (Activation::Tanh, true, 2),
-            (Activation::Relu, false, 2),
+        // Hidden widths of 16 (blocks of UNITS units) and 5 (one block and a unit alone).
+        for (activation, squash, n, h) in [
+            (Activation::Tanh, false, 1, 16),
+            (Activation::Tanh, true, 2, 5),
+            (Activation::Relu, false, 2, 16),
+            (Activation::Tanh, false, 5, 16),
         ] {
             let mlp = Mlp {
                 layers: vec![
-                    layer(&mut rng, 4, 16),
-                    layer(&mut rng, 16, 16),
+                    layer(&mut rng, 4, h),
+                    layer(&mut rng, h, 16),
                     layer(&mut rng, 16, n),
                 ],
                 activation,
