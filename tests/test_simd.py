@@ -62,8 +62,7 @@ def test_every_simd_path_gives_the_same_bits() -> None:
         assert r["paths"]["requested"] == p
         want = {"portable": "portable x4", "avx2": "avx2 x4", "avx512": "avx512 x8"}[p]
         assert r["paths"]["arima_lanes"] == want
-        assert r["paths"]["voi"] == r["paths"]["mlp"] == p
-        assert r["paths"]["rng"] == ("portable" if p == "portable" else "avx2")
+        assert r["paths"]["voi"] == r["paths"]["mlp"] == r["paths"]["rng"] == p
     base = results["portable"]
     for p, r in results.items():
         for method in ("V2", "Full", "voi"):

@@ -198,7 +198,6 @@ pub(crate) fn view_ix<'a, Dm: Dimension>(
 fn simd_paths(py: Python<'_>) -> PyResult<Vec<(&'static str, String)>> {
     use tailcore::simd::{self, Choice};
     let choice = simd::from_env().py_err(py)?;
-    let wide = if simd::use_avx2() { "avx2" } else { "portable" };
     Ok(vec![
         (
             "requested",
@@ -207,7 +206,10 @@ fn simd_paths(py: Python<'_>) -> PyResult<Vec<(&'static str, String)>> {
                 Choice::Force(l) => l.name().to_string(),
             },
         ),
-        ("rng", wide.to_string()),
+        (
+            "rng",
+            simd::level_up_to(simd::Level::Avx512).name().to_string(),
+        ),
         (
             "mlp",
             simd::level_up_to(simd::Level::Avx512).name().to_string(),

@@ -98,17 +98,43 @@ impl Rng {
     }
 }
 
-/// The Box-Muller transform of a block, compiled a second time for AVX2 and chosen at run time
-/// (`simd`); Rust never fuses a * b + c, so both give the same bits (a test checks it).
+/// The Box-Muller transform of a block, compiled again for AVX2 and for AVX-512 and chosen at run
+/// time (`simd::level_up_to`); Rust never fuses a * b + c, so every build gives the same bits (a
+/// test checks it).
 fn box_muller(u1: &[f64; PAIRS], u2: &[f64; PAIRS], out: &mut [f64; 2 * PAIRS]) {
+    box_muller_on(
+        crate::simd::level_up_to(crate::simd::Level::Avx512),
+        u1,
+        u2,
+        out,
+    );
+}
+
+/// `box_muller` on the build for `level` (the portable one where the CPU lacks it).
+fn box_muller_on(
+    level: crate::simd::Level,
+    u1: &[f64; PAIRS],
+    u2: &[f64; PAIRS],
+    out: &mut [f64; 2 * PAIRS],
+) {
     #[cfg(target_arch = "x86_64")]
-    {
-        if crate::simd::use_avx2() {
-            // SAFETY: `use_avx2` is true only where the CPU has AVX2.
-            unsafe { box_muller_avx2(u1, u2, out) };
-            return;
+    if level.available() {
+        use crate::simd::Level;
+        match level {
+            // SAFETY: the CPU has the features (`available`).
+            Level::Avx512 => return unsafe { box_muller_avx512(u1, u2, out) },
+            Level::Avx2 => return unsafe { box_muller_avx2(u1, u2, out) },
+            Level::Portable => {}
         }
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = level;
+    box_muller_portable(u1, u2, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn box_muller_avx512(u1: &[f64; PAIRS], u2: &[f64; PAIRS], out: &mut [f64; 2 * PAIRS]) {
     box_muller_portable(u1, u2, out);
 }
 
@@ -182,10 +208,20 @@ mod tests {
             u1[0] = 1.0;
             u1[1] = 2f64.powi(-53);
             u2[2] = 0.0;
-            let (mut a, mut b) = ([0.0; 2 * PAIRS], [0.0; 2 * PAIRS]);
-            box_muller(&u1, &u2, &mut a);
+            let mut b = [0.0; 2 * PAIRS];
             box_muller_portable(&u1, &u2, &mut b);
-            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+            for level in [
+                crate::simd::Level::Portable,
+                crate::simd::Level::Avx2,
+                crate::simd::Level::Avx512,
+            ] {
+                let mut a = [0.0; 2 * PAIRS];
+                box_muller_on(level, &u1, &u2, &mut a);
+                assert!(
+                    a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "{level:?}"
+                );
+            }
         }
     }
 

@@ -105,15 +105,6 @@ pub fn choice() -> Choice {
     from_env().unwrap_or(Choice::Auto)
 }
 
-/// Whether kernels whose widest build is AVX2 (+FMA) take it: under `auto` when the CPU has it,
-/// and under a forced `avx2` or `avx512`.
-pub fn use_avx2() -> bool {
-    match choice() {
-        Choice::Auto => Level::Avx2.available(),
-        Choice::Force(l) => l >= Level::Avx2,
-    }
-}
-
 /// The build a kernel whose widest build is `widest` takes: its widest one this CPU has under
 /// `auto`, and under a forced level the widest of its builds at or below it.
 pub fn level_up_to(widest: Level) -> Level {
