@@ -66,7 +66,10 @@ def test_ctrl_c_interrupts_a_long_simulate() -> None:
     import time
 
     code = (
-        "import sys, time, tailwncs\n"
+        "import signal, sys, time, tailwncs\n"
+        # A shell that starts a job in the background without job control ignores SIGINT in it, and
+        # an ignored signal stays ignored in the child: install Python's own handler explicitly.
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "sc = tailwncs.Scenario.paper(50, system={'plant': 'mountain_car'})\n"
         "print('ready', flush=True)\n"
         "try:\n"
