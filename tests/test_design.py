@@ -112,3 +112,22 @@ def test_design_train_runs_each_class_own_policy_and_resumes(
     capsys.readouterr()
     assert main([*args, "--train", "--train-epochs", "0"]) != 0
     assert "`--train-epochs`" in capsys.readouterr().err
+
+
+def test_design_runs_lqr_where_no_shipped_policy_was_trained_on_the_plant(tmp_path: Path) -> None:
+    """A cart-pole fleet has no shipped tail or age-aware policy: design runs each system's LQR gain
+    in their place (on the mountain-car fleet the roles stay), and its recommendation runs; the
+    class policies of ``--train`` on it get the cart-pole's episode length and discount."""
+    from tailwncs.experiments.design import candidate_policies, train_argv
+
+    cartpole = FLEET.parent / "cartpole_fleet.toml"
+    assert candidate_policies(tailwncs.Scenario.from_toml(FLEET)) == ("tail", "aware")
+    assert candidate_policies(tailwncs.Scenario.from_toml(cartpole)) == ("lqr",)
+    out = tmp_path / "design"
+    assert main(["design", str(cartpole), "--quick", "--runs", "2", "--horizon", "200", "--out", str(out)]) == 0
+    report = _rows(out / "design.csv")
+    assert len(report) == len(SCHEDULERS) * len(QUICK["predictors"]) and {r["policy"] for r in report} == {"lqr"}
+    assert json.loads((out / "recommended.json").read_text())["policy"] == "lqr"
+    argv = train_argv(cartpole, tmp_path, [4], 40)
+    assert argv[argv.index("--horizon") + 1] == "200" and argv[argv.index("--gamma") + 1] == "0.99"
+    assert "--gamma" not in train_argv(FLEET, tmp_path, [4], 40)

@@ -1,7 +1,8 @@
 """``tailwncs design FLEET.toml``: the design for a user's fleet (issue 30, item 3).
 
 Every candidate design (every scheduler, the learned one included, x predictor x the shipped
-policies' roles {tail, aware}) runs on the user's fleet, its loop classes cycled to each M asked
+policies' roles {tail, aware}, with LQR in place of a role that has no policy for the fleet's
+plants: :func:`candidate_policies`) runs on the user's fleet, its loop classes cycled to each M asked
 (default: the file's own systems) at each C asked (default: the file's ``channels``), with the
 file's scenario fields (channel, power, path losses, fading, ...). Both grids are sweeps
 (:mod:`.sweep`) on resumable Parquet stores, on the local or the Ray executor, with progress bars.
@@ -49,8 +50,37 @@ TRAIN_RECIPE = {
     "seed": 0,
 }
 QUICK_TRAIN_EPOCHS = 40
+#: ``--train`` on a fleet whose plants are all of one of these: the recipe's episode length and
+#: discount replaced by the plant's, chosen on seed 1 from 100-epoch runs (docs/own_plant.md: the
+#: cart-pole's cart drifts over a hundred 20 ms slots, which 50-slot episodes at 0.9 never see, and
+#: their policies let the poles fall).
+PLANT_TRAIN_RECIPE: dict[str, dict[str, Any]] = {"cart_pole": {"horizon": 200, "gamma": 0.99}}
 #: The policy label of the designs that run each class's own trained age-aware policy.
 CLASS_POLICY = "class"
+#: The candidate policy of a fleet on which a role of ``LEADERBOARD_POLICIES`` has no policy: each
+#: system's LQR gain on its model (A, B), which every plant has.
+FALLBACK_POLICY = "lqr"
+
+
+def candidate_policies(scenario: Scenario) -> tuple[str, ...]:
+    """The policies ``design`` runs on ``scenario``: every role of ``LEADERBOARD_POLICIES`` that each
+    of its systems can run (its own ``policies`` entry, the scenario's ``*_policy`` field, or the
+    shipped policy trained on its plant), then ``FALLBACK_POLICY`` if some role has none (a fleet of
+    plants no shipped policy was trained on, such as cart-poles, runs LQR in its place)."""
+    from ..sim import Method, build_config
+
+    roles = []
+    for role in LEADERBOARD_POLICIES:
+        try:
+            build_config(scenario, Method("round_robin", "none", role), 1, 1, 0, False, 1, None, 0, ())
+        except InvalidInputError as err:
+            if f"`{role}_policy`" not in str(err):
+                raise
+            continue
+        roles.append(role)
+    if len(roles) < len(LEADERBOARD_POLICIES):
+        roles.append(FALLBACK_POLICY)
+    return tuple(roles)
 
 
 def design_spec(
@@ -163,17 +193,28 @@ def train_classes(fleet: str | Path, out: Path, ms: Sequence[int], epochs: int) 
     fleet_file = out / f"{CLASS_POLICY}_fleet.toml"
     if fleet_file.exists():
         return fleet_file
-    r = TRAIN_RECIPE
+    argv = train_argv(fleet, out, ms, epochs)
+    args = parse_train_command(shlex.join(["tailwncs", "train", *argv]))
+    args.argv = ["train", *argv]  # the command each policy records
+    train(args)
+    return fleet_file
+
+
+def train_argv(fleet: str | Path, out: Path, ms: Sequence[int], epochs: int) -> list[str]:
+    """The ``tailwncs train`` arguments of :func:`train_classes`: :data:`TRAIN_RECIPE`, with
+    :data:`PLANT_TRAIN_RECIPE`'s entry where every plant of the fleet is that plant."""
+    plants = {s.plant for s in Scenario.from_toml(Path(fleet)).systems}
+    own = PLANT_TRAIN_RECIPE.get(plants.pop(), {}) if len(plants) == 1 else {}
+    r = {**TRAIN_RECIPE, **own}
     argv = [
         "--config", str(fleet), "--predictor", str(r["predictor"]), "--observation", str(r["observation"]),
         "--num-systems", f"1-{max(21, *ms)}", "--horizon", str(r["horizon"]), "--epochs", str(epochs),
         "--episodes-per-epoch", str(r["episodes_per_epoch"]), "--seed", str(r["seed"]), "--out", str(out),
         "--name", CLASS_POLICY,
     ]  # fmt: skip
-    args = parse_train_command(shlex.join(["tailwncs", "train", *argv]))
-    args.argv = ["train", *argv]  # the command each policy records
-    train(args)
-    return fleet_file
+    if "gamma" in r:
+        argv += ["--gamma", str(r["gamma"])]
+    return argv
 
 
 def _as_class(rows: list[dict[str, Any]], fleet: str | Path) -> list[dict[str, Any]]:
@@ -217,7 +258,8 @@ def design_command(
     predictors = QUICK["predictors"] if quick else LEADERBOARD_PREDICTORS
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    grid = {"ms": ms, "cs": cs, "runs": runs, "horizon": horizon, "predictors": predictors}
+    policies = candidate_policies(scenario)
+    grid = {"ms": ms, "cs": cs, "runs": runs, "horizon": horizon, "predictors": predictors, "policies": policies}
     from .executors import session
 
     trained = None
@@ -264,8 +306,8 @@ def design_command(
         lines[3:3] = [
             "",
             f"Policy `{CLASS_POLICY}`: each class's own age-aware policy, trained for this fleet "
-            f"(`policies/`, the shipped `tail_age`'s recipe with the ekf predictor; `{trained.name}` names them "
-            "per system)."
+            f"(`policies/`, the shipped `tail_age`'s recipe with the ekf predictor, a cart-pole fleet's with "
+            f"200-slot episodes at discount 0.99; `{trained.name}` names them per system)."
             + (
                 " The recommended design runs them: `tailwncs simulate --config recommended_fleet.toml --method "
                 "recommended.json`."
