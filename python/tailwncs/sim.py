@@ -31,7 +31,7 @@ from .policy import (
     trained_plant,
     zero_policy,
 )
-from .scenario import Scenario
+from .scenario import Scenario, SystemConfig
 
 METRICS = ("total_cost", "comm_cost", "stability_cost", "control_cost", "aoi", "power")
 
@@ -226,17 +226,12 @@ def role_policy_names(scenario: Scenario, policy: str) -> tuple[list[str], list[
     if policy not in ROLE_FIELDS:
         return [policy] * scenario.num_systems, [True] * scenario.num_systems
     field = ROLE_FIELDS[policy]
-    fleet_wide = getattr(scenario, field)
     table = ROLE_POLICIES[policy]
     names: list[str] = []
     named: list[bool] = []
     for m, s in enumerate(scenario.systems):
-        own = (s.policies or {}).get(policy)
-        if own is not None or fleet_wide is not None:
-            names.append(own if own is not None else fleet_wide)
-            named.append(True)
-            continue
-        if s.plant not in table:
+        name, was_named = _role_policy(scenario, s, policy)
+        if name is None:
             trained = ", ".join(f"{name!r} ({plant})" for plant, name in table.items())
             raise InvalidInputError(
                 f"invalid `{field}`: expected a policy name for the {s.plant} plant of system {m}, on which no "
@@ -244,9 +239,25 @@ def role_policy_names(scenario: Scenario, policy: str) -> tuple[list[str], list[
                 f"{trained}; `tailwncs train --config` trains one per class; a policy trained on another plant "
                 "runs with a warning)"
             )
-        names.append(table[s.plant])
-        named.append(False)
+        names.append(name)
+        named.append(was_named)
     return names, named
+
+
+def _role_policy(scenario: Scenario, system: SystemConfig, role: str) -> tuple[str | None, bool]:
+    """The policy name a system runs for ``role`` (:func:`role_policy_names`' order) and whether it
+    was named; None when it names none and no shipped one was trained on its plant."""
+    own = (system.policies or {}).get(role)
+    fleet_wide = getattr(scenario, ROLE_FIELDS[role])
+    if own is not None or fleet_wide is not None:
+        return (own if own is not None else fleet_wide), True
+    return ROLE_POLICIES[role].get(system.plant), False
+
+
+def has_role_policy(scenario: Scenario, role: str) -> bool:
+    """Whether every system of ``scenario`` has a policy for ``role`` (named, or shipped for its
+    plant), so that a method of that role runs on it."""
+    return all(_role_policy(scenario, s, role)[0] is not None for s in scenario.systems)
 
 
 def _policies(scenario: Scenario, policy: str | PolicySpec) -> tuple[list[PolicySpec], list[int]]:

@@ -67,17 +67,9 @@ def candidate_policies(scenario: Scenario) -> tuple[str, ...]:
     of its systems can run (its own ``policies`` entry, the scenario's ``*_policy`` field, or the
     shipped policy trained on its plant), then ``FALLBACK_POLICY`` if some role has none (a fleet of
     plants no shipped policy was trained on, such as cart-poles, runs LQR in its place)."""
-    from ..sim import Method, build_config
+    from ..sim import has_role_policy
 
-    roles = []
-    for role in LEADERBOARD_POLICIES:
-        try:
-            build_config(scenario, Method("round_robin", "none", role), 1, 1, 0, False, 1, None, 0, ())
-        except InvalidInputError as err:
-            if f"`{role}_policy`" not in str(err):
-                raise
-            continue
-        roles.append(role)
+    roles = [role for role in LEADERBOARD_POLICIES if has_role_policy(scenario, role)]
     if len(roles) < len(LEADERBOARD_POLICIES):
         roles.append(FALLBACK_POLICY)
     return tuple(roles)
