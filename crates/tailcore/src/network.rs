@@ -179,38 +179,11 @@ pub fn forward_layers_batch<'b>(
         for base in (0..stride).step_by(LANES) {
             let mut j = 0;
             while j + UNITS <= l.n_out {
-                let mut acc = [[0.0; LANES]; UNITS];
-                for (q, row) in acc.iter_mut().enumerate() {
-                    *row = [l.bias[j + q]; LANES];
-                }
-                for i in 0..l.n_in {
-                    let av: &[f64; LANES] = a[i * stride + base..][..LANES]
-                        .try_into()
-                        .expect("a block of LANES rows");
-                    for (q, row) in acc.iter_mut().enumerate() {
-                        let w = l.weight[(j + q) * l.n_in + i];
-                        for (s, &v) in row.iter_mut().zip(av) {
-                            *s += w * v;
-                        }
-                    }
-                }
-                for (q, row) in acc.iter().enumerate() {
-                    t[(j + q) * stride + base..][..LANES].copy_from_slice(row);
-                }
+                units_block::<UNITS>(l, a, t, stride, base, j);
                 j += UNITS;
             }
             for j in j..l.n_out {
-                let mut row = [l.bias[j]; LANES];
-                let wj = &l.weight[j * l.n_in..(j + 1) * l.n_in];
-                for (i, &w) in wj.iter().enumerate() {
-                    let av: &[f64; LANES] = a[i * stride + base..][..LANES]
-                        .try_into()
-                        .expect("a block of LANES rows");
-                    for (s, &v) in row.iter_mut().zip(av) {
-                        *s += w * v;
-                    }
-                }
-                t[j * stride + base..][..LANES].copy_from_slice(&row);
+                units_block::<1>(l, a, t, stride, base, j);
             }
         }
         if li < last {
@@ -227,6 +200,37 @@ pub fn forward_layers_batch<'b>(
     }
     a.truncate(n_out * rows);
     a
+}
+
+/// Units j .. j + U of layer `l` for the block of `LANES` rows at `base` (`forward_layers_batch`):
+/// their sums from the bias, over the inputs in order, held in registers, then stored in `t`.
+#[inline(always)]
+fn units_block<const U: usize>(
+    l: &Layer,
+    a: &[f64],
+    t: &mut [f64],
+    stride: usize,
+    base: usize,
+    j: usize,
+) {
+    let mut acc = [[0.0; LANES]; U];
+    for (q, row) in acc.iter_mut().enumerate() {
+        *row = [l.bias[j + q]; LANES];
+    }
+    for i in 0..l.n_in {
+        let av: &[f64; LANES] = a[i * stride + base..][..LANES]
+            .try_into()
+            .expect("a block of LANES rows");
+        for (q, row) in acc.iter_mut().enumerate() {
+            let w = l.weight[(j + q) * l.n_in + i];
+            for (s, &v) in row.iter_mut().zip(av) {
+                *s += w * v;
+            }
+        }
+    }
+    for (q, row) in acc.iter().enumerate() {
+        t[(j + q) * stride + base..][..LANES].copy_from_slice(row);
+    }
 }
 
 /// The learned scheduler's scoring network: hidden layers with `activation`, a linear output
