@@ -98,11 +98,7 @@ fn channel_body(
     omega_obs: &[f64],
     f_out: &mut [f64],
 ) -> f64 {
-    let (parts, scale) = match kind {
-        ChannelKind::Complex => (2, std::f64::consts::FRAC_1_SQRT_2),
-        ChannelKind::Real => (1, 1.0),
-    };
-    let mut h2 = 0.0;
+    let (parts, scale) = parts_scale(kind);
     for part in 0..parts {
         let h = &z[part * d * d..(part + 1) * d * d];
         for i in 0..d {
@@ -114,6 +110,27 @@ fn channel_body(
                 f_out[(part * d + i) * d + j] = acc * scale;
             }
         }
+    }
+    channel_power(kind, d, z)
+}
+
+#[inline(always)]
+fn parts_scale(kind: ChannelKind) -> (usize, f64) {
+    match kind {
+        ChannelKind::Complex => (2, std::f64::consts::FRAC_1_SQRT_2),
+        ChannelKind::Real => (1, 1.0),
+    }
+}
+
+/// ||H||_F^2 of the channel drawn from the standard normals `z` (as `channel_from_normals`
+/// returns it, the same sums in the same order), without forming F: the power and eligibility
+/// of eq. (3) need only this, and F only a system that transmits (or is priced) needs.
+#[inline]
+pub fn channel_power(kind: ChannelKind, d: usize, z: &[f64]) -> f64 {
+    let (parts, scale) = parts_scale(kind);
+    let mut h2 = 0.0;
+    for part in 0..parts {
+        let h = &z[part * d * d..(part + 1) * d * d];
         h2 += h.iter().map(|v| v * v).sum::<f64>() * scale * scale;
     }
     h2

@@ -13,8 +13,8 @@
 //! only; with C = 1 every stage does what the single-channel loop did, bit for bit.
 
 use crate::channel::{
-    channel_from_normals, gram, mmse_cov_info, mmse_estimate, receive_as_published, transmit_power,
-    Fading,
+    channel_from_normals, channel_power, gram, mmse_cov_info, mmse_estimate, receive_as_published,
+    transmit_power, ChannelKind, Fading,
 };
 use crate::config::{ReceiverKind, SimConfig, AGE_BINS};
 use crate::cost::stage_cost;
@@ -98,10 +98,15 @@ struct Uplink<const D: usize> {
     c: usize,
     rows: usize,
     nv: f64,
-    zbuf: Vec<f64>,
-    /// F of each (system, channel), rows x D.
+    /// Normals one draw of a channel consumes.
+    per_draw: usize,
+    /// The slot's fading of each (system, channel) j = m C + ch, `per_draw` normals each.
+    zs: Vec<f64>,
+    /// F of each (system, channel), rows x D, and F^T F: formed from `zs` only where the slot
+    /// reads them (`Uplink::form`), since most systems neither transmit nor are priced.
     fs: Vec<f64>,
     ftf: Vec<SMatrix<f64, D, D>>,
+    formed: Vec<bool>,
     p_tx: Vec<f64>,
     elig: Vec<bool>,
     /// Per system, its best channel: the eligible one of least power (ties to the lowest
@@ -115,6 +120,20 @@ struct Uplink<const D: usize> {
     rel_gain: Vec<f64>,
     rxbuf: Vec<f64>,
     fading: Fading,
+}
+
+impl<const D: usize> Uplink<D> {
+    /// F and F^T F of (system, channel) j from its normals of this slot, formed on first use.
+    fn form(&mut self, j: usize, kind: ChannelKind, omega_obs: &[f64]) {
+        if self.formed[j] {
+            return;
+        }
+        let (nh, rows) = (self.per_draw, self.rows);
+        let f = &mut self.fs[j * rows * D..(j + 1) * rows * D];
+        channel_from_normals(kind, D, &self.zs[j * nh..(j + 1) * nh], omega_obs, f);
+        self.ftf[j] = gram::<D>(f, rows);
+        self.formed[j] = true;
+    }
 }
 
 /// The scheduler's view of slot k: the uplink's state, the AoIs, the bounds and the priced loops.
@@ -368,9 +387,11 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 c,
                 rows,
                 nv: cfg.channel.kind.noise_var(cfg.channel.n0),
-                zbuf: vec![0.0; c * cfg.channel.kind.normals_per_draw(D)],
+                per_draw: cfg.channel.kind.normals_per_draw(D),
+                zs: vec![0.0; mm * c * cfg.channel.kind.normals_per_draw(D)],
                 fs: vec![0.0; mm * c * rows * D],
                 ftf: vec![SMatrix::zeros(); mm * c],
+                formed: vec![false; mm * c],
                 p_tx: vec![0.0; mm * c],
                 elig: vec![false; mm * c],
                 best: vec![0; mm],
@@ -580,23 +601,16 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         let ctx = self.ctx.clone();
         let cfg = ctx.cfg();
         let up = &mut self.up;
-        let (c, rows) = (up.c, up.rows);
-        let nh = up.zbuf.len() / c;
+        let (c, nh) = (up.c, up.per_draw);
         for m in 0..self.st.len() {
-            self.draws.fill(Source::Channel, k, m, &mut up.zbuf);
-            up.fading.apply(m, &mut up.zbuf);
+            let z = &mut up.zs[m * c * nh..(m + 1) * c * nh];
+            self.draws.fill(Source::Channel, k, m, z);
+            up.fading.apply(m, z);
             let mut best: Option<(usize, f64, bool, f64)> = None;
             for ch in 0..c {
                 let j = m * c + ch;
-                let f = &mut up.fs[j * rows * D..(j + 1) * rows * D];
-                let h2 = channel_from_normals(
-                    cfg.channel.kind,
-                    D,
-                    &up.zbuf[ch * nh..(ch + 1) * nh],
-                    &cfg.channel.omega_obs,
-                    f,
-                );
-                up.ftf[j] = gram::<D>(f, rows);
+                up.formed[j] = false;
+                let h2 = channel_power(cfg.channel.kind, D, &up.zs[j * nh..(j + 1) * nh]);
                 let (p, ok) = transmit_power(
                     cfg.channel.power,
                     h2,
@@ -627,7 +641,9 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
 
     /// The covariance V the MMSE receiver leaves for system m on channel j = m C + ch at power p
     /// (V = S when nothing is sent).
-    fn v_rx(&self, j: usize, p: f64) -> SMatrix<f64, D, D> {
+    fn v_rx(&mut self, j: usize, p: f64) -> SMatrix<f64, D, D> {
+        let cfg = self.ctx.cfg();
+        self.up.form(j, cfg.channel.kind, &cfg.channel.omega_obs);
         let prep = self.ctx.prep();
         mmse_cov_info(&prep.s_inv, &self.up.ftf[j], p, self.up.nv).unwrap_or(prep.s_prior)
     }
@@ -789,6 +805,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 continue;
             }
             self.n.successes += 1;
+            up.form(j, ctx.cfg().channel.kind, &ctx.cfg().channel.omega_obs);
             let v = mmse_cov_info(&prep.s_inv, &up.ftf[j], p, up.nv).unwrap_or(prep.s_prior);
             self.draws.fill(Source::Receiver, k, m, &mut up.rxbuf);
             let f = &up.fs[j * up.rows * D..(j + 1) * up.rows * D];
