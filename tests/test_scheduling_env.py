@@ -83,6 +83,10 @@ def test_vec_env_contract() -> None:
         obs, rew, dones, infos = env.step(np.full(3, 5))  # nobody transmits
         assert rew.shape == (3,) and rew.dtype == np.float32 and np.all(rew <= 0.0)
         assert np.all(infos[1]["scheduled"] == -1) and infos[0]["stability_cost"].shape == (3,)
+        assert infos[1]["control_cost"].shape == (5,) and infos[2]["success"].shape == (1,)
+        for i, info in enumerate(infos):  # each environment's own systems' costs, reward = -mean
+            # float32 reward: within half its ulp, 2^-24 < 1e-7, of the float64 mean.
+            assert np.isclose(-rew[i], np.mean(info["stability_cost"] + info["control_cost"]), rtol=1e-7, atol=0)
         assert np.all(dones == (k == 11))
     assert all(i["TimeLimit.truncated"] and i["terminal_observation"].shape == (5, ROW) for i in infos)
     assert len(env.episode_returns) == 3 and env.episode_lengths == [12, 12, 12]

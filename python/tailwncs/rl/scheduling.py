@@ -162,20 +162,23 @@ class _Batch:
         return np.ascontiguousarray(a)
 
     def infos(self, out: dict[str, np.ndarray], current: tuple[list[int], list[int]]) -> list[dict[str, Any]]:
-        """Each environment's step outputs, sized by its M and C in the stepped episode (``current``)."""
-        infos = []
-        systems, channels = current
-        for i in range(self.n_envs):
-            m, c = systems[i], channels[i]
-            infos.append(
-                {
-                    "stability_cost": out["costs"][i, :m, 0].copy(),
-                    "control_cost": out["costs"][i, :m, 1].copy(),
-                    "scheduled": out["scheduled"][i, :c].copy(),
-                    "success": out["success"][i, :c].copy(),
-                }
-            )
-        return infos
+        """Each environment's step outputs, sized by its M and C in the stepped episode (``current``).
+
+        Every entry is a view of this step's output arrays, which the core allocates afresh at
+        each step (so no later step changes them): one copy per step of the costs, system-major
+        per environment, instead of four copies per environment."""
+        costs = out["costs"].transpose(2, 0, 1).copy()
+        cols = zip(list(costs[0]), list(costs[1]), list(out["scheduled"]), list(out["success"]), strict=True)
+        mx, cx = costs.shape[2], out["scheduled"].shape[1]
+        return [
+            {
+                "stability_cost": stab if m == mx else stab[:m],
+                "control_cost": ctrl if m == mx else ctrl[:m],
+                "scheduled": sch if c == cx else sch[:c],
+                "success": ok if c == cx else ok[:c],
+            }
+            for (stab, ctrl, sch, ok), m, c in zip(cols, *current, strict=True)
+        ]
 
 
 class SchedulingEnv(gym.Env):
