@@ -89,10 +89,10 @@ def test_check_env() -> None:
 
 def test_spaces_and_observation() -> None:
     env = ReferenceSchedulingEnv(num_systems=3, max_systems=5, horizon=30, seed=1)
-    assert env.observation_space.shape == (5, 7) and env.observation_space.dtype == np.float32
+    assert env.observation_space.shape == (5, 10) and env.observation_space.dtype == np.float32
     assert env.action_space.n == 6
     obs, _ = env.reset()
-    assert obs.dtype == np.float32 and obs.shape == (5, 7)
+    assert obs.dtype == np.float32 and obs.shape == (5, 10)
     assert np.all(obs[:3, 6] == 1.0) and np.all(obs[3:] == 0.0)
     assert np.allclose(obs[:3, 0], math.log(2.0))  # AoI 1 before the first slot
     multi = ReferenceSchedulingEnv(

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tailwncs.errors import InvalidInputError
-from tailwncs.rl.scheduler_policy import scorer_decisions, scorer_scores
+from tailwncs.rl.scheduler_policy import ROW, scorer_decisions, scorer_scores
 
 gym = pytest.importorskip("gymnasium")
 
@@ -19,11 +19,13 @@ M_MAX = 6
 
 
 def _obs(rng: np.random.Generator, b: int, m_max: int = M_MAX, p_elig: float = 0.7) -> np.ndarray:
-    """Random observations (B, M_max, 7): a random number of valid rows, the rest zero padding."""
-    o = np.zeros((b, m_max, 7), dtype=np.float32)
+    """Random observations (B, M_max, ROW): a random number of valid rows (random features and
+    class descriptors), the rest zero padding."""
+    o = np.zeros((b, m_max, ROW), dtype=np.float32)
     for i in range(b):
         m = int(rng.integers(1, m_max + 1))
         o[i, :m, :6] = rng.normal(size=(m, 6))
+        o[i, :m, 7:] = rng.normal(size=(m, ROW - 7))
         o[i, :m, 1] = rng.random(m) < p_elig
         o[i, :m, 6] = 1.0
     return o
@@ -36,11 +38,11 @@ class ToyScheduling(gym.Env):
 
     def __init__(self, m: int, m_max: int = M_MAX, horizon: int = 16) -> None:
         self.m, self.m_max, self.horizon = m, m_max, horizon
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(m_max, 7), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(m_max, ROW), dtype=np.float32)
         self.action_space = gym.spaces.Discrete(m_max + 1)
 
     def _draw(self) -> np.ndarray:
-        o = np.zeros((self.m_max, 7), dtype=np.float32)
+        o = np.zeros((self.m_max, ROW), dtype=np.float32)
         o[: self.m, :6] = self.np_random.normal(size=(self.m, 6))
         o[: self.m, 1] = self.np_random.random(self.m) < 0.7
         o[: self.m, 6] = 1.0
@@ -119,7 +121,7 @@ def test_policy_rejects_wrong_spaces() -> None:
     pytest.importorskip("stable_baselines3")
     from tailwncs.rl.scheduler_policy import ScorerPolicy
 
-    box = gym.spaces.Box(-np.inf, np.inf, shape=(4, 7), dtype=np.float32)
+    box = gym.spaces.Box(-np.inf, np.inf, shape=(4, ROW), dtype=np.float32)
     with pytest.raises(InvalidInputError):
         ScorerPolicy(box, gym.spaces.Discrete(4), lambda _: 3e-4)
     with pytest.raises(InvalidInputError):
@@ -173,7 +175,7 @@ def test_fewer_valid_rows_equal_a_smaller_m_max() -> None:
     obs_small = _obs(rng, 10, m_max=3)
     obs_small[:, :, 6] = 1.0
     obs_small[:, :, 0] = rng.normal(size=(10, 3))
-    obs_big = np.zeros((10, M_MAX, 7), dtype=np.float32)
+    obs_big = np.zeros((10, M_MAX, ROW), dtype=np.float32)
     obs_big[:, [0, 2, 5]] = obs_small  # padding rows anywhere
     pb, ps = _probs(big.policy, obs_big), _probs(small.policy, obs_small)
     np.testing.assert_allclose(pb[:, [0, 2, 5, M_MAX]], ps, rtol=1e-5, atol=1e-7)
@@ -186,31 +188,35 @@ def _export(model):  # noqa: ANN001, ANN202
     return export_scorer(model)
 
 
-@pytest.mark.parametrize(("activation", "hidden"), [("tanh", (32, 32)), ("relu", (16,)), ("tanh", ())])
-def test_export_round_trip_equals_predict(activation: str, hidden: tuple[int, ...]) -> None:
+@pytest.mark.parametrize(
+    ("activation", "hidden", "features"),
+    [("tanh", (32, 32), 6), ("relu", (16,), 6), ("tanh", (), 6), ("tanh", (8,), 9)],
+)
+def test_export_round_trip_equals_predict(activation: str, hidden: tuple[int, ...], features: int) -> None:
     pytest.importorskip("stable_baselines3")
     import torch
 
+    from tailwncs.rl.scheduler_policy import scorer_inputs
+
     rng = np.random.default_rng(4)
-    model = _model(seed=7, activation=activation, hidden=hidden)
+    model = _model(seed=7, activation=activation, hidden=hidden, features=features)
     with torch.no_grad():  # a nonzero nobody, so both outcomes occur
         model.policy.nobody.fill_(0.005)
     spec = json.loads(json.dumps(_export(model)))  # survives JSON
-    assert spec["kind"] == "scorer" and spec["features"] == 6 and spec["activation"] == activation
+    assert spec["kind"] == "scorer" and spec["features"] == features and spec["activation"] == activation
     assert [len(layer["bias"]) for layer in spec["layers"]] == [*hidden, 1]
-    assert spec["layers"][0]["weight"] and len(spec["layers"][0]["weight"][0]) == 6
+    assert spec["layers"][0]["weight"] and len(spec["layers"][0]["weight"][0]) == features
     assert spec["nobody"] == pytest.approx(0.005)
     obs = _obs(rng, 2000)
+    inputs = scorer_inputs(obs.astype(np.float64), features)
     with torch.no_grad():
         s_torch = model.policy.scores(torch.as_tensor(obs)).double().numpy()
-    np.testing.assert_allclose(scorer_scores(spec, obs[..., :6]), s_torch, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(scorer_scores(spec, inputs), s_torch, rtol=1e-5, atol=1e-6)
     got = scorer_decisions(spec, obs)
     want, _ = model.predict(obs, deterministic=True)
     # The float64 logits' margin between the top two: compare where float32 cannot flip the order.
     ok = (obs[..., 6] != 0) & (obs[..., 1] != 0)
-    logits = np.concatenate(
-        [np.where(ok, scorer_scores(spec, obs[..., :6]), -np.inf), np.full((len(obs), 1), 0.005)], 1
-    )
+    logits = np.concatenate([np.where(ok, scorer_scores(spec, inputs), -np.inf), np.full((len(obs), 1), 0.005)], 1)
     top2 = np.sort(logits, axis=1)[:, -2:]
     clear = (top2[:, 1] - top2[:, 0]) > 1e-4
     assert clear.mean() > 0.9
@@ -228,7 +234,7 @@ def test_scorer_decisions_semantics() -> None:
         "layers": [{"weight": [[1.0, 0, 0, 0, 0, 0]], "bias": [0.0]}],
         "nobody": 0.5,
     }
-    obs = np.zeros((6, 4, 7))
+    obs = np.zeros((6, 4, ROW))
     obs[..., 1] = obs[..., 6] = 1.0
     obs[0, :, 0] = [0.1, 0.9, 0.9, 0.3]  # tie -> lowest index
     obs[1, :, 0] = [0.5, 0.5, 0.2, 0.1]  # equal to nobody -> nobody (strict)

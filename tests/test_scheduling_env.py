@@ -5,6 +5,7 @@ written in Python), bit for bit."""
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -200,3 +201,51 @@ def test_single_env_follows_the_vec_env() -> None:
             assert np.array_equal(o1, v[0][0])
         else:
             assert np.array_equal(s[0], v[0][0])
+
+
+def test_class_descriptors_feed_a_nine_input_scorer() -> None:
+    """A heterogeneous fleet: the environments' columns 7-9 are each system's class descriptors
+    (the reference's ``class_features``), and a scorer that takes them schedules in ``simulate``
+    as its greedy policy on the environment and as the reference simulator on the same draws."""
+    from tailwncs.reference.scheduler import class_features
+    from tailwncs.reference.scheduling_env import ReferenceSchedulingEnv
+    from tailwncs.reference.sim import _Sim, make_injected
+
+    sc = Scenario.from_toml(Path(__file__).parents[1] / "examples" / "fleet3.toml")
+    sc = sc.replace(systems=[s.model_copy(update={"path_loss_db": 3.0 * i}) for i, s in enumerate(sc.systems)])
+    meth = Method("voi", "kalman", "aware")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = _Sim(tailwncs.sim.build_config(sc, meth, runs=1, horizon=K, seed=0))
+    want = np.array([class_features(sim.A[m], sim.Q[m], sim.W[m], sim.gains[m]) for m in range(3)])
+    assert len({tuple(r) for r in want.round(6)}) == 3  # three classes the scorer can tell apart
+    env = SchedulingVecEnv(n_envs=2, seed=6, scenario=sc, horizon=K)
+    env.reset()
+    # nalgebra's Schur and LAPACK's eigenvalues of a 2 x 2 agree to a few ulp of rho; 100 ln rho
+    # scales that to ~1e-13, and asinh has slope <= 1.
+    np.testing.assert_allclose(env.features[0, :, 7:], want, rtol=0, atol=1e-12)
+    ref_obs, _ = ReferenceSchedulingEnv(sc, horizon=K, seed=6).reset()
+    np.testing.assert_allclose(ref_obs[:, 7:], want.astype(np.float32), rtol=2.0**-23, atol=0)
+
+    rng = np.random.default_rng(11)
+    net = _net(11)
+    net["layers"][0]["weight"] = rng.normal(size=(8, 9)).tolist()
+    res = simulate(sc, Method({"kind": "learned", "net": net}, "kalman", "aware"), runs=2, horizon=K, seed=6,
+                   trajectories=True)  # fmt: skip
+    out = rollout(SchedulingVecEnv(n_envs=2, seed=6, scenario=sc, horizon=K), lambda obs: scorer_decisions(net, obs))
+    for r in range(2):
+        assert np.array_equal(out["scheduled"][r, :, 0], res.trajectories[r]["scheduled"])
+    blind = dict(net, layers=[dict(net["layers"][0]), net["layers"][1]])
+    mask = np.r_[np.ones(6), np.zeros(3)]  # the same net with the class descriptors weighed 0
+    blind["layers"][0]["weight"] = (np.asarray(net["layers"][0]["weight"]) * mask).tolist()
+    blind_res = simulate(sc, Method({"kind": "learned", "net": blind}, "kalman", "aware"), runs=2, horizon=K, seed=6,
+                         trajectories=True)  # fmt: skip
+    assert any(not np.array_equal(blind_res.trajectories[r]["scheduled"], res.trajectories[r]["scheduled"])
+               for r in range(2))  # fmt: skip
+    inj = make_injected(sc, 2, K, 2)
+    core = simulate(sc, Method({"kind": "learned", "net": net}, "kalman", "aware"), runs=2, horizon=K, seed=2,
+                    injected=inj, trajectories=True)  # fmt: skip
+    ref = tailwncs.reference.simulate(sc, Method({"kind": "learned", "net": net}, "kalman", "aware"), runs=2,
+                                      horizon=K, seed=2, injected=inj, trajectories=True)  # fmt: skip
+    for r in range(2):
+        assert np.array_equal(core.trajectories[r]["scheduled"], ref.trajectories[r]["scheduled"])

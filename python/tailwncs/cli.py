@@ -138,6 +138,7 @@ def _train_scheduler(args: argparse.Namespace, command: str | None = None) -> in
         progress=not args.no_progress,
         command=cmd,
         family=family,
+        class_features=args.class_features,
         draw_seed=args.draw_seed,
         fleet_per=args.fleet_per,
     )
@@ -394,6 +395,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ts.add_argument("--policy", default="aware", help="every controller's policy (default aware, the V1+A one)")
     ts.add_argument("--hidden", default="32,32", help="hidden widths of the scorer (default 32,32)")
+    ts.add_argument(
+        "--class-features",
+        action="store_true",
+        help="the scorer also takes each system's class descriptors (its plant's growth, noise and path loss)",
+    )
     ts.add_argument("--name", default="scheduler", help="file name of the scorer (default scheduler)")
     ts.add_argument("--seed", type=int, default=0, help="seed of the environments and of PPO (default 0)")
     ts.add_argument("--out", default="policies", help="output directory (default policies)")

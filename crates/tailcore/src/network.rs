@@ -4,7 +4,7 @@
 
 use crate::error::{check_finite, Error, Result};
 use crate::fastmath::tanh;
-use crate::observation::SCHEDULER_FEATURES;
+use crate::observation::{CLASS_FEATURES, SCHEDULER_FEATURES};
 
 named_kinds! {
     /// The hidden layers' activation.
@@ -244,7 +244,19 @@ pub struct Scorer {
 
 impl Scorer {
     pub fn validate(&self) -> Result<()> {
-        let width = check_layers("scorer", &self.layers, SCHEDULER_FEATURES)?;
+        let n_in = self.layers.first().map_or(0, |l| l.n_in);
+        if n_in != SCHEDULER_FEATURES && n_in != SCHEDULER_FEATURES + CLASS_FEATURES {
+            return Err(Error::invalid(
+                "scorer.layers[0]",
+                format!(
+                    "{SCHEDULER_FEATURES} inputs (the features) or {} (the features and the class \
+                     descriptors)",
+                    SCHEDULER_FEATURES + CLASS_FEATURES
+                ),
+                format!("{n_in} inputs"),
+            ));
+        }
+        let width = check_layers("scorer", &self.layers, n_in)?;
         if width != 1 {
             return Err(Error::invalid(
                 "scorer.layers",
@@ -253,6 +265,16 @@ impl Scorer {
             ));
         }
         check_finite("scorer.nobody", [self.nobody].iter())
+    }
+
+    /// Inputs per system: the features, then the class descriptors if the scorer takes them.
+    pub fn inputs(&self) -> usize {
+        self.layers[0].n_in
+    }
+
+    /// Whether the scorer takes the class descriptors after the features.
+    pub fn takes_class(&self) -> bool {
+        self.inputs() == SCHEDULER_FEATURES + CLASS_FEATURES
     }
 
     /// The score of one system from its features `f`.
@@ -313,7 +335,7 @@ impl Scorer {
         out: &mut Vec<f64>,
         buf: &mut (Vec<f64>, Vec<f64>),
     ) {
-        let rows = feats.len() / SCHEDULER_FEATURES;
+        let rows = feats.len() / self.inputs();
         if rows == 0 {
             return;
         }

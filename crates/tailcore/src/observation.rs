@@ -29,6 +29,42 @@ named_kinds! {
 /// Features per system of the learned scheduler's scorer (scheduler/learned.rs).
 pub const SCHEDULER_FEATURES: usize = 6;
 
+/// Class descriptors per system that a scorer may take after its features (issue 30).
+pub const CLASS_FEATURES: usize = 3;
+
+/// The class descriptors of a system (docs/model.md, "Learned scheduling"), constant over a
+/// run, so that one scorer can tell the classes of a fleet apart:
+/// - asinh(100 ln rho(A)), rho(A) the spectral radius of the plant's (linearized) A: the growth
+///   exponent over 100 slots, > 0 for an unstable plant;
+/// - asinh(1000 tr(Q W)): the cost the plant noise adds per slot;
+/// - log10 g, g the uplink's mean channel power gain (minus the path loss in bels).
+///
+/// Each is O(1) over the shipped family's ranges (alpha 0.001 to 0.007, noise 0.005 to 0.06,
+/// path loss 0 to 15 dB). `a`, `q` and `w` are D x D row-major.
+pub fn class_features(
+    d: usize,
+    a: &[f64],
+    q: &[f64],
+    w: &[f64],
+    gain: f64,
+) -> [f64; CLASS_FEATURES] {
+    let rho = nalgebra::DMatrix::from_row_slice(d, d, a)
+        .complex_eigenvalues()
+        .iter()
+        .fold(0.0f64, |r, l| r.max(l.norm()));
+    let mut tr = 0.0;
+    for i in 0..d {
+        for j in 0..d {
+            tr += q[i * d + j] * w[j * d + i];
+        }
+    }
+    [
+        (100.0 * rho.max(f64::MIN_POSITIVE).ln()).asinh(),
+        (1000.0 * tr).asinh(),
+        gain.log10(),
+    ]
+}
+
 impl PolicyInput {
     pub fn parse(name: &str) -> Result<Self> {
         Self::from_name(name)
@@ -78,6 +114,21 @@ mod tests {
         assert_eq!(out, vec![1.0, -2.0]);
         fill(PolicyInput::StateAge, &[0.5], 21.0, 3.0, &mut out);
         assert_eq!(out, vec![0.5, 21f64.ln()]);
+    }
+
+    /// Closed forms: a diagonal A's spectral radius is its largest |entry|; a rotation's is 1.
+    #[test]
+    fn class_features_closed_forms() {
+        let (q, w) = ([1.0, 0.0, 0.0, 2.0], [1e-3, 0.0, 0.0, 5e-4]);
+        let c = class_features(2, &[1.02, 0.0, 0.0, -0.5], &q, &w, 0.1);
+        assert!((c[0] - (100.0 * 1.02f64.ln()).asinh()).abs() < 1e-14);
+        assert!((c[1] - 2f64.asinh()).abs() < 1e-15);
+        assert!((c[2] + 1.0).abs() < 1e-15);
+        let (s, co) = 0.3f64.sin_cos();
+        let rot = class_features(2, &[co, -s, s, co], &q, &w, 1.0);
+        assert!(rot[0].abs() < 1e-12 && rot[2] == 0.0);
+        let zero = class_features(2, &[0.0; 4], &q, &[0.0; 4], 1.0);
+        assert!(zero[0].is_finite() && zero[0] < -10.0 && zero[1] == 0.0);
     }
 
     #[test]

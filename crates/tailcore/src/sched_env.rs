@@ -16,15 +16,16 @@
 use crate::config::{SchedulerKind, SimConfig};
 use crate::draws::InjectedRef;
 use crate::error::{Error, Result};
+use crate::observation::CLASS_FEATURES;
 use crate::prepared::Prepared;
-use crate::scheduler::learned::{features, FEATURES};
+use crate::scheduler::learned::{class_rows, features, ClassRow, FEATURES};
 use crate::scheduler::Scheduler;
 use crate::slot::RunState;
 use rayon::prelude::*;
 use std::sync::Arc;
 
 /// Columns of an observation row: the features, then 1 for a system (0 for padding).
-pub const OBS_COLS: usize = FEATURES + 1;
+pub const OBS_COLS: usize = FEATURES + 1 + CLASS_FEATURES;
 
 /// What one step writes for one environment.
 pub struct StepOut<'a> {
@@ -70,6 +71,8 @@ struct Env<const D: usize, const N: usize> {
     n_envs: u64,
     episode: u64,
     feats: Vec<f64>,
+    /// The current episode's class descriptors, per system.
+    class: Vec<ClassRow>,
 }
 
 impl<const D: usize, const N: usize> Env<D, N> {
@@ -84,14 +87,16 @@ impl<const D: usize, const N: usize> Env<D, N> {
         let run = self.run.as_mut().expect("started");
         run.observe(self.k);
         let view = run.view(self.k);
-        features(&view, &mut self.feats);
+        features(&view, None, &mut self.feats);
         obs.iter_mut().for_each(|v| *v = 0.0);
-        for (row, f) in obs
+        for ((row, f), c) in obs
             .chunks_exact_mut(OBS_COLS)
             .zip(self.feats.chunks_exact(FEATURES))
+            .zip(&self.class)
         {
             row[..FEATURES].copy_from_slice(f);
             row[FEATURES] = 1.0;
+            row[FEATURES + 1..].copy_from_slice(c);
         }
     }
 }
@@ -118,6 +123,7 @@ impl<const D: usize, const N: usize> OneEnv for Env<D, N> {
         let r = self.index + self.episode * self.n_envs;
         self.episode += 1;
         self.cur = (r % self.pool.len() as u64) as usize;
+        self.class = class_rows(&self.pool[self.cur].0 .0);
         let (ctx, injected) = &self.pool[self.cur];
         let cfg = &ctx.0;
         let r = match injected {
@@ -215,6 +221,7 @@ fn env<const D: usize, const N: usize>(
         n_envs,
         episode: 0,
         feats: Vec::new(),
+        class: Vec::new(),
     })
 }
 

@@ -236,6 +236,29 @@ def rank(
 
 #: Features per system of the learned scheduler.
 NUM_FEATURES = 6
+#: Class descriptors per system that a scorer may take after the features.
+CLASS_FEATURES = 3
+
+
+def class_features(A: ArrayLike, Q: ArrayLike, W: ArrayLike, gain: float) -> Array:
+    """A system's class descriptors (docs/model.md, "Learned scheduling"; ``observation.rs``
+    ``class_features``): asinh(100 ln rho(A)), rho the spectral radius of the (linearized) A,
+    asinh(1000 tr(Q W)), tr summed in row-major order, and log10 of the channel gain; rho is
+    clipped below at the least positive normal float, so a nilpotent A stays finite."""
+    a, q, w = (array_nd(v, name, 2) for v, name in ((A, "A"), (Q, "Q"), (W, "W")))
+    d = a.shape[0]
+    rho = float(np.max(np.abs(np.linalg.eigvals(a)))) if d else 0.0
+    tr = 0.0
+    for i in range(d):
+        for j in range(d):
+            tr += float(q[i, j]) * float(w[j, i])
+    return np.array(
+        [
+            math.asinh(100.0 * math.log(max(rho, np.finfo(float).tiny))),
+            math.asinh(1000.0 * tr),
+            math.log10(gain),
+        ]
+    )
 
 
 def scheduler_features(
@@ -291,15 +314,29 @@ def scheduler_features(
     return out
 
 
+def _first_width(net: Mapping[str, Any]) -> int:
+    """The inputs of a scorer's first layer (its ``features`` where the dict does not say)."""
+    try:
+        return int(np.shape(net["layers"][0]["weight"])[1])
+    except (KeyError, IndexError, TypeError):
+        return NUM_FEATURES
+
+
+def scorer_inputs(net: Mapping[str, Any]) -> int:
+    """What a scorer takes per system: 6 (the features) or 9 (the features, then the class
+    descriptors)."""
+    return int(net.get("features", _first_width(net)))
+
+
 def _scorer_layers(net: Mapping[str, Any]) -> tuple[list[tuple[Array, Array]], str]:
     """The scorer dict's layers as (W (out, in), b (out,)) pairs, checked, and its activation."""
     if not isinstance(net, Mapping):
         raise invalid("scheduler_net", "a scorer dict", type(net).__name__)
     if net.get("kind", "scorer") != "scorer":
         raise invalid("scheduler_net.kind", '"scorer"', repr(net.get("kind")))
-    feats = integer(net.get("features", NUM_FEATURES), "scheduler_net.features")
-    if feats != NUM_FEATURES:
-        raise invalid("scheduler_net.features", str(NUM_FEATURES), feats)
+    feats = integer(net.get("features", _first_width(net)), "scheduler_net.features")
+    if feats not in (NUM_FEATURES, NUM_FEATURES + CLASS_FEATURES):
+        raise invalid("scheduler_net.features", f"{NUM_FEATURES} or {NUM_FEATURES + CLASS_FEATURES}", feats)
     act = net.get("activation", "tanh")
     if act not in ("tanh", "relu"):
         raise invalid("scheduler_net.activation", "one of 'tanh', 'relu'", repr(act))
@@ -307,7 +344,7 @@ def _scorer_layers(net: Mapping[str, Any]) -> tuple[list[tuple[Array, Array]], s
     if not isinstance(raw, (list, tuple)) or not raw:
         raise invalid("scheduler_net.layers", "a non-empty list of {weight, bias} layers", repr(raw))
     layers: list[tuple[Array, Array]] = []
-    width = NUM_FEATURES
+    width = feats
     for i, layer in enumerate(raw):
         if isinstance(layer, Mapping):
             w_raw, b_raw = layer.get("weight"), layer.get("bias")
@@ -337,8 +374,8 @@ def scorer_scores(net: Mapping[str, Any], feats: ArrayLike) -> Array:
     Rust core does, ``b + sum_j W[:, j] a_j`` in the order j = 0, 1, ..."""
     layers, act = _scorer_layers(net)
     f = array_nd(feats, "features", 2)
-    if f.shape[1] != NUM_FEATURES:
-        raise invalid("features", f"shape (M, {NUM_FEATURES})", f"shape {f.shape}")
+    if f.shape[1] != layers[0][0].shape[1]:
+        raise invalid("features", f"shape (M, {layers[0][0].shape[1]})", f"shape {f.shape}")
     out = np.empty(f.shape[0])
     last = len(layers) - 1
     for m in range(f.shape[0]):

@@ -8,8 +8,9 @@ reference of the Rust ``SchedulingVecEnv``.
 - Episode j of env ``env_index`` (of ``n_envs``) is the simulator's run of index
   ``env_index + j * n_envs``, drawn from ``np.random.default_rng([seed, run_index])`` as
   :func:`tailwncs.reference.sim.simulate_config` draws it; the warm-up slots run inside ``reset``.
-- Step = one slot. Observation (M_max, 7) float32: per system the features f0..f5 of
-  :func:`tailwncs.reference.scheduler.scheduler_features` and a valid flag 1, padding rows zero.
+- Step = one slot. Observation (M_max, 10) float32: per system the features f0..f5 of
+  :func:`tailwncs.reference.scheduler.scheduler_features`, a valid flag 1 and the system's class
+  descriptors (:func:`tailwncs.reference.scheduler.class_features`), padding rows zero.
 - Action: C = 1, ``Discrete(M_max + 1)``: a < M is the system that transmits (an ineligible pick is
   passed over: nobody transmits), a >= M nobody. C > 1, ``MultiDiscrete([M_max + 1] * C)``: a
   ranking; entries >= M and repeats are skipped, the rest get channels by the simulator's
@@ -41,13 +42,13 @@ from .._convert import integer
 from ..errors import InvalidInputError, TailwncsError
 from ..scenario import Scenario
 from ..sim import Method, build_config
-from .scheduler import NUM_FEATURES
+from .scheduler import CLASS_FEATURES, NUM_FEATURES
 from .sim import _draw_run, _restart_draws, _Sim
 
 __all__ = ["ReferenceSchedulingEnv"]
 
-#: Columns of an observation row: the features and the valid flag.
-ROW = NUM_FEATURES + 1
+#: Columns of an observation row: the features, the valid flag and the class descriptors.
+ROW = NUM_FEATURES + 1 + CLASS_FEATURES
 
 
 class ReferenceSchedulingEnv(gym.Env):
@@ -116,6 +117,7 @@ class ReferenceSchedulingEnv(gym.Env):
         if view is not None:
             obs[: self.num_systems, :NUM_FEATURES] = view["features"]
             obs[: self.num_systems, NUM_FEATURES] = 1.0
+            obs[: self.num_systems, NUM_FEATURES + 1 :] = self._sim.class_rows
         return obs
 
     def _ranking(self, action: Any) -> list[int]:

@@ -53,13 +53,16 @@ from .lyapunov import dlyap, fit_gain, g_l, upsilon_gamma
 from .observation import policy_input
 from .policy import is_stochastic, offline_gain, sample_action
 from .scheduler import (
+    NUM_FEATURES,
     WhittleIndex,
     ca_queue_update,
     ca_weights,
+    class_features,
     dpp_update,
     dpp_weights,
     rank,
     scheduler_features,
+    scorer_inputs,
     scorer_scores,
     top_by,
     voi_value,
@@ -453,6 +456,11 @@ class _Sim:
         self.bound = float(run["divergence_bound"])
         # The learned scheduler's scorer (docs/model.md, decision 25) and its threshold.
         self.scheduler_net = sc.get("scorer")
+        #: Every system's class descriptors (what a scorer with 9 inputs and the training
+        #: environment's observation add after the features).
+        self.class_rows = np.array(
+            [class_features(self.A[m], self.Q[m], self.W[m], self.gains[m]) for m in range(len(systems))]
+        )
         self.nobody = -math.inf
         if self.scheduler == "learned":
             if not isinstance(self.scheduler_net, Mapping):
@@ -729,7 +737,10 @@ class _Sim:
             psis = np.array([psi for _, psi in pred])
             out["features"] = scheduler_features(betas, up["elig_any"], up["p_hat"], self.Q, x_hats, psis, value)
             if self.scheduler == "learned":
-                out["score"] = scorer_scores(self.scheduler_net, out["features"])
+                f = out["features"]
+                if scorer_inputs(self.scheduler_net) != NUM_FEATURES:
+                    f = np.hstack([f, self.class_rows])
+                out["score"] = scorer_scores(self.scheduler_net, f)
         else:
             out["score"] = dpp_weights(dpp_z, dpp_zp, betas, up["p_hat"], value, self.sc["v"])
         return out

@@ -2,10 +2,12 @@
 scorer shared by every row of the observation, so the policy is permutation-equivariant and serves
 any M <= M_max.
 
-Observation (M_max, 7): rows [f0..f5, valid] (padding rows all zero); action Discrete(M_max + 1),
-a < M_max a system, M_max = "nobody". ``ScorerPolicy`` is the SB3 actor-critic PPO trains;
-``export_scorer`` writes its scorer as the plain-weight ``{"kind": "scorer", ...}`` spec the Rust
-core evaluates and ``scorer_decisions`` is that spec's greedy decision in numpy (no torch needed).
+Observation (M_max, 10): rows [f0..f5, valid, c0..c2] (padding rows all zero), c0..c2 the
+system's class descriptors; action Discrete(M_max + 1), a < M_max a system, M_max = "nobody". A
+scorer takes the 6 features, or with ``features = 9`` the features and the class descriptors.
+``ScorerPolicy`` is the SB3 actor-critic PPO trains; ``export_scorer`` writes its scorer as the
+plain-weight ``{"kind": "scorer", ...}`` spec the Rust core evaluates and ``scorer_decisions`` is
+that spec's greedy decision in numpy (no torch needed).
 """
 
 from __future__ import annotations
@@ -22,8 +24,23 @@ SCORER_OBSERVATION = (
     "6 features per system: ln(1 + AoI), eligibility, p_hat, ln(1 + tr(Q Psi)), ln(1 + x_hat^T Q x_hat), "
     "asinh(value of information)"
 )
-ROW = FEATURES + 1
+CLASS_FEATURES = 3  # c0..c2, columns 7..9 (docs/model.md, "Learned scheduling")
+#: What a scorer with the class descriptors observes after the features.
+CLASS_OBSERVATION = "3 class descriptors per system: asinh(100 ln rho(A)), asinh(1000 tr(Q W)), log10(channel gain)"
+ROW = FEATURES + 1 + CLASS_FEATURES
 ELIGIBLE, VALID = 1, FEATURES  # the columns that mask a row
+INPUTS = (FEATURES, FEATURES + CLASS_FEATURES)  # what a scorer may take
+
+
+def scorer_inputs(obs: Any, features: int) -> Any:
+    """A scorer's inputs from observation rows (..., ROW): the 6 features, or with
+    ``features = 9`` the features and then the class descriptors (numpy or torch)."""
+    if features == FEATURES:
+        return obs[..., :FEATURES]
+    cat = np.concatenate if isinstance(obs, np.ndarray) else th.cat
+    return cat([obs[..., :FEATURES], obs[..., FEATURES + 1 :]], -1)
+
+
 MASKED_LOGIT = -1e9  # logit of an ineligible or padding row: probability 0 in float32
 ACTIVATIONS = ("tanh", "relu")
 
@@ -35,16 +52,27 @@ def _check_obs(obs: Any) -> np.ndarray:
     return o
 
 
+def _inputs(spec: dict[str, Any]) -> Any:
+    """A spec's ``features``, or where it does not say, its first layer's inputs."""
+    if "features" in spec:
+        return spec["features"]
+    try:
+        return int(np.shape(spec["layers"][0]["weight"])[1])
+    except (KeyError, IndexError, TypeError):
+        return FEATURES
+
+
 def _check_spec(spec: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, float]:
     if not isinstance(spec, dict) or spec.get("kind") != "scorer":
         raise InvalidInputError("invalid `spec`: expected a scorer spec dict with kind 'scorer'")
-    if spec.get("features", FEATURES) != FEATURES:
-        raise InvalidInputError(f"invalid `spec`: expected features = {FEATURES}, got {spec.get('features')!r}")
+    n_in = _inputs(spec)
+    if n_in not in INPUTS:
+        raise InvalidInputError(f"invalid `spec`: expected features in {INPUTS}, got {spec.get('features')!r}")
     act = spec.get("activation", "tanh")
     if act not in ACTIVATIONS:
         raise InvalidInputError(f"invalid `activation`: expected one of {', '.join(ACTIVATIONS)}, got {act!r}")
     layers = []
-    fan_in = FEATURES
+    fan_in = n_in
     for i, layer in enumerate(spec.get("layers") or []):
         w = np.asarray(layer["weight"], dtype=np.float64)
         b = np.asarray(layer["bias"], dtype=np.float64)
@@ -61,11 +89,13 @@ def _check_spec(spec: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, fl
 
 def scorer_scores(spec: dict[str, Any], features: np.ndarray) -> np.ndarray:
     """score = MLP(features) in float64 (docs/model.md, decision 25: hidden layers with the spec's
-    activation, a linear last layer with one output); ``features`` (..., 6) -> scores (...)."""
+    activation, a linear last layer with one output); ``features`` (..., F) -> scores (...), F the
+    spec's ``features`` (6, or 9 with the class descriptors)."""
     layers, act, _ = _check_spec(spec)
     h = np.asarray(features, dtype=np.float64)
-    if h.shape[-1] != FEATURES:
-        raise InvalidInputError(f"invalid `features`: expected a last axis of {FEATURES}, got shape {h.shape}")
+    n_in = _inputs(spec)
+    if h.shape[-1] != n_in:
+        raise InvalidInputError(f"invalid `features`: expected a last axis of {n_in}, got shape {h.shape}")
     for i, (w, b) in enumerate(layers):
         h = h @ w.T + b
         if i < len(layers) - 1:
@@ -74,14 +104,14 @@ def scorer_scores(spec: dict[str, Any], features: np.ndarray) -> np.ndarray:
 
 
 def scorer_decisions(spec: dict[str, Any], obs: np.ndarray) -> np.ndarray:
-    """The scorer's greedy single-channel action for each observation (B, M_max, 7) -> (B,):
+    """The scorer's greedy single-channel action for each observation (B, M_max, 10) -> (B,):
     the best eligible valid row (ties to the lowest index) if its score > nobody (strict; NaN is
     never chosen), else M_max ("nobody") (docs/model.md, decision 25, with C = 1). This is
     ``ScorerPolicy.predict(obs, deterministic=True)`` up to float32 rounding (and exact ties, where
     the torch argmax of [scores, nobody] picks the system)."""
     o = _check_obs(obs)
     _, _, nobody = _check_spec(spec)
-    scores = scorer_scores(spec, o[..., :FEATURES])
+    scores = scorer_scores(spec, scorer_inputs(o, _inputs(spec)))
     ok = (o[..., VALID] != 0) & (o[..., ELIGIBLE] != 0) & ~np.isnan(scores)
     masked = np.where(ok, scores, -np.inf)
     best = np.argmax(masked, axis=1)  # the first maximum: ties go to the lowest index
@@ -91,7 +121,7 @@ def scorer_decisions(spec: dict[str, Any], obs: np.ndarray) -> np.ndarray:
 
 def export_scorer(model_or_policy: Any) -> dict[str, Any]:
     """The scorer of a trained ``ScorerPolicy`` (or an SB3 model holding one) as the plain-weight
-    spec (float64 lists): {"kind": "scorer", "features": 6, "activation", "layers", "nobody"}."""
+    spec (float64 lists): {"kind": "scorer", "features": 6 or 9, "activation", "layers", "nobody"}."""
     import torch.nn as nn
 
     policy = getattr(model_or_policy, "policy", model_or_policy)
@@ -107,7 +137,7 @@ def export_scorer(model_or_policy: Any) -> dict[str, Any]:
     ]
     return {
         "kind": "scorer",
-        "features": FEATURES,
+        "features": policy.features,
         "activation": policy.activation,
         "layers": layers,
         "nobody": float(policy.nobody.detach().cpu().double().item()),
@@ -137,7 +167,8 @@ if ActorCriticPolicy is not None:
     class ScorerPolicy(ActorCriticPolicy):  # type: ignore[misc, valid-type]
         """Permutation-equivariant actor-critic for the single-channel scheduler.
 
-        Actor: logits = [scorer(row_m[0:6]) for every row, nobody], rows with valid == 0 or
+        Actor: logits = [scorer(inputs of row m) for every row, nobody] (the inputs: the 6
+        features, or with ``features = 9`` also the class descriptors, ``scorer_inputs``), rows with valid == 0 or
         eligible == 0 set to -1e9 (nobody is never masked); ``scorer`` is one MLP shared by all
         rows (``hidden`` layers with ``activation``, 1 output), ``nobody`` a learnable scalar
         (init 0). Critic: a per-row tanh embedding (``value_hidden`` layers, default ``hidden``)
@@ -154,6 +185,7 @@ if ActorCriticPolicy is not None:
             hidden: tuple[int, ...] | list[int] = (32, 32),
             activation: str = "tanh",
             value_hidden: tuple[int, ...] | list[int] | None = None,
+            features: int = FEATURES,
             **kwargs: Any,
         ) -> None:
             if not (
@@ -171,12 +203,15 @@ if ActorCriticPolicy is not None:
                 raise InvalidInputError(
                     f"invalid `activation`: expected one of {', '.join(ACTIVATIONS)}, got {activation!r}"
                 )
+            if features not in INPUTS:
+                raise InvalidInputError(f"invalid `features`: expected one of {INPUTS}, got {features!r}")
             sizes = [int(h) for h in hidden]
             vsizes = sizes if value_hidden is None else [int(h) for h in value_hidden]
             if any(h < 1 for h in (*sizes, *vsizes)):
                 raise InvalidInputError(f"invalid `hidden`: expected positive layer sizes, got {hidden!r}")
             # Read by _build, which ActorCriticPolicy.__init__ calls.
             self.hidden, self.value_hidden, self.activation, self.m_max = sizes, vsizes, activation, m_max
+            self.features = int(features)
             kwargs.pop("net_arch", None)
             kwargs.pop("activation_fn", None)
             if kwargs.get("use_sde"):
@@ -195,10 +230,10 @@ if ActorCriticPolicy is not None:
             orthogonal init with SB3's gains (sqrt 2 hidden, 0.01 for the scorer's output so the
             initial policy is near uniform, 1 for the value head) and the optimizer."""
             act = nn.Tanh if self.activation == "tanh" else nn.ReLU
-            self.scorer = _mlp([FEATURES, *self.hidden, 1], act, last_act=False)
+            self.scorer = _mlp([self.features, *self.hidden, 1], act, last_act=False)
             self.nobody = nn.Parameter(th.zeros(()))
-            self.value_embed = _mlp([FEATURES, *self.value_hidden], nn.Tanh, last_act=True)
-            embed_dim = self.value_hidden[-1] if self.value_hidden else FEATURES
+            self.value_embed = _mlp([self.features, *self.value_hidden], nn.Tanh, last_act=True)
+            embed_dim = self.value_hidden[-1] if self.value_hidden else self.features
             self.value_head = nn.Linear(embed_dim + 1, 1)
             if self.ortho_init:
                 linears = [m for m in self.scorer if isinstance(m, nn.Linear)]
@@ -211,13 +246,18 @@ if ActorCriticPolicy is not None:
 
         def _get_constructor_parameters(self) -> dict[str, Any]:
             data = super()._get_constructor_parameters()
-            data.update(hidden=list(self.hidden), activation=self.activation, value_hidden=list(self.value_hidden))
+            data.update(
+                hidden=list(self.hidden),
+                activation=self.activation,
+                value_hidden=list(self.value_hidden),
+                features=self.features,
+            )
             return data
 
         # -- the networks --------------------------------------------------------------------
         def scores(self, obs: th.Tensor) -> th.Tensor:
             """Unmasked scores (B, M_max) of every row."""
-            return self.scorer(obs[..., :FEATURES]).squeeze(-1)
+            return self.scorer(scorer_inputs(obs, self.features)).squeeze(-1)
 
         def action_logits(self, obs: th.Tensor) -> th.Tensor:
             """[masked scores, nobody] (B, M_max + 1)."""
@@ -230,7 +270,7 @@ if ActorCriticPolicy is not None:
             obs = obs.float()
             valid = (obs[..., VALID] != 0).float()
             n = valid.sum(dim=1, keepdim=True).clamp(min=1.0)
-            emb = self.value_embed(obs[..., :FEATURES])
+            emb = self.value_embed(scorer_inputs(obs, self.features))
             pooled = (emb * valid.unsqueeze(-1)).sum(dim=1) / n
             frac = (valid * (obs[..., ELIGIBLE] != 0).float()).sum(dim=1, keepdim=True) / n
             return self.value_head(th.cat([pooled, frac], dim=1))

@@ -7,15 +7,16 @@ the agent's decisions: environment i's episode j is run ``i + j * n_envs`` of
 ``simulate(scenario, method, seed=seed, horizon=horizon)``, so given the decisions a built-in
 scheduler made there they reproduce its results bit for bit (tested).
 
-Observation (M_max, 7): per system what the base station knows before the slot, each system on
+Observation (M_max, 10): per system what the base station knows before the slot, each system on
 its best channel (``tailcore/src/scheduler/learned.rs``): ln(1 + AoI), eligibility, p_hat,
-ln(1 + tr(Q Psi)), ln(1 + x_hat^T Q x_hat), asinh(value of information), then 1 (0 for padding
-rows, up to ``max_systems``). Action: on one channel ``Discrete(M_max + 1)``, the system that
-transmits (a pick that cannot reach gamma_0 is passed over) or ``M_max`` = nobody; on C channels
-``MultiDiscrete([M_max + 1] * C)``, a ranking (longer rankings are accepted by ``step``: systems
-further down stand in for picks that find no channel). Reward: minus the slot's stage cost
-(eq. 7) averaged over the systems; a plant leaving the divergence bound ends the episode and its
-slot's mean cost counts for every slot left.
+ln(1 + tr(Q Psi)), ln(1 + x_hat^T Q x_hat), asinh(value of information), then 1, then the
+system's three class descriptors, asinh(100 ln rho(A)), asinh(1000 tr(Q W)) and log10 of its
+channel gain (all 0 for padding rows, up to ``max_systems``). Action: on one channel
+``Discrete(M_max + 1)``, the system that transmits (a pick that cannot reach gamma_0 is passed
+over) or ``M_max`` = nobody; on C channels ``MultiDiscrete([M_max + 1] * C)``, a ranking (longer
+rankings are accepted by ``step``: systems further down stand in for picks that find no
+channel). Reward: minus the slot's stage cost (eq. 7) averaged over the systems; a plant leaving
+the divergence bound ends the episode and its slot's mean cost counts for every slot left.
 
 ``rollout`` runs a scheduler written in Python (a callable on the batched observations) through
 the vector env: trying a rule needs no Rust (``examples/python_scheduler.py``).
@@ -36,9 +37,10 @@ from ..scenario import Scenario
 from ..sim import PREDICTORS, Method, build_config, core_input
 from ._vec import VecEnvAttrs
 
-#: Feature columns of an observation row, and the row with its validity flag.
+#: Feature columns of an observation row, then its validity flag, then the class descriptors.
 FEATURES = 6
-ROW = FEATURES + 1
+CLASS_FEATURES = 3
+ROW = FEATURES + 1 + CLASS_FEATURES
 
 ScenarioArg = Scenario | Sequence[Scenario] | Callable[[int], Scenario] | None
 
@@ -349,7 +351,7 @@ def rollout(
 ) -> dict[str, np.ndarray]:
     """Runs a scheduler written in Python through a ``SchedulingVecEnv`` until every environment
     has finished ``episodes`` episodes (from the env's next reset). ``rule`` maps the batched
-    observations (E, M_max, 7), in float64, to the actions (E,) or rankings (E, L).
+    observations (E, M_max, 10), in float64, to the actions (E,) or rankings (E, L).
 
     Returns per finished episode (environment-major: env 0's episodes, then env 1's, ...):
     ``stability_cost`` and ``control_cost`` (per system and slot, averaged as ``simulate`` does:

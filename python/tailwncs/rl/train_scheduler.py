@@ -25,7 +25,7 @@ from .._command import portable_command
 from ..errors import InvalidInputError
 from ..experiments.leaderboard import plot_learning_curve
 from ..policy import to_json
-from .scheduler_policy import SCORER_OBSERVATION, export_scorer
+from .scheduler_policy import CLASS_FEATURES, CLASS_OBSERVATION, FEATURES, SCORER_OBSERVATION, export_scorer
 
 __all__ = ["PPO_DEFAULTS", "SchedulerTrainResult", "plot_learning_curve", "train_scheduler"]
 
@@ -116,6 +116,7 @@ def train_scheduler(
     family: Any = None,
     draw_seed: int = 1,
     fleet_per: str = "episode",
+    class_features: bool = False,
     **ppo_kwargs: Any,
 ) -> SchedulerTrainResult:
     """Train the scorer with PPO for ``total_steps`` env steps (slots, summed over envs) on
@@ -135,7 +136,11 @@ def train_scheduler(
     sub-channel; the loss-aware success probabilities in the features): episode j of
     environment i runs fleet (i + j n_envs) mod P of a pool of P fleets, P the run's episodes (at
     most :data:`FAMILY_POOL`); with ``fleet_per="environment"``, environment i runs fleet i for
-    the whole run. ``num_systems`` is then unused."""
+    the whole run. ``num_systems`` is then unused.
+
+    With ``class_features`` the scorer takes each system's three class descriptors after its six
+    features (``features = 9``; the observation's columns 7-9), so one network can tell the
+    classes of a fleet apart."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -195,7 +200,12 @@ def train_scheduler(
         base = env
     n_envs = base.num_envs
     params = {**PPO_DEFAULTS, **ppo_kwargs}
-    policy_kwargs = {"hidden": tuple(hidden), "activation": activation, **(params.pop("policy_kwargs", None) or {})}
+    policy_kwargs = {
+        "hidden": tuple(hidden),
+        "activation": activation,
+        "features": FEATURES + CLASS_FEATURES if class_features else FEATURES,
+        **(params.pop("policy_kwargs", None) or {}),
+    }
     params["batch_size"] = min(int(params["batch_size"]), int(params["n_steps"]) * n_envs)
     learner_env = LogCost(base) if log_cost else base
     train_env = (
@@ -315,7 +325,7 @@ def train_scheduler(
         "policy_class": "ScorerPolicy",
         "env": type(base).__name__,
         "plant": ", ".join(plants) if plants else None,
-        "observation": SCORER_OBSERVATION,
+        "observation": SCORER_OBSERVATION + ("; " + CLASS_OBSERVATION if class_features else ""),
         "family": (
             f"{family.describe()}: fleets 0-{len(fleets) - 1} of draw seed {draw_seed}, one per episode "
             f"(episode j of environment i on fleet (i + j {n_envs}) mod {len(fleets)}), each on one sub-channel"

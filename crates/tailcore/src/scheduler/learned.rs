@@ -13,14 +13,31 @@ use crate::config::SimConfig;
 
 /// Features per system.
 pub use crate::observation::SCHEDULER_FEATURES as FEATURES;
+use crate::observation::{class_features, CLASS_FEATURES};
 
-/// The features of every system into `out` (M x FEATURES, row-major), from the slot's view; the
-/// view's `loops` must be filled (the scheduler prices).
-pub fn features(view: &SlotView<'_>, out: &mut [f64]) {
+/// The features of every system into `out` (M rows, row-major), from the slot's view, each row
+/// followed by the system's class descriptors when `class` gives them (`observation::
+/// class_features`); the view's `loops` must be filled (the scheduler prices).
+pub fn features(view: &SlotView<'_>, class: Option<&[ClassRow]>, out: &mut [f64]) {
     let loops = view.loops.expect("features need the pricing stage");
-    for (m, row) in out.chunks_exact_mut(FEATURES).enumerate() {
-        row.copy_from_slice(&system_features(view, loops, m));
+    let width = FEATURES + class.map_or(0, |_| CLASS_FEATURES);
+    for (m, row) in out.chunks_exact_mut(width).enumerate() {
+        row[..FEATURES].copy_from_slice(&system_features(view, loops, m));
+        if let Some(c) = class {
+            row[FEATURES..].copy_from_slice(&c[m]);
+        }
     }
+}
+
+/// One system's class descriptors.
+pub type ClassRow = [f64; CLASS_FEATURES];
+
+/// Every system's class descriptors (`observation::class_features`).
+pub fn class_rows(cfg: &SimConfig) -> Vec<ClassRow> {
+    cfg.systems
+        .iter()
+        .map(|s| class_features(cfg.d, &s.a, &s.q, &s.w, s.gain))
+        .collect()
 }
 
 /// System m's features (see the module's docs).
@@ -55,6 +72,8 @@ pub use crate::network::Scorer;
 pub struct Learned {
     pub net: Scorer,
     pub horizon: usize,
+    /// Each system's class descriptors, for a scorer that takes them.
+    pub class: Option<Vec<ClassRow>>,
     feats: Vec<f64>,
     scores: Vec<f64>,
     ok: Vec<bool>,
@@ -66,6 +85,7 @@ impl Learned {
         Learned {
             net,
             horizon,
+            class: None,
             feats: Vec::new(),
             scores: Vec::new(),
             ok: Vec::new(),
@@ -77,12 +97,16 @@ impl Learned {
 impl Schedule for Learned {
     fn from_config(cfg: &SimConfig) -> Self {
         let sc = &cfg.scheduler;
-        Learned::new(
+        let mut l = Learned::new(
             sc.scorer
                 .clone()
                 .expect("validated: a scorer with `learned`"),
             sc.voi_horizon,
-        )
+        );
+        if l.net.takes_class() {
+            l.class = Some(class_rows(cfg));
+        }
+        l
     }
 
     fn pricing(&self) -> Option<usize> {
@@ -91,8 +115,8 @@ impl Schedule for Learned {
 
     fn choose(&mut self, view: &SlotView<'_>, _u: &mut dyn FnMut() -> f64, out: &mut Vec<usize>) {
         let m = view.beta.len();
-        self.feats.resize(m * FEATURES, 0.0);
-        features(view, &mut self.feats);
+        self.feats.resize(m * self.net.inputs(), 0.0);
+        features(view, self.class.as_deref(), &mut self.feats);
         self.net.score_all(&self.feats, &mut self.scores, &mut self.buf);
         self.ok.clear();
         let nobody = self.net.nobody;
