@@ -345,10 +345,19 @@ def test_train_scheduler_on_scheduling_vec_env(tmp_path) -> None:  # noqa: ANN00
         out=tmp_path,
         progress=False,
         hidden=(8,),
+        class_features=True,
     )
     assert res.weights_path.is_file() and res.spec["kind"] == "scorer"
     meta = json.loads(res.weights_path.read_text())["meta"]
     assert meta["env"] == "SchedulingVecEnv" and meta["max_systems"] == 6
+    # A scorer of the features and the class descriptors, which the simulator runs.
+    assert res.spec["features"] == 9 and len(res.spec["layers"][0]["weight"][0]) == 9
+    assert "class descriptors" in meta["observation"]
+    from tailwncs import Method, Scenario, simulate
+
+    r = simulate(Scenario.paper(3), Method({"kind": "learned", "path": str(res.weights_path)}, "kalman", "aware"),
+                 runs=1, horizon=20)  # fmt: skip
+    assert r.summary()["diverged_runs"] == 0
 
 
 def test_train_scheduler_on_a_family_runs_one_drawn_fleet_per_environment(tmp_path) -> None:  # noqa: ANN001
