@@ -52,11 +52,12 @@ trait OneEnv: Send {
     fn started(&self) -> bool;
 }
 
-/// A compiled config and its injected draws (tests: the episode of run index r draws run r mod R
-/// of them).
+/// A compiled config, its injected draws (tests: the episode of run index r draws run r mod R
+/// of them) and its systems' class descriptors (columns FEATURES + 1 .. of their rows).
 type Ctx<const D: usize, const N: usize> = (
     Arc<(SimConfig, Prepared<D, N>)>,
     Option<Arc<crate::draws::Injected>>,
+    Vec<ClassRow>,
 );
 
 struct Env<const D: usize, const N: usize> {
@@ -71,8 +72,6 @@ struct Env<const D: usize, const N: usize> {
     n_envs: u64,
     episode: u64,
     feats: Vec<f64>,
-    /// The current episode's class descriptors, per system.
-    class: Vec<ClassRow>,
 }
 
 impl<const D: usize, const N: usize> Env<D, N> {
@@ -92,7 +91,7 @@ impl<const D: usize, const N: usize> Env<D, N> {
         for ((row, f), c) in obs
             .chunks_exact_mut(OBS_COLS)
             .zip(self.feats.chunks_exact(FEATURES))
-            .zip(&self.class)
+            .zip(&self.pool[self.cur].2)
         {
             row[..FEATURES].copy_from_slice(f);
             row[FEATURES] = 1.0;
@@ -123,8 +122,7 @@ impl<const D: usize, const N: usize> OneEnv for Env<D, N> {
         let r = self.index + self.episode * self.n_envs;
         self.episode += 1;
         self.cur = (r % self.pool.len() as u64) as usize;
-        self.class = class_rows(&self.pool[self.cur].0 .0);
-        let (ctx, injected) = &self.pool[self.cur];
+        let (ctx, injected, _) = &self.pool[self.cur];
         let cfg = &ctx.0;
         let r = match injected {
             Some(_) => r % cfg.run.runs as u64,
@@ -203,7 +201,8 @@ pub struct SchedEnvBatch {
 fn compile<const D: usize, const N: usize>(mut cfg: SimConfig) -> Result<Ctx<D, N>> {
     let prep = Prepared::<D, N>::new(&cfg, Scheduler::from_config(&cfg).pricing())?;
     let injected = cfg.run.injected.take().map(Arc::new);
-    Ok((Arc::new((cfg, prep)), injected))
+    let class = class_rows(&cfg);
+    Ok((Arc::new((cfg, prep)), injected, class))
 }
 
 /// Environment `index` of `n_envs` on `pool` (one config, or a pool its episodes cycle through).
@@ -221,7 +220,6 @@ fn env<const D: usize, const N: usize>(
         n_envs,
         episode: 0,
         feats: Vec::new(),
-        class: Vec::new(),
     })
 }
 

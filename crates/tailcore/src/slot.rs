@@ -98,8 +98,9 @@ struct Uplink<const D: usize> {
     c: usize,
     rows: usize,
     nv: f64,
-    /// Normals one draw of a channel consumes.
-    per_draw: usize,
+    /// The fading model and the observation matrix Omega (row-major, D x D) F is formed with.
+    kind: ChannelKind,
+    omega_obs: Vec<f64>,
     /// The slot's fading of each (system, channel) j = m C + ch, `per_draw` normals each.
     zs: Vec<f64>,
     /// F of each (system, channel), rows x D, and F^T F: formed from `zs` only where the slot
@@ -123,14 +124,25 @@ struct Uplink<const D: usize> {
 }
 
 impl<const D: usize> Uplink<D> {
+    /// Normals one draw of a channel consumes.
+    fn per_draw(&self) -> usize {
+        self.kind.normals_per_draw(D)
+    }
+
     /// F and F^T F of (system, channel) j from its normals of this slot, formed on first use.
-    fn form(&mut self, j: usize, kind: ChannelKind, omega_obs: &[f64]) {
+    fn form(&mut self, j: usize) {
         if self.formed[j] {
             return;
         }
-        let (nh, rows) = (self.per_draw, self.rows);
+        let (nh, rows) = (self.per_draw(), self.rows);
         let f = &mut self.fs[j * rows * D..(j + 1) * rows * D];
-        channel_from_normals(kind, D, &self.zs[j * nh..(j + 1) * nh], omega_obs, f);
+        channel_from_normals(
+            self.kind,
+            D,
+            &self.zs[j * nh..(j + 1) * nh],
+            &self.omega_obs,
+            f,
+        );
         self.ftf[j] = gram::<D>(f, rows);
         self.formed[j] = true;
     }
@@ -387,7 +399,8 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 c,
                 rows,
                 nv: cfg.channel.kind.noise_var(cfg.channel.n0),
-                per_draw: cfg.channel.kind.normals_per_draw(D),
+                kind: cfg.channel.kind,
+                omega_obs: cfg.channel.omega_obs.clone(),
                 zs: vec![0.0; mm * c * cfg.channel.kind.normals_per_draw(D)],
                 fs: vec![0.0; mm * c * rows * D],
                 ftf: vec![SMatrix::zeros(); mm * c],
@@ -601,7 +614,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
         let ctx = self.ctx.clone();
         let cfg = ctx.cfg();
         let up = &mut self.up;
-        let (c, nh) = (up.c, up.per_draw);
+        let (c, nh) = (up.c, up.per_draw());
         for m in 0..self.st.len() {
             let z = &mut up.zs[m * c * nh..(m + 1) * c * nh];
             self.draws.fill(Source::Channel, k, m, z);
@@ -610,7 +623,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
             for ch in 0..c {
                 let j = m * c + ch;
                 up.formed[j] = false;
-                let h2 = channel_power(cfg.channel.kind, D, &up.zs[j * nh..(j + 1) * nh]);
+                let h2 = channel_power(up.kind, D, &up.zs[j * nh..(j + 1) * nh]);
                 let (p, ok) = transmit_power(
                     cfg.channel.power,
                     h2,
@@ -642,8 +655,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
     /// The covariance V the MMSE receiver leaves for system m on channel j = m C + ch at power p
     /// (V = S when nothing is sent).
     fn v_rx(&mut self, j: usize, p: f64) -> SMatrix<f64, D, D> {
-        let cfg = self.ctx.cfg();
-        self.up.form(j, cfg.channel.kind, &cfg.channel.omega_obs);
+        self.up.form(j);
         let prep = self.ctx.prep();
         mmse_cov_info(&prep.s_inv, &self.up.ftf[j], p, self.up.nv).unwrap_or(prep.s_prior)
     }
@@ -805,7 +817,7 @@ impl<'d, const D: usize, const N: usize, S: Shared<D, N>> RunState<'d, D, N, S> 
                 continue;
             }
             self.n.successes += 1;
-            up.form(j, ctx.cfg().channel.kind, &ctx.cfg().channel.omega_obs);
+            up.form(j);
             let v = mmse_cov_info(&prep.s_inv, &up.ftf[j], p, up.nv).unwrap_or(prep.s_prior);
             self.draws.fill(Source::Receiver, k, m, &mut up.rxbuf);
             let f = &up.fs[j * up.rows * D..(j + 1) * up.rows * D];

@@ -314,18 +314,16 @@ def scheduler_features(
     return out
 
 
-def _first_width(net: Mapping[str, Any]) -> int:
-    """The inputs of a scorer's first layer (its ``features`` where the dict does not say)."""
+def scorer_inputs(net: Mapping[str, Any]) -> Any:
+    """What a scorer takes per system: 6 (the features) or 9 (the features, then the class
+    descriptors): its ``features``, or where the dict does not say, its first layer's inputs
+    (unchecked: ``_scorer_layers`` checks it)."""
+    if "features" in net:
+        return net["features"]
     try:
         return int(np.shape(net["layers"][0]["weight"])[1])
     except (KeyError, IndexError, TypeError):
         return NUM_FEATURES
-
-
-def scorer_inputs(net: Mapping[str, Any]) -> int:
-    """What a scorer takes per system: 6 (the features) or 9 (the features, then the class
-    descriptors)."""
-    return int(net.get("features", _first_width(net)))
 
 
 def _scorer_layers(net: Mapping[str, Any]) -> tuple[list[tuple[Array, Array]], str]:
@@ -334,7 +332,7 @@ def _scorer_layers(net: Mapping[str, Any]) -> tuple[list[tuple[Array, Array]], s
         raise invalid("scheduler_net", "a scorer dict", type(net).__name__)
     if net.get("kind", "scorer") != "scorer":
         raise invalid("scheduler_net.kind", '"scorer"', repr(net.get("kind")))
-    feats = integer(net.get("features", _first_width(net)), "scheduler_net.features")
+    feats = integer(scorer_inputs(net), "scheduler_net.features")
     if feats not in (NUM_FEATURES, NUM_FEATURES + CLASS_FEATURES):
         raise invalid("scheduler_net.features", f"{NUM_FEATURES} or {NUM_FEATURES + CLASS_FEATURES}", feats)
     act = net.get("activation", "tanh")

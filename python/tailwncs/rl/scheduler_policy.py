@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InvalidInputError
+from ..reference.scheduler import scorer_inputs as _spec_inputs
 
 FEATURES = 6  # f0..f5 (docs/model.md, decision 25); column 6 is the valid flag
 #: What the scorer observes, as a trained scheduler's ``meta`` records it.
@@ -52,20 +53,10 @@ def _check_obs(obs: Any) -> np.ndarray:
     return o
 
 
-def _inputs(spec: dict[str, Any]) -> Any:
-    """A spec's ``features``, or where it does not say, its first layer's inputs."""
-    if "features" in spec:
-        return spec["features"]
-    try:
-        return int(np.shape(spec["layers"][0]["weight"])[1])
-    except (KeyError, IndexError, TypeError):
-        return FEATURES
-
-
 def _check_spec(spec: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, float]:
     if not isinstance(spec, dict) or spec.get("kind") != "scorer":
         raise InvalidInputError("invalid `spec`: expected a scorer spec dict with kind 'scorer'")
-    n_in = _inputs(spec)
+    n_in = _spec_inputs(spec)
     if n_in not in INPUTS:
         raise InvalidInputError(f"invalid `spec`: expected features in {INPUTS}, got {spec.get('features')!r}")
     act = spec.get("activation", "tanh")
@@ -93,7 +84,7 @@ def scorer_scores(spec: dict[str, Any], features: np.ndarray) -> np.ndarray:
     spec's ``features`` (6, or 9 with the class descriptors)."""
     layers, act, _ = _check_spec(spec)
     h = np.asarray(features, dtype=np.float64)
-    n_in = _inputs(spec)
+    n_in = _spec_inputs(spec)
     if h.shape[-1] != n_in:
         raise InvalidInputError(f"invalid `features`: expected a last axis of {n_in}, got shape {h.shape}")
     for i, (w, b) in enumerate(layers):
@@ -111,7 +102,7 @@ def scorer_decisions(spec: dict[str, Any], obs: np.ndarray) -> np.ndarray:
     the torch argmax of [scores, nobody] picks the system)."""
     o = _check_obs(obs)
     _, _, nobody = _check_spec(spec)
-    scores = scorer_scores(spec, scorer_inputs(o, _inputs(spec)))
+    scores = scorer_scores(spec, scorer_inputs(o, _spec_inputs(spec)))
     ok = (o[..., VALID] != 0) & (o[..., ELIGIBLE] != 0) & ~np.isnan(scores)
     masked = np.where(ok, scores, -np.inf)
     best = np.argmax(masked, axis=1)  # the first maximum: ties go to the lowest index
