@@ -256,3 +256,15 @@ def to_wire(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [to_wire(v) for v in obj]
     return obj
+
+
+def scorer_inputs(net: Mapping[str, Any]) -> Any:
+    """What a learned scheduler's scorer dict takes per system: 6 (the features) or 9 (the
+    features, then the class descriptors): its ``features``, or where the dict does not say, its
+    first layer's inputs (6 if it has none). Unchecked: the caller checks the value."""
+    if "features" in net:
+        return net["features"]
+    try:
+        return int(np.shape(net["layers"][0]["weight"])[1])
+    except (KeyError, IndexError, TypeError):
+        return 6

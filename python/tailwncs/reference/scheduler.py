@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._convert import boolean_array, integer, scalar
+from .._convert import boolean_array, integer, scalar, scorer_inputs
 from ..errors import NotSchurStableError
 from ._linalg import mm, trace
 from .channel import array_nd, check_finite, check_nonnegative, check_positive, invalid
@@ -312,18 +312,6 @@ def scheduler_features(
             math.asinh(float(val[i])),
         )
     return out
-
-
-def scorer_inputs(net: Mapping[str, Any]) -> Any:
-    """What a scorer takes per system: 6 (the features) or 9 (the features, then the class
-    descriptors): its ``features``, or where the dict does not say, its first layer's inputs
-    (unchecked: ``_scorer_layers`` checks it)."""
-    if "features" in net:
-        return net["features"]
-    try:
-        return int(np.shape(net["layers"][0]["weight"])[1])
-    except (KeyError, IndexError, TypeError):
-        return NUM_FEATURES
 
 
 def _scorer_layers(net: Mapping[str, Any]) -> tuple[list[tuple[Array, Array]], str]:

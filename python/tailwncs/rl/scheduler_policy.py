@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from .._convert import scorer_inputs as _spec_inputs
 from ..errors import InvalidInputError
-from ..reference.scheduler import scorer_inputs as _spec_inputs
 
 FEATURES = 6  # f0..f5 (docs/model.md, decision 25); column 6 is the valid flag
 #: What the scorer observes, as a trained scheduler's ``meta`` records it.
