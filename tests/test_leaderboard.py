@@ -14,6 +14,7 @@ import pytest
 
 import tailwncs
 from tailwncs import InvalidInputError, UnknownComponentError
+from tailwncs.policy import concrete_role
 from tailwncs.experiments import executors
 from tailwncs.experiments.leaderboard import (
     ABLATION,
@@ -95,9 +96,9 @@ def test_store_is_one_dataset(board: tuple[Path, list[dict[str, Any]]]) -> None:
     con = duckdb.connect()
     n = con.execute(
         f"SELECT count(*) FROM read_parquet('{out / 'store'}/*.parquet') "
-        f"WHERE method = '{CD.scheduler}+{CD.predictor}+{CD.policy}'"
+        f"WHERE method = '{CD.scheduler}+{CD.predictor}+{concrete_role(CD.policy, 3, 1)}'"
     ).fetchone()
-    assert n == (2 * 2 * RUNS,)  # (fleet, C) x runs
+    assert n == (2 * 2 * RUNS,)  # (fleet, C) x runs: CoDesign's role at M = 3 is a grid policy
 
 
 def test_interrupted_leaderboard_resumes(

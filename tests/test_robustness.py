@@ -14,6 +14,8 @@ from tailwncs.errors import InvalidInputError
 from tailwncs.experiments.robustness import (
     HELD_OUT_DRAW_SEED,
     TRAIN_DRAW_SEED,
+    gate_choice,
+    gated_rows,
     least_worst,
     per_point_choice,
     ratios,
@@ -60,6 +62,22 @@ def test_least_worst_ratio_divergence_and_summary() -> None:
     assert out["pp"]["worst"] == 1.0 and out["pp"]["components"] == "per point"
 
 
+def test_gate_load_is_chosen_by_the_worst_ratio() -> None:
+    """Light loads favour the age-blind policy, heavy ones the age-aware one: the gate at the
+    least L that puts M = 3 on ``tail`` and M = 20 on ``aware`` (3 <= L < 20, ties to the lower L)
+    is the least worst; L = 0 (always aware) keeps M = 3's 1.3x."""
+    rows = [
+        _row("f", 3, "max_age+ekf+tail", 1.0), _row("f", 3, "max_age+ekf+aware", 1.3),
+        _row("f", 20, "max_age+ekf+tail", 2.0), _row("f", 20, "max_age+ekf+aware", 1.0),
+    ]  # fmt: skip
+    gates = gate_choice(rows, loads=(0, 2, 3, 5, 20))
+    assert [g["gate_load"] for g in gates] == [3, 5, 0, 2, 20]
+    assert gates[0]["worst"] == 1.0 and gates[0]["design"] == "max_age+ekf+gated"
+    assert gates[2]["worst"] == pytest.approx(1.3) and gates[-1]["worst"] == 2.0
+    assert [r["policy"] for r in gated_rows(rows, 5)] == ["gated", "gated"]
+    assert [r["total_cost"] for r in gated_rows(rows, 5)] == [1.0, 1.0]
+
+
 def _read(path: Path) -> list[dict[str, str]]:
     with path.open() as fh:
         return list(csv.DictReader(fh))
@@ -83,7 +101,18 @@ def test_chosen_on_training_fleets_reported_on_held_out_ones_and_resumed(tmp_pat
     assert {r["seed"] for r in choice} == {"1"} and {r["seed"] for r in report} == {"2"}
     assert {r["fleet"] for r in choice} == train | held | {"mountain_car"}
     assert {r["fleet"] for r in report} == held | {"mountain_car"}  # training fleets are never reported
-    assert len(report) == 3 * n_designs and len(choice) == 5 * n_designs
+    # Beside the simulated rows, each design's gated rows: at each point its tail or aware row, as
+    # the load decides (the paper's M = 6 > 5 C: aware; the drawn M of 3 and 4: tail).
+    gated = [r for r in report if r["policy"] == "gated"]
+    assert len(report) - len(gated) == 3 * n_designs and len(choice) - sum(r["policy"] == "gated" for r in choice) == 5 * n_designs
+    rows = {(r["fleet"], r["num_systems"], r["scheduler"], r["predictor"], r["policy"]): r for r in report}
+    for r in gated:
+        role = "tail" if int(r["num_systems"]) <= 5 else "aware"
+        assert rows[(r["fleet"], r["num_systems"], r["scheduler"], r["predictor"], role)] == {**r, "policy": role}
+    assert {r["policy"] for r in gated if r["fleet"] == "mountain_car"} == {"gated"} and any(
+        r["fleet"] == "mountain_car" and r["scheduler"] == "round_robin" and r["predictor"] == "kalman" for r in gated
+    )
+    assert [g["gate_load"] for g in res.gates] and _read(tmp_path / "robustness_gate.csv")[0]["gate_load"]
     same = {(r["fleet"], r["num_systems"]): r["total_cost"] for r in report if r["scheduler"] == "mine"
             and r["predictor"] == "ekf" and r["policy"] == "aware"}  # fmt: skip
     assert same == {(r["fleet"], r["num_systems"]): r["total_cost"] for r in report if r["scheduler"] == "learned"}

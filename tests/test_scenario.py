@@ -553,6 +553,25 @@ def test_methods_resolve_their_policies_for_the_plant() -> None:
     assert policies(Scenario.authors(2), "V1") == [command("authors_tail")] * 2  # named, of its plant
 
 
+def test_the_gated_role_runs_the_role_its_load_gives() -> None:
+    """``gated`` builds the configuration of ``tail`` on a fleet of load M / C <= gate_load and of
+    ``aware`` beyond, so its runs are that design's, bit for bit; CoDesign runs it."""
+    for m, c, load, role in [(6, 1, 5.0, "aware"), (6, 1, 6.0, "tail"), (10, 2, 5.0, "tail"), (3, 1, 0.0, "aware")]:
+        sc = Scenario.paper(m, channels=c, gate_load=load)
+        gated = tailwncs.simulate(sc, "opportunistic+ekf+gated", runs=2, horizon=30, seed=4)
+        plain = tailwncs.simulate(sc, f"opportunistic+ekf+{role}", runs=2, horizon=30, seed=4)
+        np.testing.assert_array_equal(gated.total_cost, plain.total_cost)
+        assert gated.components["policy_runs"] == plain.components["policy_runs"]
+    assert tailwncs.METHODS["CoDesign"].policy == "gated"
+    with pytest.raises(InvalidInputError, match="`gate_load`"):
+        Scenario.paper(3, gate_load=-1.0)
+    # A fleet that names no aware policy for its plant runs gated where the load asks only for tail.
+    lin = Scenario.paper(2, plant="linear")
+    assert tailwncs.simulate(lin, "round_robin+kalman+gated", runs=1, horizon=5).components["policy_runs"] == "tail"
+    with pytest.raises(InvalidInputError, match="`aware_policy`"):
+        build_config(Scenario.paper(2, plant="linear", gate_load=1.0), "round_robin+kalman+gated", 1, 5, 0)
+
+
 def test_paper_plant_argument() -> None:
     assert Scenario.paper(2, plant="linear") == Scenario.paper(2, system={"plant": "linear"})
     # A system given by its own matrices is linear, the paper's defaults otherwise.

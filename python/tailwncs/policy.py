@@ -45,6 +45,7 @@ NAMED_POLICIES = (
     "tail_rr",
     "tail_age",
     "aware",
+    "gated",
     "authors_tail",
     "authors_classic",
     "lqr",
@@ -59,6 +60,25 @@ ROLE_POLICIES: dict[str, dict[str, str]] = {
     "classic": {"mountain_car": "classic_mc", "linear": "classic"},
     "aware": {"mountain_car": "tail_age"},
 }
+#: The load-gated role (docs/model.md, "The load-gated policy role"): the role ``tail`` on a fleet
+#: of load M / C at most ``Scenario.gate_load``, the role ``aware`` on a heavier one.
+GATED = "gated"
+#: ``Scenario.gate_load``'s default: chosen on seed 1 among 0-8 for the robust co-design, the
+#: least worst ratio to the per-point best over the shipped family's training fleets and the
+#: paper's points (ties to the lower median; docs/model.md).
+GATE_LOAD = 5.0
+
+
+def gated_role(num_systems: int, channels: int, gate_load: float = GATE_LOAD) -> str:
+    """The role the ``gated`` policy plays on M = ``num_systems`` systems sharing C = ``channels``
+    sub-channels: ``tail`` while M <= ``gate_load`` C (a fair schedule keeps every age within about
+    M / C slots, where the age-blind policy acts best), ``aware`` beyond."""
+    return "tail" if num_systems <= gate_load * channels else "aware"
+
+
+def concrete_role(policy: Any, num_systems: int, channels: int, gate_load: float = GATE_LOAD) -> Any:
+    """``policy`` with the ``gated`` role replaced by the role it plays at (M, C) (:func:`gated_role`)."""
+    return gated_role(num_systems, channels, gate_load) if policy == GATED else policy
 #: The scenario field of each role.
 ROLE_FIELDS = {"tail": "tail_policy", "classic": "classic_policy", "aware": "aware_policy"}
 

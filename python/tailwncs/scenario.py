@@ -25,6 +25,7 @@ from ._args import MissingExtraError
 from ._convert import DB_LIMIT, ORDER_MAX, describe, located
 from .errors import InvalidInputError, ResourceLimitError, TailwncsError, UnknownComponentError
 from .names import NAMES
+from .policy import GATE_LOAD
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -539,6 +540,9 @@ class Scenario(BaseModel):
     tail_policy: Name | None = None
     classic_policy: Name | None = None
     aware_policy: Name | None = None
+    #: The load at which the ``gated`` policy role turns from the role ``tail`` to ``aware``: it runs
+    #: ``tail`` while num_systems <= gate_load * channels (docs/model.md, "The load-gated policy role").
+    gate_load: Annotated[Real, Field(ge=0, allow_inf_nan=False)] = GATE_LOAD
     divergence_bound: Annotated[Real, Field(gt=0)] = 1e6
 
     def __init__(self, **data: Any) -> None:

@@ -24,6 +24,7 @@ from .policy import (
     ROLE_FIELDS,
     ROLE_POLICIES,
     PolicySpec,
+    concrete_role,
     from_dict,
     load_policy_shared,
     lqr_policy,
@@ -102,12 +103,15 @@ EXTRA_METHODS: dict[str, Method] = {
     "V1+A": Method("round_robin", "kalman", "aware", "V1+A"),
     # The co-design re-chosen for robustness (issue 30): the opportunistic rule (the Whittle index
     # times this slot's channel power gain) with the plant's own map as predictor and the
-    # age-aware policy, the design of least worst ratio to the per-point best over the shipped
-    # family's 12 training fleets and the paper's setting at M = 3, 6, 12, 21, on seed 1 (8 runs per
-    # point), among every scheduler x {none, kalman, ekf} x {tail, aware}: 1.122x there (at the
-    # paper's M = 3). Issue 19's voi + kalman + aware, chosen on the mountain car and fleet3 alone,
-    # costs 4e6x the best on a held-out fleet (the linearized rollout leaves the plant at long ages).
-    "CoDesign": Method("opportunistic", "ekf", "aware", "CoDesign"),
+    # load-gated policy role (the age-blind tail policy on a fleet of load M / C <= 5, the
+    # age-aware one beyond), the design of least worst ratio to the per-point best over the
+    # shipped family's 12 training fleets and the paper's setting at M = 3, 6, 12, 21, on seed 1
+    # (8 runs per point), among every scheduler x {none, kalman, ekf} x {tail, aware, gated} and
+    # the gate's load 0-8: 1.082x there (fleet d1_1, M = 14, C = 1). With the age-aware policy at
+    # every load it was 1.122x (the paper's M = 3, where ages stay within three slots). Issue 19's
+    # voi + kalman + aware, chosen on the mountain car and fleet3 alone, costs 4e6x the best on a
+    # held-out fleet (the linearized rollout leaves the plant at long ages).
+    "CoDesign": Method("opportunistic", "ekf", "gated", "CoDesign"),
 }
 METHODS.update(EXTRA_METHODS)
 
@@ -222,7 +226,9 @@ def role_policy_names(scenario: Scenario, policy: str) -> tuple[list[str], list[
     / ``aware_policy``, else the
     shipped policy of the role trained on the system's plant
     (:data:`tailwncs.policy.ROLE_POLICIES`; an :class:`InvalidInputError` naming the field when
-    none was trained on it). Any other name is every system's."""
+    none was trained on it); ``gated`` is the role it plays on the scenario's load
+    (:func:`tailwncs.policy.gated_role`). Any other name is every system's."""
+    policy = scenario_role(scenario, policy)
     if policy not in ROLE_FIELDS:
         return [policy] * scenario.num_systems, [True] * scenario.num_systems
     field = ROLE_FIELDS[policy]
@@ -254,9 +260,16 @@ def _role_policy(scenario: Scenario, system: SystemConfig, role: str) -> tuple[s
     return ROLE_POLICIES[role].get(system.plant), False
 
 
+def scenario_role(scenario: Scenario, policy: Any) -> Any:
+    """``policy``, with the ``gated`` role replaced by the role it plays on ``scenario``'s load
+    (:func:`tailwncs.policy.gated_role` at its M, C and ``gate_load``)."""
+    return concrete_role(policy, scenario.num_systems, scenario.channels, scenario.gate_load)
+
+
 def has_role_policy(scenario: Scenario, role: str) -> bool:
     """Whether every system of ``scenario`` has a policy for ``role`` (named, or shipped for its
     plant), so that a method of that role runs on it."""
+    role = scenario_role(scenario, role)
     return all(_role_policy(scenario, s, role)[0] is not None for s in scenario.systems)
 
 
@@ -809,6 +822,7 @@ def scenario_policy(scenario: Scenario, policy: str | PolicySpec) -> str:
     <kind>``; a role with no policy for a plant reads ``none trained on <plant>``."""
     if isinstance(policy, Mapping):
         return f"custom {policy.get('kind', '')}".rstrip()
+    policy = scenario_role(scenario, policy)
     try:
         names, _ = role_policy_names(scenario, policy)
     except InvalidInputError:

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ..policy import concrete_role
 from ..sim import METHODS, SCHEDULERS, Method
 from .plot import legend_below, plot_relative
 from .sweep import sweep
@@ -193,7 +194,8 @@ def codesign_ablation(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for fleet, m in sorted({(k[0], k[1]) for k in by}, key=lambda k: (_fleet_order(k[0]), k[1])):
         for name, meth in ABLATION.items():
-            row = by.get((fleet, m, meth.scheduler, meth.predictor, meth.policy))
+            # The gated role's row at a point is the row of the role it plays there (its configuration).
+            row = by.get((fleet, m, meth.scheduler, meth.predictor, concrete_role(meth.policy, m, 1)))
             if row is not None:
                 out.append({**row, "variant": name})
     return out
@@ -230,7 +232,7 @@ def leaderboard_section(
         for i, r in enumerate(sub):
             mark = (r["scheduler"], r["predictor"], r["policy"])
             is_v1 = mark == ("round_robin", "none", "tail")
-            is_cd = mark == (cd.scheduler, cd.predictor, cd.policy)
+            is_cd = mark == (cd.scheduler, cd.predictor, concrete_role(cd.policy, m, c))
             if i < top or is_v1 or is_cd:
                 label = " (V1)" if is_v1 else " (CoDesign)" if is_cd else ""
                 lines.append(

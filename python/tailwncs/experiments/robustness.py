@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from ..family import Family, FleetDraw
+from ..policy import GATE_LOAD, GATED, gated_role
 from ..sim import METHODS, SCHEDULERS
 from .leaderboard import _key, _write_csv, board_rows, design
 from .sweep import sweep
@@ -58,6 +59,9 @@ QUICK_PAPER_M = (6,)
 PREDICTORS = ("none", "kalman", "ekf")
 QUICK_PREDICTORS = ("kalman", "ekf")
 POLICIES = ("tail", "aware")
+#: The loads L among which the choice seed chooses the ``gated`` role's ``gate_load`` (0: always
+#: ``aware``); the role's rows are its tail or aware design's, not simulated again (:func:`gated_rows`).
+GATE_LOADS = tuple(range(9))
 #: Runs per point: the choice seed's and the report seed's, and ``--quick``'s.
 CHOICE_RUNS = 8
 REPORT_RUNS = 20
@@ -189,6 +193,31 @@ def least_worst(rows: Sequence[dict[str, Any]], allowed: Any = None) -> tuple[tu
     return best[1], best[0][0]
 
 
+def gated_rows(rows: Sequence[dict[str, Any]], gate_load: float = GATE_LOAD) -> list[dict[str, Any]]:
+    """The rows of every design under the ``gated`` policy role at ``gate_load``: at each point the
+    row of the role it plays there (``tail`` at M <= ``gate_load`` C, else ``aware``;
+    :func:`tailwncs.policy.gated_role`) with the policy ``gated``. The gated design builds that
+    role's configuration, so its runs are that row's (a test checks it): nothing is simulated again."""
+    return [
+        {**r, "policy": GATED}
+        for r in rows
+        if r["policy"] in POLICIES and r["policy"] == gated_role(int(r["num_systems"]), int(r["channels"]), gate_load)
+    ]
+
+
+def gate_choice(rows: Sequence[dict[str, Any]], loads: Sequence[float] = GATE_LOADS) -> list[dict[str, Any]]:
+    """For each load L of ``loads``, the gated design of least worst ratio to the per-point best over
+    ``rows`` (:func:`least_worst` among the gated designs at L), its worst and median ratio; the
+    rows are ranked (worst, median, L): the first is the choice."""
+    out = []
+    for load in loads:
+        both = [*rows, *gated_rows(rows, load)]
+        key, worst = least_worst(both, lambda k: k[2] == GATED)
+        per = [v for v in ratios(both)[key].values() if not math.isnan(v)]
+        out.append({"gate_load": load, "design": design(*key), "worst": worst, "median": statistics.median(per)})
+    return sorted(out, key=lambda r: (r["worst"], r["median"], r["gate_load"]))
+
+
 def per_point_choice(choice: Sequence[dict[str, Any]]) -> dict[Point, tuple[str, str, str]]:
     """At each point, the cheapest design that held in every run (what ``tailwncs design`` recommends there)."""
     out = {}
@@ -266,6 +295,8 @@ class Result:
     picks: dict[str, Any]
     held_out: list[dict[str, Any]]
     paper: list[dict[str, Any]]
+    #: :func:`gate_choice` on the training points of the choice seed.
+    gates: list[dict[str, Any]]
 
 
 def robustness(
@@ -332,10 +363,16 @@ def robustness(
               board_rows(choice_table, g.designs, horizon, choice_seed)]  # fmt: skip
     report = [{**r, "scheduler": named.get(r["scheduler"], r["scheduler"])} for r in
               board_rows(report_table, g.designs, horizon, seed)]  # fmt: skip
-    _write_csv(out / "robustness_choice.csv", choice)
-    _write_csv(out / "robustness.csv", report)
     train_keys = {(p["fleet"], p["num_systems"], p["channels"]) for p in train + paper}
     held_keys = {(p["fleet"], p["num_systems"], p["channels"]) for p in held}
+    gates = gate_choice([r for r in choice if point(r) in train_keys])
+    simulated = choice
+    # The gated role at the shipped gate load (the one `CoDesign` and `Scenario` default to).
+    choice = [*choice, *gated_rows(choice)]
+    report = [*report, *gated_rows(report)]
+    _write_csv(out / "robustness_choice.csv", choice)
+    _write_csv(out / "robustness.csv", report)
+    _write_csv(out / "robustness_gate.csv", gates, ["gate_load", "design", "worst", "median"])
     training_rows = [r for r in choice if point(r) in train_keys]
     robust, _ = least_worst(training_rows)
     cd = METHODS["CoDesign"]
@@ -354,12 +391,13 @@ def robustness(
     for label, allowed in rules:
         if any(allowed(_key(r)) for r in training_rows):
             picks[label] = least_worst(training_rows, allowed)[0]
-    picks["per-fleet design"] = per_point_choice(choice)
+    picks["per-fleet design"] = per_point_choice(simulated)
     held_rows = [r for r in report if point(r) in held_keys]
     paper_rows = [r for r in report if r["fleet"] == "mountain_car"]
     res = Result(
-        family, g, choice, report, choice_seed, seed, picks, summarize(held_rows, picks), summarize(paper_rows, picks)
-    )
+        family, g, choice, report, choice_seed, seed, picks, summarize(held_rows, picks), summarize(paper_rows, picks),
+        gates,
+    )  # fmt: skip
     _write_summary(out / "robustness_summary.csv", res)
     return res
 
@@ -424,14 +462,26 @@ def section_lines(res: Result) -> list[str]:
         f"setting (identical mountain cars, C = 1, i.i.d. fading) at M = {', '.join(map(str, g.paper_m))} joins "
         f"both. Every one of {len(g.designs)} candidate designs (every scheduler x predictor "
         f"{{{', '.join(sorted({d.split('+')[1] for d in g.designs}))}}} x policy {{tail, aware}}) runs at every "
-        "point, the loss-aware rules on the drawn fleets. Choices use seed "
+        "point, the loss-aware rules on the drawn fleets; each also runs with the load-gated policy role `gated` "
+        f"(`tail` at M <= {GATE_LOAD:g} C, `aware` beyond: its rows are those, not simulated again). Choices use seed "
         f"{res.choice_seed} ({cruns} runs per point, `robustness_choice.csv`); the tables are seed {res.seed} "
         f"({runs} runs per point, `robustness.csv`), which no choice saw.",
         "",
-        f"- **robust choice** (`{design(*robust)}`): the fixed design of least worst ratio to the per-point best "
+        f"- **robust choice** (`{design(*robust)}`): the design of least worst ratio to the per-point best "
         "over the training fleets and the paper's points. The shipped `CoDesign` preset is "
         f"`{design(cd.scheduler, cd.predictor, cd.policy)}`"
         + (", this choice." if same else "; this run chose another design."),
+        *(
+            [
+                f"- **the gate's load**: over the same points, the gated design of least worst ratio at each load L "
+                f"of {GATE_LOADS[0]}-{GATE_LOADS[-1]} (`robustness_gate.csv`); L = {g0['gate_load']:g} ranks first "
+                f"(`{g0['design']}`, worst {_ratio_text(g0['worst'])}, median {_ratio_text(g0['median'])}). The "
+                f"shipped `Scenario.gate_load` is {GATE_LOAD:g}"
+                + (", this choice." if g0["gate_load"] == GATE_LOAD else "; this run chose another load.")
+            ]
+            if (g0 := (res.gates[0] if res.gates else None)) is not None
+            else []
+        ),
         *(
             [
                 f"- **best hand rule** (`{design(*res.picks['best hand rule'])}`) and **learned** "
