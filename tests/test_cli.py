@@ -199,6 +199,7 @@ def test_methods_lists_every_preset_with_its_components(capsys: pytest.CaptureFi
         "classic": ("classic_mc", "classic", "authors_classic"),
         "aware": ("tail_age", "none trained on linear", "tail_age"),
     }
+    runs["gated"] = runs["tail"]  # the settings' default M is a light load (M <= 5 C)
     assert [line.split()[0] for line in lines[1 : 1 + len(tailwncs.METHODS)]] == list(tailwncs.METHODS)
     for line, (name, m) in zip(lines[1:], tailwncs.METHODS.items(), strict=False):
         cells = [c for c in line.split("  ") if c.strip()]

@@ -14,7 +14,6 @@ import pytest
 
 import tailwncs
 from tailwncs import InvalidInputError, UnknownComponentError
-from tailwncs.policy import concrete_role
 from tailwncs.experiments import executors
 from tailwncs.experiments.leaderboard import (
     ABLATION,
@@ -25,6 +24,7 @@ from tailwncs.experiments.leaderboard import (
 )
 from tailwncs.experiments.settings import fleet_scenario
 from tailwncs.experiments.sweep import SweepSpec
+from tailwncs.policy import concrete_role
 from tailwncs.sim import METHODS, Method
 
 # Two fleets, two channel counts, CoDesign's and V1's components: every ablation variant is a point.

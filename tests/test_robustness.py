@@ -104,7 +104,10 @@ def test_chosen_on_training_fleets_reported_on_held_out_ones_and_resumed(tmp_pat
     # Beside the simulated rows, each design's gated rows: at each point its tail or aware row, as
     # the load decides (the paper's M = 6 > 5 C: aware; the drawn M of 3 and 4: tail).
     gated = [r for r in report if r["policy"] == "gated"]
-    assert len(report) - len(gated) == 3 * n_designs and len(choice) - sum(r["policy"] == "gated" for r in choice) == 5 * n_designs
+    assert (
+        len(report) - len(gated) == 3 * n_designs
+        and len(choice) - sum(r["policy"] == "gated" for r in choice) == 5 * n_designs
+    )
     rows = {(r["fleet"], r["num_systems"], r["scheduler"], r["predictor"], r["policy"]): r for r in report}
     for r in gated:
         role = "tail" if int(r["num_systems"]) <= 5 else "aware"

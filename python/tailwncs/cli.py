@@ -303,6 +303,7 @@ def _methods(args: argparse.Namespace) -> int:
         "\ntail, classic and aware name a scenario's tail_policy, classic_policy and aware_policy, by default the\n"
         "shipped policy of that role trained on each system's plant: the last three columns are the policies\n"
         "they run in Scenario.paper (the mountain car), Scenario.paper(plant='linear') and Scenario.authors.\n"
+        "gated is tail on a fleet of load M / C <= the scenario's gate_load (5), aware on a heavier one.\n"
         "The learned scheduler is the shipped scorer `scheduler` (`tailwncs policies`)."
     )
     return 0

@@ -79,6 +79,8 @@ def gated_role(num_systems: int, channels: int, gate_load: float = GATE_LOAD) ->
 def concrete_role(policy: Any, num_systems: int, channels: int, gate_load: float = GATE_LOAD) -> Any:
     """``policy`` with the ``gated`` role replaced by the role it plays at (M, C) (:func:`gated_role`)."""
     return gated_role(num_systems, channels, gate_load) if policy == GATED else policy
+
+
 #: The scenario field of each role.
 ROLE_FIELDS = {"tail": "tail_policy", "classic": "classic_policy", "aware": "aware_policy"}
 

@@ -825,7 +825,8 @@ def _codesign_lines(rows: dict) -> list[str]:
         "## CoDesign: the design that holds across fleets (issues 19, 30)",
         "",
         "CoDesign = the opportunistic rule (`opportunistic`: the Whittle index times this slot's channel power "
-        "gain) + the plant's own map as predictor (`ekf`) + the age-aware policy (`tail_age`), fixed once for "
+        "gain) + the plant's own map as predictor (`ekf`) + the load-gated policy role (`gated`: the age-blind "
+        "`tail` policy on a fleet of load M / C <= 5, the age-aware `tail_age` beyond), fixed once for "
         "every fleet, M and C: the design of least worst ratio to the per-point best over a family of training "
         "fleets and the paper's setting, chosen on seed 1 by the full robustness grid (`tailwncs robustness`; the "
         "robustness section below makes the same choice on this run's draw and says whether it agrees). "
