@@ -70,6 +70,30 @@ def test_robust_choice_is_the_least_worst_ratio() -> None:
     assert key == ("whittle", "kalman", "aware") and worst == pytest.approx(1.1)
 
 
+def test_a_gated_design_is_recommended_where_the_load_changes_the_best_role() -> None:
+    """At M = 3 the age-blind policy wins and at M = 21 the age-aware one: the gated design (its
+    rows those of the role it plays, not simulated again) is the least worst, and design.md marks
+    the row of the role it plays at each point."""
+    from tailwncs.experiments.design import design_lines
+    from tailwncs.experiments.robustness import gated_rows
+
+    def row(m: int, policy: str, cost: float) -> dict[str, object]:
+        return {
+            "num_systems": m, "channels": 1, "scheduler": "max_age", "predictor": "ekf", "policy": policy,
+            "total_cost": cost, "total_cost_ci95": 0.1, "diverged_runs": 0, "seed": 2, "runs": 2,
+        }  # fmt: skip
+
+    rows = [row(3, "tail", 1.0), row(3, "aware", 1.2), row(21, "tail", 9.0), row(21, "aware", 6.0)]
+    both = rows + gated_rows(rows)
+    assert robust_choice(both) == (("max_age", "ekf", "gated"), 1.0)
+    assert robust_choice(rows)[0] == ("max_age", "ekf", "aware")  # 1.2x at M = 3 without the gate
+    text = "\n".join(design_lines(FLEET, both, both, 1))
+    assert "**Recommended: `max_age+ekf+gated`**" in text
+    assert text.count("| max_age+ekf+tail (recommended: max_age+ekf+gated) |") == 1
+    assert text.count("| max_age+ekf+aware (recommended: max_age+ekf+gated) |") == 1
+    assert "| 1 | max_age+ekf+gated" not in text  # each simulated design is ranked once
+
+
 def test_design_refuses_the_choice_seed_and_bad_sizes(tmp_path: Path) -> None:
     with pytest.raises(InvalidInputError, match="seed"):
         design_command(FLEET, tmp_path, seed=1)

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InvalidInputError
+from ..policy import GATE_LOAD, GATED, concrete_role
 from ..scenario import Scenario
 from .leaderboard import LEADERBOARD_POLICIES, LEADERBOARD_PREDICTORS, _fmt, _key, _run, design, plot_leaderboard
 from .settings import check_experiment_args
@@ -123,9 +124,15 @@ def robust_choice(rows: list[dict[str, Any]]) -> tuple[tuple[str, str, str], flo
 
 
 def design_lines(
-    fleet: str | Path, choice: list[dict[str, Any]], report: list[dict[str, Any]], cseed: int, top: int = 10
+    fleet: str | Path,
+    choice: list[dict[str, Any]],
+    report: list[dict[str, Any]],
+    cseed: int,
+    top: int = 10,
+    gate_load: float = GATE_LOAD,
 ) -> list[str]:
-    """``design.md``: the recommendation, then per point the ranked designs on the report's seed."""
+    """``design.md``: the recommendation, then per point the ranked designs on the report's seed
+    (each simulated design once; the rows of the ``gated`` role at ``gate_load`` join the choice)."""
     rec, worst = robust_choice(choice)
     seed = report[0]["seed"] if report else "?"
     runs = report[0]["runs"] if report else "?"
@@ -144,9 +151,13 @@ def design_lines(
     ]
     for point in _points(report):
         here = _at(report, point)
-        ranked = sorted(here.values(), key=lambda r: (not math.isfinite(r["total_cost"]), r["total_cost"]))
+        ranked = sorted(
+            (r for r in here.values() if r["policy"] != GATED),
+            key=lambda r: (not math.isfinite(r["total_cost"]), r["total_cost"]),
+        )
         best = ranked[0]
-        got = here.get(rec)
+        # A gated recommendation's row at the point is the row of the role it plays there.
+        got = here.get((rec[0], rec[1], concrete_role(rec[2], point[0], point[1], gate_load)))
         rank = ranked.index(got) + 1 if got else "n/a"
         ratio = got["total_cost"] / best["total_cost"] if got and best["total_cost"] > 0 else math.nan
         ch = [r for r in _at(choice, point).values() if math.isfinite(r["total_cost"])]
@@ -158,14 +169,19 @@ def design_lines(
             f"{_fmt(local_here['total_cost']) if local_here else 'n/a'} |"
         )
     for point in _points(report):
+        # The ranking lists each simulated design once; a gated recommendation marks its role's row.
         ranked = sorted(
-            _at(report, point).values(), key=lambda r: (not math.isfinite(r["total_cost"]), r["total_cost"])
+            (r for r in _at(report, point).values() if r["policy"] != GATED),
+            key=lambda r: (not math.isfinite(r["total_cost"]), r["total_cost"]),
         )
+        shown = (rec[0], rec[1], concrete_role(rec[2], point[0], point[1], gate_load))
         lines += ["", f"**M = {point[0]}, C = {point[1]}** (seed {seed})", ""]
         lines += ["| rank | design | total cost | 95% CI | diverged |", "|---|---|---|---|---|"]
         for i, r in enumerate(ranked):
-            if i < top or _key(r) == rec:
-                mark = " (recommended)" if _key(r) == rec else ""
+            if i < top or _key(r) == shown:
+                mark = ""
+                if _key(r) == shown:
+                    mark = f" (recommended: {design(*rec)})" if rec != shown else " (recommended)"
                 lines.append(
                     f"| {i + 1} | {design(*_key(r))}{mark} | {_fmt(r['total_cost'])} | "
                     f"{_fmt(r['total_cost_ci95'])} | {r['diverged_runs']} |"
@@ -277,6 +293,12 @@ def design_command(
                 design_spec(trained, scenario, seed=seed, **own),  # type: ignore[arg-type]
                 out / "store-class", out / "design_class.csv", executor, address, progress,
             ), fleet)  # fmt: skip
+    if {"tail", "aware"} <= set(policies):
+        from .robustness import gated_rows
+
+        # The load-gated role's rows are its tail or aware rows: it joins the choice unsimulated.
+        choice += gated_rows(choice, scenario.gate_load)
+        report += gated_rows(report, scenario.gate_load)
     rec, _ = robust_choice(choice)
     # A class-trained design is the age-aware role on the fleet file that names each class's policy.
     method = {"scheduler": rec[0], "predictor": rec[1], "policy": "aware" if rec[2] == CLASS_POLICY else rec[2]}
@@ -291,9 +313,9 @@ def design_command(
     import matplotlib
 
     matplotlib.use("Agg")
-    plot_leaderboard(report, out / "fig_design.png")
+    plot_leaderboard([r for r in report if r["policy"] != GATED], out / "fig_design.png")
     path = out / "design.md"
-    lines = design_lines(fleet, choice, report, CHOICE_SEED)
+    lines = design_lines(fleet, choice, report, CHOICE_SEED, gate_load=scenario.gate_load)
     if trained is not None:
         lines[3:3] = [
             "",

@@ -176,16 +176,17 @@ def ratios(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, str, str], dict[Po
 def least_worst(rows: Sequence[dict[str, Any]], allowed: Any = None) -> tuple[tuple[str, str, str], float]:
     """The design (among ``allowed(key)``, default every one) of least worst ratio to the per-point
     best over every point of ``rows`` (points where nothing holds are left out), and that ratio;
-    ties to the lower median ratio, then the name."""
+    ties to the lower median ratio, then to a plain policy role over ``gated`` (which may equal it
+    at every point), then the name."""
     table = ratios(rows)
-    best: tuple[tuple[float, float, tuple[str, str, str]], tuple[str, str, str]] | None = None
+    best: tuple[tuple[float, float, bool, tuple[str, str, str]], tuple[str, str, str]] | None = None
     for key, per in table.items():
         if allowed is not None and not allowed(key):
             continue
         vals = [v for v in per.values() if not math.isnan(v)]
         if not vals:
             continue
-        rank = (max(vals), statistics.median(vals), key)
+        rank = (max(vals), statistics.median(vals), key[2] == GATED, key)
         if best is None or rank < best[0]:
             best = (rank, key)
     if best is None:
