@@ -52,15 +52,9 @@ pub fn class_features(
         .complex_eigenvalues()
         .iter()
         .fold(0.0f64, |r, l| r.max(l.norm()));
-    let mut tr = 0.0;
-    for i in 0..d {
-        for j in 0..d {
-            tr += q[i * d + j] * w[j * d + i];
-        }
-    }
     [
         (100.0 * rho.max(f64::MIN_POSITIVE).ln()).asinh(),
-        (1000.0 * tr).asinh(),
+        (1000.0 * crate::cost::trace_prod(q, w, d)).asinh(),
         gain.log10(),
     ]
 }

@@ -178,20 +178,25 @@ def least_worst(rows: Sequence[dict[str, Any]], allowed: Any = None) -> tuple[tu
     best over every point of ``rows`` (points where nothing holds are left out), and that ratio;
     ties to the lower median ratio, then to a plain policy role over ``gated`` (which may equal it
     at every point), then the name."""
-    table = ratios(rows)
-    best: tuple[tuple[float, float, bool, tuple[str, str, str]], tuple[str, str, str]] | None = None
-    for key, per in table.items():
+    worst, _, key = _least_worst_rank(rows, allowed)
+    return key, worst
+
+
+def _least_worst_rank(rows: Sequence[dict[str, Any]], allowed: Any = None) -> tuple[float, float, tuple[str, str, str]]:
+    """:func:`least_worst`'s choice as (worst ratio, median ratio, design)."""
+    best: tuple[float, float, bool, tuple[str, str, str]] | None = None
+    for key, per in ratios(rows).items():
         if allowed is not None and not allowed(key):
             continue
         vals = [v for v in per.values() if not math.isnan(v)]
         if not vals:
             continue
         rank = (max(vals), statistics.median(vals), key[2] == GATED, key)
-        if best is None or rank < best[0]:
-            best = (rank, key)
+        if best is None or rank < best:
+            best = rank
     if best is None:
         raise ValueError("no design has a finite cost at any point")
-    return best[1], best[0][0]
+    return best[0], best[1], best[3]
 
 
 def gated_rows(rows: Sequence[dict[str, Any]], gate_load: float = GATE_LOAD) -> list[dict[str, Any]]:
@@ -202,7 +207,7 @@ def gated_rows(rows: Sequence[dict[str, Any]], gate_load: float = GATE_LOAD) -> 
     return [
         {**r, "policy": GATED}
         for r in rows
-        if r["policy"] in POLICIES and r["policy"] == gated_role(int(r["num_systems"]), int(r["channels"]), gate_load)
+        if r["policy"] == gated_role(int(r["num_systems"]), int(r["channels"]), gate_load)
     ]
 
 
@@ -212,10 +217,8 @@ def gate_choice(rows: Sequence[dict[str, Any]], loads: Sequence[float] = GATE_LO
     rows are ranked (worst, median, L): the first is the choice."""
     out = []
     for load in loads:
-        both = [*rows, *gated_rows(rows, load)]
-        key, worst = least_worst(both, lambda k: k[2] == GATED)
-        per = [v for v in ratios(both)[key].values() if not math.isnan(v)]
-        out.append({"gate_load": load, "design": design(*key), "worst": worst, "median": statistics.median(per)})
+        worst, median, key = _least_worst_rank([*rows, *gated_rows(rows, load)], lambda k: k[2] == GATED)
+        out.append({"gate_load": load, "design": design(*key), "worst": worst, "median": median})
     return sorted(out, key=lambda r: (r["worst"], r["median"], r["gate_load"]))
 
 

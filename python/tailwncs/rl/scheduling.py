@@ -36,11 +36,7 @@ from ..errors import InvalidInputError
 from ..scenario import Scenario
 from ..sim import PREDICTORS, Method, build_config, core_input
 from ._vec import VecEnvAttrs
-
-#: Feature columns of an observation row, then its validity flag, then the class descriptors.
-FEATURES = 6
-CLASS_FEATURES = 3
-ROW = FEATURES + 1 + CLASS_FEATURES
+from .scheduler_policy import FEATURES, ROW  # the observation row's layout: the scorer's
 
 ScenarioArg = Scenario | Sequence[Scenario] | Callable[[int], Scenario] | None
 

@@ -37,6 +37,7 @@
 
 use super::{want, Outcome, Schedule, SlotView};
 use crate::config::{SimConfig, SystemSpec};
+use crate::cost::trace_prod;
 use crate::lyapunov::dlyap_unchecked;
 use nalgebra::DMatrix;
 
@@ -234,17 +235,6 @@ pub fn choose_by_index(index: &[f64], view: &SlotView<'_>, out: &mut Vec<usize>)
     } else {
         super::voi::top_largest(index, view.eligible, want(view), out);
     }
-}
-
-/// tr(Q E) for row-major D x D blocks.
-fn trace_prod(q: &[f64], e: &[f64], d: usize) -> f64 {
-    let mut t = 0.0;
-    for i in 0..d {
-        for j in 0..d {
-            t += q[i * d + j] * e[j * d + i];
-        }
-    }
-    t
 }
 
 impl Schedule for Whittle {
