@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..policy import shipped_policy_path
+from ..policy import GATE_LOAD, shipped_policy_path
 from ..scenario import Scenario
 from ..sim import METRICS, simulate
 from .executors import session
@@ -855,8 +855,23 @@ def _codesign_lines(rows: dict) -> list[str]:
             "",
             "The paper claims Full cuts V1's total cost by 15% at M = 6 and 22% at M = 21; CoDesign cuts it by "
             + " and ".join(f"{_pct(red[m])} at M = {m}" for m in sorted(red))
-            + ". CoDesign / V1+A isolates its scheduler (V1+A has the same predictor and policy with round robin); "
-            "the leaderboard's one-factor ablation does the same on the heterogeneous fleet.",
+            + ". V1+A (round robin, `kalman`, `tail_age`) differs from CoDesign in the scheduler and the "
+            f"predictor, and at M <= {GATE_LOAD:g} also in the policy (CoDesign's gated role runs `tail` there); the "
+            "leaderboard's one-factor ablation puts back one component at a time.",
+        ]
+    # The paper setting has C = 1: the gated role runs tail at M <= GATE_LOAD.
+    ms = sorted(m for (v, m) in rows if v == "CoDesign" and ("V1+A", m) in rows)
+
+    def ratio_text(sel: list[int]) -> str:
+        return ", ".join(f"{_fmt(rows[('CoDesign', m)]['total_cost'] / rows[('V1+A', m)]['total_cost'])} at M = {m}"
+                         for m in sel)  # fmt: skip
+
+    light, heavy = [m for m in ms if m <= GATE_LOAD], [m for m in ms if m > GATE_LOAD]
+    if light and heavy:
+        lines += [
+            "",
+            f"CoDesign / V1+A is {ratio_text(light)}, where CoDesign runs the age-blind `tail` and V1+A `tail_age`, "
+            f"and {ratio_text(heavy)}, where both run `tail_age`.",
         ]
     return lines
 
