@@ -4,18 +4,6 @@
 use crate::config::TailKind;
 use nalgebra::{SMatrix, SVector};
 
-/// tr(Q E) for row-major D x D blocks, the expected quadratic cost x^T Q x of a zero-mean x of
-/// covariance E, summed over (i, j) in row-major order.
-pub fn trace_prod(q: &[f64], e: &[f64], d: usize) -> f64 {
-    let mut t = 0.0;
-    for i in 0..d {
-        for j in 0..d {
-            t += q[i * d + j] * e[j * d + i];
-        }
-    }
-    t
-}
-
 /// Stage cost of eq. (7): (x^T Q x f, u^T Y u) with the tail indicator f of `tail`
 /// (eta = 0 with `TailKind::Any` gives the classic LQR cost).
 #[inline]

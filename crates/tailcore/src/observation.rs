@@ -29,6 +29,19 @@ named_kinds! {
 /// Features per system of the learned scheduler's scorer (scheduler/learned.rs).
 pub const SCHEDULER_FEATURES: usize = 6;
 
+/// tr(Q E) for row-major D x D blocks, the expected quadratic cost x^T Q x of a zero-mean x of
+/// covariance E, summed over (i, j) in row-major order (here beside the observations that read it,
+/// below the config in the crate's layers).
+pub fn trace_prod(q: &[f64], e: &[f64], d: usize) -> f64 {
+    let mut t = 0.0;
+    for i in 0..d {
+        for j in 0..d {
+            t += q[i * d + j] * e[j * d + i];
+        }
+    }
+    t
+}
+
 /// Class descriptors per system that a scorer may take after its features (issue 30).
 pub const CLASS_FEATURES: usize = 3;
 
@@ -54,7 +67,7 @@ pub fn class_features(
         .fold(0.0f64, |r, l| r.max(l.norm()));
     [
         (100.0 * rho.max(f64::MIN_POSITIVE).ln()).asinh(),
-        (1000.0 * crate::cost::trace_prod(q, w, d)).asinh(),
+        (1000.0 * trace_prod(q, w, d)).asinh(),
         gain.log10(),
     ]
 }

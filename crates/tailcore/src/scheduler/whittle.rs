@@ -37,7 +37,7 @@
 
 use super::{want, Outcome, Schedule, SlotView};
 use crate::config::{SimConfig, SystemSpec};
-use crate::cost::trace_prod;
+use crate::observation::trace_prod;
 use crate::lyapunov::dlyap_unchecked;
 use nalgebra::DMatrix;
 
